@@ -1,0 +1,32 @@
+# Two entry points: `make demo` (the main job) and `make test` (the suite; .ci/run calls it).
+# Both create .venv from requirements.lock on first use; nothing needs to be installed by hand.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+UV_VERSION := 0.13.14
+
+.PHONY: venv demo test lock schemas clean
+
+$(BIN)/.installed: requirements.lock pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
+	$(BIN)/uv pip sync --quiet --python $(BIN)/python requirements.lock
+	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
+	touch $@
+
+venv: $(BIN)/.installed
+
+demo: venv
+	$(BIN)/teleop up --duration 20 --shape square --rerun save:demo.rrd
+
+test: venv
+	$(BIN)/python -m pytest -q
+
+lock: venv
+	$(BIN)/uv pip compile --quiet -p 3.11 requirements.in -o requirements.lock
+
+schemas: venv
+	$(BIN)/python -m schemas.export
+
+clean:
+	rm -rf $(VENV) demo.rrd

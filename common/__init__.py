@@ -1,0 +1,1 @@
+"""Code shared by two or more services: bus, session flags, service lifecycle, loops, maths."""

@@ -1,0 +1,125 @@
+"""Typed publish/subscribe over a Zenoh session.
+
+Messages are pydantic models encoded as JSON. Every payload that fails to decode or validate is
+counted per key, logged (rate-limited) with the key's name, and dropped: it never reaches the
+callback, so bad input cannot reach the robot and cannot crash a service.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter
+from typing import Callable, Generic, TypeVar
+
+import zenoh
+from pydantic import ValidationError
+
+from schemas.messages import Message
+
+M = TypeVar("M", bound=Message)
+
+#: Payloads larger than this are dropped before parsing [bytes]; the largest real message
+#: (an EmgModel) is far below it.
+MAX_PAYLOAD_BYTES = 8_500_000
+
+log = logging.getLogger(__name__)
+
+
+class Publisher(Generic[M]):
+    """Publishes one message type on one key, stamping ``publish_ts_ns``."""
+
+    def __init__(self, session: zenoh.Session, key: str, express: bool = True):
+        self.key = key
+        # express: send at once instead of batching; we care about latency, payloads are small.
+        self._pub = session.declare_publisher(
+            key, congestion_control=zenoh.CongestionControl.DROP, express=express
+        )
+        self.sent = 0
+
+    def put(self, msg: M) -> None:
+        msg.publish_ts_ns = time.time_ns()
+        self._pub.put(msg.model_dump_json().encode())
+        self.sent += 1
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class Bus:
+    """A Zenoh session with typed, validating publishers and subscribers."""
+
+    def __init__(self, session: zenoh.Session, service: str = "teleop"):
+        self.session = session
+        self.service = service
+        self.received: Counter[str] = Counter()
+        self.dropped: Counter[str] = Counter()
+        self._lock = threading.Lock()
+        self._subscribers: list[zenoh.Subscriber] = []
+
+    def publisher(self, key: str) -> Publisher:
+        return Publisher(self.session, key)
+
+    def subscribe(
+        self, key: str, model: type[M], callback: Callable[[M, str], None]
+    ) -> zenoh.Subscriber:
+        """Call ``callback(message, key)`` for each valid ``model`` on ``key`` (may be a wildcard).
+
+        The callback runs on a Zenoh thread: keep it short and thread-safe.
+        """
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            sample_key = str(sample.key_expr)
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            msg = self.decode(sample_key, sample.payload.to_bytes(), model)
+            if msg is None:
+                return
+            try:
+                callback(msg, sample_key)
+            except Exception:  # a bug in one handler must not kill the session thread
+                log.exception("%s: handler for %s failed", self.service, sample_key)
+                self._count_drop(sample_key, "handler error")
+
+        sub = self.session.declare_subscriber(key, on_sample)
+        self._subscribers.append(sub)
+        return sub
+
+    def decode(self, key: str, payload: bytes, model: type[M]) -> M | None:
+        """Validate one payload; count and drop (return None) anything that is not a ``model``."""
+        with self._lock:
+            self.received[key] += 1
+        if len(payload) > MAX_PAYLOAD_BYTES:
+            self._count_drop(key, f"oversized payload ({len(payload)} bytes)")
+            return None
+        try:
+            return model.model_validate_json(payload)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            where = ".".join(str(p) for p in first.get("loc", ())) or "payload"
+            self._count_drop(key, f"invalid {model.__name__}: {where}: {first.get('msg')}")
+        return None
+
+    def _count_drop(self, key: str, reason: str) -> None:
+        with self._lock:
+            self.dropped[key] += 1
+            n = self.dropped[key]
+        # First few in full, then every 100th, so a flood of garbage cannot flood the log.
+        if n <= 5 or n % 100 == 0:
+            log.warning("%s: dropped message #%d on %s: %s", self.service, n, key, reason)
+
+    def counters(self) -> dict[str, int]:
+        """Received and dropped counts per key, flat, for ServiceStats."""
+        with self._lock:
+            out = {f"received:{k}": v for k, v in self.received.items()}
+            out.update({f"dropped:{k}": v for k, v in self.dropped.items()})
+        return out
+
+    def close(self) -> None:
+        for sub in self._subscribers:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
+        self._subscribers.clear()

@@ -1,0 +1,139 @@
+"""Lifecycle of one service process: logging, Zenoh session, liveliness, stats, clean shutdown.
+
+Usage, in a service's thin Zenoh adapter::
+
+    with ServiceContext("kinematics", zconf, session_id) as ctx:
+        node = KinematicsNode(ctx)       # declares its subscribers and publishers on ctx.bus
+        ctx.run_until_stopped()          # returns on SIGINT/SIGTERM (or ctx.stop())
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+from typing import Callable
+
+import zenoh
+
+from common.bus import Bus
+from common.rate import RateLoop
+from schemas.keys import SessionKeys
+from schemas.messages import ServiceStats
+
+STATS_PERIOD_S = 1.0
+
+
+def setup_logging(service: str, level: str | None = None) -> None:
+    level = level or os.environ.get("TELEOP_LOG_LEVEL", "INFO")
+    logging.basicConfig(
+        level=level.upper(),
+        format=f"%(asctime)s {service:>10} %(levelname)-7s %(message)s",
+        datefmt="%H:%M:%S",
+    )
+
+
+class ServiceContext:
+    """Everything a service needs around its pure logic."""
+
+    def __init__(self, name: str, zconf: zenoh.Config, session: str, install_signals: bool = True):
+        self.name = name
+        self.keys = SessionKeys(session)
+        self.log = logging.getLogger(name)
+        self.stop_event = threading.Event()
+        self._install_signals = install_signals
+        self._loops: dict[str, RateLoop] = {}
+        self._counters: list[Callable[[], dict[str, int]]] = []
+        self._timings: list[Callable[[], dict[str, dict[str, float]]]] = []
+        self._zconf = zconf
+        self._threads: list[threading.Thread] = []
+
+    def __enter__(self) -> "ServiceContext":
+        setup_logging(self.name)
+        if self._install_signals and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: self.stop())
+        self.session = zenoh.open(self._zconf)
+        self.bus = Bus(self.session, self.name)
+        self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
+        self._stats_pub = self.bus.publisher(self.keys.stats(self.name))
+        self._stats_seq = 0
+        self.spawn("stats", self._publish_stats)
+        self.log.info("started (session %s, zenoh id %s)", self.keys.session, self.session.zid())
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        try:
+            self._token.undeclare()
+            self.bus.close()
+            self.session.close()
+        except Exception:  # closing a session whose router vanished must not mask the real error
+            self.log.debug("error while closing the zenoh session", exc_info=True)
+        self.log.info("stopped")
+
+    # -- for the service ---------------------------------------------------------------------
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    @property
+    def running(self) -> bool:
+        return not self.stop_event.is_set()
+
+    def run_until_stopped(self, poll_s: float = 0.1) -> None:
+        while not self.stop_event.wait(poll_s):
+            pass
+
+    def spawn(self, name: str, target: Callable[[], None]) -> threading.Thread:
+        """Start a daemon thread; an exception in it stops the whole service, loudly."""
+
+        def guarded() -> None:
+            try:
+                target()
+            except Exception:
+                self.log.exception("thread %s failed; stopping", name)
+                self.stop()
+
+        t = threading.Thread(target=guarded, name=f"{self.name}-{name}", daemon=True)
+        self._threads.append(t)
+        t.start()
+        return t
+
+    def rate_loop(self, name: str, rate_hz: float) -> RateLoop:
+        """A RateLoop whose statistics are published in this service's ServiceStats."""
+        loop = RateLoop(rate_hz)
+        self._loops[name] = loop
+        return loop
+
+    def add_counters(self, fn: Callable[[], dict[str, int]]) -> None:
+        self._counters.append(fn)
+
+    def add_timings(self, fn: Callable[[], dict[str, dict[str, float]]]) -> None:
+        self._timings.append(fn)
+
+    # -- internal -----------------------------------------------------------------------------
+    def _publish_stats(self) -> None:
+        while not self.stop_event.wait(STATS_PERIOD_S):
+            counters = self.bus.counters()
+            for fn in self._counters:
+                counters.update(fn())
+            timings: dict[str, dict[str, float]] = {}
+            for fn in self._timings:
+                timings.update(fn())
+            now = time.time_ns()
+            self._stats_pub.put(
+                ServiceStats(
+                    session=self.keys.session,
+                    seq=self._stats_seq,
+                    source_ts_ns=now,
+                    service=self.name,
+                    counters=counters,
+                    loops={name: loop.stats() for name, loop in self._loops.items()},
+                    timings_us=timings,
+                )
+            )
+            self._stats_seq += 1

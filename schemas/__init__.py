@@ -1,0 +1,5 @@
+"""Every message model and every key expression of armband-teleop, in one place each.
+
+- `schemas.messages`: pydantic v2 models exchanged over Zenoh (JSON-encoded).
+- `schemas.keys`: the key expressions, all under ``teleop/<session>/...``.
+"""

@@ -1,0 +1,103 @@
+"""Every Zenoh key expression of armband-teleop. All live under ``teleop/<session>/``.
+
+| key                                  | message        | from        | rate     |
+|--------------------------------------|----------------|-------------|----------|
+| teleop/<s>/imu/upper                 | ImuSample      | ingest      | 50 Hz    |
+| teleop/<s>/imu/forearm               | ImuSample      | ingest      | 50 Hz    |
+| teleop/<s>/emg/raw                   | EmgFrame       | ingest      | 200 Hz   |
+| teleop/<s>/emg/model                 | EmgModel       | teleop emg calibrate | on demand |
+| teleop/<s>/grip                      | GripState      | emg         | 20 Hz    |
+| teleop/<s>/arm/increment             | ArmIncrement   | kinematics  | 50 Hz    |
+| teleop/<s>/robot/target              | RobotTarget    | sync        | 1 kHz    |
+| teleop/<s>/robot/state               | RobotState     | robot       | 100 Hz   |
+| teleop/<s>/cmd                       | Command        | operator    | on demand|
+| teleop/<s>/truth/operator            | OperatorTruth  | ingest (virtual operator) | 100 Hz |
+| teleop/<s>/stats/<service>           | ServiceStats   | every service | 1 Hz   |
+| teleop/<s>/alive/<service>           | liveliness token | every service | -    |
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+ROOT = "teleop"
+DEFAULT_SESSION = "default"
+_SESSION_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+@dataclass(frozen=True)
+class SessionKeys:
+    """The key expressions of one teleoperation session."""
+
+    session: str = DEFAULT_SESSION
+
+    def __post_init__(self) -> None:
+        if not _SESSION_RE.match(self.session):
+            raise ValueError(f"invalid session id {self.session!r}: use 1-64 of [A-Za-z0-9_-]")
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.session}"
+
+    @property
+    def all(self) -> str:
+        """Every key of the session (recorders, viewers)."""
+        return f"{self.prefix}/**"
+
+    def imu(self, band: str) -> str:
+        return f"{self.prefix}/imu/{band}"
+
+    @property
+    def imu_upper(self) -> str:
+        return self.imu("upper")
+
+    @property
+    def imu_forearm(self) -> str:
+        return self.imu("forearm")
+
+    @property
+    def emg_raw(self) -> str:
+        return f"{self.prefix}/emg/raw"
+
+    @property
+    def emg_model(self) -> str:
+        return f"{self.prefix}/emg/model"
+
+    @property
+    def grip(self) -> str:
+        return f"{self.prefix}/grip"
+
+    @property
+    def arm_increment(self) -> str:
+        return f"{self.prefix}/arm/increment"
+
+    @property
+    def robot_target(self) -> str:
+        return f"{self.prefix}/robot/target"
+
+    @property
+    def robot_state(self) -> str:
+        return f"{self.prefix}/robot/state"
+
+    @property
+    def command(self) -> str:
+        return f"{self.prefix}/cmd"
+
+    @property
+    def operator_truth(self) -> str:
+        return f"{self.prefix}/truth/operator"
+
+    def stats(self, service: str) -> str:
+        return f"{self.prefix}/stats/{service}"
+
+    @property
+    def stats_all(self) -> str:
+        return f"{self.prefix}/stats/*"
+
+    def alive(self, service: str) -> str:
+        return f"{self.prefix}/alive/{service}"
+
+    @property
+    def alive_all(self) -> str:
+        return f"{self.prefix}/alive/*"

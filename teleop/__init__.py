@@ -1,0 +1,1 @@
+"""The ``teleop`` command line: launcher, router, benchmarks and tools."""
