@@ -90,7 +90,8 @@ _NAMES = [p.name for p in _PARAMS]
 
 def zenoh_command(fn: Callable) -> Callable:
     """Add the zenoh session flags to a typer command; it receives ``zconf: zenoh.Config``."""
-    sig = inspect.signature(fn)
+    # eval_str: resolve string annotations (``from __future__ import annotations``) in fn's module.
+    sig = inspect.signature(fn, eval_str=True)
     own = [p for name, p in sig.parameters.items() if name != "zconf"]
 
     @functools.wraps(fn)
@@ -101,4 +102,5 @@ def zenoh_command(fn: Callable) -> Callable:
 
     del wrapper.__wrapped__  # typer must see the new signature, not the original
     wrapper.__signature__ = sig.replace(parameters=own + _PARAMS)
+    wrapper.__annotations__ = {p.name: p.annotation for p in own + _PARAMS}
     return wrapper

@@ -34,3 +34,6 @@ def main() -> None:
     app = typer.Typer(add_completion=False)
     app.command()(router)
     app()
+
+if __name__ == "__main__":
+    main()

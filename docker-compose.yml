@@ -1,0 +1,47 @@
+# The stack as containers: the official zenoh router and one container per service.
+# Each service runs the same `teleop service <name>` command as on a workstation, as a zenoh
+# client of the router. Start with `docker-compose up`; open the viewer at http://localhost:9090.
+version: "3.8"
+
+x-service: &service
+  build:
+    context: .
+    dockerfile: deploy/Dockerfile
+  image: armband-teleop:latest
+  depends_on: [router]
+  restart: unless-stopped
+  environment:
+    TELEOP_LOG_LEVEL: INFO
+
+services:
+  router:
+    image: eclipse/zenoh:1.10.2
+    command: ["--no-multicast-scouting", "-l", "tcp/0.0.0.0:7447"]
+    ports: ["7447:7447"]
+    restart: unless-stopped
+
+  robot:
+    <<: *service
+    command: ["service", "robot", "-m", "client", "-e", "tcp/router:7447", "--no-multicast-scouting", "--session", "demo"]
+
+  sync:
+    <<: *service
+    command: ["service", "sync", "-m", "client", "-e", "tcp/router:7447", "--no-multicast-scouting", "--session", "demo", "--filter", "best"]
+
+  kinematics:
+    <<: *service
+    command: ["service", "kinematics", "-m", "client", "-e", "tcp/router:7447", "--no-multicast-scouting", "--session", "demo"]
+
+  emg:
+    <<: *service
+    command: ["service", "emg", "-m", "client", "-e", "tcp/router:7447", "--no-multicast-scouting", "--session", "demo", "--calibrate-stream", "rest:2.5,fist:2.0"]
+
+  viewer:
+    <<: *service
+    command: ["service", "viewer", "-m", "client", "-e", "tcp/router:7447", "--no-multicast-scouting", "--session", "demo", "--rerun", "serve:9090"]
+    ports: ["9090:9090", "9876:9876"]
+
+  ingest:
+    <<: *service
+    depends_on: [router, robot, sync, kinematics, emg]
+    command: ["service", "ingest", "-m", "client", "-e", "tcp/router:7447", "--no-multicast-scouting", "--session", "demo", "--shape", "square", "--profile", "paper"]

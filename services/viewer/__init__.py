@@ -1,0 +1,1 @@
+"""Viewer service: everything on the bus, logged to rerun (spawned viewer, .rrd file or gRPC/web)."""

@@ -1,0 +1,74 @@
+"""Zenoh adapter of the viewer: subscribe to the session's keys, log to rerun."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import rerun as rr
+import typer
+import zenoh
+
+from common.cli import DEFAULT, SessionOpt
+from common.service import ServiceContext
+from common.zenoh_args import zenoh_command
+from schemas.messages import ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotTarget
+from services.viewer.layout import blueprint
+from services.viewer.recorder import ViewerRecorder
+
+FLUSH_HZ = 10.0
+APPLICATION_ID = "armband_teleop"
+
+
+def open_sink(rerun_mode: str) -> str:
+    """Start the rerun sink: spawn | save:FILE | serve | connect:URL. Returns a description."""
+    bp = blueprint()
+    rr.init(APPLICATION_ID, default_blueprint=bp)
+    kind, _, arg = rerun_mode.partition(":")
+    if kind == "spawn":
+        rr.spawn(default_blueprint=bp)
+        return "spawned a rerun viewer"
+    if kind == "save" and arg:
+        rr.save(arg, default_blueprint=bp)
+        return f"saving to {arg}"
+    if kind == "serve":
+        url = rr.serve_grpc(default_blueprint=bp)
+        rr.serve_web_viewer(connect_to=url, open_browser=False, web_port=int(arg) if arg else None)
+        return f"serving gRPC at {url} and the web viewer (port {arg or 'default 9090'})"
+    if kind == "connect":
+        rr.connect_grpc(arg or None, default_blueprint=bp)
+        return f"streaming to {arg or 'the default viewer'}"
+    raise typer.BadParameter(f"--rerun takes spawn, save:FILE, serve[:PORT] or connect[:URL], not {rerun_mode!r}")
+
+
+def _links_drawer():
+    """Pinocchio FK of the Panda's joints as a polyline, if the shared description is available."""
+    try:
+        from common.panda import joint_polyline
+    except ImportError:
+        return None
+    return joint_polyline
+
+
+@zenoh_command
+def main(
+    zconf: zenoh.Config,
+    session: SessionOpt = DEFAULT,
+    rerun: Annotated[str, typer.Option("--rerun", help="spawn, save:FILE, serve[:WEB_PORT] or connect[:URL].")] = "spawn",
+    scale: Annotated[float, typer.Option(help="Mapping scale, to overlay the operator's wrist trail.")] = 1.0,
+) -> None:
+    """Log the operator's wrist, the robot's TCP, EMG, grip and latency to rerun."""
+    with ServiceContext("viewer", zconf, session) as ctx:
+        ctx.log.info(open_sink(rerun))
+        rec = ViewerRecorder(scale=scale)
+        keys, bus = ctx.keys, ctx.bus
+        bus.subscribe(keys.emg_raw, EmgFrame, rec.on_emg)
+        bus.subscribe(keys.grip, GripState, rec.on_grip)
+        bus.subscribe(keys.arm_increment, ArmIncrement, rec.on_increment)
+        bus.subscribe(keys.robot_target, RobotTarget, rec.on_target)
+        bus.subscribe(keys.operator_truth, OperatorTruth, rec.on_truth)
+        bus.subscribe(keys.robot_state, RobotState, rec.on_state)
+        links_of = _links_drawer()
+        while not ctx.stop_event.wait(1.0 / FLUSH_HZ):
+            rec.flush(links_of)
+        rec.flush(links_of)
+        rr.disconnect()

@@ -1,0 +1,125 @@
+"""Turns bus messages into batched rerun logs (no zenoh here; the node feeds it).
+
+Messages arrive on zenoh threads at up to 1 kHz; logging each one with ``rr.log`` would be slow
+and memory-hungry, so they are buffered and flushed as columns (``rr.send_columns``) a few
+times per second, from the viewer's own thread.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import defaultdict
+
+import numpy as np
+import rerun as rr
+
+from schemas.messages import ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotTarget
+from services.viewer import layout
+
+#: Maximum points kept in a 3D trail (older ones fall off) — 60 s at 100 Hz.
+TRAIL_POINTS = 6000
+
+
+class ViewerRecorder:
+    """Buffers messages and writes them to the active rerun recording on ``flush()``.
+
+    The operator's wrist trail is drawn in the robot base frame, anchored where the robot's TCP
+    was when it engaged: ``tcp_0 + scale · (p_SW − p_SW,0)``, so the two trails overlay.
+    """
+
+    def __init__(self, scale: float = 1.0):
+        self.scale = scale
+        self._lock = threading.Lock()
+        self._series: dict[str, tuple[list[int], list[float]]] = defaultdict(lambda: ([], []))
+        self._robot_trail: list[tuple[float, float, float]] = []
+        self._wrist_trail: list[np.ndarray] = []
+        self._latest_wrist: np.ndarray | None = None
+        self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (tcp_0, p_sw_0)
+        self._engaged = False
+        self._last_state: RobotState | None = None
+        self._dirty = False
+
+    # -- message handlers (zenoh threads) -------------------------------------------------------
+    def _scalar(self, path: str, t_ns: int, value: float) -> None:
+        ts, vs = self._series[path]
+        ts.append(t_ns)
+        vs.append(value)
+
+    def _latency(self, hop: str, msg) -> None:
+        if msg.publish_ts_ns and msg.source_ts_ns:
+            self._scalar(f"{layout.LATENCY}/{hop}", msg.publish_ts_ns, (msg.publish_ts_ns - msg.source_ts_ns) / 1e6)
+
+    def on_emg(self, msg: EmgFrame, _key: str = "") -> None:
+        period_ns = int(1e9 / msg.sample_rate_hz)
+        n = len(msg.samples)
+        with self._lock:
+            for j, sample in enumerate(msg.samples):
+                t = msg.source_ts_ns - (n - 1 - j) * period_ns
+                for ch, value in enumerate(sample):
+                    self._scalar(f"{layout.EMG}/ch{ch + 1}", t, float(value))
+
+    def on_grip(self, msg: GripState, _key: str = "") -> None:
+        with self._lock:
+            self._scalar(f"{layout.GRIP}/probability", msg.source_ts_ns, msg.probability)
+            self._scalar(f"{layout.GRIP}/closed", msg.source_ts_ns, float(msg.closed))
+            self._latency("emg_to_grip", msg)
+
+    def on_increment(self, msg: ArmIncrement, _key: str = "") -> None:
+        with self._lock:
+            self._latency("sensor_to_increment", msg)
+
+    def on_target(self, msg: RobotTarget, _key: str = "") -> None:
+        if msg.seq % 10:  # 1 kHz is more than a plot needs
+            return
+        with self._lock:
+            self._latency("sensor_to_target", msg)
+
+    def on_truth(self, msg: OperatorTruth, _key: str = "") -> None:
+        p = np.asarray(msg.wrist_position_m)
+        with self._lock:
+            self._latest_wrist = p
+            if self._anchor is not None:
+                tcp0, p0 = self._anchor
+                self._wrist_trail.append(tcp0 + self.scale * (p - p0))
+                del self._wrist_trail[:-TRAIL_POINTS]
+                self._dirty = True
+
+    def on_state(self, msg: RobotState, _key: str = "") -> None:
+        with self._lock:
+            if msg.engaged and not self._engaged and self._latest_wrist is not None:
+                self._anchor = (np.asarray(msg.ee_position_m), self._latest_wrist.copy())
+                self._wrist_trail.clear()
+                self._robot_trail.clear()
+            self._engaged = msg.engaged
+            self._robot_trail.append(msg.ee_position_m)
+            del self._robot_trail[:-TRAIL_POINTS]
+            self._scalar(f"{layout.STATUS}/code", msg.measured_ts_ns, float(int(msg.status)))
+            self._latency("sensor_to_robot_state", msg)
+            self._last_state = msg
+            self._dirty = True
+
+    # -- output (viewer thread) -----------------------------------------------------------------
+    def flush(self, links_of=None) -> None:
+        """Send buffered series as columns and the latest trails; ``links_of(q)`` draws the arm."""
+        with self._lock:
+            series = {k: v for k, v in self._series.items() if v[0]}
+            self._series = defaultdict(lambda: ([], []))
+            dirty, self._dirty = self._dirty, False
+            robot_trail = list(self._robot_trail) if dirty else []
+            wrist_trail = list(self._wrist_trail) if dirty else []
+            state = self._last_state
+        for path, (ts, vs) in series.items():
+            rr.send_columns(path, indexes=[rr.TimeColumn(layout.TIMELINE, timestamp=np.asarray(ts) / 1e9)],
+                            columns=rr.Scalars.columns(scalars=vs))
+        if not dirty or state is None:
+            return
+        rr.set_time(layout.TIMELINE, timestamp=state.measured_ts_ns / 1e9)
+        rr.log(layout.ROBOT_TCP, rr.Points3D([state.ee_position_m], radii=0.01, colors=[[230, 80, 40]]))
+        if len(robot_trail) > 1:
+            rr.log(layout.ROBOT_TCP_TRAIL, rr.LineStrips3D([robot_trail], radii=0.002, colors=[[230, 80, 40]]))
+        if len(wrist_trail) > 1:
+            rr.log(layout.OPERATOR_WRIST_TRAIL, rr.LineStrips3D([np.asarray(wrist_trail)], radii=0.002,
+                                                                  colors=[[40, 140, 230]]))
+        if links_of is not None:
+            rr.log(layout.ROBOT_LINKS, rr.LineStrips3D([links_of(state.joint_positions_rad)], radii=0.02,
+                                                         colors=[[200, 200, 200]]))

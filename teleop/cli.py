@@ -1,0 +1,77 @@
+"""The ``teleop`` command: run the stack, one service, the router, benchmarks and tools."""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+
+from teleop import router as router_module
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Armband teleoperation: two IMU + sEMG armbands drive a robot arm over Zenoh.")
+bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: print a table, or JSON with --json.")
+app.add_typer(bench_app, name="bench")
+
+#: Every service, by name: ``teleop service <name>`` runs ``services.<name>.node:main``.
+SERVICES = ("ingest", "emg", "kinematics", "sync", "robot", "viewer")
+
+
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True,
+                               "help_option_names": []})
+def service(ctx: typer.Context, name: Annotated[str, typer.Argument(help=f"One of: {', '.join(SERVICES)}.")]) -> None:
+    """Run one service alone (the zenoh session flags and its options follow; try --help)."""
+    if name not in SERVICES:
+        raise typer.BadParameter(f"unknown service {name!r}; choose from {', '.join(SERVICES)}", param_hint="NAME")
+    from common.cli import single_command_app
+
+    node = importlib.import_module(f"services.{name}.node")
+    single_command_app(node.main)(ctx.args, prog_name=f"teleop service {name}")
+
+
+app.command("router")(router_module.router)
+
+
+@app.command()
+def up(
+    duration: Annotated[float, typer.Option(help="Length of the operator's script [s].")] = 20.0,
+    shape: Annotated[str, typer.Option(help="square, triangle, circle or pentagram.")] = "square",
+    path: Annotated[Optional[Path], typer.Option(help="Wrist path CSV (t_s,x_m,y_m,z_m) instead of a shape.")] = None,
+    imu: Annotated[Optional[Path], typer.Option(help="Replay band quaternions CSV instead of the virtual operator.")] = None,
+    profile: Annotated[str, typer.Option(help="Sensor profile of the virtual operator: paper or ideal.")] = "paper",
+    filter: Annotated[str, typer.Option("--filter", help="Sync filter: paper or best.")] = "best",
+    scale: Annotated[float, typer.Option(help="Mapping scale, human wrist to robot TCP.")] = 1.0,
+    seed: Annotated[int, typer.Option(help="Seed of the virtual operator.")] = 0,
+    rerun: Annotated[str, typer.Option(help="spawn, save:FILE, serve or none.")] = "none",
+    emg_model: Annotated[Optional[Path], typer.Option(help="Trained grasp model (skops); default: calibrate from the stream.")] = None,
+    session: Annotated[str, typer.Option(help="Session id.")] = "demo",
+    port: Annotated[int, typer.Option(help="Router TCP port on 127.0.0.1 (0: any free port).")] = 7447,
+    log_dir: Annotated[Path, typer.Option(help="Where each process writes its log.")] = Path("out/logs"),
+    json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Start a router and every service as processes, run the operator's script, print a summary."""
+    from teleop.up import StackOptions, run_stack, tracking_table
+
+    if shape not in ("square", "triangle", "circle", "pentagram"):
+        raise typer.BadParameter(f"unknown shape {shape!r}", param_hint="--shape")
+    opts = StackOptions(session=session, shape=shape, path=path, imu=imu, profile=profile, filter=filter,
+                        scale=scale, seed=seed, duration_s=duration, rerun=rerun, emg_model=emg_model,
+                        port=port, log_dir=log_dir)
+    console = Console()
+    result, stack = run_stack(opts, console=Console(stderr=True))
+    metrics = result.metrics()
+    if json_out:
+        print(json.dumps({"shape": shape, "filter": filter, "profile": profile, "tracking": metrics,
+                          "restarts": stack.restarts}, indent=2))
+        return
+    console.print(tracking_table(f"Tracking: operator wrist vs robot TCP ({filter} filter, {profile} profile)",
+                                 {str(path or imu or shape): result}))
+    console.print(f"{len(result.t_s)} robot samples over {result.t_s[-1]:.1f} s; logs in {log_dir}/")
+    if rerun.startswith("save:"):
+        rrd = Path(rerun.split(":", 1)[1])
+        size = rrd.stat().st_size if rrd.exists() else 0
+        console.print(f"rerun recording: {rrd} ({size / 1e6:.1f} MB) — open it with `rerun {rrd}`")

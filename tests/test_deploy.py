@@ -1,0 +1,47 @@
+"""docker-compose.yml and deploy/: no Docker engine here, so check them by parsing.
+
+Every container command must be a real ``teleop`` command whose options the CLI accepts (parsed
+by the same click command that runs it), and the Dockerfile must copy only what exists.
+"""
+
+import importlib
+import re
+from pathlib import Path
+
+import pytest
+import typer
+import yaml
+
+from common.cli import single_command_app
+from teleop.cli import SERVICES
+
+REPO = Path(__file__).resolve().parents[1]
+COMPOSE = yaml.safe_load((REPO / "docker-compose.yml").read_text())
+
+
+def _teleop_services():
+    return {name: svc for name, svc in COMPOSE["services"].items() if svc.get("command", [None])[0] == "service"}
+
+
+def test_every_pipeline_service_has_a_container():
+    assert set(_teleop_services()) == set(SERVICES)
+    assert COMPOSE["services"]["router"]["image"].startswith("eclipse/zenoh")
+
+
+@pytest.mark.parametrize("name", sorted(_teleop_services()))
+def test_container_command_parses_with_the_real_cli(name):
+    command = _teleop_services()[name]["command"]
+    _, service, *args = command
+    assert service in SERVICES
+    node = importlib.import_module(f"services.{service}.node")
+    click_cmd = typer.main.get_command(single_command_app(node.main))
+    ctx = click_cmd.make_context(f"teleop service {service}", list(args))  # raises on unknown options
+    assert ctx.params["session"] == "demo"
+    assert ctx.params["connect"] == ["tcp/router:7447"]
+
+
+def test_dockerfile_copies_only_existing_paths():
+    text = (REPO / "deploy" / "Dockerfile").read_text()
+    for src in re.findall(r"^COPY\s+(.+?)\s+\S+$", text, flags=re.M):
+        for path in src.split():
+            assert (REPO / path).exists(), f"Dockerfile copies missing {path}"
