@@ -15,6 +15,6 @@ DEFAULT = DEFAULT_SESSION
 
 def single_command_app(fn: Callable, name: str | None = None) -> typer.Typer:
     """A typer app with one command, for ``python -m services.<name>``."""
-    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, name=name)
+    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None, name=name)
     app.command(name=name)(fn)
     return app

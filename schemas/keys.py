@@ -21,6 +21,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from schemas import messages as m
+
 ROOT = "teleop"
 DEFAULT_SESSION = "default"
 _SESSION_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -101,3 +103,36 @@ class SessionKeys:
     @property
     def alive_all(self) -> str:
         return f"{self.prefix}/alive/*"
+
+
+#: Message model of each key, by the part after ``teleop/<session>/`` (``*`` matches one chunk).
+_MODEL_OF_SUFFIX: dict[str, type[m.Message]] = {
+    "imu/upper": m.ImuSample,
+    "imu/forearm": m.ImuSample,
+    "emg/raw": m.EmgFrame,
+    "emg/model": m.EmgModel,
+    "grip": m.GripState,
+    "arm/increment": m.ArmIncrement,
+    "robot/target": m.RobotTarget,
+    "robot/state": m.RobotState,
+    "cmd": m.Command,
+    "truth/operator": m.OperatorTruth,
+    "stats/*": m.ServiceStats,
+}
+
+
+def split_key(key: str) -> tuple[str, str]:
+    """``teleop/<session>/<suffix>`` -> (session, suffix); ValueError for a key outside teleop/."""
+    parts = key.split("/", 2)
+    if len(parts) < 3 or parts[0] != ROOT:
+        raise ValueError(f"{key!r} is not a teleop/<session>/... key")
+    return parts[1], parts[2]
+
+
+def model_of(key: str) -> type[m.Message] | None:
+    """The message model published on ``key``, or None for keys without one (liveliness)."""
+    _, suffix = split_key(key)
+    if suffix in _MODEL_OF_SUFFIX:
+        return _MODEL_OF_SUFFIX[suffix]
+    head, _, _ = suffix.rpartition("/")
+    return _MODEL_OF_SUFFIX.get(f"{head}/*")

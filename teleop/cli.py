@@ -4,18 +4,27 @@ from __future__ import annotations
 
 import importlib
 import json
+import signal
+import threading
+import time
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+import zenoh
 from rich.console import Console
 
+from common.cli import DEFAULT, SessionOpt
+from common.zenoh_args import zenoh_command
+from schemas.keys import SessionKeys
 from teleop import router as router_module
+from teleop.bench.tracking import tracking as tracking_bench
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None,
                   help="Armband teleoperation: two IMU + sEMG armbands drive a robot arm over Zenoh.")
-bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: print a table, or JSON with --json.")
+bench_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Benchmarks: print a table, or JSON with --json.")
 app.add_typer(bench_app, name="bench")
+bench_app.command("tracking")(tracking_bench)
 
 #: Every service, by name: ``teleop service <name>`` runs ``services.<name>.node:main``.
 SERVICES = ("ingest", "emg", "kinematics", "sync", "robot", "viewer")
@@ -34,6 +43,62 @@ def service(ctx: typer.Context, name: Annotated[str, typer.Argument(help=f"One o
 
 
 app.command("router")(router_module.router)
+
+
+@app.command()
+@zenoh_command
+def record(
+    zconf: zenoh.Config,
+    file: Annotated[Path, typer.Argument(help="Output .mcap file.")],
+    session: SessionOpt = DEFAULT,
+    duration: Annotated[Optional[float], typer.Option(help="Stop after this many seconds (default: Ctrl-C).")] = None,
+) -> None:
+    """Store every message of a session, with its timestamps, in an MCAP file."""
+    from teleop.recording import McapRecorder
+
+    stop = _stop_on_signals()
+    with zenoh.open(zconf) as zs:
+        rec = McapRecorder(zs, SessionKeys(session), file)
+        Console(stderr=True).print(f"recording teleop/{session}/** to {file} (Ctrl-C to stop)")
+        stop.wait(duration)
+        rec.close()
+    Console(stderr=True).print(f"{rec.count} messages in {file}")
+
+
+@app.command()
+@zenoh_command
+def replay(
+    zconf: zenoh.Config,
+    file: Annotated[Path, typer.Argument(help="An .mcap file written by `teleop record`.")],
+    speed: Annotated[float, typer.Option(help="Playback speed factor.")] = 1.0,
+    to_session: Annotated[Optional[str], typer.Option(help="Publish under another session id.")] = None,
+    only: Annotated[Optional[list[str]], typer.Option(help="Replay only keys matching this glob on the part after teleop/<s>/, e.g. 'imu/*' (repeatable).")] = None,
+    exclude: Annotated[Optional[list[str]], typer.Option(help="Skip keys matching this glob (repeatable).")] = None,
+    recorded_timestamps: Annotated[bool, typer.Option(help="Keep the recorded timestamps instead of shifting them to now.")] = False,
+) -> None:
+    """Publish a recording again with its original timing."""
+    from teleop.recording import read_recording, replay as replay_messages
+
+    if not file.is_file():
+        raise typer.BadParameter(f"{file} does not exist", param_hint="FILE")
+    if speed <= 0:
+        raise typer.BadParameter("must be positive", param_hint="--speed")
+    stop = _stop_on_signals()
+    with zenoh.open(zconf) as zs:
+        time.sleep(0.5)  # let subscribers' interest reach us before the first put
+        try:
+            n = replay_messages(zs, read_recording(file, only, exclude), speed=speed, to_session=to_session,
+                                stop=stop, live_timestamps=not recorded_timestamps)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint="FILE") from exc
+    Console(stderr=True).print(f"replayed {n} messages from {file}")
+
+
+def _stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
 
 
 @app.command()
