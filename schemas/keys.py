@@ -25,6 +25,8 @@ from schemas import messages as m
 
 ROOT = "teleop"
 DEFAULT_SESSION = "default"
+#: Liveliness tokens of every session (supervisors of several operator/robot pairs).
+ALIVE_ALL_SESSIONS = f"{ROOT}/*/alive/*"
 _SESSION_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 

@@ -135,6 +135,9 @@ class RobotState(Message):
     """
 
     measured_ts_ns: int = Field(ge=0)
+    source_applied_ts_ns: int = Field(
+        default=0, ge=0, description="when the robot loop first commanded a target with this source_ts_ns [ns]"
+    )
     joint_positions_rad: Annotated[list[Finite], Field(min_length=1, max_length=16)]
     ee_position_m: Vector3
     ee_quaternion: Quaternion

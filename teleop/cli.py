@@ -18,6 +18,7 @@ from common.cli import DEFAULT, SessionOpt
 from common.zenoh_args import zenoh_command
 from schemas.keys import SessionKeys
 from teleop import router as router_module
+from teleop.bench.latency import latency as latency_bench
 from teleop.bench.tracking import tracking as tracking_bench
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None,
@@ -25,6 +26,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 bench_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Benchmarks: print a table, or JSON with --json.")
 app.add_typer(bench_app, name="bench")
 bench_app.command("tracking")(tracking_bench)
+bench_app.command("latency")(latency_bench)
 
 #: Every service, by name: ``teleop service <name>`` runs ``services.<name>.node:main``.
 SERVICES = ("ingest", "emg", "kinematics", "sync", "robot", "viewer")
@@ -127,7 +129,8 @@ def up(
                         scale=scale, seed=seed, duration_s=duration, rerun=rerun, emg_model=emg_model,
                         port=port, log_dir=log_dir)
     console = Console()
-    result, stack = run_stack(opts, console=Console(stderr=True))
+    run = run_stack(opts, console=Console(stderr=True))
+    result, stack = run.result, run.stack
     metrics = result.metrics()
     if json_out:
         print(json.dumps({"shape": shape, "filter": filter, "profile": profile, "tracking": metrics,

@@ -20,7 +20,7 @@ import zenoh
 
 from common.net import free_tcp_port, tcp_endpoint, wait_for_tcp
 from common.zenoh_args import client_config
-from schemas.keys import SessionKeys
+from schemas.keys import ALIVE_ALL_SESSIONS, SessionKeys, split_key
 
 log = logging.getLogger("stack")
 
@@ -37,11 +37,16 @@ class ServiceSpec:
     args: list[str] = field(default_factory=list)
     module: str | None = None  # defaults to services.<name>
     restart: bool = True  # restart it if it dies while the stack runs
+    session: str | None = None  # defaults to the stack's session
 
     def argv(self, endpoint: str, session: str) -> list[str]:
         module = self.module or f"services.{self.name}"
         zenoh_flags = ["-m", "client", "-e", endpoint, "--no-multicast-scouting"]
         return [sys.executable, "-m", module, *zenoh_flags, "--session", session, *self.args]
+
+    def proc_id(self, default_session: str) -> str:
+        """``name`` in the stack's own session, ``session/name`` in another one."""
+        return self.name if self.session in (None, default_session) else f"{self.session}/{self.name}"
 
 
 class Stack:
@@ -75,8 +80,9 @@ class Stack:
         self.procs["router"] = self._popen("router", argv)
         wait_for_tcp("127.0.0.1", self.port, timeout_s=15.0)
         self._session = zenoh.open(client_config(self.endpoint))
+        # Every session's tokens: one router may serve several operator/robot pairs.
         self._session.liveliness().declare_subscriber(
-            self.keys.alive_all, self._on_liveliness, history=True
+            ALIVE_ALL_SESSIONS, self._on_liveliness, history=True
         )
         log.info("router on %s", self.endpoint)
 
@@ -85,13 +91,16 @@ class Stack:
         assert self._session is not None, "start the router first"
         return self._session
 
-    def start(self, spec: ServiceSpec) -> None:
-        self.specs[spec.name] = spec
-        self.procs[spec.name] = self._popen(spec.name, spec.argv(self.endpoint, self.keys.session))
-        log.info("started %s (pid %d)", spec.name, self.procs[spec.name].pid)
+    def start(self, spec: ServiceSpec) -> str:
+        """Start a service process; returns its id (``name`` or ``session/name``)."""
+        pid = spec.proc_id(self.keys.session)
+        self.specs[pid] = spec
+        self.procs[pid] = self._popen(pid.replace("/", "_"), spec.argv(self.endpoint, spec.session or self.keys.session))
+        log.info("started %s (pid %d)", pid, self.procs[pid].pid)
+        return pid
 
     def wait_alive(self, names: list[str], timeout_s: float = START_TIMEOUT_S) -> None:
-        """Block until every named service has declared its liveliness token."""
+        """Block until every named service (id as returned by ``start``) has declared its token."""
         deadline = time.monotonic() + timeout_s
         with self._alive_cv:
             while not set(names) <= self._alive:
@@ -162,7 +171,9 @@ class Stack:
                                 env=self.env, start_new_session=True)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        session, suffix = split_key(str(sample.key_expr))
+        service = suffix.rsplit("/", 1)[-1]
+        name = service if session == self.keys.session else f"{session}/{service}"
         with self._alive_cv:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._alive.add(name)
@@ -173,7 +184,7 @@ class Stack:
     def _log_hint(self, name: str) -> str:
         if self.log_dir is None:
             return ""
-        path = self.log_dir / f"{name}.log"
+        path = self.log_dir / f"{name.replace('/', '_')}.log"
         try:
             tail = path.read_text(errors="replace").splitlines()[-15:]
         except OSError:

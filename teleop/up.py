@@ -6,12 +6,16 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
+
+import psutil
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from common.bus import Bus
+from schemas.keys import SessionKeys
 from teleop.stack import ServiceSpec, Stack
 from teleop.tracking import AXES, TrackingResult, TrackRecorder
 
@@ -41,6 +45,9 @@ class StackOptions:
     port: int = 0
     log_dir: Path | None = Path("out/logs")
 
+    def specs_by_name(self) -> dict[str, ServiceSpec]:
+        return {s.name: s for s in self.specs()}
+
     def specs(self) -> list[ServiceSpec]:
         ingest = ["--profile", self.profile, "--seed", str(self.seed),
                   "--duration", f"{self.duration_s:g}"]
@@ -63,31 +70,84 @@ class StackOptions:
         return specs
 
 
-def run_stack(opts: StackOptions, console: Console | None = None) -> tuple[TrackingResult, Stack]:
-    """Run every service as a process over a local router until the operator's script ends."""
+@dataclass
+class StackRun:
+    """What a run leaves behind: per session, the tracking result and the probes' data."""
+
+    stack: Stack
+    results: dict[str, TrackingResult]
+    probes: dict[str, object]
+    cpu_percent: dict[str, float]
+
+    @property
+    def result(self) -> TrackingResult:
+        return next(iter(self.results.values()))
+
+
+def session_ids(base: str, count: int) -> list[str]:
+    return [base] if count == 1 else [f"{base}{i + 1}" for i in range(count)]
+
+
+def run_stack(opts: StackOptions, console: Console | None = None, sessions: int = 1,
+              probe: Callable[[Bus, SessionKeys], object] | None = None) -> StackRun:
+    """Run every service as a process over one local router until the operators' scripts end.
+
+    With ``sessions`` > 1, that many independent operator/robot pairs share the router, each
+    under its own session id. ``probe(bus, keys)`` is attached to each session before start.
+    """
     console = console or Console(stderr=True)
-    specs = opts.specs()
-    with Stack(opts.session, port=opts.port, log_dir=opts.log_dir) as stack:
+    ids = session_ids(opts.session, sessions)
+    with Stack(ids[0], port=opts.port, log_dir=opts.log_dir) as stack:
         bus = Bus(stack.session, "up")
-        recorder = TrackRecorder(bus, stack.keys)
-        pipeline = [s for s in specs if s.name != "ingest"]
-        with console.status(f"starting {', '.join(s.name for s in pipeline)} (router {stack.endpoint})"):
-            for spec in pipeline:
-                stack.start(spec)
-            stack.wait_alive([s.name for s in pipeline])
-        stack.start(specs[-1])
+        recorders = {sid: TrackRecorder(bus, SessionKeys(sid)) for sid in ids}
+        probes = {sid: probe(bus, SessionKeys(sid)) for sid in ids} if probe else {}
+        pipeline, operators = [], []
+        for sid in ids:
+            for spec in opts.specs():
+                spec.session = sid
+                (operators if spec.name == "ingest" else pipeline).append(spec)
+        with console.status(f"starting {len(pipeline)} services (router {stack.endpoint})"):
+            stack.wait_alive([stack.start(spec) for spec in pipeline])
+        cpu = CpuMeter(stack)
+        operator_ids = [stack.start(spec) for spec in operators]
         start = time.monotonic()
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TimeRemainingColumn(),
                       console=console, transient=True) as progress:
             task = progress.add_task(f"operator: {opts.imu or opts.path or opts.shape}", total=opts.duration_s)
-            while (code := stack.wait_exit("ingest", timeout_s=0.25)) is None:
+            while any(stack.procs[o].poll() is None for o in operator_ids):
+                time.sleep(0.25)
                 stack.watch_once()
                 progress.update(task, completed=min(opts.duration_s, time.monotonic() - start))
-        if code != 0:
-            raise RuntimeError(f"the operator (ingest) exited with code {code}; see {opts.log_dir}/ingest.log")
+        cpu_percent = cpu.read()
+        for o in operator_ids:
+            if stack.procs[o].returncode != 0:
+                raise RuntimeError(f"the operator {o} exited with code {stack.procs[o].returncode}; "
+                                   f"see the ingest log in {opts.log_dir}")
         time.sleep(0.3)  # let the last robot states arrive
-        result = recorder.result(scale=opts.scale)
-    return result, stack
+        results = {sid: rec.result(scale=opts.scale) for sid, rec in recorders.items()}
+    return StackRun(stack=stack, results=results, probes=probes, cpu_percent=cpu_percent)
+
+
+class CpuMeter:
+    """CPU use of every process of a stack between construction and ``read()`` [% of one core]."""
+
+    def __init__(self, stack: Stack):
+        self._procs = {}
+        for name, popen in stack.procs.items():
+            try:
+                self._procs[name] = psutil.Process(popen.pid)
+                self._procs[name].cpu_percent(None)
+            except psutil.Error:
+                pass
+
+    def read(self) -> dict[str, float]:
+        out = {}
+        for name, proc in self._procs.items():
+            try:
+                out[name] = proc.cpu_percent(None)
+            except psutil.Error:
+                out[name] = float("nan")
+        return out
 
 
 def tracking_table(title: str, results: dict[str, TrackingResult]) -> Table:

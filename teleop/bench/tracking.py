@@ -43,7 +43,7 @@ def tracking(
         console.print(f"[bold]run[/bold] {name}: filter {filter}, profile {profile}, seed {seed}")
         opts = StackOptions(session="bench", profile=profile, filter=filter, scale=scale, seed=seed,
                             duration_s=duration, log_dir=log_dir / name.replace("/", "_"), **inputs)
-        results[name], _ = run_stack(opts, console=console)
+        results[name] = run_stack(opts, console=console).result
         if plot is not None:
             png = plot_tracking(results[name], f"{name} — filter {filter}, profile {profile}",
                                 plot / f"{Path(name).stem}_{filter}_{profile}.png")

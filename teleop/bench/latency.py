@@ -1,0 +1,235 @@
+"""``teleop bench latency``: how late and how unevenly the robot follows, on the real processes.
+
+Every message carries the source timestamp of the sensor sample it derives from and its publish
+time; the robot state also says when the robot loop first commanded a target of a given source.
+A probe on the bus matches them up per source sample:
+
+- ``sensor_to_host``: the band sampled it → ingest published it (simulated Bluetooth delay);
+- ``ingest_to_kinematics``: ImuSample published → ArmIncrement published;
+- ``kinematics_to_sync``: ArmIncrement published → first RobotTarget of that source published;
+- ``sync_to_robot``: that RobotTarget published → robot loop first commanded it;
+- ``emg_to_robot``: a GripState that flips the decision published → the first target carrying it;
+- ``e2e``: ImuSample published (the host has the sample) → robot loop first commanded it.
+
+The deliberate filter delay (the smoothing's lag) is reported apart: it is the lag that best
+aligns the robot's path with the operator's, minus the transport delays above.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from common.bus import Bus
+from schemas.keys import SessionKeys
+from schemas.messages import ArmIncrement, GripState, ImuSample, RobotState, RobotTarget, ServiceStats
+from teleop.tracking import TrackingResult
+from teleop.up import StackOptions, run_stack
+
+OVERRUN_FACTOR = 2  # a period longer than 2x nominal is an overrun (RateLoop)
+
+
+class LatencyProbe:
+    """Collects the timestamps of one session's messages (zenoh threads; cheap handlers)."""
+
+    def __init__(self, bus: Bus, keys: SessionKeys):
+        self._lock = threading.Lock()
+        self.imu_publish: dict[int, int] = {}
+        self.imu_source_to_host: list[int] = []
+        self.increment_publish: dict[int, int] = {}
+        self.target_first_publish: dict[int, int] = {}
+        self.applied: dict[int, int] = {}
+        self.grip_flips: list[tuple[int, bool]] = []
+        self.target_grip: list[tuple[int, bool]] = []
+        self.stats: dict[str, list[ServiceStats]] = {}
+        self._last_grip: bool | None = None
+        self._last_target_grip: bool | None = None
+        bus.subscribe(keys.imu_forearm, ImuSample, self._on_imu)
+        bus.subscribe(keys.arm_increment, ArmIncrement, self._on_increment)
+        bus.subscribe(keys.robot_target, RobotTarget, self._on_target)
+        bus.subscribe(keys.robot_state, RobotState, self._on_state)
+        bus.subscribe(keys.grip, GripState, self._on_grip)
+        bus.subscribe(keys.stats_all, ServiceStats, self._on_stats)
+
+    def _on_imu(self, m: ImuSample, _k: str) -> None:
+        with self._lock:
+            self.imu_publish[m.source_ts_ns] = m.publish_ts_ns
+            self.imu_source_to_host.append(m.publish_ts_ns - m.source_ts_ns)
+
+    def _on_increment(self, m: ArmIncrement, _k: str) -> None:
+        with self._lock:
+            self.increment_publish.setdefault(m.source_ts_ns, m.publish_ts_ns)
+
+    def _on_target(self, m: RobotTarget, _k: str) -> None:
+        with self._lock:
+            self.target_first_publish.setdefault(m.source_ts_ns, m.publish_ts_ns)
+            if m.gripper_closed != self._last_target_grip:
+                self.target_grip.append((m.publish_ts_ns, m.gripper_closed))
+                self._last_target_grip = m.gripper_closed
+
+    def _on_state(self, m: RobotState, _k: str) -> None:
+        if m.source_applied_ts_ns:
+            with self._lock:
+                self.applied.setdefault(m.source_ts_ns, m.source_applied_ts_ns)
+
+    def _on_grip(self, m: GripState, _k: str) -> None:
+        with self._lock:
+            if m.closed != self._last_grip:
+                self.grip_flips.append((m.publish_ts_ns, m.closed))
+                self._last_grip = m.closed
+
+    def _on_stats(self, m: ServiceStats, _k: str) -> None:
+        with self._lock:
+            self.stats.setdefault(m.service, []).append(m)
+
+    # -- summaries ----------------------------------------------------------------------------
+    def hops_ns(self) -> dict[str, np.ndarray]:
+        with self._lock:
+            imu, inc, tgt, app = (dict(self.imu_publish), dict(self.increment_publish),
+                                  dict(self.target_first_publish), dict(self.applied))
+            flips, tgrip = list(self.grip_flips), list(self.target_grip)
+            s2h = np.array(self.imu_source_to_host, dtype=float)
+
+        def pairs(a: dict[int, int], b: dict[int, int]) -> np.ndarray:
+            common = a.keys() & b.keys()
+            return np.array([b[k] - a[k] for k in common], dtype=float)
+
+        emg = []
+        for t_flip, closed in flips:
+            later = [t for t, c in tgrip if t >= t_flip and c == closed]
+            if later:
+                emg.append(min(later) - t_flip)
+        return {
+            "sensor_to_host": s2h,
+            "ingest_to_kinematics": pairs(imu, inc),
+            "kinematics_to_sync": pairs(inc, tgt),
+            "sync_to_robot": pairs(tgt, app),
+            "emg_to_robot": np.array(emg, dtype=float),
+            "e2e": pairs(imu, app),
+        }
+
+    def loops(self, service: str, loop: str) -> dict[str, float]:
+        """Rate, worst p99 jitter and overruns of a loop over the run (from ServiceStats)."""
+        with self._lock:
+            reports = [s.loops[loop] for s in self.stats.get(service, []) if loop in s.loops]
+        reports = [r for r in reports[1:] if r.ticks]  # the first interval includes start-up
+        if not reports:
+            return {}
+        ticks = reports[-1].ticks - reports[0].ticks
+        return {
+            "rate_hz": float(np.median([r.rate_hz for r in reports])),
+            "jitter_p99_us": float(max(r.jitter_p99_us for r in reports)),
+            "overruns": int(sum(r.overruns for r in reports)),
+            "ticks": int(ticks),
+            "overrun_percent": float(100.0 * sum(r.overruns for r in reports) / max(ticks, 1)),
+        }
+
+    def timing(self, service: str, name: str) -> dict[str, float]:
+        """Worst p50/p99 of a service's reported timing [µs] over the run."""
+        with self._lock:
+            reports = [s.timings_us[name] for s in self.stats.get(service, []) if name in s.timings_us]
+        reports = [r for r in reports[1:] if r]
+        if not reports:
+            return {}
+        return {"p50": float(np.median([r["p50"] for r in reports])), "p99": float(max(r["p99"] for r in reports))}
+
+
+def tracking_lag_ms(result: TrackingResult, max_lag_ms: float = 400.0) -> float:
+    """The delay τ that best aligns T_R(t) with T_H(t − τ), by least squares on a 1 ms grid."""
+    t = result.t_s
+    best, best_err = 0.0, np.inf
+    for lag in np.arange(0.0, max_lag_ms + 1e-9, 1.0):
+        shifted = np.column_stack([np.interp(t - lag / 1e3, t, result.human_m[:, i]) for i in range(3)])
+        ok = t - lag / 1e3 >= t[0]
+        err = float(np.mean(np.sum((shifted[ok] - result.robot_m[ok]) ** 2, axis=1)))
+        if err < best_err:
+            best, best_err = lag, err
+    return best
+
+
+def _pct(values_ns: np.ndarray) -> dict[str, float]:
+    if values_ns.size == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "n": 0}
+    ms = values_ns / 1e6
+    return {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
+            "n": int(ms.size)}
+
+
+def session_report(probe: LatencyProbe, result: TrackingResult) -> dict:
+    hops = {name: _pct(v) for name, v in probe.hops_ns().items()}
+    lag = tracking_lag_ms(result)
+    transport = hops["sensor_to_host"]["p50"] + hops["e2e"]["p50"]
+    return {
+        "e2e_ms": {k: hops["e2e"][k] for k in ("p50", "p99", "max")},
+        "filter_delay_ms": float(max(0.0, lag - transport)),
+        "tracking_lag_ms": lag,
+        "hops_ms": {k: {"p50": v["p50"], "p99": v["p99"]} for k, v in hops.items() if k != "e2e"},
+        "loops": {
+            "sync": probe.loops("sync", "control"),
+            "sync_check": probe.loops("sync", "check"),
+            "robot": probe.loops("robot", "robot"),
+        },
+        "ik_us": probe.timing("robot", "ik"),
+        "tick_us": {"robot": probe.timing("robot", "tick"), "sync": probe.timing("sync", "tick")},
+    }
+
+
+def latency(
+    duration: Annotated[float, typer.Option(help="Length of the operator's script per run [s].")] = 30.0,
+    sessions: Annotated[int, typer.Option(min=1, max=16, help="Independent operator/robot pairs on one router.")] = 1,
+    filter: Annotated[str, typer.Option("--filter", help="Sync filter: paper or best.")] = "best",
+    shape: Annotated[str, typer.Option(help="The operator's shape.")] = "circle",
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
+    log_dir: Annotated[Path, typer.Option(help="Per-process logs.")] = Path("out/bench-latency"),
+) -> None:
+    """End-to-end and per-hop latency, 1 kHz loop jitter, IK time and CPU per service."""
+    opts = StackOptions(session="lat", shape=shape, filter=filter, duration_s=duration, log_dir=log_dir)
+    run = run_stack(opts, console=Console(stderr=True), sessions=sessions, probe=LatencyProbe)
+    per_session = {sid: session_report(run.probes[sid], run.results[sid]) for sid in run.results}
+    first = next(iter(per_session.values()))
+    report = {**first, "cpu_percent": run.cpu_percent,
+              "cpu_percent_per_session": sum(v for k, v in run.cpu_percent.items() if k != "router") / sessions,
+              "sessions": sessions}
+    if sessions > 1:
+        report["per_session"] = per_session
+    if json_out:
+        print(json.dumps(report, indent=2))
+        return
+    _print_tables(report, per_session)
+
+
+def _print_tables(report: dict, per_session: dict) -> None:
+    console = Console()
+    for sid, rep in per_session.items():
+        t = Table(title=f"latency [ms], session {sid}")
+        for col in ("hop", "p50", "p99", "max"):
+            t.add_column(col, justify="right" if col != "hop" else "left")
+        t.add_row("e2e (host has sample → robot command)", *(f"{rep['e2e_ms'][k]:.2f}" for k in ("p50", "p99", "max")))
+        for hop, v in rep["hops_ms"].items():
+            t.add_row(hop, f"{v['p50']:.2f}", f"{v['p99']:.2f}", "")
+        t.add_row("filter delay (deliberate)", f"{rep['filter_delay_ms']:.1f}", "", "")
+        console.print(t)
+        lt = Table(title=f"loops, session {sid}")
+        for col in ("loop", "rate [Hz]", "jitter p99 [µs]", "overruns", "overruns [%]"):
+            lt.add_column(col, justify="right" if col != "loop" else "left")
+        for name, v in rep["loops"].items():
+            if v:
+                lt.add_row(name, f"{v['rate_hz']:.1f}", f"{v['jitter_p99_us']:.0f}", str(v["overruns"]),
+                           f"{v['overrun_percent']:.3f}")
+        console.print(lt)
+        if rep["ik_us"]:
+            console.print(f"IK per tick: p50 {rep['ik_us']['p50']:.1f} µs, p99 {rep['ik_us']['p99']:.1f} µs")
+    ct = Table(title=f"CPU [% of one core], {report['sessions']} session(s)")
+    ct.add_column("process")
+    ct.add_column("cpu", justify="right")
+    for name, v in sorted(report["cpu_percent"].items()):
+        ct.add_row(name, f"{v:.1f}")
+    ct.add_row("per session (all but the router)", f"{report['cpu_percent_per_session']:.1f}")
+    console.print(ct)
