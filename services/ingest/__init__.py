@@ -1,0 +1,1 @@
+"""Ingest service: input devices (the virtual operator, recordings) onto the bus."""

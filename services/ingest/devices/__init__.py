@@ -1,0 +1,1 @@
+"""Input devices of the ingest service: one file per device, all behind devices.base.Device."""

@@ -1,0 +1,114 @@
+"""The input-device abstraction of the ingest service (in the spirit of LeRobot's devices).
+
+A device is whatever produces the bands' data: the virtual operator, a recording, a Myo over
+Bluetooth LE, an LSL inlet. Each is one file with one class implementing :class:`Device`:
+
+    device.connect()        # open it; the device's clock starts
+    device.calibrate()      # its own preparation, if any (e.g. set the band's modes)
+    while ...:
+        reading = device.read()   # everything that arrived since the last call
+    device.disconnect()
+
+The node (``services.ingest.node``) turns a :class:`Reading` into bus messages; devices know
+nothing of Zenoh. Timestamps are epoch nanoseconds (``time.time_ns()``); ``source_ts_ns`` is when
+the sensor sampled, not when the host received it. Quaternions (w, x, y, z) w.r.t. the band's
+own inertial frame.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.messages import Band, CommandKind
+
+
+@dataclass(frozen=True)
+class BandSample:
+    """One IMU sample of one band (becomes an ImuSample)."""
+
+    band: Band
+    source_ts_ns: int
+    quaternion: np.ndarray  # (4,) w x y z
+    gyro_dps: np.ndarray | None = None
+    accel_g: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class EmgChunk:
+    """Consecutive EMG samples of the forearm band (becomes an EmgFrame)."""
+
+    source_ts_ns: int  # time of the last sample
+    samples: np.ndarray  # (n, 8) int8 counts
+    sample_rate_hz: float = 200.0
+
+
+@dataclass(frozen=True)
+class TruthSample:
+    """Ground truth of a simulated operator (becomes an OperatorTruth)."""
+
+    source_ts_ns: int
+    wrist_position_m: np.ndarray  # (3,) Σ_S
+    forearm_quaternion: np.ndarray  # (4,) Σ_S
+    grip_intent: bool
+
+
+@dataclass(frozen=True)
+class ScriptCommand:
+    """A command the (simulated) operator gives, e.g. closing the clutch."""
+
+    source_ts_ns: int
+    kind: CommandKind
+
+
+@dataclass
+class Reading:
+    """What arrived since the previous :meth:`Device.read`, each list in arrival order."""
+
+    imu: list[BandSample] = field(default_factory=list)
+    emg: list[EmgChunk] = field(default_factory=list)
+    truth: list[TruthSample] = field(default_factory=list)
+    commands: list[ScriptCommand] = field(default_factory=list)
+
+    def __bool__(self) -> bool:
+        return bool(self.imu or self.emg or self.truth or self.commands)
+
+
+class Device(ABC):
+    """An input device; see the module docstring for the life cycle."""
+
+    name: str = "device"
+
+    def __init__(self) -> None:
+        self.is_connected = False
+
+    @abstractmethod
+    def connect(self) -> None:
+        """Open the device and start its clock; afterwards :meth:`read` returns data."""
+
+    def calibrate(self) -> None:
+        """The device's own preparation after connecting (none by default).
+
+        The bands' offsets w.r.t. Σ_S are estimated downstream by the kinematics service, from
+        the reference pose the operator holds at start.
+        """
+
+    @abstractmethod
+    def read(self) -> Reading:
+        """Everything that arrived since the last call (possibly nothing); never blocks long."""
+
+    @abstractmethod
+    def disconnect(self) -> None:
+        """Release the device; safe to call twice."""
+
+    def next_due_ns(self) -> int | None:
+        """When :meth:`read` will next have something, if the device knows (simulations,
+        recordings); None: poll."""
+        return None
+
+    @property
+    def finished(self) -> bool:
+        """True once a finite source (a recording) has delivered everything."""
+        return False

@@ -1,0 +1,223 @@
+"""The virtual operator: a simulated person wearing both armbands, following a script.
+
+Arm
+    Shoulder fixed at the origin of Σ_S (x forward, y left, z up), upper arm l_U = 0.30 m, forearm
+    l_F = 0.25 m (``--upper-arm-m``, ``--forearm-m``). The wrist follows the script; the elbow hangs
+    below the shoulder-wrist line (natural elbow-down swivel); each band's x axis lies along its
+    segment, y along the elbow's hinge axis, and the forearm turns about the hinge only (no
+    pronation/supination). Reference pose: both segments straight forward, band z up
+    (Q_U = Q_F = identity, wrist at (0.55, 0, 0)). See ``services.ingest.arm_ik``.
+
+Script (seconds from the operator's start; ``services.ingest.script``)
+    0.0 - 4.5   hold the reference pose; EMG relaxed 0 - 2.5, squeeze (fist) 2.5 - 4.5, then relax.
+                (The emg service's demo calibration expects rest 2.5 s then fist 2.0 s from the
+                stream's start; the kinematics calibrates from the first 1.0 s.)
+    4.5 - 6.0   minimum-jerk move to the shape's start pose, elbow bent. Shapes are drawn in the
+                frontal y-z plane in a box whose bottom centre is (0.40, 0, -0.05) m, starting at
+                the box's lower-left corner as the operator sees it (+y; circle: bottom point).
+    6.0         Command ENGAGE (the operator closes the clutch), repeated at 6.5 and 7.0.
+    6.5 - ...   trace the shape (or ``--path CSV``: t_s,x_m,y_m,z_m displacements from the start):
+                square 0.30 m side, equilateral triangle 0.30 m side, circle 0.30 m diameter,
+                pentagram 0.30 m wide; mean speed 0.12 m/s. Straight strokes are minimum-jerk
+                submovements overlapping by 15 % of their duration (rounded corners, the hand never
+                quite stops); the circle runs at constant speed between 1 s speed ramps.
+                Squeeze during the middle third of the path (the gripper closes).
+    then        hold still, streaming until stopped.
+
+Sensor model (``--profile``; every parameter in ``services.ingest.sensor_model.SensorProfile``)
+    ==============================================  =========  ==========================
+    parameter                                        ideal      paper
+    ==============================================  =========  ==========================
+    IMU rate                                         50 Hz      50 Hz
+    sampling phase of each band                      0          uniform 0-20 ms
+    unknown yaw offset of each band's Σ_I            0          uniform ±30°, fixed per run
+    yaw drift (gyro bias), random sign per band      0          0.5 °/min
+    yaw random walk                                  0          0.1 °/√min
+    orientation noise (white, per axis, band frame)  0          0.3° std
+    quaternion quantisation                          none       int16 / 16384 (Myo)
+    physiological tremor (8-12 Hz), at the wrist     0          0.3 mm RMS per axis (~1 mm peak)
+    Bluetooth delivery delay                         0          8 ms + Exp(mean 6 ms), cap 40 ms
+    bunched (delivered with the next sample)         0          3 %
+    lost packets                                     0          1 %
+    ==============================================  =========  ==========================
+
+    Measured band quaternion: Q_meas = Rz(offset + drift) ⊗ Q_true ⊗ noise. Each sample carries
+    the time the band sampled it (``source_ts_ns``) and is delivered (published) later by its
+    simulated Bluetooth delay, in order per band. Tremor is a small sway of the whole arm about
+    the shoulder (axes normal to the arm); it is real motion, so the ground truth includes it.
+
+EMG (``services.ingest.emg_synth``)
+    8 channels of int8 counts at 200 Hz, delivered as frames of 2 samples at 100 Hz (like Myo
+    notifications) over a Bluetooth link with the profile's timing. Rest: 2 counts band-limited
+    noise plus occasional small movements (8 counts, 0.25 s, ~0.3 per second); fist: 40 counts
+    times a per-channel gain in 0.5-1.5; 0.1 s raised-cosine onset and offset; clipped to int8.
+
+Ground truth
+    OperatorTruth at 100 Hz, undelayed: the wrist position reached (eq. 2 of the true
+    orientations), the true forearm quaternion in Σ_S and the grip intent, stamped with the time
+    it describes.
+
+Everything is deterministic given ``--seed``: each random process has its own generator, and
+samples are generated in time order regardless of how often :meth:`VirtualOperator.read` is called.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from common.arm_model import ArmModel
+from common.quaternion import from_rotation, to_rotation
+from schemas.messages import Band, CommandKind
+from services.ingest.arm_ik import arm_orientations
+from services.ingest.devices.base import BandSample, Device, EmgChunk, Reading, ScriptCommand, TruthSample
+from services.ingest.emg_synth import EMG_RATE_HZ, EmgSynth
+from services.ingest.paths import load_path_csv, shape_path
+from services.ingest.script import ENGAGE_TIMES_S, OperatorScript
+from services.ingest.sensor_model import BandImu, BluetoothLink, SensorProfile, Tremor, get_profile
+
+TRUTH_PERIOD_NS = 10_000_000  # 100 Hz
+EMG_FRAME_SAMPLES = 2
+EMG_SAMPLE_NS = int(1e9 / EMG_RATE_HZ)
+#: The simulation runs ahead of the clock in blocks of this much source time [ns] (vectorised
+#: arm IK and sensor model per block). Every delivery lies after its sampling, so everything due
+#: before the simulated horizon is known and :meth:`VirtualOperator.next_due_ns` is exact.
+BLOCK_NS = 100_000_000
+#: The horizon is kept at least this far ahead of the clock [ns].
+MIN_LOOKAHEAD_NS = 20_000_000
+
+
+def make_script(arm: ArmModel, shape: str = "square", path_csv: Path | None = None) -> OperatorScript:
+    """The operator's script for a shape, or for a wrist path CSV (which then wins)."""
+    if path_csv is not None:
+        script = OperatorScript(arm, load_path_csv(path_csv))
+    else:
+        start_offset, path = shape_path(shape)
+        script = OperatorScript(arm, path, start_offset)
+    script.check_reachable()
+    return script
+
+
+class VirtualOperator(Device):
+    """Simulated bands, EMG, ground truth and clutch commands of the scripted operator."""
+
+    name = "virtual"
+
+    def __init__(self, script: OperatorScript, profile: SensorProfile | str = "paper", seed: int = 0,
+                 clock: Callable[[], int] = time.time_ns):
+        super().__init__()
+        self.script = script
+        self.profile = get_profile(profile) if isinstance(profile, str) else profile
+        self._clock = clock
+        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(8)]
+        self.imus = {Band.UPPER: BandImu(self.profile, rngs[0]), Band.FOREARM: BandImu(self.profile, rngs[1])}
+        self._links = {Band.UPPER: BluetoothLink(self.profile, rngs[2]),
+                       Band.FOREARM: BluetoothLink(self.profile, rngs[3]),
+                       "emg": BluetoothLink(self.profile, rngs[4])}
+        self._emg = EmgSynth(rngs[5])
+        self.tremor = Tremor(self.profile, rngs[6], script.arm.reach_m)
+        self.phase_ns = {band: int(rngs[7].uniform(0.0, self.profile.max_phase_ms) * 1e6) for band in Band}
+        self.t0_ns = 0
+        self._heap: list[tuple[int, int, str, object]] = []  # (delivery ns, tie-break, kind, item)
+        self._order = itertools.count()
+
+    # -- Device -------------------------------------------------------------------------------
+    def connect(self) -> None:
+        self.t0_ns = self._clock()
+        self._horizon_ns = self.t0_ns  # everything sampled before this is simulated
+        self._next = {Band.UPPER: 0, Band.FOREARM: 0, "emg": 0, "truth": 0}  # next event index per stream
+        self._next_command = 0
+        self._heap.clear()
+        self.is_connected = True
+
+    def read(self) -> Reading:
+        now = self._clock()
+        while self._horizon_ns <= now + MIN_LOOKAHEAD_NS:
+            self._simulate_block(self._horizon_ns + BLOCK_NS)
+        reading = Reading()
+        lists = {"imu": reading.imu, "emg": reading.emg, "truth": reading.truth, "command": reading.commands}
+        while self._heap and self._heap[0][0] <= now:
+            _, _, kind, item = heapq.heappop(self._heap)
+            lists[kind].append(item)
+        return reading
+
+    def next_due_ns(self) -> int | None:
+        if not self.is_connected:
+            return None
+        return min(self._heap[0][0], self._horizon_ns) if self._heap else self._horizon_ns
+
+    def disconnect(self) -> None:
+        self.is_connected = False
+
+    def counters(self) -> dict[str, int]:
+        out = {}
+        for name, link in self._links.items():
+            label = name.value if isinstance(name, Band) else name
+            out[f"bt_lost_{label}"] = link.lost
+            out[f"bt_bunched_{label}"] = link.bunched
+        return out
+
+    # -- the simulation -----------------------------------------------------------------------
+    def t_s(self, ts_ns: int | np.ndarray):
+        """Seconds since the operator's start."""
+        return (np.asarray(ts_ns) - self.t0_ns) / 1e9
+
+    def true_pose(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Wrist reached [m], Q_U and Q_F in Σ_S at times ``t_s`` (n,), tremor included."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        q_u, q_f = arm_orientations(self.script.arm, self.script.wrist_position(t))
+        sway = self.tremor.rotation(t)
+        q_u, q_f = from_rotation(sway * to_rotation(q_u)), from_rotation(sway * to_rotation(q_f))
+        wrist = np.array([self.script.arm.wrist_position(a, b) for a, b in zip(q_u, q_f)])
+        return wrist, q_u, q_f
+
+    def _push(self, delivery_ns: int, kind: str, item) -> None:
+        heapq.heappush(self._heap, (delivery_ns, next(self._order), kind, item))
+
+    def _take(self, stream, first_ns: int, period_ns: int, end_ns: int) -> np.ndarray:
+        """Timestamps [ns] of a periodic stream's next events before ``end_ns``; advances it."""
+        k0 = self._next[stream]
+        k1 = max(k0, -(-(end_ns - first_ns) // period_ns))  # ceil: count of events before end_ns
+        self._next[stream] = k1
+        return first_ns + np.arange(k0, k1, dtype=np.int64) * period_ns
+
+    def _simulate_block(self, end_ns: int) -> None:
+        """Simulate everything sampled in [horizon, end_ns) and queue it by delivery time."""
+        for band in Band:
+            ts = self._take(band, self.t0_ns + self.phase_ns[band], self.profile.imu_period_ns, end_ns)
+            if not len(ts):
+                continue
+            _, q_u, q_f = self.true_pose(self.t_s(ts))
+            measured = self.imus[band].measure(self.t_s(ts), q_u if band is Band.UPPER else q_f)
+            for stamp, q in zip(ts.tolist(), measured):
+                for delivery, sample in self._links[band].send(stamp, BandSample(band, stamp, q)):
+                    self._push(delivery, "imu", sample)
+        # A frame is stamped with its last sample's time and sent when that sample is taken.
+        frame_ts = self._take("emg", self.t0_ns + (EMG_FRAME_SAMPLES - 1) * EMG_SAMPLE_NS,
+                              EMG_FRAME_SAMPLES * EMG_SAMPLE_NS, end_ns)
+        if len(frame_ts):
+            first_sample = (self._next["emg"] - len(frame_ts)) * EMG_FRAME_SAMPLES
+            t = (first_sample + np.arange(len(frame_ts) * EMG_FRAME_SAMPLES)) / EMG_RATE_HZ
+            samples = self._emg.generate(self.script.grip_intent(t)).reshape(len(frame_ts), EMG_FRAME_SAMPLES, -1)
+            for stamp, frame in zip(frame_ts.tolist(), samples):
+                for delivery, chunk in self._links["emg"].send(stamp, EmgChunk(stamp, frame, EMG_RATE_HZ)):
+                    self._push(delivery, "emg", chunk)
+        truth_ts = self._take("truth", self.t0_ns, TRUTH_PERIOD_NS, end_ns)
+        if len(truth_ts):
+            t = self.t_s(truth_ts)
+            wrist, _, q_f = self.true_pose(t)
+            intent = self.script.grip_intent(t)
+            for i, stamp in enumerate(truth_ts.tolist()):
+                self._push(stamp, "truth", TruthSample(stamp, wrist[i], q_f[i], bool(intent[i])))
+        while self._next_command < len(ENGAGE_TIMES_S):
+            stamp = self.t0_ns + int(ENGAGE_TIMES_S[self._next_command] * 1e9)
+            if stamp >= end_ns:
+                break
+            self._next_command += 1
+            self._push(stamp, "command", ScriptCommand(stamp, CommandKind.ENGAGE))
+        self._horizon_ns = end_ns

@@ -1,0 +1,108 @@
+"""Zenoh adapter of the kinematics service: ImuSample in, ArmIncrement out (paper eq. 1-4)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Annotated
+
+import typer
+import zenoh
+
+from common.arm_model import DEFAULT_FOREARM_M, DEFAULT_UPPER_ARM_M, ArmModel
+from common.cli import DEFAULT, SessionOpt
+from common.percentiles import PercentileWindow
+from common.service import ServiceContext
+from common.zenoh_args import zenoh_command
+from schemas.messages import ArmIncrement, Band, Command, CommandKind, ImuSample
+from services.kinematics.increments import ArmIncrementValue
+from services.kinematics.pipeline import KinematicsPipeline
+
+#: A sample stamped further in the future than this is unusable [ns]: it would make every later
+#: sample of its band look stale.
+MAX_FUTURE_NS = 1_000_000_000
+
+
+class KinematicsNode:
+    """Feeds both bands' samples through the pipeline and publishes each increment at once."""
+
+    def __init__(self, ctx: ServiceContext, pipeline: KinematicsPipeline):
+        self.ctx = ctx
+        self.pipeline = pipeline
+        self._lock = threading.Lock()  # the two IMU subscriptions run on different zenoh threads
+        self._dropped_wrong_band = 0
+        self._dropped_future = 0
+        self._seq = 0
+        self._prev_seq = -1
+        self._process_us = PercentileWindow()
+        self._pub = ctx.bus.publisher(ctx.keys.arm_increment)
+        ctx.bus.subscribe(ctx.keys.imu_upper, ImuSample, lambda m, _k: self._on_imu(Band.UPPER, m))
+        ctx.bus.subscribe(ctx.keys.imu_forearm, ImuSample, lambda m, _k: self._on_imu(Band.FOREARM, m))
+        ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
+        ctx.add_counters(self.counters)
+        ctx.add_timings(lambda: {"process_sample": self._process_us.summary()})
+        ctx.log.info("calibrating from the first %.2f s of samples: hold the reference pose (arm straight forward)",
+                     pipeline.calibration.duration_ns / 1e9)
+
+    def _on_imu(self, band: Band, msg: ImuSample) -> None:
+        start = time.perf_counter_ns()
+        with self._lock:
+            if msg.band is not band:
+                self._dropped_wrong_band += 1
+                return
+            if msg.source_ts_ns > time.time_ns() + MAX_FUTURE_NS:
+                self._dropped_future += 1
+                return
+            for inc in self.pipeline.add_sample(band, msg.source_ts_ns, msg.quaternion):
+                self._publish(inc)
+        self._process_us.add((time.perf_counter_ns() - start) / 1e3)
+
+    def _publish(self, inc: ArmIncrementValue) -> None:
+        self._pub.put(
+            ArmIncrement(
+                session=self.ctx.keys.session,
+                seq=self._seq,
+                source_ts_ns=inc.source_ts_ns,
+                delta_p_m=tuple(inc.delta_p_m),
+                delta_q=tuple(inc.delta_q),
+                wrist_position_m=tuple(inc.wrist_position_m),
+                forearm_quaternion=tuple(inc.forearm_quaternion),
+                prev_seq=-1 if inc.first else self._prev_seq,
+            )
+        )
+        self._prev_seq = self._seq
+        self._seq += 1
+
+    def _on_command(self, msg: Command, _key: str) -> None:
+        if msg.kind is CommandKind.CALIBRATE:
+            with self._lock:
+                self.pipeline.request_calibration()
+            self.ctx.log.info("calibrate command from %s: re-estimating band offsets", msg.issuer)
+
+    def counters(self) -> dict[str, int]:
+        with self._lock:
+            out = self.pipeline.counters()
+            out["dropped_wrong_band"] = self._dropped_wrong_band
+            out["dropped_future"] = self._dropped_future
+            out["published"] = self._seq
+        return out
+
+
+@zenoh_command
+def main(
+    zconf: zenoh.Config,
+    session: SessionOpt = DEFAULT,
+    upper_arm_m: Annotated[float, typer.Option(help="Upper arm length l_U [m].")] = DEFAULT_UPPER_ARM_M,
+    forearm_m: Annotated[float, typer.Option(help="Forearm length l_F [m].")] = DEFAULT_FOREARM_M,
+    calibration_s: Annotated[float, typer.Option(help="Reference-pose samples averaged for the band offsets [s].")] = 1.0,
+    pair_wait_s: Annotated[float, typer.Option(help="Longest wait for the upper-arm sample of a forearm sample, in source time [s]; 0: never wait.")] = 0.02,
+) -> None:
+    """Kinematics: pairs the two bands' IMU samples, calibrates their offsets, publishes arm increments."""
+    try:
+        pipeline = KinematicsPipeline(ArmModel(upper_arm_m, forearm_m), calibration_s=calibration_s,
+                                      pair_wait_s=pair_wait_s)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from exc
+    with ServiceContext("kinematics", zconf, session) as ctx:
+        KinematicsNode(ctx, pipeline)
+        ctx.run_until_stopped()

@@ -1,0 +1,106 @@
+"""The kinematics service's logic: IMU samples in, arm increments out (paper eq. 1-4).
+
+    band samples ──ImuPairer──▶ (Q_U, Q_F) measured at the forearm sample time
+                 ──ReferencePoseCalibration──▶ C_b ⊗ Q_meas, in Σ_S
+                 ──ArmModel.wrist_position (eq. 1-2)──▶ p_SW, Q_F
+                 ──IncrementTracker (eq. 3-4)──▶ Δp_SW, ΔQ_F
+
+Nothing is produced while a calibration window is open; the first pose after each calibration
+starts a new increment chain (zero increment, ``first``), so a change of offsets never shows up as
+motion. Not thread-safe: the caller serialises calls.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+
+import numpy as np
+
+from common.arm_model import ArmModel
+from schemas.messages import Band
+from services.kinematics.calibration import (
+    MAX_STILL_SPREAD_DEG,
+    CalibrationResult,
+    ReferencePoseCalibration,
+)
+from services.kinematics.increments import ArmIncrementValue, IncrementTracker
+from services.kinematics.pairing import ImuPair, ImuPairer
+
+log = logging.getLogger(__name__)
+
+
+class KinematicsPipeline:
+    def __init__(
+        self,
+        arm: ArmModel | None = None,
+        calibration_s: float = 1.0,
+        pair_wait_s: float = 0.02,
+        max_gap_s: float = 0.1,
+    ):
+        self.arm = arm or ArmModel()
+        self.pairer = ImuPairer(max_wait_s=pair_wait_s, max_gap_s=max_gap_s)
+        self.calibration = ReferencePoseCalibration(calibration_s)
+        self.tracker = IncrementTracker()
+        self.counts: Counter[str] = Counter()
+        self.last_calibration: CalibrationResult | None = None
+
+    def add_sample(self, band: Band, source_ts_ns: int, quaternion) -> list[ArmIncrementValue]:
+        """Feed one IMU sample; returns the increments it completes (usually 0 or 1)."""
+        q = np.asarray(quaternion, dtype=float)
+        if q.shape != (4,) or not np.all(np.isfinite(q)) or not 0.5 < np.linalg.norm(q) < 1.5:
+            self.counts["dropped_unusable"] += 1
+            return []
+        q = q / np.linalg.norm(q)
+        add = self.pairer.add_upper if band is Band.UPPER else self.pairer.add_forearm
+        pairs = add(source_ts_ns, q)
+        out: list[ArmIncrementValue] = []
+        for pair in pairs:
+            inc = self._process(pair)
+            if inc is not None:
+                out.append(inc)
+        return out
+
+    def request_calibration(self) -> None:
+        """The operator is in the reference pose: re-estimate the offsets from the next samples."""
+        self.calibration.start()
+        self.counts["calibration_requests"] += 1
+
+    def _process(self, pair: ImuPair) -> ArmIncrementValue | None:
+        if self.calibration.collecting:
+            result = self.calibration.add(pair.source_ts_ns, pair.q_upper, pair.q_forearm)
+            if result is None:
+                return None
+            self._on_calibrated(result)
+        q_u, q_f = self.calibration.correct(pair.q_upper, pair.q_forearm)
+        p = self.arm.wrist_position(q_u, q_f)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q_f))):
+            self.counts["dropped_nonfinite"] += 1
+            return None
+        inc = self.tracker.update(pair.source_ts_ns, p, q_f)
+        if not inc.is_finite():  # cannot happen with finite inputs; guards the robot regardless
+            self.counts["dropped_nonfinite"] += 1
+            self.tracker.reset()
+            return None
+        self.counts["increments"] += 1
+        return inc
+
+    def _on_calibrated(self, result: CalibrationResult) -> None:
+        self.last_calibration = result
+        self.tracker.reset()
+        self.counts["calibrations"] += 1
+        yaw_u, yaw_f = result.yaw_deg
+        log.info(
+            "calibrated from %d samples: yaw offset upper %.1f°, forearm %.1f° (spread %.2f°)",
+            result.samples, yaw_u, yaw_f, result.spread_deg,
+        )
+        if not result.still:
+            log.warning(
+                "calibration samples spread %.1f° (> %.1f°): was the operator still in the reference pose?",
+                result.spread_deg, MAX_STILL_SPREAD_DEG,
+            )
+
+    def counters(self) -> dict[str, int]:
+        out = dict(self.counts)
+        out.update(self.pairer.counts)
+        return out
