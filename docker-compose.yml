@@ -44,4 +44,4 @@ services:
   ingest:
     <<: *service
     depends_on: [router, robot, sync, kinematics, emg]
-    command: ["service", "ingest", "-m", "client", "-e", "tcp/router:7447", "--no-multicast-scouting", "--session", "demo", "--shape", "square", "--profile", "paper"]
+    command: ["service", "ingest", "-m", "client", "-e", "tcp/router:7447", "--no-multicast-scouting", "--session", "demo", "--shape", "square", "--profile", "paper", "--wait-for", "robot,sync,kinematics,emg"]

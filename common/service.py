@@ -19,6 +19,7 @@ from typing import Callable
 import zenoh
 
 from common.bus import Bus
+from common.impair import Impairment
 from common.rate import RateLoop
 from schemas.keys import SessionKeys
 from schemas.messages import ServiceStats
@@ -55,8 +56,9 @@ class ServiceContext:
         if self._install_signals and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: self.stop())
+        impairment = Impairment.from_env()  # TELEOP_IMPAIR; a bad spec fails before connecting
         self.session = zenoh.open(self._zconf)
-        self.bus = Bus(self.session, self.name)
+        self.bus = Bus(self.session, self.name, impairment=impairment)
         self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
         self._stats_pub = self.bus.publisher(self.keys.stats(self.name))
         self._stats_seq = 0
@@ -87,6 +89,18 @@ class ServiceContext:
     def run_until_stopped(self, poll_s: float = 0.1) -> None:
         while not self.stop_event.wait(poll_s):
             pass
+
+    def wait_for_services(self, names: list[str], poll_s: float = 0.5) -> bool:
+        """Block until every named service of this session is alive (liveliness); False if stopped first."""
+        missing = set(names)
+        while missing and self.running:
+            for name in list(missing):
+                if list(self.session.liveliness().get(self.keys.alive(name), timeout=poll_s)):
+                    missing.discard(name)
+            if missing:
+                self.log.info("waiting for %s", ", ".join(sorted(missing)))
+                self.stop_event.wait(poll_s)
+        return not missing
 
     def spawn(self, name: str, target: Callable[[], None]) -> threading.Thread:
         """Start a daemon thread; an exception in it stops the whole service, loudly."""

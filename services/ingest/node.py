@@ -37,10 +37,12 @@ MAX_SLEEP_NS = 50_000_000
 class IngestNode:
     """Streams one device onto the bus until stopped, the duration ends, or the device finishes."""
 
-    def __init__(self, ctx: ServiceContext, device: Device, duration_s: float | None = None):
+    def __init__(self, ctx: ServiceContext, device: Device, duration_s: float | None = None,
+                 wait_for: list[str] | None = None):
         self.ctx = ctx
         self.device = device
         self.duration_s = duration_s
+        self.wait_for = wait_for or []
         keys, bus = ctx.keys, ctx.bus
         self._imu_pub = {Band.UPPER: bus.publisher(keys.imu_upper), Band.FOREARM: bus.publisher(keys.imu_forearm)}
         self._emg_pub = bus.publisher(keys.emg_raw)
@@ -65,6 +67,8 @@ class IngestNode:
         return seq
 
     def _stream(self) -> None:
+        if not self.ctx.wait_for_services(self.wait_for):
+            return
         self.device.connect()
         self.device.calibrate()
         start = time.time_ns()
@@ -148,6 +152,7 @@ def main(
     upper_arm_m: Annotated[float, typer.Option(help="Upper arm length l_U [m].")] = DEFAULT_UPPER_ARM_M,
     forearm_m: Annotated[float, typer.Option(help="Forearm length l_F [m].")] = DEFAULT_FOREARM_M,
     duration: Annotated[Optional[float], typer.Option(help="Stop after this many seconds (default: until stopped).")] = None,
+    wait_for: Annotated[Optional[str], typer.Option(help="Comma-separated services to wait for (liveliness) before the script starts, e.g. robot,sync,kinematics,emg.")] = None,
 ) -> None:
     """Ingest: the virtual operator (or a replayed recording) streaming band IMU, EMG and commands."""
     if duration is not None and not duration > 0:
@@ -157,5 +162,5 @@ def main(
     except (ValueError, CsvFormatError) as exc:
         raise typer.BadParameter(str(exc)) from exc
     with ServiceContext("ingest", zconf, session) as ctx:
-        IngestNode(ctx, device, duration)
+        IngestNode(ctx, device, duration, wait_for=[n for n in (wait_for or "").split(",") if n])
         ctx.run_until_stopped()
