@@ -42,9 +42,12 @@ GRIPPER_MAX_WIDTH_M = 2 * FINGER_OPEN_M
 #: Default grasp force bound [N] (Franka Hand: 70 N continuous).
 GRIPPER_FORCE_LIMIT_N = 70.0
 #: Gripper servo stiffness [N/m] and damping [N s/m] on the width: the force saturates at the
-#: bound for most of the travel; the damping keeps the closing speed near the Hand's 0.1-0.2 m/s.
+#: bound within 35 mm of squeeze; the damping is about critical for the fingers.
 GRIPPER_KP_N_PER_M = 2000.0
-GRIPPER_KV_NS_PER_M = 400.0
+GRIPPER_KV_NS_PER_M = 40.0
+#: Reflected drive inertia of each finger [kg]; the bare 15 g fingers make contacts so soft
+#: that a 70 N grasp would sink 6 mm into an object (1 mm with this).
+FINGER_ARMATURE_KG = 0.1
 #: Reflected rotor inertia added to each arm joint in MuJoCo [kg m^2] (as MuJoCo Menagerie's
 #: Panda); without it the light wrist links make a 1 kHz explicit joint PD stiff to integrate.
 ARM_ARMATURE_KGM2 = 0.1
@@ -115,8 +118,9 @@ def load_pinocchio() -> pin.Model:
     hand_frame = model.frames[hand]
     placement = hand_frame.placement * pin.SE3(np.eye(3), np.array([0.0, 0.0, TCP_OFFSET_M]))
     model.addFrame(pin.Frame(TCP_FRAME, hand_frame.parentJoint, hand, placement, pin.FrameType.OP_FRAME))
-    for name in ARM_JOINTS:
-        model.armature[model.joints[model.getJointId(name)].idx_v] = ARM_ARMATURE_KGM2
+    for names, armature in ((ARM_JOINTS, ARM_ARMATURE_KGM2), (FINGER_JOINTS, FINGER_ARMATURE_KG)):
+        for name in names:  # as in MuJoCo, so both models have the same dynamics
+            model.armature[model.joints[model.getJointId(name)].idx_v] = armature
     return model
 
 
@@ -179,6 +183,7 @@ def _add_gripper(spec: mujoco.MjSpec) -> None:
     """Fingers coupled like the URDF's mimic joint, driven as one width with bounded force."""
     tendon = spec.add_tendon(name=GRIPPER_TENDON)
     for name in FINGER_JOINTS:
+        spec.joint(name).armature = FINGER_ARMATURE_KG
         tendon.wrap_joint(name, 1.0)  # tendon length = finger1 + finger2 = gripper width [m]
     spec.add_equality(
         name="finger_mimic", type=mujoco.mjtEq.mjEQ_JOINT, name1=FINGER_JOINTS[1], name2=FINGER_JOINTS[0],
@@ -201,7 +206,9 @@ def build_spec(scene: SceneFn | None = None) -> mujoco.MjSpec:
     effort = load_pinocchio().effortLimit[:7]
     _add_arm_actuators(spec, effort)
     _add_gripper(spec)
-    spec.body(HAND_FRAME).add_site(name=TCP_FRAME, pos=[0, 0, TCP_OFFSET_M], size=[0.005, 0, 0], rgba=[1, 0.2, 0.2, 1])
+    spec.body(HAND_FRAME).add_site(
+        name=TCP_FRAME, pos=[0, 0, TCP_OFFSET_M], size=[0.005, 0, 0], rgba=[1, 0.2, 0.2, 1]
+    )
     # panda_link8 has no geom, so link7 and the hand are not parent and child: exclude them
     # explicitly, as MuJoCo does for every other pair of adjacent links.
     spec.add_exclude(bodyname1="panda_link7", bodyname2=HAND_FRAME)

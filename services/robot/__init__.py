@@ -1,0 +1,1 @@
+"""Robot bridge: RobotTarget stream -> safety governor -> IK -> simulated Franka Panda (MuJoCo)."""

@@ -1,0 +1,63 @@
+"""Cost of one 1 kHz control tick (governor + IK + PD + mj_step), without the bus.
+
+``python -m services.robot.bench [--seconds 3]`` prints p50 / p99 [µs] of the whole tick and of
+its parts while the TCP follows a 0.3 m/s circle ("tick" is the whole tick; "receive" is handing
+it one target message; the parts include the timer's own overhead of about 0.3 µs each).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from schemas.messages import RobotTarget
+from services.robot.core import RobotCore
+from services.robot.params import CONTROL_PERIOD_S
+
+
+def measure(seconds: float = 3.0) -> dict[str, np.ndarray]:
+    """Per-tick durations [µs] of the tick and its parts, following a circle for ``seconds``."""
+    core = RobotCore()
+    start = core.sim.tcp_position
+    quaternion = tuple(core.sim.tcp_quaternion)
+    parts = {name: [] for name in ("receive", "tick", "governor", "ik", "controller", "mj_step")}
+    clock = time.perf_counter_ns
+
+    def timed(name, fn):
+        def wrapper(*args):
+            t0 = clock()
+            out = fn(*args)
+            parts[name].append(clock() - t0)
+            return out
+        return wrapper
+
+    core.governor.update = timed("governor", core.governor.update)
+    core.ik.step = timed("ik", core.ik.step)
+    core.controller.torque = timed("controller", core.controller.torque)
+    core.sim.step = timed("mj_step", core.sim.step)
+    for k in range(int(seconds / CONTROL_PERIOD_S)):
+        now = k * CONTROL_PERIOD_S
+        p = start + 0.08 * np.array([np.cos(3.75 * now) - 1.0, np.sin(3.75 * now), 0.0])
+        msg = RobotTarget(session="bench", seq=k, source_ts_ns=k, position_m=tuple(p), quaternion=quaternion,
+                          gripper_closed=False, engaged=True)
+        t0 = clock()
+        core.receive(msg, now)
+        t1 = clock()
+        core.tick(now)
+        parts["receive"].append(t1 - t0)
+        parts["tick"].append(clock() - t1)
+    return {name: np.array(v) / 1e3 for name, v in parts.items()}
+
+
+def main(seconds: Annotated[float, typer.Option(help="Simulated seconds to run.")] = 3.0) -> None:
+    """Print the cost of the control tick and its parts."""
+    for name, us in measure(seconds).items():
+        p50, p99 = np.percentile(us, [50, 99])
+        print(f"{name:>20}: p50 {p50:7.1f} µs   p99 {p99:7.1f} µs")
+
+
+if __name__ == "__main__":
+    typer.run(main)

@@ -1,0 +1,192 @@
+"""Differential inverse kinematics of the Panda: one damped-least-squares iteration per tick.
+
+Each 1 ms tick moves the joint command ``q`` [rad] one step towards a TCP target pose in the base
+frame Σ_MB (closed-loop IK: the target's velocity fed forward plus a correction of the pose
+error). The step is bounded, in this order, by
+
+1. per-joint step caps (velocity limits × dt) and the TCP step (EE speed limits × dt), scaling
+   the whole step so its direction is kept,
+2. the joint position limits shrunk by a margin: a joint may approach its bound only as fast
+   as it can still stop there (at its acceleration limit); a joint that would go faster is held
+   to that and the other joints re-solve for the rest of the step,
+3. the distance to a singularity, measured by the condition number κ of the 6×7 TCP Jacobian
+   (MoveIt Servo's measure): above ``singularity_slowdown_cond`` a step that increases κ is
+   scaled down linearly towards zero at ``singularity_halt_cond``, and a step that would reach
+   ``singularity_halt_cond`` is not taken (halt); steps that decrease κ are never slowed, so the
+   arm can always back out,
+4. joint acceleration limits: the step differs from the previous one by at most a·dt² per joint
+   (the direction of that change is kept), so the torque controller can follow the command;
+   the joint position bounds of 2. still win.
+
+A posture task pulls towards the home configuration in the exact null space of the Jacobian
+(the 7th right singular vector), which keeps the redundant elbow away from joint limits without
+moving the TCP.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from common import panda
+from schemas.messages import RobotStatus
+from services.robot.params import CONTROL_PERIOD_S, RobotParams
+
+_WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(slots=True)
+class IkStep:
+    """Result of one IK iteration."""
+
+    q: np.ndarray  # new joint command [rad], (7,)
+    condition: float  # κ of the TCP Jacobian at the previous command
+    status: RobotStatus  # OK, SINGULARITY_SLOWDOWN, JOINT_LIMIT or SINGULARITY_HALT
+    limited: bool  # the step was cut short (joint limit, step caps, singularity, acceleration)
+    position_error_m: float  # |target - TCP| before the step
+    orientation_error_rad: float
+
+
+class DlsIk:
+    """Damped-least-squares IK iteration on an arm-only Pinocchio model (nq = 7)."""
+
+    def __init__(self, model: pin.Model, params: RobotParams):
+        self.model = model
+        self.data = model.createData()
+        self.tcp = model.getFrameId(panda.TCP_FRAME)
+        margin = params.joint_limit_margin_rad
+        self.lower = model.lowerPositionLimit + margin
+        self.upper = model.upperPositionLimit - margin
+        self.step_caps = params.joint_step_caps_rad
+        self.accel_steps = np.array(params.joint_accel_limits_rad_s2) * CONTROL_PERIOD_S**2  # per tick² [rad]
+        self._dq = np.zeros(7)  # last step [rad]
+        self.max_tcp_step_m = params.ee_speed_limit_m_s * CONTROL_PERIOD_S
+        self.max_tcp_rotation_rad = params.ee_angular_speed_limit_rad_s * CONTROL_PERIOD_S
+        self.damping_sq = params.ik_damping**2
+        self.gain = params.ik_gain_per_s * CONTROL_PERIOD_S  # fraction of the pose error corrected per tick
+        self.posture_gain = params.posture_gain_per_s * CONTROL_PERIOD_S
+        self.slowdown_cond = params.singularity_slowdown_cond
+        self.halt_cond = params.singularity_halt_cond
+        self.q_home = panda.HOME_Q.copy()
+        self._eye6 = np.eye(6)
+        self._error = np.empty(6)
+
+    # -- kinematics ----------------------------------------------------------------------------
+    def tcp_pose(self, q: np.ndarray) -> pin.SE3:
+        """TCP pose in Σ_MB for joint positions ``q`` (a copy)."""
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.SE3(pin.updateFramePlacement(self.model, self.data, self.tcp))
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """6×7 TCP Jacobian (linear; angular) in the base-aligned frame; also updates the TCP pose."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacement(self.model, self.data, self.tcp)
+        return pin.getFrameJacobian(self.model, self.data, self.tcp, _WORLD)
+
+    @staticmethod
+    def condition_number(singular_values: np.ndarray) -> float:
+        """κ(J) = σ_max / σ_min (inf at a singularity)."""
+        return float(singular_values[0] / singular_values[-1]) if singular_values[-1] > 1e-12 else math.inf
+
+    # -- one iteration ------------------------------------------------------------------------
+    def step(self, q: np.ndarray, target_position: np.ndarray, target_rotation: np.ndarray,
+             target_twist: np.ndarray | None = None) -> IkStep:
+        """One iteration from joint command ``q`` towards the target TCP pose (Σ_MB, m / 3×3).
+
+        ``target_twist`` (linear [m/s], angular [rad/s], base frame) is the target's own motion,
+        fed forward so that a moving target is tracked without lag; the pose error is corrected
+        at ``ik_gain_per_s``. ``q`` is the command of the previous step (the IK remembers that
+        step to limit joint accelerations).
+        """
+        J = self.jacobian(q)
+        tcp = self.data.oMf[self.tcp]
+        e = self._error
+        e[:3] = target_position - tcp.translation
+        e[3:] = pin.log3(target_rotation @ tcp.rotation.T)  # world-frame rotation error [rad]
+        U, s, Vt = np.linalg.svd(J)  # Vt is 7×7: its last row spans the null space of J
+        cond = self.condition_number(s)
+        # damped pseudo-inverse V diag(σ / (σ² + λ²)) Uᵀ
+        J_pinv = (Vt[:6].T * (s / (s * s + self.damping_sq))) @ U.T
+        null = Vt[6]
+        task = self.gain * e if target_twist is None else self.gain * e + CONTROL_PERIOD_S * target_twist
+        dq = J_pinv @ task + null * (self.posture_gain * float(null @ (self.q_home - q)))
+
+        status = RobotStatus.OK
+        scale = self._step_scale(J, dq)
+        limited = scale < 1.0
+        dq *= scale
+        # Joint limits: near a limit a joint may only move as fast as it can still stop before it.
+        up = self._braking_steps(self.upper - q)
+        down = -self._braking_steps(q - self.lower)
+        blocked = (dq > up) | (dq < down)
+        if blocked.any():
+            status = RobotStatus.JOINT_LIMIT
+            limited = True
+            dq = self._resolve_blocked(J, scale * task, np.minimum(np.maximum(dq, down), up), blocked)
+            dq *= self._step_scale(J, dq)
+
+        if cond > self.slowdown_cond:
+            scale = 1.0
+            cond_after = self._condition_after(q + dq)
+            if cond_after >= self.halt_cond and cond_after > cond:
+                scale = 0.0
+            elif cond_after > cond:  # moving towards the singularity: slow down
+                scale = (self.halt_cond - cond) / (self.halt_cond - self.slowdown_cond)
+            if scale == 0.0:
+                status = RobotStatus.SINGULARITY_HALT
+            else:
+                status = max(status, RobotStatus.SINGULARITY_SLOWDOWN)
+            if scale < 1.0:
+                limited = True
+                dq *= scale
+        change = dq - self._dq
+        ratio = float(np.max(np.abs(change) / self.accel_steps))
+        if ratio > 1.0:  # joint accelerations beyond what the drives can follow
+            dq = self._dq + change / ratio
+        dq = np.minimum(np.maximum(dq, down), up)  # the joint limits win over smoothness
+        self._dq = dq
+        return IkStep(q + dq, cond, status, limited, math.sqrt(e[:3] @ e[:3]), math.sqrt(e[3:] @ e[3:]))
+
+    def stop(self) -> None:
+        """The joints were stopped (e-stop): the next step starts from rest."""
+        self._dq = np.zeros(7)
+
+    def _braking_steps(self, distance: np.ndarray) -> np.ndarray:
+        """Largest step per tick [rad] from which each joint can still stop within ``distance``.
+
+        Braking from n steps of a·dt² covers a·dt²·n(n+1)/2 (as services.robot.motion); never
+        more than the distance itself.
+        """
+        distance = np.maximum(distance, 0.0)
+        n = (np.sqrt(1.0 + 8.0 * distance / self.accel_steps) - 1.0) / 2.0
+        return np.minimum(n * self.accel_steps, distance)
+
+    def _resolve_blocked(self, J, task, dq_clipped, blocked) -> np.ndarray:
+        """Freeze blocked joints at their bound; the free joints take the rest of the task step."""
+        J_free = J.copy()
+        J_free[:, blocked] = 0.0
+        residual = task - J[:, blocked] @ dq_clipped[blocked]
+        dq_free = J_free.T @ np.linalg.solve(J_free @ J_free.T + self.damping_sq * self._eye6, residual)
+        return np.where(blocked, dq_clipped, dq_free)
+
+    def _step_scale(self, J: np.ndarray, dq: np.ndarray) -> float:
+        """Largest factor <= 1 keeping every joint step and the TCP step within their caps."""
+        scale = 1.0
+        joint_ratio = float(np.max(np.abs(dq) / self.step_caps))
+        if joint_ratio > 1.0:
+            scale = 1.0 / joint_ratio
+        twist = J @ dq
+        linear = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
+        angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
+        if linear > self.max_tcp_step_m:
+            scale = min(scale, self.max_tcp_step_m / linear)
+        if angular > self.max_tcp_rotation_rad:
+            scale = min(scale, self.max_tcp_rotation_rad / angular)
+        return scale
+
+    def _condition_after(self, q: np.ndarray) -> float:
+        """κ at a candidate command (overwrites the Jacobian data of the current one)."""
+        return self.condition_number(np.linalg.svd(self.jacobian(q), compute_uv=False))

@@ -1,0 +1,160 @@
+"""Zenoh adapter of the robot bridge: RobotTarget and Command in, RobotState out.
+
+Threads: zenoh callbacks only store the newest target (with its arrival time) and queue
+commands; the 1 kHz control thread runs :class:`~services.robot.core.RobotCore` (governor -> IK ->
+PD -> MuJoCo step) in real time and never logs or publishes; a state thread asks it for a
+snapshot at ``state_publish_hz``, publishes the RobotState and logs status changes.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+import zenoh
+
+from common.cli import DEFAULT, SessionOpt
+from common.percentiles import PercentileWindow
+from common.service import ServiceContext
+from common.zenoh_args import zenoh_command
+from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget
+from services.robot.core import RobotCore, RobotSnapshot
+from services.robot.params import CONTROL_PERIOD_S, RobotParams
+
+CONTROL_LOOP = "robot"
+#: How long the state thread waits for the control loop to hand over a snapshot [s].
+SNAPSHOT_WAIT_S = 0.1
+
+
+class RobotNode:
+    """Runs the control loop and the state publisher of one simulated Panda."""
+
+    def __init__(self, ctx: ServiceContext, params: RobotParams):
+        self.ctx = ctx
+        self.params = params
+        self.core = RobotCore(params)
+        self._target: tuple[RobotTarget, float] | None = None  # newest target and its arrival [s, monotonic]
+        self._commands: deque[CommandKind] = deque()
+        self._snapshot_wanted = threading.Event()
+        self._snapshot_ready = threading.Event()
+        self._snapshot: RobotSnapshot | None = None
+        self._ik_us = PercentileWindow()
+        self._tick_us = PercentileWindow()
+        self._counts = {"targets_used": 0, "targets_rejected": 0, "commands": 0, "status_changes": 0, "ticks": 0}
+        self._pub = ctx.bus.publisher(ctx.keys.robot_state)
+        self._seq = 0
+        self._applied: tuple[int, int] = (-1, 0)  # newest target's source_ts_ns, when first used [ns]
+        start = self.core.snapshot()
+        ctx.log.info("start pose: q = %s rad, tcp = %s m (base frame)",
+                     [round(float(v), 3) for v in start.joint_positions_rad],
+                     [round(float(v), 4) for v in start.tcp_position_m])
+        ctx.bus.subscribe(ctx.keys.robot_target, RobotTarget, self._on_target)
+        ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
+        ctx.add_counters(lambda: dict(self._counts))
+        ctx.add_timings(lambda: {"ik": self._ik_us.summary(), "control_tick": self._tick_us.summary()})
+        self._loop = ctx.rate_loop(CONTROL_LOOP, 1.0 / CONTROL_PERIOD_S)
+        ctx.spawn("control", self._control_loop)
+        ctx.spawn("state", self._state_loop)
+
+    # -- zenoh threads -------------------------------------------------------------------------
+    def _on_target(self, msg: RobotTarget, _key: str) -> None:
+        self._target = (msg, time.monotonic())
+
+    def _on_command(self, msg: Command, _key: str) -> None:
+        if msg.kind in (CommandKind.ESTOP, CommandKind.RESET, CommandKind.ENGAGE, CommandKind.DISENGAGE):
+            self._commands.append(msg.kind)
+            self.ctx.log.info("command %s from %s", msg.kind.value, msg.issuer)
+
+    # -- control thread (1 kHz: no logging, no I/O) ------------------------------------------
+    def _control_loop(self) -> None:
+        core, counts, loop = self.core, self._counts, self._loop
+        used = None
+        while self.ctx.running:
+            start = time.perf_counter_ns()
+            while self._commands:
+                core.command(self._commands.popleft())
+                counts["commands"] += 1
+            target = self._target
+            if target is not used:
+                used = target
+                counts["targets_used"] += 1
+                if not core.receive(*target):
+                    counts["targets_rejected"] += 1
+                elif target[0].source_ts_ns != self._applied[0]:
+                    self._applied = (target[0].source_ts_ns, time.time_ns())
+            core.tick(time.monotonic())
+            counts["ticks"] += 1
+            if self._snapshot_wanted.is_set():
+                self._snapshot_wanted.clear()
+                self._snapshot = core.snapshot()
+                self._snapshot_ready.set()
+            if core.ik_ns:
+                self._ik_us.add(core.ik_ns / 1e3)
+            self._tick_us.add((time.perf_counter_ns() - start) / 1e3)
+            loop.sleep()
+
+    # -- state thread ---------------------------------------------------------------------------
+    def _state_loop(self) -> None:
+        period = 1.0 / self.params.state_publish_hz
+        deadline = time.monotonic()
+        status: RobotStatus | None = None
+        while not self.ctx.stop_event.wait(max(0.0, deadline - time.monotonic())):
+            deadline = max(deadline + period, time.monotonic() - period)
+            self._snapshot_ready.clear()
+            self._snapshot_wanted.set()
+            if not self._snapshot_ready.wait(SNAPSHOT_WAIT_S):
+                continue  # the control loop is stalled or stopping
+            snap = self._snapshot
+            self._publish(snap, self._applied)
+            if snap.status != status:
+                self._counts["status_changes"] += 1
+                self.ctx.log.info("status %s (engaged %s, tcp %s m)", snap.status.name, snap.engaged,
+                                  [round(float(v), 4) for v in snap.tcp_position_m])
+                status = snap.status
+
+    def _publish(self, snap: RobotSnapshot, applied: tuple[int, int]) -> None:
+        source_ts, applied_ns = applied
+        self._pub.put(
+            RobotState(
+                session=self.ctx.keys.session,
+                seq=self._seq,
+                # without a target in use the state derives from nothing but its own sample
+                source_ts_ns=snap.source_ts_ns if snap.source_ts_ns is not None else snap.measured_ts_ns,
+                measured_ts_ns=snap.measured_ts_ns,
+                source_applied_ts_ns=applied_ns if source_ts == snap.source_ts_ns else 0,
+                joint_positions_rad=[float(v) for v in snap.joint_positions_rad],
+                ee_position_m=tuple(float(v) for v in snap.tcp_position_m),
+                ee_quaternion=tuple(float(v) for v in snap.tcp_quaternion),
+                gripper_width_m=snap.gripper_width_m,
+                status=snap.status,
+                engaged=snap.engaged,
+            )
+        )
+        self._seq += 1
+
+
+def load_params(path: Optional[Path]) -> RobotParams:
+    if path is None:
+        return RobotParams()
+    try:
+        return RobotParams.from_file(path)
+    except (OSError, ValueError) as exc:  # pydantic's ValidationError is a ValueError
+        raise typer.BadParameter(f"--params {path}: {exc}") from exc
+
+
+@zenoh_command
+def main(
+    zconf: zenoh.Config,
+    session: SessionOpt = DEFAULT,
+    params: Annotated[Optional[Path], typer.Option(
+        "--params", metavar="FILE", help="JSON or YAML file overriding RobotParams fields.")] = None,
+) -> None:
+    """Robot bridge: RobotTarget -> safety governor -> IK -> simulated Panda (MuJoCo, 1 kHz) -> RobotState."""
+    robot_params = load_params(params)
+    with ServiceContext("robot", zconf, session) as ctx:
+        RobotNode(ctx, robot_params)
+        ctx.run_until_stopped()

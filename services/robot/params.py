@@ -1,0 +1,120 @@
+"""Every tunable of the robot bridge, with units, in one validated parameter set.
+
+Frames: positions and the workspace box are in the robot base frame Σ_MB (``panda_link0``),
+metres. Defaults follow the Panda's datasheet and MoveIt Servo where one exists. Override any
+subset from a JSON or YAML file: ``python -m services.robot --params my_params.yaml``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from common import panda
+
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Joint7 = tuple[Positive, Positive, Positive, Positive, Positive, Positive, Positive]
+Point3 = tuple[float, float, float]
+
+#: Control period [s]: one governor + IK + PD + physics step per MuJoCo step.
+CONTROL_PERIOD_S = panda.TIMESTEP_S
+
+
+class RobotParams(BaseModel):
+    """Parameters of the robot bridge (units in each name)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    # -- IK (services/robot/ik.py) ----------------------------------------------------------
+    ik_damping: Positive = Field(0.05, description="DLS damping λ (regularises J Jᵀ + λ² I)")
+    ik_gain_per_s: Annotated[float, Field(gt=0, le=1000)] = Field(
+        100.0, description="rate at which the IK corrects the TCP pose error [1/s] (at most 1/dt)"
+    )
+    posture_gain_per_s: NonNegative = Field(
+        1.0, description="null-space pull towards the home posture [1/s]"
+    )
+    joint_step_cap_rad: Positive = Field(
+        0.002, description="largest change of any joint command per tick [rad] (2 rad/s at 1 kHz)"
+    )
+    joint_velocity_limits_rad_s: Joint7 = Field(
+        (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61),
+        description="Panda joint velocity limits [rad/s]; per tick cap = min(this·dt, joint_step_cap_rad)",
+    )
+    joint_accel_limits_rad_s2: Joint7 = Field(
+        (60.0, 30.0, 40.0, 50.0, 60.0, 80.0, 80.0),
+        description="joint command acceleration limits [rad/s²], also the braking before position "
+        "limits; 4x the Panda datasheet's trajectory-generator limits, which the simulated drives "
+        "(87 / 12 Nm) still follow, so the TCP keeps up with ee_accel_limit_m_s2",
+    )
+    joint_limit_margin_rad: NonNegative = Field(
+        0.1, description="commands stay this far inside the joint position limits [rad]"
+    )
+    singularity_slowdown_cond: Positive = Field(
+        17.0, description="Jacobian condition number above which motion towards a singularity slows"
+    )
+    singularity_halt_cond: Positive = Field(
+        30.0, description="condition number above which motion towards a singularity stops"
+    )
+
+    # -- target governor (services/robot/safety.py) ---------------------------------------
+    workspace_min_m: Point3 = Field((0.15, -0.55, 0.03), description="workspace box lower corner [m, Σ_MB]")
+    workspace_max_m: Point3 = Field((0.75, 0.55, 0.85), description="workspace box upper corner [m, Σ_MB]")
+    max_target_distance_m: Positive = Field(
+        3.0, description="targets farther than this from the base are invalid, not clipped [m]"
+    )
+    ee_speed_limit_m_s: Positive = Field(1.0, description="TCP linear speed limit [m/s]")
+    ee_accel_limit_m_s2: Positive = Field(5.0, description="TCP linear acceleration limit [m/s²]")
+    ee_angular_speed_limit_rad_s: Positive = Field(3.0, description="TCP angular speed limit [rad/s]")
+    ee_angular_accel_limit_rad_s2: Positive = Field(15.0, description="TCP angular acceleration [rad/s²]")
+    stale_timeout_s: Positive = Field(0.1, description="no new target for this long: stop [s]")
+    stop_decel_m_s2: Positive = Field(5.0, description="linear deceleration of a smooth stop [m/s²]")
+    stop_angular_decel_rad_s2: Positive = Field(15.0, description="angular deceleration of a stop [rad/s²]")
+    lag_tolerance_m: Positive = Field(
+        0.01, description="commanded TCP this far behind the target: status SPEED_LIMITED [m]"
+    )
+    lag_tolerance_rad: Positive = Field(0.1, description="same for orientation [rad]")
+
+    # -- joint controller and gripper (services/robot/controller.py, sim.py) ----------------
+    pd_kp_nm_per_rad: Joint7 = Field((600, 600, 600, 600, 250, 150, 50), description="joint stiffness [Nm/rad]")
+    pd_kd_nms_per_rad: Joint7 = Field((50, 50, 50, 50, 20, 20, 10), description="joint damping [Nm s/rad]")
+    gripper_force_limit_n: Positive = Field(
+        panda.GRIPPER_FORCE_LIMIT_N, description="largest grasp force of the gripper [N]"
+    )
+    gripper_speed_m_s: Positive = Field(
+        0.1, description="rate of the commanded finger width [m/s] (Franka Hand: about 0.05 m/s per finger)"
+    )
+    gripper_closed_width_m: NonNegative = Field(0.0, description="finger width commanded when closed [m]")
+    gripper_open_width_m: Positive = Field(panda.GRIPPER_MAX_WIDTH_M, description="width when open [m]")
+
+    # -- node ---------------------------------------------------------------------------------
+    state_publish_hz: Positive = Field(100.0, description="RobotState publish rate [Hz]")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "RobotParams":
+        if self.singularity_halt_cond <= self.singularity_slowdown_cond:
+            raise ValueError("singularity_halt_cond must exceed singularity_slowdown_cond")
+        if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):
+            raise ValueError("workspace_min_m must be below workspace_max_m on every axis")
+        if not self.gripper_closed_width_m < self.gripper_open_width_m <= panda.GRIPPER_MAX_WIDTH_M:
+            raise ValueError("need gripper_closed_width_m < gripper_open_width_m <= "
+                             f"{panda.GRIPPER_MAX_WIDTH_M}")
+        return self
+
+    @property
+    def joint_step_caps_rad(self) -> np.ndarray:
+        """Per-joint largest change per tick [rad]."""
+        per_tick = np.array(self.joint_velocity_limits_rad_s) * CONTROL_PERIOD_S
+        return np.minimum(per_tick, self.joint_step_cap_rad)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "RobotParams":
+        """Defaults overridden by a JSON (``.json``) or YAML file of field: value pairs."""
+        text = Path(path).read_text()
+        data = json.loads(text) if str(path).endswith(".json") else yaml.safe_load(text)
+        return cls.model_validate(data or {})

@@ -1,0 +1,164 @@
+"""Target governor: from the incoming RobotTarget stream to the TCP pose the IK may track.
+
+Behaviours, each with its RobotStatus (the most severe active one is reported):
+
+- start-up guard (NOT_ENGAGED): no motion until a valid target with ``engaged`` arrives;
+- clutch (NOT_ENGAGED): ``engaged`` False, or a DISENGAGE command -> brake smoothly to a hold;
+  when following resumes, the commanded pose starts from where it is, at rest, so the robot
+  cannot jump;
+- workspace box (WORKSPACE_LIMIT): target positions are clipped to the box (Σ_MB);
+- speed and acceleration limits (SPEED_LIMITED when the command lags the target by more than a
+  tolerance): the commanded pose approaches the target with bounded speed and acceleration
+  (:mod:`services.robot.motion`), so a target jump moves the robot smoothly;
+- stale-target watchdog (STALE_TARGET): no new target for ``stale_timeout_s`` -> brake to a hold;
+- invalid targets (INVALID_TARGET): non-finite, non-unit quaternion or absurdly far targets are
+  rejected and never reach the IK; the previous target stays in use;
+- e-stop (ESTOP): an ESTOP command latches a hold at the pose the robot has reached; RESET
+  clears it and leaves the robot disengaged until an ENGAGE command or a rising edge of
+  ``engaged`` (a target with ``engaged`` False, then one with True).
+
+Times are seconds of a monotonic clock supplied by the caller (no clock is read here).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.quaternion import rotation_matrix
+from schemas.messages import QUATERNION_NORM_TOLERANCE, CommandKind, RobotStatus, RobotTarget
+from services.robot.motion import LimitedPose, AchievedPose
+from services.robot.params import CONTROL_PERIOD_S, RobotParams
+
+
+@dataclass(slots=True)
+class Goal:
+    """A validated target: where the TCP should go (Σ_MB) and the gripper/clutch state."""
+
+    position: np.ndarray  # [m], (3,)
+    rotation: np.ndarray  # 3×3
+    gripper_closed: bool
+    engaged: bool
+    source_ts_ns: int
+    received_s: float
+
+
+def goal_from_target(target: RobotTarget, received_s: float, max_distance_m: float) -> Goal | None:
+    """The target as a Goal, or None if it must be rejected."""
+    position = np.array(target.position_m, dtype=float)
+    q = np.array(target.quaternion, dtype=float)
+    if not (np.isfinite(position).all() and np.isfinite(q).all()):
+        return None
+    if abs(math.sqrt(float(q @ q)) - 1.0) > QUATERNION_NORM_TOLERANCE:
+        return None
+    if np.linalg.norm(position) > max_distance_m:
+        return None
+    return Goal(position, rotation_matrix(q / np.linalg.norm(q)), bool(target.gripper_closed),
+                bool(target.engaged), int(target.source_ts_ns), received_s)
+
+
+@dataclass(slots=True)
+class GovernorOutput:
+    position: np.ndarray  # commanded TCP position [m, Σ_MB]
+    rotation: np.ndarray  # commanded TCP orientation, 3×3
+    twist: np.ndarray  # its velocity: linear [m/s], angular [rad/s], Σ_MB, (6,)
+    gripper_closed: bool
+    status: RobotStatus
+    engaged: bool  # the robot is following targets
+    source_ts_ns: int | None  # source time of the newest accepted target
+
+
+class TargetGovernor:
+    """Turns targets and commands into a safe commanded TCP pose, one tick at a time."""
+
+    def __init__(self, params: RobotParams, position: np.ndarray, rotation: np.ndarray):
+        self.params = params
+        self.pose = LimitedPose(
+            position, rotation, params.ee_speed_limit_m_s, params.ee_accel_limit_m_s2,
+            params.ee_angular_speed_limit_rad_s, params.ee_angular_accel_limit_rad_s2, CONTROL_PERIOD_S,
+        )
+        self._box_min = np.array(params.workspace_min_m)
+        self._box_max = np.array(params.workspace_max_m)
+        self.goal: Goal | None = None
+        self.estopped = False
+        self.needs_engage = False  # after RESET or DISENGAGE: wait for a new engage
+        self.last_target_invalid = False
+        self.gripper_closed = False
+        self.rejected = 0
+
+    # -- inputs --------------------------------------------------------------------------------
+    def receive(self, target: RobotTarget, now_s: float) -> bool:
+        """Offer a new target; False (and INVALID_TARGET) if it was rejected."""
+        goal = goal_from_target(target, now_s, self.params.max_target_distance_m)
+        if goal is None:
+            self.last_target_invalid = True
+            self.rejected += 1
+            return False
+        self.last_target_invalid = False
+        if not goal.engaged:
+            self.needs_engage = False  # the next engaged target is a rising edge
+        self.goal = goal
+        return True
+
+    def command(self, kind: CommandKind) -> None:
+        if kind is CommandKind.ESTOP:
+            self.estopped = True
+        elif kind is CommandKind.RESET:
+            if self.estopped:
+                self.estopped = False
+                self.needs_engage = True
+        elif kind is CommandKind.ENGAGE:
+            self.needs_engage = False
+        elif kind is CommandKind.DISENGAGE:
+            self.needs_engage = True
+
+    # -- one tick ------------------------------------------------------------------------------
+    def update(self, now_s: float, achieved: AchievedPose) -> GovernorOutput:
+        """The commanded TCP pose for this tick, given what the IK achieved last tick."""
+        p = self.params
+        status = RobotStatus.OK
+        following = False
+        if self.estopped:
+            self.pose.hold_at(achieved.position, achieved.rotation)
+            status = RobotStatus.ESTOP
+        else:
+            if achieved.limited:
+                self.pose.sync(achieved)
+            goal = self.goal
+            if goal is None or not goal.engaged or self.needs_engage:
+                self.pose.brake(p.stop_decel_m_s2, p.stop_angular_decel_rad_s2)
+                status = RobotStatus.NOT_ENGAGED
+            elif now_s - goal.received_s > p.stale_timeout_s:
+                self.pose.brake(p.stop_decel_m_s2, p.stop_angular_decel_rad_s2)
+                status = RobotStatus.STALE_TARGET
+            else:
+                following = True
+                status = self._follow(goal)
+        if self.last_target_invalid:
+            status = max(status, RobotStatus.INVALID_TARGET)
+        pose = self.pose
+        return GovernorOutput(
+            pose.position, pose.rotation, np.concatenate([pose.velocity, pose.angular_velocity]),
+            self.gripper_closed, status, following,
+            self.goal.source_ts_ns if self.goal is not None else None,
+        )
+
+    def _follow(self, goal: Goal) -> RobotStatus:
+        status = RobotStatus.OK
+        position = np.clip(goal.position, self._box_min, self._box_max)
+        if not np.array_equal(position, goal.position):
+            status = RobotStatus.WORKSPACE_LIMIT
+        self.pose.approach(position, goal.rotation)
+        self.gripper_closed = goal.gripper_closed
+        if status is RobotStatus.OK and self._lags(position, goal.rotation):
+            status = RobotStatus.SPEED_LIMITED
+        return status
+
+    def _lags(self, position: np.ndarray, rotation: np.ndarray) -> bool:
+        if np.linalg.norm(position - self.pose.position) > self.params.lag_tolerance_m:
+            return True
+        # angle between the commanded and target orientations, from the trace of the relative rotation
+        cos_angle = (float(np.sum(rotation * self.pose.rotation)) - 1.0) / 2.0
+        return math.acos(max(-1.0, min(1.0, cos_angle))) > self.params.lag_tolerance_rad
