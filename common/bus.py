@@ -16,6 +16,7 @@ from typing import Callable, Generic, TypeVar
 import zenoh
 from pydantic import ValidationError
 
+from common.impair import Impairment, ImpairedLink
 from schemas.messages import Message
 
 M = TypeVar("M", bound=Message)
@@ -36,11 +37,12 @@ class Publisher(Generic[M]):
         self._pub = session.declare_publisher(
             key, congestion_control=zenoh.CongestionControl.DROP, express=express
         )
+        self._send = self._pub.put  # replaced by an impaired send when the Bus has an Impairment
         self.sent = 0
 
     def put(self, msg: M) -> None:
         msg.publish_ts_ns = time.time_ns()
-        self._pub.put(msg.model_dump_json().encode())
+        self._send(msg.model_dump_json().encode())
         self.sent += 1
 
     def undeclare(self) -> None:
@@ -48,18 +50,28 @@ class Publisher(Generic[M]):
 
 
 class Bus:
-    """A Zenoh session with typed, validating publishers and subscribers."""
+    """A Zenoh session with typed, validating publishers and subscribers.
 
-    def __init__(self, session: zenoh.Session, service: str = "teleop"):
+    With an ``impairment`` (common/impair.py), publishers on matching keys drop, delay,
+    duplicate and reorder their puts as it says; without one, puts go straight to zenoh.
+    """
+
+    def __init__(self, session: zenoh.Session, service: str = "teleop", impairment: Impairment | None = None):
         self.session = session
         self.service = service
+        self._impaired = ImpairedLink(impairment) if impairment is not None else None
+        if impairment is not None:
+            log.warning("%s: network impairment %s on %s", service, impairment, ", ".join(impairment.keys))
         self.received: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._subscribers: list[zenoh.Subscriber] = []
 
     def publisher(self, key: str) -> Publisher:
-        return Publisher(self.session, key)
+        pub = Publisher(self.session, key)
+        if self._impaired is not None and self._impaired.applies_to(key):
+            pub._send = self._impaired.wrap(key, pub._send)
+        return pub
 
     def subscribe(
         self, key: str, model: type[M], callback: Callable[[M, str], None]
@@ -114,6 +126,8 @@ class Bus:
         with self._lock:
             out = {f"received:{k}": v for k, v in self.received.items()}
             out.update({f"dropped:{k}": v for k, v in self.dropped.items()})
+        if self._impaired is not None:
+            out.update(self._impaired.counters())
         return out
 
     def close(self) -> None:
@@ -123,3 +137,5 @@ class Bus:
             except Exception:
                 pass
         self._subscribers.clear()
+        if self._impaired is not None:
+            self._impaired.close()

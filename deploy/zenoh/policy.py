@@ -1,0 +1,343 @@
+"""Who may publish and who may subscribe what: the one table behind every file in deploy/zenoh/.
+
+The zenoh router enforces it (``access_control`` with ``default_permission: "deny"``): each
+process authenticates with its own user name (``transport/auth/usrpwd``), and a message that no
+rule allows for that user is dropped at the router. The table is written in the key expressions
+of ``schemas/keys.py`` (for any session), so a renamed key changes the policy with it.
+
+Regenerate the committed configurations after changing the table (a test checks they match)::
+
+    python -m deploy.zenoh.policy    # router.json5, <user>.json5, tls/*.json5, the README's table,
+                                     # ../compose.secure.yml
+
+Real passwords never enter the repository: ``python -m deploy.zenoh.make_credentials`` writes
+the router's dictionary and the filled-in client configurations under ``out/zenoh/``.
+
+How a zenoh 1.10 router applies a rule (observed, see tests/test_acl_router.py): messages from a
+client are *ingress*, messages to it *egress*; a message's key expression must be *included* in a
+rule's. A publisher needs ``put`` ingress and ``declare_subscriber`` egress: without the latter
+it never learns that a subscriber exists and its session does not even send the data. Because
+subscribers use wildcards (``stats/*``, ``teleop record``'s ``teleop/<s>/**``), every user may learn
+of every subscription (metadata only, it lets no data through). A subscriber needs
+``declare_subscriber`` ingress and ``put`` egress. A liveliness token needs ``liveliness_token``
+ingress; a watcher needs ``declare_liveliness_subscriber``/``liveliness_query`` ingress and
+``liveliness_token``/``reply`` egress. The rules below are therefore directional, never both flows at once, so that the right to
+publish a key never implies the right to read it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from schemas.keys import SessionKeys
+
+HERE = Path(__file__).resolve().parent
+
+#: Every user name of the deployment, with where it runs: one per service process, plus the
+#: operator's console, the EMG calibration tool and ``teleop record``.
+USERS: dict[str, str] = {
+    "ingest": "operator host: armband drivers / virtual operator",
+    "emg": "operator host: grasp recognition",
+    "kinematics": "operator host: arm pose increments",
+    "sync": "robot host: target synchronisation and smoothing",
+    "robot": "robot host: IK and the arm",
+    "viewer": "any host: rerun viewer",
+    "recorder": "any host: teleop record (mcap)",
+    "operator": "operator console: teleop up, commands",
+    "calibrator": "operator host: teleop emg calibrate (records the operator's EMG, uploads a model)",
+}
+
+#: Services the launcher and docker-compose run (each gets a client configuration).
+SERVICES = ("ingest", "emg", "kinematics", "sync", "robot", "viewer")
+
+#: Reads every key of a session (``teleop record`` subscribes to ``teleop/<s>/**``).
+WHOLE_SESSION_READERS = ("recorder",)
+
+# The keys of schemas/keys.py for any session: built with a placeholder session, then widened.
+_PLACEHOLDER = "SESSIONPLACEHOLDER"
+_K = SessionKeys(_PLACEHOLDER)
+#: Placeholder for the user name in per-user keys (stats/<service>, alive/<service>).
+_USER = "{user}"
+
+
+def _any_session(key: str) -> str:
+    return key.replace(_PLACEHOLDER, "*")
+
+
+@dataclass(frozen=True)
+class Flow:
+    """One key expression (any session): who may publish on it, who may subscribe to it.
+
+    ``per_user`` keys end in the publisher's own user name: each publisher may publish only on
+    its own key, readers subscribe to all of them with ``*`` in that place.
+    """
+
+    key: str
+    message: str
+    publishers: tuple[str, ...]
+    subscribers: tuple[str, ...]
+    per_user: bool = False
+
+    def publish_key(self, user: str) -> str:
+        return self.key.replace(_USER, user)
+
+    @property
+    def subscribe_key(self) -> str:
+        return self.key.replace(_USER, "*")
+
+
+_EVERY_USER = tuple(USERS)
+_MONITORS = ("operator", "viewer")  # watch liveliness and stats
+
+#: The matrix (publish → subscribe), derived from schemas/keys.py and the services' nodes.
+FLOWS: tuple[Flow, ...] = (
+    # Sensor data come only from the operator host's driver; EMG is personal data: few readers.
+    Flow(_K.imu("*"), "ImuSample", ("ingest",), ("kinematics", "viewer")),
+    Flow(_K.emg_raw, "EmgFrame", ("ingest",), ("emg", "viewer", "calibrator")),
+    Flow(_K.emg_model, "EmgModel", ("calibrator",), ("emg",)),
+    Flow(_K.grip, "GripState", ("emg",), ("sync", "viewer")),
+    Flow(_K.arm_increment, "ArmIncrement", ("kinematics",), ("sync", "viewer")),
+    # Only sync commands the robot.
+    Flow(_K.robot_target, "RobotTarget", ("sync",), ("robot", "viewer")),
+    Flow(_K.robot_state, "RobotState", ("robot",), ("sync", "viewer", "operator")),
+    # The virtual operator engages the clutch itself; every service may react to commands.
+    Flow(_K.command, "Command", ("operator", "ingest"), SERVICES + ("operator",)),
+    Flow(_K.operator_truth, "OperatorTruth", ("ingest",), ("viewer", "operator")),
+    # The calibrator watches the emg service's counters to see its model accepted.
+    Flow(_K.stats(_USER), "ServiceStats", _EVERY_USER, _MONITORS + ("calibrator",), per_user=True),
+)
+
+#: Liveliness tokens: every user declares its own, monitors watch them all.
+ALIVE = Flow(_K.alive(_USER), "liveliness", _EVERY_USER, _MONITORS, per_user=True)
+
+_PUBLISH = ((("put", "delete"), "ingress"),)
+_DISCOVER = ((("declare_subscriber",), "egress"),)
+_SUBSCRIBE = (("declare_subscriber",), "ingress"), (("put", "delete"), "egress")
+_TOKEN = ((("liveliness_token",), "ingress"),)
+_WATCH = (("declare_liveliness_subscriber", "liveliness_query"), "ingress"), (("liveliness_token", "reply"), "egress")
+
+
+def access_control() -> dict:
+    """The router's ``access_control`` block: default deny, one directional rule set per grant."""
+    rules: list[dict] = []
+    policies: list[dict] = []
+
+    def grant(name: str, key: str, parts, users) -> None:
+        ids = []
+        for messages, flow in parts:
+            rule_id = f"{name} {flow} {_any_session(key)}"
+            rules.append({"id": rule_id, "messages": list(messages), "flows": [flow],
+                          "permission": "allow", "key_exprs": [_any_session(key)]})
+            ids.append(rule_id)
+        policies.append({"id": f"{name} {_any_session(key)}", "rules": ids, "subjects": sorted(users)})
+
+    for flow in FLOWS:
+        if flow.per_user:
+            for user in flow.publishers:
+                grant("publish", flow.publish_key(user), _PUBLISH, [user])
+        else:
+            grant("publish", flow.key, _PUBLISH, flow.publishers)
+        grant("subscribe", flow.subscribe_key, _SUBSCRIBE, flow.subscribers)
+    grant("subscribe", _K.all, _SUBSCRIBE, WHOLE_SESSION_READERS)
+    grant("discover", _K.all, _DISCOVER, USERS)
+    for user in ALIVE.publishers:
+        grant("token", ALIVE.publish_key(user), _TOKEN, [user])
+    grant("watch", ALIVE.subscribe_key, _WATCH, ALIVE.subscribers)
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": [{"id": user, "usernames": [user]} for user in USERS],
+        "policies": policies,
+    }
+
+
+def may_publish(user: str, key: str) -> bool:
+    """Whether the table lets ``user`` publish on the concrete ``key`` (used by tests)."""
+    return any(user in f.publishers and _matches(f.publish_key(user), key) for f in FLOWS + (ALIVE,))
+
+
+def may_subscribe(user: str, key: str) -> bool:
+    """Whether the table lets ``user`` subscribe to the concrete ``key`` (used by tests)."""
+    if user in WHOLE_SESSION_READERS:
+        return True
+    return any(user in f.subscribers and _matches(f.subscribe_key, key) for f in FLOWS + (ALIVE,))
+
+
+def _matches(pattern: str, key: str) -> bool:
+    """Single-chunk ``*`` matching of a concrete key (our patterns use no ``**`` but the root)."""
+    p, k = _any_session(pattern).split("/"), key.split("/")
+    return len(p) == len(k) and all(a == "*" or a == b for a, b in zip(p, k))
+
+
+# -- configuration files ------------------------------------------------------------------------
+DOCKER_ROUTER = "router"
+PORT = 7447
+#: Where the router finds its user:password dictionary (mounted there by deploy/compose.secure.yml).
+DICTIONARY_FILE = "/deploy/zenoh/secrets/credentials.txt"
+PASSWORD_PLACEHOLDER = "SET-BY-make_credentials"
+#: TLS material inside a container / on a host (make_test_certs.sh writes these names).
+TLS_DIR = "/deploy/zenoh/tls/certs"
+
+
+def router_config(listen: list[str] | None = None, dictionary_file: str = DICTIONARY_FILE,
+                  tls_dir: str | None = None) -> dict:
+    """The router: authenticate every client by user/password, then apply the table."""
+    proto = "tls" if tls_dir else "tcp"
+    conf: dict = {
+        "mode": "router",
+        "listen": {"endpoints": listen or [f"{proto}/[::]:{PORT}"]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"auth": {"usrpwd": {"dictionary_file": dictionary_file}}},
+        "access_control": access_control(),
+    }
+    if tls_dir:
+        conf["transport"]["link"] = {"tls": {
+            "root_ca_certificate": f"{tls_dir}/ca.pem",
+            "listen_certificate": f"{tls_dir}/router.pem",
+            "listen_private_key": f"{tls_dir}/router-key.pem",
+        }}
+    return conf
+
+
+def client_config(user: str, password: str = PASSWORD_PLACEHOLDER, connect: list[str] | None = None,
+                  tls_dir: str | None = None) -> dict:
+    """One service's session: a client of the router, authenticated as ``user``."""
+    if user not in USERS:
+        raise ValueError(f"unknown user {user!r}; the policy knows {', '.join(USERS)}")
+    proto = "tls" if tls_dir else "tcp"
+    conf: dict = {
+        "mode": "client",
+        "connect": {"endpoints": connect or [f"{proto}/{DOCKER_ROUTER}:{PORT}"]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"auth": {"usrpwd": {"user": user, "password": password}}},
+    }
+    if tls_dir:
+        # The client checks the router's certificate against our CA (name: the router's host).
+        conf["transport"]["link"] = {"tls": {"root_ca_certificate": f"{tls_dir}/ca.pem"}}
+    return conf
+
+
+def _dump(value, indent: str = "") -> str:
+    """JSON with one key per line but lists of strings on one line (readable rules)."""
+    inner = indent + "  "
+    if isinstance(value, dict):
+        items = [f"{inner}{json.dumps(k)}: {_dump(v, inner)}" for k, v in value.items()]
+        return "{\n" + ",\n".join(items) + f"\n{indent}}}"
+    if isinstance(value, list) and any(isinstance(v, (dict, list)) for v in value):
+        return "[\n" + ",\n".join(inner + _dump(v, inner) for v in value) + f"\n{indent}]"
+    return json.dumps(value)
+
+
+def render(conf: dict, what: str, tool: str = "deploy.zenoh.policy") -> str:
+    """JSON (valid JSON5) with a header saying where it comes from."""
+    header = (f"// {what}\n// Generated by `python -m {tool}` from the table in deploy/zenoh/policy.py: "
+              "edit the table, not this file.\n")
+    return header + _dump(conf) + "\n"
+
+
+COMPOSE = HERE.parents[1] / "docker-compose.yml"
+#: Where each container finds its configuration (deploy/compose.secure.yml mounts it there).
+CONTAINER_DIR = "/deploy/zenoh"
+SECRETS_DIR = "./out/zenoh"  # make_credentials' default output, relative to the compose file
+
+
+def compose_override(base: dict) -> dict:
+    """deploy/compose.secure.yml: the router with the ACL, every service with its own user.
+
+    Compose replaces a service's ``command`` as a whole, so the base commands are repeated with
+    ``-c <user>.json5`` added (regenerate after changing docker-compose.yml; a test checks).
+    """
+    services: dict = {"router": {
+        "command": ["-c", f"{CONTAINER_DIR}/router.json5"],
+        "volumes": [f"./deploy/zenoh/router.json5:{CONTAINER_DIR}/router.json5:ro",
+                    f"{SECRETS_DIR}/credentials.txt:{DICTIONARY_FILE}:ro"],
+    }}
+    for name, svc in base["services"].items():
+        command = svc.get("command", [])
+        if command[:1] != ["service"]:
+            continue
+        if name not in USERS:
+            raise ValueError(f"docker-compose service {name!r} has no user in deploy/zenoh/policy.py")
+        config = f"{CONTAINER_DIR}/{name}.json5"
+        services[name] = {"command": command[:2] + ["-c", config] + command[2:],
+                          "volumes": [f"{SECRETS_DIR}/{name}.json5:{config}:ro"]}
+    return {"version": base.get("version", "3.8"), "services": services}
+
+
+def _render_compose(override: dict) -> str:
+    import yaml
+
+    header = ("# Secure variant: authenticated users and default-deny access control (deploy/zenoh/).\n"
+              "#   python -m deploy.zenoh.make_credentials      # once: writes out/zenoh/ (secrets)\n"
+              "#   docker-compose -f docker-compose.yml -f deploy/compose.secure.yml up\n"
+              "# Generated by `python -m deploy.zenoh.policy` from docker-compose.yml: do not edit.\n")
+    return header + yaml.safe_dump(override, sort_keys=False, default_flow_style=None, width=200)
+
+
+_TABLE_START, _TABLE_END = "<!-- policy table (generated) -->\n", "<!-- end of policy table -->\n"
+
+
+def markdown_table() -> str:
+    """The matrix as README.md shows it (whole-session readers included in every data row)."""
+    rows = ["| key (any session) | message | publish | subscribe |", "|---|---|---|---|"]
+    for flow in FLOWS + (ALIVE,):
+        key = flow.key.replace(_K.prefix + "/", "").replace(_USER, "<user>")
+        publishers = "that user only" if flow.per_user else ", ".join(sorted(flow.publishers))
+        readers = set(flow.subscribers) | (set() if flow is ALIVE else set(WHOLE_SESSION_READERS))
+        rows.append(f"| `{key}` | {flow.message} | {publishers} | {', '.join(sorted(readers))} |")
+    return "\n".join(rows) + "\n"
+
+
+def _readme(text: str) -> str:
+    head, _, rest = text.partition(_TABLE_START)
+    _, _, tail = rest.partition(_TABLE_END)
+    return head + _TABLE_START + markdown_table() + _TABLE_END + tail
+
+
+def generated_files() -> dict[Path, str]:
+    """Every committed configuration, by path relative to deploy/zenoh/."""
+    import yaml
+
+    files: dict[Path, str] = {
+        Path("../compose.secure.yml"): _render_compose(compose_override(yaml.safe_load(COMPOSE.read_text()))),
+        Path("README.md"): _readme((HERE / "README.md").read_text()),
+    }
+    for tls_dir, sub in ((None, Path()), (TLS_DIR, Path("tls"))):
+        variant = " over TLS" if tls_dir else ""
+        files[sub / "router.json5"] = render(
+            router_config(tls_dir=tls_dir), f"zenoh router{variant}: user/password authentication, "
+            "default-deny access control.")
+        for user in USERS:
+            files[sub / f"{user}.json5"] = render(
+                client_config(user, tls_dir=tls_dir),
+                f"zenoh client{variant} for user {user!r} ({USERS[user]}). The password is a "
+                "placeholder: make_credentials writes the real file.")
+    return files
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--check", action="store_true", help="Fail if a committed file differs.")
+    args = parser.parse_args(argv)
+    stale = []
+    for rel, text in generated_files().items():
+        path = HERE / rel
+        if args.check:
+            if not path.exists() or path.read_text() != text:
+                stale.append(str(rel))
+            continue
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    if stale:
+        print("out of date (run python -m deploy.zenoh.policy): " + ", ".join(stale), file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

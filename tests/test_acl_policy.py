@@ -1,0 +1,160 @@
+"""The access-control table (deploy/zenoh/policy.py) and the files generated from it."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import re
+import stat
+from pathlib import Path
+
+import pytest
+import typer
+import yaml
+import zenoh
+
+from common.cli import single_command_app
+from deploy.zenoh import make_credentials, policy
+from schemas.keys import SessionKeys
+
+REPO = Path(__file__).resolve().parents[1]
+S = SessionKeys("s")
+USERS = set(policy.USERS)
+
+
+def _concrete_keys() -> list[str]:
+    """Every key a publisher can use, from schemas/keys.py itself (not a copy of the list)."""
+    keys = []
+    for name, member in inspect.getmembers(SessionKeys):
+        if name.startswith("_") or name in ("prefix", "all") or name.endswith("_all"):
+            continue
+        if isinstance(member, property):
+            keys.append(getattr(S, name))
+        elif inspect.isfunction(member):
+            keys.append(getattr(S, name)("sync"))  # imu(band), stats(service), alive(service)
+    return keys
+
+
+def test_every_key_of_the_schema_has_a_publisher_and_a_reader():
+    keys = _concrete_keys()
+    assert len(keys) >= 12
+    for key in keys:
+        assert any(policy.may_publish(u, key) for u in USERS), key
+        assert any(policy.may_subscribe(u, key) for u in USERS - set(policy.WHOLE_SESSION_READERS)), key
+
+
+def _who(check, key):
+    return {u for u in USERS if check(u, key)}
+
+
+def test_the_safety_relevant_grants():
+    assert _who(policy.may_publish, S.robot_target) == {"sync"}
+    assert _who(policy.may_publish, S.imu_upper) == _who(policy.may_publish, S.imu_forearm) == {"ingest"}
+    assert _who(policy.may_publish, S.emg_raw) == {"ingest"}
+    assert _who(policy.may_subscribe, S.emg_raw) == {"emg", "viewer", "recorder", "calibrator"}
+    assert _who(policy.may_publish, S.emg_model) == {"calibrator"}
+    for user in USERS:
+        assert policy.may_publish(user, S.stats(user)) and policy.may_publish(user, S.alive(user))
+        others = USERS - {user}
+        assert not any(policy.may_publish(other, S.stats(user)) for other in others)
+        assert not any(policy.may_publish(other, S.alive(user)) for other in others)
+
+
+def test_access_control_block_is_consistent():
+    acl = policy.access_control()
+    rule_ids = [r["id"] for r in acl["rules"]]
+    assert len(rule_ids) == len(set(rule_ids))
+    subject_ids = {s["id"] for s in acl["subjects"]}
+    assert subject_ids == USERS
+    for p in acl["policies"]:
+        assert set(p["rules"]) <= set(rule_ids) and set(p["subjects"]) <= subject_ids, p["id"]
+    assert acl["default_permission"] == "deny" and acl["enabled"] is True
+    # Directional rules only: the right to publish a key never carries the right to read it.
+    assert all(len(r["flows"]) == 1 for r in acl["rules"])
+
+
+def test_committed_files_are_the_generated_ones():
+    assert policy.main(["--check"]) == 0, "run: python -m deploy.zenoh.policy"
+
+
+@pytest.mark.parametrize("path", sorted((REPO / "deploy" / "zenoh").rglob("*.json5")), ids=lambda p: p.name)
+def test_every_configuration_is_valid_for_zenoh(path):
+    zenoh.Config.from_file(str(path))  # raises on any unknown field or message name
+
+
+def test_secure_compose_override_runs_every_service_as_its_own_user():
+    base = yaml.safe_load((REPO / "docker-compose.yml").read_text())
+    override = yaml.safe_load((REPO / "deploy" / "compose.secure.yml").read_text())["services"]
+    assert "-c" in override["router"]["command"]
+    for name, svc in base["services"].items():
+        if svc.get("command", [None])[0] != "service":
+            continue
+        command = override[name]["command"]
+        config = command[command.index("-c") + 1]
+        assert config == f"/deploy/zenoh/{name}.json5"
+        assert any(v.endswith(f":{config}:ro") for v in override[name]["volumes"])
+        # The command still parses with the real CLI (the test of docker-compose.yml does the same).
+        node = importlib.import_module(f"services.{name}.node")
+        ctx = typer.main.get_command(single_command_app(node.main)).make_context(name, command[2:])
+        assert ctx.params["config"] == config
+
+
+def test_make_credentials_writes_private_matching_files(tmp_path):
+    out = tmp_path / "zenoh"
+    passwords = make_credentials.make(out)
+    assert set(passwords) == USERS and len(set(passwords.values())) == len(USERS)
+    assert make_credentials.read_dictionary(out / "credentials.txt") == passwords
+    for user, password in passwords.items():
+        path = out / f"{user}.json5"
+        assert stat.S_IMODE(path.stat().st_mode) == 0o600
+        conf = zenoh.Config.from_file(str(path))
+        assert conf.get_json("transport/auth/usrpwd/user") == f'"{user}"'
+        assert conf.get_json("transport/auth/usrpwd/password") == f'"{password}"'
+    # A re-run keeps the passwords (hosts stay connected), --force rotates them.
+    assert make_credentials.make(out) == passwords
+    assert set(make_credentials.make(out, force=True).values()).isdisjoint(passwords.values())
+
+
+def test_the_example_credentials_are_not_the_committed_passwords():
+    example = make_credentials.read_dictionary(REPO / "deploy" / "zenoh" / "credentials.example.txt")
+    assert set(example) == USERS
+    assert all(p.startswith("example-only-") for p in example.values())
+
+
+# -- the services' own code against the table ----------------------------------------------------
+_USE = re.compile(r"\.(subscribe|publisher)\(\s*(?:\w+\.)*keys\.(\w+)(?:\(\s*(['\"]?)(\w*)\3\s*\))?")
+
+
+def _key_uses(path: Path) -> list[tuple[str, str]]:
+    """(subscribe|publisher, concrete key) for each `.subscribe(...keys.X` in a source file."""
+    uses = []
+    for verb, attr, _, arg in _USE.findall(path.read_text()):
+        member = getattr(SessionKeys, attr, None)
+        if isinstance(member, property):
+            uses.append((verb, getattr(S, attr)))
+        elif inspect.isfunction(member):
+            uses.append((verb, getattr(S, attr)(arg or "x")))
+    return uses
+
+
+#: Tools outside the service processes, by the user they run as.
+TOOLS = {"services/emg/cli.py": "calibrator", "teleop/tracking.py": "operator"}
+
+
+def _sources():
+    for name in policy.SERVICES:
+        for path in sorted((REPO / "services" / name).glob("*.py")):
+            yield path, TOOLS.get(str(path.relative_to(REPO)), name)
+    for rel, user in TOOLS.items():
+        if not rel.startswith("services/"):
+            yield REPO / rel, user
+
+
+def test_each_process_uses_only_keys_its_user_is_granted():
+    checked = 0
+    for path, user in _sources():
+        for verb, key in _key_uses(path):
+            allowed = policy.may_subscribe(user, key) if verb == "subscribe" else policy.may_publish(user, key)
+            assert allowed, f"{path.relative_to(REPO)}: {user} may not {verb} {key} (deploy/zenoh/policy.py)"
+            checked += 1
+    assert checked >= 6  # the viewer alone subscribes to six keys: the scan does find uses
