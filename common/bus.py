@@ -106,7 +106,8 @@ class Bus:
             self._count_drop(key, f"oversized payload ({len(payload)} bytes)")
             return None
         try:
-            return model.model_validate_json(payload)
+            # strict: no coercion of "1" to 1 or true to 1.0 — a sender with such bugs must be noticed.
+            return model.model_validate_json(payload, strict=True)
         except ValidationError as exc:
             first = exc.errors()[0]
             where = ".".join(str(p) for p in first.get("loc", ())) or "payload"

@@ -27,6 +27,8 @@ SCHEMA_VERSION = 1
 QUATERNION_NORM_TOLERANCE = 0.02
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+#: Non-negative int that fits int64 (sequence numbers, nanosecond timestamps).
+UInt63 = Annotated[int, Field(ge=0, le=2**63 - 1)]
 
 
 def _unit_quaternion(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
@@ -47,13 +49,13 @@ EmgSample = Annotated[list[Annotated[int, Field(ge=-128, le=127)]], Field(min_le
 class Message(BaseModel):
     """Header shared by every message."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=False)
+    model_config = ConfigDict(extra="forbid")
 
     schema_version: Literal[1] = SCHEMA_VERSION
     session: str = Field(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="teleoperation session id")
-    seq: int = Field(ge=0, description="per-publisher sequence number, +1 per message")
-    source_ts_ns: int = Field(ge=0, description="time of the sensor sample this derives from [ns]")
-    publish_ts_ns: int = Field(default=0, ge=0, description="send time, stamped by the bus [ns]")
+    seq: UInt63 = Field(description="per-publisher sequence number, +1 per message")
+    source_ts_ns: UInt63 = Field(description="time of the sensor sample this derives from [ns]")
+    publish_ts_ns: UInt63 = Field(default=0, description="send time, stamped by the bus [ns]")
 
 
 class Band(str, Enum):
@@ -100,7 +102,7 @@ class ArmIncrement(Message):
     delta_q: Quaternion = Field(description="ΔQ_F(t) = Q_F(t) ⊗ Q_F(t-1)^-1")
     wrist_position_m: Vector3 = Field(description="p_SW(t), shoulder to wrist [m]")
     forearm_quaternion: Quaternion = Field(description="Q_F(t), forearm orientation in Σ_S")
-    prev_seq: int = Field(ge=-1, description="seq of the increment this one is relative to; -1 first")
+    prev_seq: int = Field(ge=-1, le=2**63 - 1, description="seq of the increment this one is relative to; -1 first")
 
 
 class RobotTarget(Message):
@@ -134,9 +136,9 @@ class RobotState(Message):
     ``measured_ts_ns`` is when the joint state was sampled.
     """
 
-    measured_ts_ns: int = Field(ge=0)
-    source_applied_ts_ns: int = Field(
-        default=0, ge=0, description="when the robot loop first commanded a target with this source_ts_ns [ns]"
+    measured_ts_ns: UInt63
+    source_applied_ts_ns: UInt63 = Field(
+        default=0, description="when the robot loop first commanded a target with this source_ts_ns [ns]"
     )
     joint_positions_rad: Annotated[list[Finite], Field(min_length=1, max_length=16)]
     ee_position_m: Vector3
@@ -184,8 +186,8 @@ class LoopStats(BaseModel):
     rate_hz: Finite
     period_p50_us: Finite
     jitter_p99_us: Finite = Field(description="p99 of |period - nominal| [µs]")
-    overruns: int = Field(ge=0, description="periods longer than 2x nominal")
-    ticks: int = Field(ge=0)
+    overruns: UInt63 = Field(description="periods longer than 2x nominal")
+    ticks: UInt63
 
 
 class ServiceStats(Message):
