@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Callable
+from typing import Annotated, Callable, Optional
 
 import typer
 
@@ -11,6 +11,25 @@ from schemas.keys import DEFAULT_SESSION
 #: ``--session``: every service and tool takes it; keys live under teleop/<session>/.
 SessionOpt = Annotated[str, typer.Option("--session", "-s", help="Teleoperation session id (keys under teleop/<session>/).")]
 DEFAULT = DEFAULT_SESSION
+
+
+def parse_impair(text: str | None):
+    """``--impair loss=P,burst=MS,delay=MS,jitter=MS,dup=P,reorder=P`` -> Impairment (or None)."""
+    if not text:
+        return None
+    from common.impair import Impairment
+
+    try:
+        return Impairment.parse(text)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--impair") from exc
+
+
+#: ``--impair``: accepted by ``teleop up`` and every ``teleop bench``.
+ImpairOpt = Annotated[
+    Optional[str],
+    typer.Option("--impair", help="Network impairment of the sensor and increment paths: loss=P,burst=MS,delay=MS,jitter=MS,dup=P,reorder=P (any subset), e.g. loss=0.05,delay=20."),
+]
 
 
 def single_command_app(fn: Callable, name: str | None = None) -> typer.Typer:

@@ -14,7 +14,7 @@ import typer
 import zenoh
 from rich.console import Console
 
-from common.cli import DEFAULT, SessionOpt
+from common.cli import DEFAULT, SessionOpt, ImpairOpt, parse_impair
 from common.zenoh_args import zenoh_command
 from schemas.keys import SessionKeys
 from teleop import router as router_module
@@ -27,6 +27,7 @@ bench_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Bench
 app.add_typer(bench_app, name="bench")
 bench_app.command("tracking")(tracking_bench)
 bench_app.command("latency")(latency_bench)
+app.add_typer(importlib.import_module("services.emg.cli").emg_app, name="emg")
 
 #: Every service, by name: ``teleop service <name>`` runs ``services.<name>.node:main``.
 SERVICES = ("ingest", "emg", "kinematics", "sync", "robot", "viewer")
@@ -119,6 +120,7 @@ def up(
     port: Annotated[int, typer.Option(help="Router TCP port on 127.0.0.1 (0: any free port).")] = 7447,
     log_dir: Annotated[Path, typer.Option(help="Where each process writes its log.")] = Path("out/logs"),
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    impair: ImpairOpt = None,
 ) -> None:
     """Start a router and every service as processes, run the operator's script, print a summary."""
     from teleop.up import StackOptions, run_stack, tracking_table
@@ -127,7 +129,7 @@ def up(
         raise typer.BadParameter(f"unknown shape {shape!r}", param_hint="--shape")
     opts = StackOptions(session=session, shape=shape, path=path, imu=imu, profile=profile, filter=filter,
                         scale=scale, seed=seed, duration_s=duration, rerun=rerun, emg_model=emg_model,
-                        port=port, log_dir=log_dir)
+                        port=port, log_dir=log_dir, impair=parse_impair(impair))
     console = Console()
     run = run_stack(opts, console=Console(stderr=True))
     result, stack = run.result, run.stack

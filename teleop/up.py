@@ -15,6 +15,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from common.bus import Bus
+from common.impair import Impairment
 from schemas.keys import SessionKeys
 from teleop.stack import ServiceSpec, Stack
 from teleop.tracking import AXES, TrackingResult, TrackRecorder
@@ -44,6 +45,7 @@ class StackOptions:
     emg_model: Path | None = None
     port: int = 0
     log_dir: Path | None = Path("out/logs")
+    impair: Impairment | None = None  # network impairment of the sensor and increment paths
 
     def specs_by_name(self) -> dict[str, ServiceSpec]:
         return {s.name: s for s in self.specs()}
@@ -97,7 +99,8 @@ def run_stack(opts: StackOptions, console: Console | None = None, sessions: int 
     """
     console = console or Console(stderr=True)
     ids = session_ids(opts.session, sessions)
-    with Stack(ids[0], port=opts.port, log_dir=opts.log_dir) as stack:
+    env = opts.impair.to_env() if opts.impair else None
+    with Stack(ids[0], port=opts.port, log_dir=opts.log_dir, env=env) as stack:
         bus = Bus(stack.session, "up")
         recorders = {sid: TrackRecorder(bus, SessionKeys(sid)) for sid in ids}
         probes = {sid: probe(bus, SessionKeys(sid)) for sid in ids} if probe else {}

@@ -25,6 +25,8 @@ from typing import Annotated
 import numpy as np
 import typer
 from rich.console import Console
+
+from common.cli import ImpairOpt, parse_impair
 from rich.table import Table
 
 from common.bus import Bus
@@ -187,10 +189,12 @@ def latency(
     filter: Annotated[str, typer.Option("--filter", help="Sync filter: paper or best.")] = "best",
     shape: Annotated[str, typer.Option(help="The operator's shape.")] = "circle",
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
+    impair: ImpairOpt = None,
     log_dir: Annotated[Path, typer.Option(help="Per-process logs.")] = Path("out/bench-latency"),
 ) -> None:
     """End-to-end and per-hop latency, 1 kHz loop jitter, IK time and CPU per service."""
-    opts = StackOptions(session="lat", shape=shape, filter=filter, duration_s=duration, log_dir=log_dir)
+    opts = StackOptions(session="lat", shape=shape, filter=filter, duration_s=duration, log_dir=log_dir,
+                        impair=parse_impair(impair))
     run = run_stack(opts, console=Console(stderr=True), sessions=sessions, probe=LatencyProbe)
     per_session = {sid: session_report(run.probes[sid], run.results[sid]) for sid in run.results}
     first = next(iter(per_session.values()))

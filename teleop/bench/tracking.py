@@ -9,6 +9,8 @@ from typing import Annotated, Optional
 import typer
 from rich.console import Console
 
+from common.cli import ImpairOpt, parse_impair
+
 from teleop.bench.plots import plot_tracking
 from teleop.up import StackOptions, run_stack, tracking_table
 
@@ -28,6 +30,7 @@ def tracking(
     duration: Annotated[float, typer.Option(help="Length of each run's operator script [s].")] = RUN_DURATION_S,
     plot: Annotated[Optional[Path], typer.Option(help="Write one PNG per run into this folder.")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    impair: ImpairOpt = None,
     log_dir: Annotated[Path, typer.Option(help="Per-process logs.")] = Path("out/bench-tracking"),
 ) -> None:
     """Per shape, S_RMSE and S_MAE per axis between the operator's wrist and the robot's TCP [m]."""
@@ -42,7 +45,8 @@ def tracking(
     for name, inputs in runs.items():
         console.print(f"[bold]run[/bold] {name}: filter {filter}, profile {profile}, seed {seed}")
         opts = StackOptions(session="bench", profile=profile, filter=filter, scale=scale, seed=seed,
-                            duration_s=duration, log_dir=log_dir / name.replace("/", "_"), **inputs)
+                            duration_s=duration, log_dir=log_dir / name.replace("/", "_"),
+                            impair=parse_impair(impair), **inputs)
         results[name] = run_stack(opts, console=console).result
         if plot is not None:
             png = plot_tracking(results[name], f"{name} — filter {filter}, profile {profile}",
