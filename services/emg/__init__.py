@@ -1,0 +1,1 @@
+"""Grasp recognition from forearm sEMG (paper Sec. II-B): loader, features, model, bench, service."""

@@ -1,0 +1,296 @@
+"""``teleop emg``: train, evaluate, benchmark and live-calibrate the grasp detector.
+
+Heavy imports (scikit-learn, skops) happen inside the commands, so ``teleop --help`` stays fast.
+Progress goes to stderr, tables and JSON to stdout.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import sys
+import threading
+import time
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+import zenoh
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from common.cli import DEFAULT, SessionOpt
+from common.zenoh_args import zenoh_command
+from services.emg.configs import CONFIGS, detector_config
+from services.emg.decision import DECISIONS
+from services.emg.scoring import PROTOCOLS
+
+emg_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, pretty_exceptions_enable=False,
+                      help="Grasp recognition from forearm sEMG: train, evaluate, bench, calibrate.")
+out = Console(width=None if sys.stdout.isatty() else 132)  # tables stay readable in logs and pipes
+err = Console(stderr=True)
+
+Protocol = Enum("Protocol", {p: p for p in PROTOCOLS}, type=str)
+Decision = Enum("Decision", {d: d for d in DECISIONS}, type=str)
+Detector = Enum("Detector", {d: d for d in CONFIGS}, type=str)
+
+DataOpt = Annotated[list[Path], typer.Option(
+    "--data", metavar="SESSION_DIR", help="Session folder(s) with 0.txt and 7.txt (several may follow one --data).")]
+DetectorOpt = Annotated[Detector, typer.Option("--detector", help="Detector configuration (see docs/emg.md).")]
+_EXTRA = {"allow_extra_args": True}  # lets `--data A B C` take several folders, as documented
+
+
+def _progress() -> Progress:
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("{task.fields[item]}"), TimeElapsedColumn(), console=err, transient=True)
+
+
+def _load_sessions(folders: list[Path]):
+    from services.emg.dataset import NotASessionError, load_session
+
+    sessions = []
+    with _progress() as progress:
+        task = progress.add_task("loading", total=len(folders), item="")
+        for folder in folders:
+            progress.update(task, item=folder.name)
+            try:
+                sessions.append(load_session(folder))
+            except NotASessionError as exc:
+                raise typer.BadParameter(str(exc), param_hint="--data") from exc
+            progress.advance(task)
+    return sessions  # malformed lines were logged (WARNING) by the loader and skipped
+
+
+def _session_dirs(ctx: typer.Context, data: list[Path]) -> list[Path]:
+    extra = [Path(a) for a in ctx.args]
+    unknown = [a for a in ctx.args if a.startswith("-")]
+    if unknown:
+        raise typer.BadParameter(f"unknown option(s) {' '.join(unknown)}")
+    return list(data) + extra
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, spec)
+
+
+def _summary_table(title: str, rows: list[tuple[str, str, dict]]) -> Table:
+    """One row per run. BA: balanced accuracy; FCR: false-close rate; switches: decision / label."""
+    table = Table(title=title, caption="BA balanced accuracy, FCR false-close rate, latency = median onset "
+                  "latency (ms); switches: decision toggles / label changes")
+    for col in ("protocol", "detector", "tested", "median BA", "p10 BA", "median FCR", "latency",
+                "missed onsets", "switches", "skipped"):
+        table.add_column(col, justify="left" if col in ("protocol", "detector") else "right")
+    for protocol, name, s in rows:
+        table.add_row(protocol, name, str(s["tested"]), _fmt(s["median_balanced_accuracy"], ".4f"),
+                      _fmt(s["p10_balanced_accuracy"], ".4f"), _fmt(s["median_false_close_rate"], ".4f"),
+                      _fmt(s["median_onset_latency_ms"], ".1f"), f"{s['missed_onsets']}/{s['onsets']}",
+                      f"{s['decision_switches']}/{s['label_switches']}", str(len(s["skipped"])))
+    return table
+
+
+def _sessions_table(title: str, scores) -> Table:
+    table = Table(title=title)
+    for col in ("session", "balanced accuracy", "false-close rate", "onset latency [ms]", "missed onsets", "switches"):
+        table.add_column(col, justify="left" if col == "session" else "right")
+    for s in scores:
+        table.add_row(s.session, _fmt(s.balanced_accuracy, ".4f"), _fmt(s.false_close_rate, ".4f"),
+                      _fmt(s.onset_latency_ms, ".1f"), f"{s.missed_onsets}/{s.onsets}",
+                      f"{s.decision_switches}/{s.label_switches}")
+    return table
+
+
+@emg_app.command(context_settings=_EXTRA)
+def train(
+    ctx: typer.Context,
+    data: DataOpt,
+    out_path: Annotated[Path, typer.Option("--out", metavar="MODEL", help="Where to write the skops model.")],
+    calibration_fraction: Annotated[float, typer.Option(
+        "--calibration-fraction", min=0.01, max=1.0, help="Train on the first F (time order) of every file.")] = 1.0,
+    detector: DetectorOpt = Detector("paper"),
+) -> None:
+    """Train a grasp model on labelled session folders and save it with skops."""
+    from services.emg.model import ModelError, save
+    from services.emg.model import train as fit
+
+    sessions = _load_sessions(_session_dirs(ctx, data))
+    segments = [seg for s in sessions for seg in (s.split(calibration_fraction)[0] if calibration_fraction < 1 else s.segments)]
+    try:
+        with err.status("training"):
+            model = fit(segments, detector_config(detector.value), sources=[s.name for s in sessions])
+    except ModelError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--data") from exc
+    save(model, out_path)
+    m = model.metadata
+    cv = m["cv_balanced_accuracy"]
+    out.print(f"model: {out_path} ({detector.value}: window {m['window']}, hop {m['hop']}, {m['sample_rate_hz']:g} Hz, "
+              f"{len(m['feature_names'])} features, decision {m['decision']})")
+    out.print(f"trained on {m['training']['duration_s']:.1f} s of {len(sessions)} session(s): "
+              f"{m['training']['windows']['rest']} rest + {m['training']['windows']['fist']} fist windows; "
+              f"cross-validated balanced accuracy {_fmt(cv, '.4f')} ({m['cv_folds']} block folds)")
+
+
+@emg_app.command(context_settings=_EXTRA)
+def evaluate(
+    ctx: typer.Context,
+    model_path: Annotated[Path, typer.Option("--model", metavar="MODEL", help="skops model file.")],
+    data: DataOpt,
+    decision: Annotated[Optional[Decision], typer.Option("--decision", help="Override the model's decision rule.")] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
+) -> None:
+    """Score a saved model on whole session folders (scoring as in the bench)."""
+    from services.emg.bench import evaluate as score, summarise
+    from services.emg.model import ModelError, StreamSpec, load
+
+    sessions = _load_sessions(_session_dirs(ctx, data))
+    try:
+        model = load(model_path, expect=StreamSpec(sample_rate_hz=sessions[0].segments[0].sample_rate_hz))
+    except ModelError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--model") from exc
+    scores = []
+    with _progress() as progress:
+        task = progress.add_task("evaluating", total=len(sessions), item="")
+        for s in sessions:
+            progress.update(task, item=s.name)
+            scores.append(score(model, s.name, list(s.segments), decision.value if decision else None))
+            progress.advance(task)
+    summary = summarise(scores) | {"skipped": []}
+    if json_out:
+        print(json.dumps(summary | {"model": str(model_path), "sessions": [s.to_dict() for s in scores]}, indent=2))
+        return
+    out.print(_sessions_table(f"{model_path.name} on {len(scores)} session(s)", scores))
+    out.print(_summary_table("summary", [("evaluate", model_path.name, summary)]))
+
+
+@emg_app.command()
+def bench(
+    data: Annotated[Path, typer.Option("--data", metavar="ROOT", help="Folder holding session folders (searched recursively).")],
+    protocol: Annotated[Optional[list[Protocol]], typer.Option(
+        "--protocol", help="within-session or cross-session (repeatable; default both).")] = None,
+    detector: Annotated[Optional[list[Detector]], typer.Option(
+        "--detector", help="Configuration(s) to run (repeatable; default: paper, then robust).")] = None,
+    calibration_fraction: Annotated[float, typer.Option(
+        "--calibration-fraction", min=0.01, max=0.99, help="Within-session: calibrate on the first F of every file.")] = 0.4,
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON: one object per run (a list if several).")] = False,
+) -> None:
+    """Benchmark configurations on every participant under ROOT (within- and cross-session)."""
+    from services.emg.bench import run_protocol
+    from services.emg.dataset import NotASessionError, find_sessions
+
+    try:
+        folders = find_sessions(data)
+    except NotASessionError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--data") from exc
+    sessions = _load_sessions(folders)
+    protocols = [p.value for p in protocol] if protocol else list(PROTOCOLS)
+    detectors = [d.value for d in detector] if detector else list(CONFIGS)
+    results = []
+    with _progress() as progress:
+        for prot in protocols:
+            for name in detectors:
+                task = progress.add_task(f"{prot} {name}", total=len(sessions), item="")
+                results.append(run_protocol(prot, sessions, detector_config(name), name, calibration_fraction,
+                                            progress=lambda item, t=task: progress.update(t, advance=1, item=item)))
+    if json_out:
+        dicts = [r.to_dict() for r in results]
+        print(json.dumps(dicts[0] if len(dicts) == 1 else dicts, indent=2))
+        return
+    rows = [(r.protocol, r.config, r.summary()) for r in results]
+    out.print(_summary_table(f"Grasp recognition on {len(sessions)} sessions under {data}", rows))
+    for r in results:
+        for s in r.skipped:
+            out.print(f"[yellow]skipped[/] {r.protocol}/{r.config} {s['session']}: {s['reason']}")
+
+
+@emg_app.command()
+@zenoh_command
+def calibrate(
+    zconf: zenoh.Config,
+    session: SessionOpt = DEFAULT,
+    out_path: Annotated[Optional[Path], typer.Option("--out", metavar="MODEL", help="Also save the model here.")] = None,
+    detector: DetectorOpt = Detector("paper"),
+    relax_s: Annotated[float, typer.Option(min=1.0, help="Length of each relax prompt [s].")] = 5.0,
+    squeeze_s: Annotated[float, typer.Option(min=1.0, help="Length of each squeeze prompt [s].")] = 5.0,
+    repeats: Annotated[int, typer.Option(min=1, help="Relax/squeeze pairs.")] = 2,
+    sample_rate: Annotated[float, typer.Option("--sample-rate", help="Expected EMG sample rate [Hz].")] = 200.0,
+) -> None:
+    """Record from the EMG stream while prompting relax/squeeze, train, hand the model to the emg service."""
+    import numpy as np
+
+    from common.bus import Bus
+    from schemas.keys import SessionKeys
+    from schemas.messages import EmgFrame, EmgModel, ServiceStats
+    from services.emg.calibration import label_by_schedule, prompt_schedule
+    from services.emg.model import ModelError, StreamSpec, dumps, save, train as fit
+    from services.emg.stream import sample_times_ns
+
+    keys = SessionKeys(session)
+    lock = threading.Lock()
+    chunks: list[tuple[np.ndarray, np.ndarray]] = []
+    accepted: list[int] = []
+    first_frame = threading.Event()
+
+    def on_frame(frame: EmgFrame, _key: str) -> None:
+        if abs(frame.sample_rate_hz - sample_rate) > 0.01 * sample_rate:
+            return
+        samples = np.asarray(frame.samples, dtype=np.float64)
+        with lock:
+            chunks.append((samples, sample_times_ns(frame.source_ts_ns, len(samples), frame.sample_rate_hz)))
+        first_frame.set()
+
+    def on_stats(stats: ServiceStats, _key: str) -> None:
+        with lock:
+            accepted.append(stats.counters.get("models_accepted", 0))
+
+    with zenoh.open(zconf) as zs:
+        bus = Bus(zs, "emg-calibrate")
+        bus.subscribe(keys.emg_raw, EmgFrame, on_frame)
+        bus.subscribe(keys.stats("emg"), ServiceStats, on_stats)
+        model_pub = bus.publisher(keys.emg_model)
+        if not first_frame.wait(5.0):
+            err.print(f"[red]no EMG frames at {sample_rate:g} Hz on {keys.emg_raw} within 5 s[/]")
+            raise typer.Exit(1)
+        prompts = prompt_schedule(time.time_ns() + int(1e9), relax_s, squeeze_s, repeats)
+        err.print("Follow the prompts: RELAX = hand loose, SQUEEZE = make a firm fist.")
+        with err.status("") as status:
+            while (now := time.time_ns()) < prompts[-1].end_ns:
+                current = next((p for p in prompts if p.start_ns <= now < p.end_ns), None)
+                if current is None:
+                    status.update(f"get ready... {(prompts[0].start_ns - now) / 1e9:.1f} s")
+                else:
+                    word = "[bold green]RELAX[/]" if current.label == "rest" else "[bold red]SQUEEZE[/]"
+                    status.update(f"{word}  {(current.end_ns - now) / 1e9:.1f} s")
+                time.sleep(0.05)
+        time.sleep(0.2)  # the last frames are still on their way
+        with lock:
+            samples = np.concatenate([c[0] for c in chunks])
+            stamps = np.concatenate([c[1] for c in chunks])
+        segment = label_by_schedule(samples, stamps, prompts, sample_rate)
+        try:
+            model = fit([segment], detector_config(detector.value), sources=["live calibration"])
+            model.check_stream(StreamSpec(sample_rate_hz=sample_rate))
+        except ModelError as exc:
+            err.print(f"[red]calibration failed: {exc}[/]")
+            raise typer.Exit(1) from exc
+        cv = model.metadata["cv_balanced_accuracy"]
+        out.print(f"recorded {segment.duration_s:.1f} s; cross-validated balanced accuracy {_fmt(cv, '.3f')}")
+        if out_path:
+            save(model, out_path)
+            out.print(f"saved {out_path}")
+        with lock:
+            before = accepted[-1] if accepted else None
+        model_pub.put(EmgModel(session=session, seq=0, source_ts_ns=time.time_ns(),
+                               skops_b64=base64.b64encode(dumps(model)).decode()))
+        if before is None:
+            err.print(f"[yellow]published the model on {keys.emg_model}, but no emg service reports on {keys.stats('emg')}[/]")
+            return
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            with lock:
+                if accepted[-1] > before:
+                    out.print("the emg service switched to the new model")
+                    return
+            time.sleep(0.1)
+        err.print("[yellow]published the model, but the emg service did not report accepting it within 3 s[/]")

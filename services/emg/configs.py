@@ -1,0 +1,49 @@
+"""Named grasp-detector configurations (features, classifier regularisation, decision rule).
+
+Light on purpose (no scikit-learn import), so command lines can list the names quickly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from services.emg.features import FeatureConfig
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Everything that defines a grasp detector apart from its training data."""
+
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    decision: str = "paper"  # default decision rule for this model (see decision.py)
+    #: L2 penalty per training window, lambda: LogisticRegression C = 1 / (lambda * n_windows), so
+    #: the shrinkage does not depend on how long the calibration was. None: C = 1 (sklearn's default).
+    l2_per_window: float | None = None
+    balanced: bool = False  # weight rest and fist windows equally (calibration has more rest)
+
+    def logreg_c(self, n_windows: int) -> float:
+        return 1.0 if self.l2_per_window is None else 1.0 / (self.l2_per_window * max(1, n_windows))
+
+    def to_dict(self) -> dict:
+        return {"features": self.features.to_dict(), "decision": self.decision,
+                "l2_per_window": self.l2_per_window, "balanced": self.balanced}
+
+
+#: Named configurations. ``paper``: eq. (5)-(11) as written. ``robust``: the same features in log
+#: space (a gain change between wearings becomes an offset), strong L2 shrinkage (calibration data
+#: is separable, so weak regularisation lets the weights latch onto whichever channel separates
+#: best; shrinkage keeps them near the rest-to-fist mean difference), balanced classes, and
+#: hysteresis against chatter. Chosen on both bench protocols, see docs/emg.md.
+CONFIGS: dict[str, DetectorConfig] = {
+    "paper": DetectorConfig(),
+    "robust": DetectorConfig(
+        features=FeatureConfig(log=True), decision="hysteresis", l2_per_window=0.03, balanced=True
+    ),
+}
+
+
+def detector_config(name: str) -> DetectorConfig:
+    try:
+        return CONFIGS[name]
+    except KeyError:
+        raise ValueError(f"unknown configuration {name!r}: choose one of {', '.join(CONFIGS)}") from None

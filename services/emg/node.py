@@ -1,0 +1,199 @@
+"""emg service: raw sEMG frames in, GripState out (paper Sec. II-B), model switch while running.
+
+Subscribes ``emg/raw`` (EmgFrame) and ``emg/model`` (EmgModel); publishes ``grip`` (GripState)
+every hop once a model exists, stamped with the newest sample's source time. Until then it
+publishes nothing, so the gripper stays open.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import logging
+import math
+import threading
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Optional
+
+import numpy as np
+import typer
+import zenoh
+
+from common.cli import DEFAULT, SessionOpt
+from common.service import ServiceContext
+from common.zenoh_args import zenoh_command
+from schemas.messages import EmgFrame, EmgModel, GripState
+from services.emg.decision import DECISIONS
+from services.emg.configs import CONFIGS, detector_config
+from services.emg.model import GraspModel, ModelError, StreamSpec, load, loads, train
+from services.emg.calibration import StreamCalibrator, parse_plan
+from services.emg.stream import GraspStream, sample_times_ns
+
+log = logging.getLogger("emg")
+
+#: Relative deviation of a frame's sample rate from the expected one that is still accepted.
+RATE_TOLERANCE = 0.01
+
+
+def describe(model: GraspModel) -> str:
+    m = model.metadata
+    cv = m.get("cv_balanced_accuracy")
+    return (
+        f"window {model.features.window}, hop {model.features.hop}, {model.sample_rate_hz:g} Hz, "
+        f"features {'+'.join(model.features.features)}{' (log)' if model.features.log else ''}, "
+        f"decision {model.decision}, cv {'n/a' if cv is None else f'{cv:.3f}'}, "
+        f"trained on {m['training']['duration_s']:.1f} s of {', '.join(m['training']['sources'][:3])}"
+    )
+
+
+class EmgNode:
+    """Thin adapter between the bus and :class:`GraspStream`."""
+
+    def __init__(
+        self,
+        ctx: ServiceContext,
+        spec: StreamSpec,
+        model: GraspModel | None = None,
+        decision: str | None = None,
+        calibrate_plan: list[tuple[str, float]] | None = None,
+        config_name: str = "paper",
+    ):
+        self.ctx = ctx
+        self.spec = spec
+        self.stream = GraspStream(spec.channels, decision_override=decision)
+        self._config_name = config_name
+        self._calibrator = StreamCalibrator(calibrate_plan, spec.sample_rate_hz, spec.channels) if calibrate_plan else None
+        self._lock = threading.Lock()
+        self._counts = dict.fromkeys(
+            ("frames", "samples", "dropped_rate", "dropped_channels", "dropped_nonfinite", "frames_lost",
+             "decisions", "models_accepted", "models_rejected"), 0)
+        self._last_seq: int | None = None
+        self._seq = 0
+        if model is not None:
+            self._switch(model, "file")
+        self._grip_pub = ctx.bus.publisher(ctx.keys.grip)
+        ctx.bus.subscribe(ctx.keys.emg_raw, EmgFrame, self._on_frame)
+        ctx.bus.subscribe(ctx.keys.emg_model, EmgModel, self._on_model)
+        ctx.add_counters(self.counters)
+        ctx.add_timings(self.timings)
+        if self.stream.model is None:
+            waiting = f"calibrating from the stream ({calibrate_plan})" if calibrate_plan else f"waiting for a model on {ctx.keys.emg_model}"
+            log.info("no model yet: %s; publishing nothing until then", waiting)
+
+    # -- bus callbacks -----------------------------------------------------------------------
+    def _on_frame(self, frame: EmgFrame, _key: str) -> None:
+        samples = np.asarray(frame.samples, dtype=np.float64)
+        model = self.stream.model
+        rate = model.sample_rate_hz if model else self.spec.sample_rate_hz
+        if samples.ndim != 2 or samples.shape[1] != self.spec.channels:
+            return self._drop("dropped_channels", f"frame has shape {samples.shape}, expected (n, {self.spec.channels})")
+        if not np.all(np.isfinite(samples)):
+            return self._drop("dropped_nonfinite", "frame has non-finite samples")
+        if abs(frame.sample_rate_hz - rate) > RATE_TOLERANCE * rate:
+            return self._drop("dropped_rate", f"frame at {frame.sample_rate_hz:g} Hz, expected {rate:g} Hz")
+        with self._lock:
+            self._counts["frames"] += 1
+            self._counts["samples"] += len(samples)
+            if self._last_seq is not None and frame.seq > self._last_seq + 1:
+                self._counts["frames_lost"] += frame.seq - self._last_seq - 1
+            self._last_seq = frame.seq
+        if self._calibrator is not None and not self._calibrator.done:
+            self._calibrator.push(samples)
+            if self._calibrator.done:
+                self.ctx.spawn("calibrate", self._train_from_stream)
+        times = sample_times_ns(frame.source_ts_ns, len(samples), frame.sample_rate_hz)
+        for d in self.stream.push(samples, times):
+            self._grip_pub.put(GripState(
+                session=self.ctx.keys.session, seq=self._seq, source_ts_ns=d.source_ts_ns,
+                probability=min(1.0, max(0.0, d.probability)), closed=d.closed,
+            ))
+            self._seq += 1
+            with self._lock:
+                self._counts["decisions"] += 1
+
+    def _on_model(self, msg: EmgModel, _key: str) -> None:
+        try:
+            data = base64.b64decode(msg.skops_b64, validate=True)
+            model = loads(data, expect=self.spec)
+        except (binascii.Error, ModelError) as exc:
+            with self._lock:
+                self._counts["models_rejected"] += 1
+            log.warning("rejected model from the bus (keeping the %s): %s",
+                        "current one" if self.stream.model else "gripper open", exc)
+            return
+        self._switch(model, "bus")
+
+    # -- internals ---------------------------------------------------------------------------
+    def _switch(self, model: GraspModel, source: str) -> None:
+        try:
+            self.stream.set_model(model)
+        except ValueError as exc:
+            with self._lock:
+                self._counts["models_rejected"] += 1
+            log.warning("rejected model from %s: %s", source, exc)
+            return
+        with self._lock:
+            self._counts["models_accepted"] += 1
+        log.info("switched to model from %s: %s", source, describe(model))
+
+    def _train_from_stream(self) -> None:
+        segment = self._calibrator.segment()
+        try:
+            model = train([segment], detector_config(self._config_name), sources=["stream calibration"])
+        except ModelError as exc:
+            log.error("calibration from the stream failed (%s); waiting for a model on %s", exc, self.ctx.keys.emg_model)
+            return
+        self._switch(model, "stream calibration")
+
+    def _drop(self, counter: str, reason: str) -> None:
+        with self._lock:
+            self._counts[counter] += 1
+            n = self._counts[counter]
+        if n <= 5 or n % 100 == 0:
+            log.warning("dropped frame #%d (%s): %s", n, counter, reason)
+
+    def counters(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._counts)
+
+    def timings(self) -> dict[str, dict[str, float]]:
+        durations = np.array(self.stream.decide_ns[-500:], dtype=np.float64) / 1e3
+        if not len(durations):
+            return {}
+        return {"decide": {"p50": float(np.percentile(durations, 50)), "p99": float(np.percentile(durations, 99)),
+                           "max": float(durations.max())}}
+
+
+DecisionName = Enum("DecisionName", {d: d for d in DECISIONS}, type=str)
+ConfigName = Enum("ConfigName", {c: c for c in CONFIGS}, type=str)
+
+
+@zenoh_command
+def main(
+    zconf: zenoh.Config,
+    session: SessionOpt = DEFAULT,
+    model: Annotated[Optional[Path], typer.Option("--model", help="skops model file (from `teleop emg train`).")] = None,
+    calibrate_stream: Annotated[Optional[str], typer.Option(
+        "--calibrate-stream", metavar="PLAN",
+        help="Train from the start of the stream, e.g. 'rest:2.5,fist:2.0' = the first 2.5 s are rest, the next 2 s fist.")] = None,
+    decision: Annotated[Optional[DecisionName], typer.Option(
+        "--decision", help="Decision rule; default: the one stored in the model.")] = None,
+    detector: Annotated[ConfigName, typer.Option(
+        "--detector", help="Detector configuration trained by --calibrate-stream.")] = ConfigName("paper"),
+    sample_rate: Annotated[float, typer.Option("--sample-rate", help="Expected EMG sample rate [Hz].")] = 200.0,
+) -> None:
+    """Grasp recognition: EMG frames in, gripper state (eq. 9-11) out."""
+    if model is not None and calibrate_stream is not None:
+        raise typer.BadParameter("give either --model or --calibrate-stream, not both")
+    if not (math.isfinite(sample_rate) and sample_rate > 0):
+        raise typer.BadParameter(f"--sample-rate must be positive, got {sample_rate}")
+    spec = StreamSpec(sample_rate_hz=sample_rate)
+    try:
+        plan = parse_plan(calibrate_stream) if calibrate_stream else None
+        loaded = load(model, expect=spec) if model else None
+    except (ValueError, ModelError) as exc:
+        raise typer.BadParameter(str(exc)) from exc
+    with ServiceContext("emg", zconf, session) as ctx:
+        EmgNode(ctx, spec, loaded, decision.value if decision else None, plan, detector.value)
+        ctx.run_until_stopped()

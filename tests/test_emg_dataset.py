@@ -1,0 +1,71 @@
+"""The Myo recordings loader: malformed lines are reported and skipped, not shifted."""
+
+import numpy as np
+import pytest
+
+from services.emg.dataset import NotASessionError, find_sessions, load_file, load_session
+from tests.emg_data import myo_root, session_dir
+
+GOOD = "1,2,3,4,5,6,7,8,0"
+
+
+def write_session(folder, rest_lines, fist_lines):
+    folder.mkdir(parents=True)
+    (folder / "0.txt").write_text("\n".join(rest_lines) + "\n")
+    (folder / "7.txt").write_text("\r\n".join(fist_lines))  # CRLF and no final newline, as in the data
+    return folder
+
+
+def test_malformed_lines_are_reported_and_skipped(tmp_path):
+    lines = [
+        GOOD,
+        "6,2-2,1,-2,-2,4,4,-3,-7,7",  # 10 fields (the known defect of 64917-3)
+        ",-5,-5,-11,7,-2,55,5,7",  # empty field
+        "1,2,3,4,5,6,7,200,7",  # outside int8
+        "1,2,3,4,5,6,7,8,3",  # a label that does not belong in this file
+        "-1,-2,-3,-4,-5,-6,-7,-8,7",
+        "",
+    ]
+    path = tmp_path / "7.txt"
+    path.write_text("\n".join(lines))
+    segment, bad = load_file(path)
+    assert [(m.line, m.reason) for m in bad] == [
+        (2, "10 fields, expected 9"),
+        (3, "non-integer field"),
+        (4, "sample outside [-128, 127]"),
+        (5, "unexpected label 3"),
+    ]
+    np.testing.assert_array_equal(segment.emg, [[1, 2, 3, 4, 5, 6, 7, 8], [-1, -2, -3, -4, -5, -6, -7, -8]])
+    np.testing.assert_array_equal(segment.grip, [False, True])
+    assert "7.txt:2: 10 fields" in str(bad[0])
+
+
+def test_session_folder_and_clear_errors(tmp_path):
+    folder = write_session(tmp_path / "right_hand" / "123-2", [GOOD] * 10, [GOOD] * 5 + [GOOD[:-1] + "7"] * 5)
+    session = load_session(folder)
+    assert (session.participant, session.session, session.name) == ("123", "2", "123-2")
+    assert [len(s) for s in session.segments] == [10, 10]
+    assert session.segments[1].grip.sum() == 5
+    # Samples since the last label change, for the settle rule of the scoring.
+    np.testing.assert_array_equal(session.segments[1].since_change[4:7], [10**9 + 4, 0, 1])
+    head, tail = session.split(0.4)
+    assert [len(s) for s in head] == [4, 4] and [len(s) for s in tail] == [6, 6]
+    assert tail[1].since_change[1] == 0  # the split keeps the count from the whole file
+    assert find_sessions(tmp_path) == [folder]
+
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(NotASessionError, match=r"not a session folder: missing 0.txt, 7.txt"):
+        load_session(tmp_path / "empty")
+    with pytest.raises(NotASessionError, match="is not a directory"):
+        load_session(tmp_path / "nope")
+    with pytest.raises(NotASessionError, match="no session folders"):
+        find_sessions(tmp_path / "empty")
+
+
+def test_real_defect_in_shared_data_is_skipped():
+    session = load_session(session_dir("64917-3"))
+    assert [m.line for m in session.malformed] == [1347, 1348]
+    assert session.malformed[0].reason == "10 fields, expected 9"
+    fist = session.segments[1]
+    assert fist.emg.shape[1] == 8 and np.all(np.abs(fist.emg) <= 128)
+    assert len(find_sessions(myo_root())) >= 59

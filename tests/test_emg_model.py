@@ -1,0 +1,74 @@
+"""Grasp model: skops round trip, metadata, refusal of mismatched or tampered models."""
+
+import json
+
+import numpy as np
+import pytest
+import skops.io as sio
+
+from services.emg.dataset import Segment, load_session
+from services.emg.features import window_features
+from services.emg.configs import CONFIGS
+from services.emg.model import GraspModel, ModelError, StreamSpec, dumps, labelled_windows, load, loads, save, train
+from tests.emg_data import session_dir
+
+
+@pytest.fixture(scope="module")
+def session():
+    return load_session(session_dir("10000-1"))
+
+
+@pytest.mark.parametrize("name", ["paper", "robust"])
+def test_round_trip_through_skops(session, tmp_path, name):
+    model = train(list(session.segments), CONFIGS[name], sources=[session.name])
+    path = tmp_path / "grasp.skops"
+    save(model, path)
+    again = load(path, expect=StreamSpec(200.0, 8))
+    assert again.metadata == model.metadata
+    x = window_features(session.segments[1].emg, again.features)
+    np.testing.assert_allclose(again.probabilities(x), model.probabilities(x))
+    # The per-window fast path computes the same probability as the pipeline.
+    fast = np.array([again.probability(row) for row in x[:200]])
+    np.testing.assert_allclose(fast, again.probabilities(x[:200]), rtol=1e-9, atol=1e-12)
+
+    m = again.metadata
+    assert m["feature_names"][:3] == (["mav_ch1", "wl_ch1", "rms_ch1"] if name == "paper"
+                                       else ["log1p_mav_ch1", "log1p_wl_ch1", "log1p_rms_ch1"])
+    assert (m["window"], m["hop"], m["sample_rate_hz"], m["channels"]) == (100, 10, 200.0, 8)
+    assert m["training"]["sources"] == ["10000-1"] and m["training"]["windows"]["fist"] > 100
+    assert 0.9 < m["cv_balanced_accuracy"] <= 1.0 and m["cv_folds"] == 5
+    assert m["decision"] == CONFIGS[name].decision
+
+
+def test_model_for_another_stream_is_refused(session):
+    data = dumps(train(list(session.segments)))
+    with pytest.raises(ModelError, match="trained at 200 Hz, stream runs at 100 Hz"):
+        loads(data, expect=StreamSpec(sample_rate_hz=100.0))
+    with pytest.raises(ModelError, match="expects 8 channels, stream has 4"):
+        loads(data, expect=StreamSpec(channels=4))
+
+
+def test_inconsistent_or_foreign_files_are_refused(session):
+    model = train(list(session.segments))
+    tampered = dict(model.metadata, feature_names=model.metadata["feature_names"][::-1])
+    with pytest.raises(ModelError, match="feature_names"):
+        loads(sio.dumps({"metadata": json.dumps(tampered), "pipeline": model.pipeline}))
+    with pytest.raises(ModelError, match="cannot read model"):
+        loads(b"not a zip file")
+    with pytest.raises(ModelError, match="untrusted types"):
+        loads(sio.dumps({"metadata": json.dumps(model.metadata), "pipeline": model.pipeline, "f": np.mean}))
+    with pytest.raises(ModelError, match="pipeline must be"):
+        GraspModel(model.pipeline[-1], model.features, model.metadata)
+
+
+def test_training_needs_both_classes():
+    rest = Segment("rest", np.zeros((1000, 8), np.int16), np.zeros(1000, bool))
+    with pytest.raises(ModelError, match="no scored fist windows"):
+        train([rest])
+
+
+def test_cross_validation_groups_are_label_blocks(session):
+    x, y, groups = labelled_windows([session.segments[1]], CONFIGS["paper"].features)
+    # 7.txt alternates six rest and six fist blocks: 12 groups, each of one label.
+    assert len(np.unique(groups)) == 12
+    assert all(len(np.unique(y[groups == g])) == 1 for g in np.unique(groups))

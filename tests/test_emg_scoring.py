@@ -1,0 +1,142 @@
+"""Scoring rules, decision rules, the bench protocols and the streaming detector."""
+
+import numpy as np
+import pytest
+
+from services.emg.bench import cross_session, decide, within_session
+from services.emg.calibration import StreamCalibrator, label_by_schedule, parse_plan, prompt_schedule
+from services.emg.dataset import Segment, Session, load_session
+from services.emg.decision import HysteresisDecision, PaperDecision, make_decision, run
+from services.emg.features import FeatureConfig
+from services.emg.configs import CONFIGS
+from services.emg.model import train
+from services.emg.scoring import FIST, REST, UNSCORED, activation, score_session, window_targets
+from services.emg.stream import GraspStream, RingBuffer, sample_times_ns
+from tests.emg_data import session_dir
+
+CFG = FeatureConfig(window=100, hop=10)
+
+
+def step_segment(rest_s=3.0, fist_s=3.0, rate=200.0, seed=0):
+    """Rest then fist, with the muscle switching on 0.2 s after the label."""
+    rng = np.random.default_rng(seed)
+    n_rest, n_fist = int(rest_s * rate), int(fist_s * rate)
+    grip = np.r_[np.zeros(n_rest, bool), np.ones(n_fist, bool)]
+    amplitude = np.where(np.arange(len(grip)) >= n_rest + 40, 40.0, 2.0)
+    emg = np.clip(np.round(rng.standard_normal((len(grip), 8)) * amplitude[:, None]), -128, 127).astype(np.int16)
+    return Segment("step", emg, grip, rate)
+
+
+def test_window_targets_follow_the_settle_rule():
+    seg = step_segment()
+    t = window_targets(seg, CFG)
+    starts = np.arange(len(t)) * 10
+    ends = starts + 99
+    # Rest windows before the change (no earlier change: settled from the start).
+    assert np.all(t[ends < 600] == REST)
+    # Windows containing the change, or starting < 0.5 s after it, are not scored.
+    assert np.all(t[(ends >= 600) & (starts < 700)] == UNSCORED)
+    assert np.all(t[starts >= 700] == FIST)
+
+
+def test_onset_latency_and_rates():
+    seg = step_segment()
+    n = len(window_targets(seg, CFG))
+    ends = np.arange(n) * 10 + 99
+    closed = ends >= 680  # closes at sample 680; the muscle onset is at about 640 + smoothing
+    score = score_session("s", [seg], [closed], CFG)
+    assert score.balanced_accuracy == 1.0 and score.false_close_rate == 0.0
+    level = activation(seg.emg, 200.0)
+    midpoint = 0.5 * (np.median(level[:600]) + np.median(level[600:]))
+    onset = 600 + int(np.argmax(level[600:] >= midpoint))
+    assert 640 <= onset <= 650
+    assert score.onset_latency_ms == (689 - onset) * 5.0  # first window end >= 680 is 689
+    assert score.onsets == 1 and score.missed_onsets == 0
+    never = score_session("s", [seg], [np.zeros(n, bool)], CFG)
+    assert never.balanced_accuracy == 0.5 and never.missed_onsets == 1 and never.onset_latency_ms is None
+    always = score_session("s", [seg], [np.ones(n, bool)], CFG)
+    assert always.false_close_rate == 1.0
+
+
+def test_hysteresis_removes_chatter_but_follows_clear_changes():
+    p = np.array([0.1, 0.55, 0.45, 0.55, 0.9, 0.45, 0.5, 0.3, 0.1, 0.8, 0.1, 0.1])
+    np.testing.assert_array_equal(run(PaperDecision(), p), p > 0.5)
+    h = run(HysteresisDecision(close_above=0.6, open_below=0.4, min_dwell=2), p)
+    # Closes at the first clear squeeze, holds through 0.45/0.5, opens below 0.4; then the
+    # 0.8 blip closes it and the dwell keeps it closed for 2 decisions.
+    np.testing.assert_array_equal(h, [0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 0])
+    assert make_decision("hysteresis", 0.05, min_dwell_s=0.1).min_dwell == 2
+    with pytest.raises(ValueError, match="unknown decision"):
+        make_decision("vote", 0.05)
+
+
+def test_bench_protocols_on_real_sessions():
+    sessions = [load_session(session_dir(f"10000-{i}")) for i in (1, 2)]
+    within = within_session(sessions, CONFIGS["paper"], "paper")
+    assert [s.session for s in within.sessions] == ["10000-1", "10000-2"]
+    assert all(s.balanced_accuracy > 0.95 for s in within.sessions)
+    cross = cross_session(sessions, CONFIGS["robust"], "robust")
+    assert [s.session for s in cross.sessions] == ["10000-2"]
+    summary = cross.to_dict()
+    for key in ("median_balanced_accuracy", "p10_balanced_accuracy", "median_false_close_rate",
+                "median_onset_latency_ms", "skipped"):
+        assert key in summary
+    assert set(summary["sessions"][0]) >= {"balanced_accuracy", "false_close_rate", "onset_latency_ms"}
+
+
+def test_session_without_fist_in_calibration_is_skipped():
+    rest = Segment("r", np.zeros((2000, 8), np.int16), np.zeros(2000, bool))
+    late_fist = step_segment(rest_s=8.0, fist_s=2.0)  # the first 40 % holds no fist
+    lonely = Session(session_dir("10000-1"), "p", "1", (rest, late_fist))
+    result = within_session([lonely], CONFIGS["paper"], "paper")
+    assert result.sessions == []
+    assert result.skipped[0]["session"] == "p-1" and "no scored fist windows" in result.skipped[0]["reason"]
+    assert cross_session([lonely], CONFIGS["paper"], "paper").skipped[0]["reason"] == "participant has a single session"
+
+
+def test_stream_matches_offline_decisions_and_switches_models():
+    session = load_session(session_dir("10000-1"))
+    seg = session.segments[1]
+    model = train(list(session.segments), CONFIGS["robust"])
+    offline = decide(model, seg)
+    stream = GraspStream()
+    stream.set_model(model)
+    decisions = []
+    for start in range(0, len(seg), 2):  # 2-sample frames, as the Myo sends them
+        frame = seg.emg[start:start + 2].astype(np.float64)
+        decisions += stream.push(frame, sample_times_ns(start + len(frame), len(frame), 1e9))
+    np.testing.assert_array_equal([d.closed for d in decisions], offline)
+    # source_ts_ns is the newest sample's stamp (here: its index + 1).
+    assert [d.source_ts_ns for d in decisions[:2]] == [100, 110]
+    paper = train(list(session.segments), CONFIGS["paper"])
+    stream.set_model(paper)
+    after = stream.push(seg.emg[:25].astype(np.float64), np.arange(25))
+    assert len(after) == 2 and stream.model is paper  # decides on the buffered window at once
+    assert max(stream.decide_ns) > 0
+
+
+def test_ring_buffer_keeps_newest_samples_in_order():
+    buf = RingBuffer(5, 1)
+    buf.push(np.arange(3.0)[:, None])
+    buf.push(np.arange(3.0, 9.0)[:, None])
+    np.testing.assert_array_equal(buf.latest(5)[:, 0], [4, 5, 6, 7, 8])
+    with pytest.raises(ValueError):
+        buf.latest(6)
+
+
+def test_calibration_labelling():
+    assert parse_plan("rest:2.5,fist:2.0") == [("rest", 2.5), ("fist", 2.0)]
+    for bad in ("rest:2.5", "rest:x,fist:1", "relax:1,fist:1", "rest:-1,fist:1"):
+        with pytest.raises(ValueError):
+            parse_plan(bad)
+    cal = StreamCalibrator(parse_plan("rest:1,fist:0.5"), 200.0)
+    cal.push(np.ones((250, 8)))
+    assert not cal.done
+    cal.push(np.ones((100, 8)))
+    seg = cal.segment()
+    assert len(seg) == 300 and seg.grip.sum() == 100 and seg.since_change[0] > 100
+    prompts = prompt_schedule(1_000_000_000, 1.0, 1.0, 2)
+    ts = np.arange(0, 5_000_000_000, 5_000_000)  # 200 Hz from t = 0 to 5 s
+    live = label_by_schedule(np.zeros((len(ts), 8)), ts, prompts, 200.0)
+    assert len(live) == 800 and live.grip.sum() == 400
+    assert live.since_change[0] == 0  # the first prompt counts as a change
