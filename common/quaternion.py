@@ -22,18 +22,22 @@ def from_rotation(r: Rotation) -> np.ndarray:
     return r.as_quat(scalar_first=True)
 
 
-def multiply(a, b) -> np.ndarray:
-    """Hamilton product a ⊗ b of (w, x, y, z) quaternions."""
+def hamilton(a, b) -> tuple[float, float, float, float]:
+    """a ⊗ b on sequences of Python floats: the numpy-free form of ``multiply`` for 1 kHz loops
+    (arithmetic on numpy scalars is several times slower)."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
     )
+
+
+def multiply(a, b) -> np.ndarray:
+    """Hamilton product a ⊗ b of (w, x, y, z) quaternions."""
+    return np.array(hamilton(np.asarray(a, dtype=float).tolist(), np.asarray(b, dtype=float).tolist()))
 
 
 def conjugate(q) -> np.ndarray:

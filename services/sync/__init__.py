@@ -1,0 +1,5 @@
+"""sync: the paper's Host 2 (Algorithm 1). 50 Hz arm increments in, a 1 kHz robot target out.
+
+A 250 Hz check loop drains the received increments and commands into the smoother; a 1 kHz
+control loop advances the target pose (eq. 16-17 for the paper filter) and publishes it.
+"""

@@ -1,0 +1,101 @@
+"""Zenoh adapter of the synchroniser: subscriptions in, RobotTarget at 1 kHz out."""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated
+
+import typer
+import zenoh
+
+from common.cli import DEFAULT, SessionOpt
+from common.percentiles import PercentileWindow
+from common.rate import RateLoop
+from common.service import ServiceContext
+from common.zenoh_args import zenoh_command
+from schemas.messages import ArmIncrement, Command, GripState, RobotState, RobotTarget
+from services.sync.smoother import FILTERS, make_smoother
+from services.sync.synchroniser import Synchroniser
+
+CHECK_RATE_HZ = 250.0  # Algorithm 1, Host 2, Thread_Receive
+CONTROL_RATE_HZ = 1000.0  # Algorithm 1, Host 2, Thread_Control
+
+
+class SyncNode:
+    """Wires a Synchroniser to the bus and runs its check and control loops."""
+
+    def __init__(self, ctx: ServiceContext, synchroniser: Synchroniser):
+        self._ctx = ctx
+        self.sync = synchroniser
+        self._session = ctx.keys.session
+        self._pub = ctx.bus.publisher(ctx.keys.robot_target)
+        self._seq = 0
+        self._control_us = PercentileWindow()
+        self._check_us = PercentileWindow()
+        bus, keys, sync = ctx.bus, ctx.keys, synchroniser
+        # Callbacks only enqueue or store (Algorithm 1: the check loop takes the data).
+        bus.subscribe(keys.arm_increment, ArmIncrement, lambda m, _k: sync.push_increment(m, time.time_ns()))
+        bus.subscribe(keys.command, Command, lambda m, _k: sync.push_command(m, time.time_ns()))
+        bus.subscribe(keys.robot_state, RobotState, lambda m, _k: sync.set_robot_state(m))
+        bus.subscribe(keys.grip, GripState, lambda m, _k: sync.set_grip(m, time.time_ns()))
+        ctx.add_counters(self._counters)
+        ctx.add_timings(lambda: {"control_tick": self._control_us.summary(), "check": self._check_us.summary()})
+        check = ctx.rate_loop("check", CHECK_RATE_HZ)
+        control = ctx.rate_loop("control", CONTROL_RATE_HZ)
+        ctx.spawn("check", lambda: self._run_check(check))
+        ctx.spawn("control", lambda: self._run_control(control))
+
+    def _counters(self) -> dict[str, int]:
+        out = self.sync.counters()
+        out["targets_published"] = self._seq
+        return out
+
+    def _run_check(self, loop: RateLoop) -> None:
+        while self._ctx.running:
+            loop.sleep()
+            t0 = time.perf_counter_ns()
+            self.sync.check()
+            self._check_us.add((time.perf_counter_ns() - t0) / 1e3)
+
+    def _run_control(self, loop: RateLoop) -> None:
+        # No logging here: this loop runs every millisecond. One message object is refilled each
+        # tick: validating a new RobotTarget costs about as much as the rest of the tick, and the
+        # fields are already checked (finite floats, from the Synchroniser); put encodes at once.
+        sync, put, timings = self.sync, self._pub.put, self._control_us
+        msg = RobotTarget(session=self._session, seq=0, source_ts_ns=0, position_m=(0.0, 0.0, 0.0),
+                          quaternion=(1.0, 0.0, 0.0, 0.0), gripper_closed=False, engaged=False)
+        while self._ctx.running:
+            loop.sleep()
+            t0 = time.perf_counter_ns()
+            target = sync.control(time.time_ns())
+            if target is not None:
+                msg.seq = self._seq
+                msg.position_m, msg.quaternion = target.position_m, target.quaternion
+                msg.gripper_closed, msg.engaged = target.gripper_closed, target.engaged
+                msg.source_ts_ns = target.source_ts_ns
+                put(msg)
+                self._seq += 1
+            timings.add((time.perf_counter_ns() - t0) / 1e3)
+
+
+@zenoh_command
+def main(
+    zconf: zenoh.Config,
+    session: SessionOpt = DEFAULT,
+    filter: Annotated[str, typer.Option("--filter", help=f"Smoother: {' or '.join(FILTERS)}.")] = "best",
+    scale: Annotated[float, typer.Option(help="Mapping scale human -> robot (positions).")] = 1.0,
+    window: Annotated[int, typer.Option(help="Sliding-average window N of the paper filter.")] = 10,
+) -> None:
+    """Synchronise the 50 Hz arm increments into a 1 kHz robot target (paper Host 2)."""
+    if filter not in FILTERS:
+        raise typer.BadParameter(f"unknown filter {filter!r}: choose {' or '.join(FILTERS)}",
+                                 param_hint="--filter")
+    if not scale > 0:
+        raise typer.BadParameter("must be > 0", param_hint="--scale")
+    if window < 1:
+        raise typer.BadParameter("must be >= 1", param_hint="--window")
+    with ServiceContext("sync", zconf, session) as ctx:
+        SyncNode(ctx, Synchroniser(make_smoother(filter, scale, window)))
+        ctx.log.info("filter %s, scale %g, window %d: publishing %s at %.0f Hz",
+                     filter, scale, window, ctx.keys.robot_target, CONTROL_RATE_HZ)
+        ctx.run_until_stopped()

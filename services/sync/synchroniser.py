@@ -1,0 +1,195 @@
+"""Host 2 of Algorithm 1 without the network: inputs in, one robot target per control tick out.
+
+Threads: zenoh callbacks call ``push_*``/``set_*`` (they only enqueue or store the latest value);
+the 250 Hz check loop calls ``check`` (drains the queue into the clutch and the smoother); the
+1 kHz control loop calls ``control``. One lock serialises ``check`` and ``control``.
+
+Target while disengaged: before the first ENGAGE it is the robot's latest measured pose; after a
+DISENGAGE/ESTOP it holds where it was. ENGAGE latches (p_R0, Q_R0) from the latest RobotState
+(pending until one has arrived) and resets the smoother on the newest increment, so engaging
+never makes the target jump; a new increment chain (prev_seq = −1) while engaged re-references
+the smoother the same way, from the current target.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import Counter, deque
+from typing import NamedTuple
+
+from schemas.messages import ArmIncrement, Command, CommandKind, GripState, RobotState
+from services.sync.clutch import Clutch, ClutchState
+from services.sync.gripper import GripperLatch
+from services.sync.smoother import Pose, Smoother
+from services.sync.stream import IncrementStream, Verdict
+
+log = logging.getLogger("sync")
+
+
+class TargetPose(NamedTuple):
+    """What a control tick publishes (the RobotTarget fields without the header)."""
+
+    position_m: tuple[float, float, float]
+    quaternion: tuple[float, float, float, float]
+    gripper_closed: bool
+    engaged: bool
+    source_ts_ns: int  # newest increment that influenced the pose; 0 if none has
+
+
+def _log_sparsely(n: int) -> bool:
+    """First few, then every 100th: a bad stream must not flood the log."""
+    return n <= 5 or n % 100 == 0
+
+
+class Synchroniser:
+    """Clutch, engage latch, stream bookkeeping and gripper around one Smoother (see module doc)."""
+
+    def __init__(self, smoother: Smoother, grip: GripperLatch | None = None,
+                 stream: IncrementStream | None = None):
+        self.smoother = smoother
+        self.clutch = Clutch()
+        self.grip = grip or GripperLatch()
+        self.stream = stream or IncrementStream()
+        self.counts: Counter[str] = Counter()
+        self._queue: deque[tuple[ArmIncrement | Command, int]] = deque()  # thread-safe append/popleft
+        self._robot_pose: Pose | None = None
+        self._lock = threading.Lock()
+        self._newest: ArmIncrement | None = None  # newest accepted increment: the engage reference
+        self._awaiting_reference = False  # engaged before any increment arrived
+        self._latched: Pose | None = None  # (p_R0, Q_R0) of the current engagement
+        self._hold: TargetPose | None = None  # the target held after disengaging
+        self._last: TargetPose | None = None  # the last valid target
+        self._faulted = False  # set by control (which must not log), reported by check
+
+    # -- inputs, any thread ----------------------------------------------------------------------
+    def push_increment(self, increment: ArmIncrement, recv_ns: int) -> None:
+        self._queue.append((increment, recv_ns))
+
+    def push_command(self, command: Command, recv_ns: int) -> None:
+        if command.kind in Clutch.COMMANDS:
+            self._queue.append((command, recv_ns))
+
+    def set_robot_state(self, state: RobotState) -> None:
+        self._robot_pose = (state.ee_position_m, state.ee_quaternion)
+
+    def set_grip(self, grip: GripState, recv_ns: int) -> None:
+        self.grip.update(grip.closed, recv_ns)
+
+    @property
+    def engaged(self) -> bool:
+        return self.clutch.engaged
+
+    # -- 250 Hz check loop -----------------------------------------------------------------------
+    def check(self) -> None:
+        """Take everything received since the last check, in arrival order."""
+        with self._lock:
+            if self._faulted:
+                self._faulted = False
+                log.error("non-finite target: clutch opened, holding the last valid target")
+            while self._queue:
+                item, recv_ns = self._queue.popleft()
+                if isinstance(item, Command):
+                    self._on_command(item)
+                else:
+                    self._on_increment(item, recv_ns)
+            self._try_latch()
+
+    def _on_command(self, command: Command) -> None:
+        self.counts["commands"] += 1
+        before = self.clutch.command(command.kind)
+        after = self.clutch.state
+        if before is ClutchState.ENGAGED and after is not ClutchState.ENGAGED:
+            self._hold_last()
+            log.info("%s from %s: disengaged, target holds", command.kind.value, command.issuer)
+        elif command.kind is CommandKind.ENGAGE and after is ClutchState.ESTOPPED:
+            log.warning("engage from %s refused: e-stop latched, send reset first", command.issuer)
+        elif before is not after:
+            log.info("%s from %s: %s -> %s", command.kind.value, command.issuer, before.value, after.value)
+        self._try_latch()
+
+    def _hold_last(self) -> None:
+        """The clutch opened: from now on the target holds the last one, not engaged."""
+        self._hold = None if self._last is None else self._last._replace(engaged=False)
+        self._awaiting_reference = False
+
+    def _try_latch(self) -> None:
+        if self.clutch.state is not ClutchState.PENDING or self._robot_pose is None:
+            return
+        self._latched = self._robot_pose
+        self.clutch.latch()
+        self.counts["engages"] += 1
+        if self._newest is None:
+            self._awaiting_reference = True
+        else:
+            self.smoother.reset(*self._latched, self._newest)
+        p, q = self._latched
+        log.info("engaged at p_R0 = [%.4f %.4f %.4f] m, Q_R0 = [%.4f %.4f %.4f %.4f]%s", *p, *q,
+                 " (waiting for the first increment)" if self._newest is None else "")
+
+    def _on_increment(self, increment: ArmIncrement, recv_ns: int) -> None:
+        verdict = self.stream.classify(increment.seq, increment.prev_seq, recv_ns)
+        if not verdict.accepted:
+            n = self.stream.counts[verdict.value]
+            if _log_sparsely(n):
+                log.warning("dropped increment seq %d (%s, #%d)", increment.seq, verdict.value, n)
+            return
+        if verdict is Verdict.GAP and _log_sparsely(self.stream.counts["gap"]):
+            log.warning("gap before increment seq %d: %d lost so far", increment.seq,
+                        self.stream.counts["lost"])
+        self._newest = increment
+        if not self.clutch.engaged:
+            return
+        if self._awaiting_reference or verdict is Verdict.RESTART:
+            # A new reference: the motion after it moves the target from where it is now.
+            if self._awaiting_reference or self._last is None or not self._last.engaged:
+                current = self._latched  # no tick has shown a pose of this engagement yet
+            else:
+                current = (self._last.position_m, self._last.quaternion)
+            self.smoother.reset(*current, increment)
+            self._awaiting_reference = False
+            if verdict is Verdict.RESTART:
+                log.info("new increment chain at seq %d: re-referenced the target", increment.seq)
+            return
+        self.smoother.add(increment)
+        self.counts["applied"] += 1
+
+    # -- 1 kHz control loop ----------------------------------------------------------------------
+    def control(self, now_ns: int) -> TargetPose | None:
+        """The target of this tick; None while there is nothing safe to publish (no robot pose yet)."""
+        with self._lock:
+            if self.clutch.engaged:
+                if self._awaiting_reference:
+                    p, q = self._latched
+                    ts = 0
+                else:
+                    p, q = self.smoother.tick(now_ns)
+                    ts = self.smoother.source_ts_ns
+            elif self._hold is not None:
+                target = self._hold._replace(gripper_closed=self.grip.closed(now_ns))
+                self._last = target
+                return target
+            elif self._robot_pose is not None:
+                p, q = self._robot_pose
+                ts = 0
+            else:
+                return None
+            if not all(map(math.isfinite, p + q)):
+                self.counts["non_finite"] += 1
+                self._faulted = True
+                self.clutch.fault()
+                self._hold_last()
+                return self._hold
+            target = TargetPose(p, q, self.grip.closed(now_ns), self.clutch.engaged, ts)
+            self._last = target
+            return target
+
+    def counters(self) -> dict[str, int]:
+        """For ServiceStats: increments received/applied/late/…, commands, engages."""
+        with self._lock:
+            out = {f"increments_{k}": v for k, v in self.stream.counts.items()}
+            out["increments_applied"] = self.counts["applied"]
+            out.update({k: v for k, v in self.counts.items() if k != "applied"})
+            out["engaged"] = int(self.clutch.engaged)
+        return out
