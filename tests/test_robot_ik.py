@@ -62,7 +62,7 @@ def test_ik_converges_to_reachable_targets(arm):
         q_goal = panda.HOME_Q + rng.uniform(-0.4, 0.4, 7)
         goal = pose_at(arm, q_goal)
         run = IkRun(arm)
-        reached = run.run(goal.translation, goal.rotation, 1500)
+        reached = run.run(goal.translation, goal.rotation, 1000)
         assert np.linalg.norm(reached.translation - goal.translation) < 1e-5
         assert np.linalg.norm(pin.log3(goal.rotation @ reached.rotation.T)) < 1e-4
         assert run.last.position_error_m < 1e-5 and run.last.status is RobotStatus.OK

@@ -1,8 +1,10 @@
 """Cost of one 1 kHz control tick (governor + IK + PD + mj_step), without the bus.
 
 ``python -m services.robot.bench [--seconds 3]`` prints p50 / p99 [µs] of the whole tick and of
-its parts while the TCP follows a 0.3 m/s circle ("tick" is the whole tick; "receive" is handing
-it one target message; the parts include the timer's own overhead of about 0.3 µs each).
+its parts while the TCP follows a 0.3 m/s circle, with a new target every tick. "tick" is the
+whole tick (accepting the target, governor, IK, controller, physics); "convert target" is the
+validation the node does on the zenoh thread, outside the tick; the parts include the timer's own
+overhead of about 0.3 µs each.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import typer
 from schemas.messages import RobotTarget
 from services.robot.core import RobotCore
 from services.robot.params import CONTROL_PERIOD_S
+from services.robot.safety import goal_from_target
 
 
 def measure(seconds: float = 3.0) -> dict[str, np.ndarray]:
@@ -23,7 +26,7 @@ def measure(seconds: float = 3.0) -> dict[str, np.ndarray]:
     core = RobotCore()
     start = core.sim.tcp_position
     quaternion = tuple(core.sim.tcp_quaternion)
-    parts = {name: [] for name in ("receive", "tick", "governor", "ik", "controller", "mj_step")}
+    parts = {name: [] for name in ("convert target", "tick", "governor", "ik", "controller", "mj_step")}
     clock = time.perf_counter_ns
 
     def timed(name, fn):
@@ -44,10 +47,11 @@ def measure(seconds: float = 3.0) -> dict[str, np.ndarray]:
         msg = RobotTarget(session="bench", seq=k, source_ts_ns=k, position_m=tuple(p), quaternion=quaternion,
                           gripper_closed=False, engaged=True)
         t0 = clock()
-        core.receive(msg, now)
+        goal = goal_from_target(msg, now, core.params.max_target_distance_m)
         t1 = clock()
+        core.accept(goal)
         core.tick(now)
-        parts["receive"].append(t1 - t0)
+        parts["convert target"].append(t1 - t0)
         parts["tick"].append(clock() - t1)
     return {name: np.array(v) / 1e3 for name, v in parts.items()}
 

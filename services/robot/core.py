@@ -17,7 +17,7 @@ from services.robot.controller import JointPdController
 from services.robot.ik import DlsIk, IkStep
 from services.robot.motion import AchievedPose
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
-from services.robot.safety import GovernorOutput, TargetGovernor
+from services.robot.safety import Goal, GovernorOutput, TargetGovernor
 from services.robot.sim import PandaSim
 
 
@@ -56,7 +56,12 @@ class RobotCore:
         self._worst = RobotStatus.OK
 
     def receive(self, target: RobotTarget, now_s: float) -> bool:
+        """A new target arrived at ``now_s``; False if it was rejected."""
         return self.governor.receive(target, now_s)
+
+    def accept(self, goal: Goal | None) -> bool:
+        """A target converted off the control thread by :func:`goal_from_target`."""
+        return self.governor.accept(goal)
 
     def command(self, kind: CommandKind) -> None:
         self.governor.command(kind)

@@ -63,6 +63,9 @@ class DlsIk:
         self.step_caps = params.joint_step_caps_rad
         self.accel_steps = np.array(params.joint_accel_limits_rad_s2) * CONTROL_PERIOD_S**2  # per tick² [rad]
         self._dq = np.zeros(7)  # last step [rad]
+        # distance a joint needs to stop from its step cap (n = cap / a·dt² braking ticks)
+        n = self.step_caps / self.accel_steps
+        self._braking_distance = self.accel_steps * n * (n + 1) / 2 + self.step_caps
         self.max_tcp_step_m = params.ee_speed_limit_m_s * CONTROL_PERIOD_S
         self.max_tcp_rotation_rad = params.ee_angular_speed_limit_rad_s * CONTROL_PERIOD_S
         self.damping_sq = params.ik_damping**2
@@ -119,14 +122,17 @@ class DlsIk:
         limited = scale < 1.0
         dq *= scale
         # Joint limits: near a limit a joint may only move as fast as it can still stop before it.
-        up = self._braking_steps(self.upper - q)
-        down = -self._braking_steps(q - self.lower)
-        blocked = (dq > up) | (dq < down)
-        if blocked.any():
-            status = RobotStatus.JOINT_LIMIT
-            limited = True
-            dq = self._resolve_blocked(J, scale * task, np.minimum(np.maximum(dq, down), up), blocked)
-            dq *= self._step_scale(J, dq)
+        # (Far from every limit the step caps are the tighter bound: nothing to check.)
+        to_upper, to_lower = self.upper - q, q - self.lower
+        near_limit = not ((to_upper > self._braking_distance).all() and (to_lower > self._braking_distance).all())
+        if near_limit:
+            up, down = self._braking_steps(to_upper), -self._braking_steps(to_lower)
+            blocked = (dq > up) | (dq < down)
+            if blocked.any():
+                status = RobotStatus.JOINT_LIMIT
+                limited = True
+                dq = self._resolve_blocked(J, scale * task, np.minimum(np.maximum(dq, down), up), blocked)
+                dq *= self._step_scale(J, dq)
 
         if cond > self.slowdown_cond:
             scale = 1.0
@@ -146,7 +152,8 @@ class DlsIk:
         ratio = float(np.max(np.abs(change) / self.accel_steps))
         if ratio > 1.0:  # joint accelerations beyond what the drives can follow
             dq = self._dq + change / ratio
-        dq = np.minimum(np.maximum(dq, down), up)  # the joint limits win over smoothness
+        if near_limit:
+            dq = np.minimum(np.maximum(dq, down), up)  # the joint limits win over smoothness
         self._dq = dq
         return IkStep(q + dq, cond, status, limited, math.sqrt(e[:3] @ e[:3]), math.sqrt(e[3:] @ e[3:]))
 

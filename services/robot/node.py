@@ -24,6 +24,7 @@ from common.zenoh_args import zenoh_command
 from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget
 from services.robot.core import RobotCore, RobotSnapshot
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
+from services.robot.safety import Goal, goal_from_target
 
 CONTROL_LOOP = "robot"
 #: How long the state thread waits for the control loop to hand over a snapshot [s].
@@ -37,7 +38,9 @@ class RobotNode:
         self.ctx = ctx
         self.params = params
         self.core = RobotCore(params)
-        self._target: tuple[RobotTarget, float] | None = None  # newest target and its arrival [s, monotonic]
+        # newest target, converted on arrival (None if invalid), in a 1-tuple so that every arrival
+        # is a new object even when two invalid ones follow each other
+        self._target: tuple[Goal | None] | None = None
         self._commands: deque[CommandKind] = deque()
         self._snapshot_wanted = threading.Event()
         self._snapshot_ready = threading.Event()
@@ -62,7 +65,8 @@ class RobotNode:
 
     # -- zenoh threads -------------------------------------------------------------------------
     def _on_target(self, msg: RobotTarget, _key: str) -> None:
-        self._target = (msg, time.monotonic())
+        # validated and converted here, on the zenoh thread, to keep the control tick short
+        self._target = (goal_from_target(msg, time.monotonic(), self.params.max_target_distance_m),)
 
     def _on_command(self, msg: Command, _key: str) -> None:
         if msg.kind in (CommandKind.ESTOP, CommandKind.RESET, CommandKind.ENGAGE, CommandKind.DISENGAGE):
@@ -81,11 +85,12 @@ class RobotNode:
             target = self._target
             if target is not used:
                 used = target
+                goal = target[0]
                 counts["targets_used"] += 1
-                if not core.receive(*target):
+                if not core.accept(goal):
                     counts["targets_rejected"] += 1
-                elif target[0].source_ts_ns != self._applied[0]:
-                    self._applied = (target[0].source_ts_ns, time.time_ns())
+                elif goal.source_ts_ns != self._applied[0]:
+                    self._applied = (goal.source_ts_ns, time.time_ns())
             core.tick(time.monotonic())
             counts["ticks"] += 1
             if self._snapshot_wanted.is_set():

@@ -76,7 +76,8 @@ class RobotParams(BaseModel):
     stop_decel_m_s2: Positive = Field(5.0, description="linear deceleration of a smooth stop [m/s²]")
     stop_angular_decel_rad_s2: Positive = Field(15.0, description="angular deceleration of a stop [rad/s²]")
     lag_tolerance_m: Positive = Field(
-        0.01, description="commanded TCP this far behind the target: status SPEED_LIMITED [m]"
+        0.02, description="commanded TCP this far behind the target: status SPEED_LIMITED [m] "
+        "(following at speed v lags by about v²/(2·ee_accel_limit_m_s2): 9 mm at 0.3 m/s)"
     )
     lag_tolerance_rad: Positive = Field(0.1, description="same for orientation [rad]")
 

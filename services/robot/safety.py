@@ -90,8 +90,11 @@ class TargetGovernor:
 
     # -- inputs --------------------------------------------------------------------------------
     def receive(self, target: RobotTarget, now_s: float) -> bool:
-        """Offer a new target; False (and INVALID_TARGET) if it was rejected."""
-        goal = goal_from_target(target, now_s, self.params.max_target_distance_m)
+        """Offer a new target that arrived at ``now_s``; False (and INVALID_TARGET) if rejected."""
+        return self.accept(goal_from_target(target, now_s, self.params.max_target_distance_m))
+
+    def accept(self, goal: Goal | None) -> bool:
+        """Offer a target already converted by :func:`goal_from_target` (None: it was invalid)."""
         if goal is None:
             self.last_target_invalid = True
             self.rejected += 1
@@ -147,8 +150,8 @@ class TargetGovernor:
 
     def _follow(self, goal: Goal) -> RobotStatus:
         status = RobotStatus.OK
-        position = np.clip(goal.position, self._box_min, self._box_max)
-        if not np.array_equal(position, goal.position):
+        position = np.minimum(np.maximum(goal.position, self._box_min), self._box_max)
+        if (position != goal.position).any():
             status = RobotStatus.WORKSPACE_LIMIT
         self.pose.approach(position, goal.rotation)
         self.gripper_closed = goal.gripper_closed
@@ -157,8 +160,9 @@ class TargetGovernor:
         return status
 
     def _lags(self, position: np.ndarray, rotation: np.ndarray) -> bool:
-        if np.linalg.norm(position - self.pose.position) > self.params.lag_tolerance_m:
+        lag = position - self.pose.position
+        if float(lag @ lag) > self.params.lag_tolerance_m**2:
             return True
         # angle between the commanded and target orientations, from the trace of the relative rotation
-        cos_angle = (float(np.sum(rotation * self.pose.rotation)) - 1.0) / 2.0
+        cos_angle = (float(np.vdot(rotation, self.pose.rotation)) - 1.0) / 2.0
         return math.acos(max(-1.0, min(1.0, cos_angle))) > self.params.lag_tolerance_rad
