@@ -215,6 +215,8 @@ def calibrate(
     squeeze_s: Annotated[float, typer.Option(min=1.0, help="Length of each squeeze prompt [s].")] = 5.0,
     repeats: Annotated[int, typer.Option(min=1, help="Relax/squeeze pairs.")] = 2,
     sample_rate: Annotated[float, typer.Option("--sample-rate", help="Expected EMG sample rate [Hz].")] = 200.0,
+    min_cv: Annotated[float, typer.Option(
+        "--min-cv", min=0.0, max=1.0, help="Hand over the model only if its cross-validated balanced accuracy reaches this.")] = 0.9,
 ) -> None:
     """Record from the EMG stream while prompting relax/squeeze, train, hand the model to the emg service."""
     import numpy as np
@@ -276,6 +278,10 @@ def calibrate(
             raise typer.Exit(1) from exc
         cv = model.metadata["cv_balanced_accuracy"]
         out.print(f"recorded {segment.duration_s:.1f} s; cross-validated balanced accuracy {_fmt(cv, '.3f')}")
+        if cv is not None and cv < min_cv:
+            err.print(f"[red]calibration too poor (cv {cv:.3f} < --min-cv {min_cv}): the running model is kept; "
+                      "try again, relaxing fully and squeezing firmly on the prompts[/]")
+            raise typer.Exit(1)
         if out_path:
             save(model, out_path)
             out.print(f"saved {out_path}")
