@@ -31,12 +31,13 @@ log = logging.getLogger(__name__)
 class Publisher(Generic[M]):
     """Publishes one message type on one key, stamping ``publish_ts_ns``."""
 
-    def __init__(self, session: zenoh.Session, key: str, express: bool = True):
+    def __init__(self, session: zenoh.Session, key: str, express: bool = True, block: bool = False):
         self.key = key
         # express: send at once instead of batching; we care about latency, payloads are small.
-        self._pub = session.declare_publisher(
-            key, congestion_control=zenoh.CongestionControl.DROP, express=express
-        )
+        # DROP: a stale sample is worth less than a stalled sender. block=True is for rare messages
+        # that must arrive (e.g. a model handed to a running service), even if the queue is full.
+        congestion = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self._pub = session.declare_publisher(key, congestion_control=congestion, express=express)
         self._send = self._pub.put  # replaced by an impaired send when the Bus has an Impairment
         self.sent = 0
 
@@ -67,8 +68,8 @@ class Bus:
         self._lock = threading.Lock()
         self._subscribers: list[zenoh.Subscriber] = []
 
-    def publisher(self, key: str) -> Publisher:
-        pub = Publisher(self.session, key)
+    def publisher(self, key: str, block: bool = False) -> Publisher:
+        pub = Publisher(self.session, key, block=block)
         if self._impaired is not None and self._impaired.applies_to(key):
             pub._send = self._impaired.wrap(key, pub._send)
         return pub

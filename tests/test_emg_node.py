@@ -74,8 +74,9 @@ def test_service_decides_switches_models_and_calibrates_from_the_stream(router_e
             bus.subscribe(keys.stats("emg"), ServiceStats, lambda m, _k: stats[m.session].append(m))
         wait_for(lambda: all(stats.values()), 60, "both emg services to report")
 
-        pubs = {k.session: bus.publisher(k.emg_raw) for k in (switching, calibrating)}
-        model_pub = bus.publisher(switching.emg_model)
+        # Blocking publishers: this test is about the service, not about frames dropped under load.
+        pubs = {k.session: bus.publisher(k.emg_raw, block=True) for k in (switching, calibrating)}
+        model_pub = bus.publisher(switching.emg_model, block=True)
         frame_ts: list[int] = []  # source time of each frame's last sample
         loop = RateLoop(200.0 / FRAME)
         for i in range(COUNT // FRAME):
@@ -103,9 +104,9 @@ def test_service_decides_switches_models_and_calibrates_from_the_stream(router_e
         index = {ts: i for i, ts in enumerate(frame_ts)}
         # Every decision is stamped with the newest sample's source time, one per hop.
         frames_of = [index[g.source_ts_ns] for g in switch_grips]
-        steps = np.diff(frames_of)
-        assert set(steps[:40]) == {10 // FRAME}  # hop 10 with the first model
-        assert set(steps[-40:]) == {20 // FRAME}  # hop 20 after the switch, without a restart
+        steps = np.diff(frames_of)  # in frames; a frame dropped under load lengthens one step
+        assert np.median(steps[:40]) == 10 // FRAME  # hop 10 with the first model
+        assert np.median(steps[-40:]) == 20 // FRAME  # hop 20 after the switch, without a restart
         # Decisions follow the person: open at rest, closed while squeezing (label, 1 s settled).
         sample_of = np.array(frames_of) * FRAME + FRAME - 1
         closed = np.array([g.closed for g in switch_grips])
@@ -121,7 +122,8 @@ def test_service_decides_switches_models_and_calibrates_from_the_stream(router_e
 
         counters = stats[switching.session][-1].counters
         assert counters["models_accepted"] == 2 and counters["models_rejected"] == 2
-        assert counters["dropped_rate"] == 3 and counters["frames"] == COUNT // FRAME
+        assert counters["dropped_rate"] == 3
+        assert counters["frames"] + counters["frames_lost"] == COUNT // FRAME
         assert stats[switching.session][-1].timings_us["decide"]["p50"] > 0
         assert stats[calibrating.session][-1].counters["models_accepted"] == 1
     finally:

@@ -250,7 +250,7 @@ def calibrate(
         bus = Bus(zs, "emg-calibrate")
         bus.subscribe(keys.emg_raw, EmgFrame, on_frame)
         bus.subscribe(keys.stats("emg"), ServiceStats, on_stats)
-        model_pub = bus.publisher(keys.emg_model)
+        model_pub = bus.publisher(keys.emg_model, block=True)  # a model must not be dropped
         if not first_frame.wait(5.0):
             err.print(f"[red]no EMG frames at {sample_rate:g} Hz on {keys.emg_raw} within 5 s[/]")
             raise typer.Exit(1)
