@@ -11,7 +11,7 @@ import pytest
 
 from common.bus import Bus
 from schemas.keys import SessionKeys
-from schemas.messages import RobotState, RobotStatus, RobotTarget, ServiceStats
+from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget, ServiceStats
 
 pytestmark = pytest.mark.integration
 SESSION = "robot_node_test"
@@ -90,10 +90,17 @@ def test_node_drives_the_tcp_5cm_and_survives_garbage(robot_process, zsession):
     wait_for(lambda: any(s.counters.get(f"dropped:{keys.robot_target}", 0) >= 2 for s in stats), 5,
              "the dropped-garbage counter")
     assert any(s.timings_us.get("ik", {}).get("p99", 0) > 0 for s in stats)
+
+    commands = bus.publisher(keys.command)
+    commands.put(Command(session=SESSION, seq=0, source_ts_ns=time.time_ns(), kind=CommandKind.ESTOP))
+    wait_for(lambda: states[-1].status is RobotStatus.ESTOP, 5, "ESTOP")
+    commands.put(Command(session=SESSION, seq=1, source_ts_ns=time.time_ns(), kind=CommandKind.RESET))
+    wait_for(lambda: states[-1].status is RobotStatus.NOT_ENGAGED, 5, "NOT_ENGAGED after RESET")
     assert stats[-1].loops["robot"].ticks > 0
 
     robot_process.send_signal(signal.SIGTERM)
     robot_process.wait(timeout=10)
     out = robot_process.log_path.read_text()
     assert robot_process.returncode == 0, out
-    assert "start pose" in out and "status STALE_TARGET" in out and "stopped" in out
+    for line in ("start pose", "status STALE_TARGET", "command estop", "status ESTOP", "stopped"):
+        assert line in out, out

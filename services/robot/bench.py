@@ -1,7 +1,9 @@
 """Cost of one 1 kHz control tick (governor + IK + PD + mj_step), without the bus.
 
 ``python -m services.robot.bench [--seconds 3]`` prints p50 / p99 [µs] of the whole tick and of
-its parts while the TCP follows a 0.3 m/s circle, with a new target every tick. "tick" is the
+its parts while the TCP follows a 0.3 m/s circle, with a new target every tick, and the mean
+CPU time of one iteration (conversion + tick + the bench's own bookkeeping), which other
+processes on a busy machine do not inflate. "tick" is the
 whole tick (accepting the target, governor, IK, controller, physics); "convert target" is the
 validation the node does on the zenoh thread, outside the tick; the parts include the timer's own
 overhead of about 0.3 µs each.
@@ -41,7 +43,9 @@ def measure(seconds: float = 3.0) -> dict[str, np.ndarray]:
     core.ik.step = timed("ik", core.ik.step)
     core.controller.torque = timed("controller", core.controller.torque)
     core.sim.step = timed("mj_step", core.sim.step)
-    for k in range(int(seconds / CONTROL_PERIOD_S)):
+    ticks = int(seconds / CONTROL_PERIOD_S)
+    cpu_start = time.thread_time_ns()
+    for k in range(ticks):
         now = k * CONTROL_PERIOD_S
         p = start + 0.08 * np.array([np.cos(3.75 * now) - 1.0, np.sin(3.75 * now), 0.0])
         msg = RobotTarget(session="bench", seq=k, source_ts_ns=k, position_m=tuple(p), quaternion=quaternion,
@@ -53,7 +57,10 @@ def measure(seconds: float = 3.0) -> dict[str, np.ndarray]:
         core.tick(now)
         parts["convert target"].append(t1 - t0)
         parts["tick"].append(clock() - t1)
-    return {name: np.array(v) / 1e3 for name, v in parts.items()}
+    out = {name: np.array(v) / 1e3 for name, v in parts.items()}
+    # CPU time of this thread per iteration: unlike wall time, not inflated by other processes
+    out["cpu per iteration"] = np.array([(time.thread_time_ns() - cpu_start) / ticks / 1e3])
+    return out
 
 
 def main(seconds: Annotated[float, typer.Option(help="Simulated seconds to run.")] = 3.0) -> None:

@@ -1,10 +1,11 @@
 """A TCP pose that moves towards a goal with bounded speed and acceleration.
 
-The commanded pose of the robot is never set, only moved: each tick its linear and angular
+The commanded pose of the robot moves towards its goal: each tick its linear and angular
 velocity change by at most ``accel × dt`` and stay below the speed limits, and they follow the
 braking profile of the discrete motion (about √(2·a·d)), so the pose arrives at a goal of
-distance d without overshoot.
-A target that jumps therefore produces a smooth motion, never a jump of the robot.
+distance d without overshoot. A target that jumps therefore produces a smooth motion, never a
+jump of the robot. The pose is only ever set to where the robot already is (anti wind-up,
+e-stop).
 Positions in Σ_MB [m], rotations as 3×3 matrices, angular quantities as world-frame rotation
 vectors [rad].
 """

@@ -86,7 +86,6 @@ class TargetGovernor:
         self.needs_engage = False  # after RESET or DISENGAGE: wait for a new engage
         self.last_target_invalid = False
         self.gripper_closed = False
-        self.rejected = 0
 
     # -- inputs --------------------------------------------------------------------------------
     def receive(self, target: RobotTarget, now_s: float) -> bool:
@@ -97,7 +96,6 @@ class TargetGovernor:
         """Offer a target already converted by :func:`goal_from_target` (None: it was invalid)."""
         if goal is None:
             self.last_target_invalid = True
-            self.rejected += 1
             return False
         self.last_target_invalid = False
         if not goal.engaged:

@@ -42,10 +42,6 @@ class PandaSim:
         self._quat = np.empty(4)
 
     @property
-    def time_s(self) -> float:
-        return float(self.data.time)
-
-    @property
     def q_full(self) -> np.ndarray:
         """Arm and finger joint positions [rad, m], (9,), in Pinocchio's order."""
         return self.data.qpos[self._qpos_idx]
