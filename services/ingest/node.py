@@ -23,7 +23,11 @@ from common.zenoh_args import zenoh_command
 from schemas.messages import Band, Command, EmgFrame, ImuSample, OperatorTruth
 from services.ingest.csv_table import CsvFormatError
 from services.ingest.devices.base import Device, Reading
+from services.ingest.devices.combined import CombinedDevice
 from services.ingest.devices.csv_replay import CsvReplay
+from services.ingest.devices.emg_csv import EmgCsvReplay
+from services.ingest.devices.lsl import DEFAULT_PREFIX, LslInlet
+from services.ingest.devices.myo import MyoDevice
 from services.ingest.devices.virtual import VirtualOperator, make_script
 from services.ingest.paths import SHAPES
 from services.ingest.sensor_model import PROFILES
@@ -69,7 +73,12 @@ class IngestNode:
     def _stream(self) -> None:
         if not self.ctx.wait_for_services(self.wait_for):
             return
-        self.device.connect()
+        try:
+            self.device.connect()
+        except ConnectionError as exc:  # a band or stream that is not there: say so, without a traceback
+            self.ctx.log.error("cannot open the %s device: %s", self.device.name, exc)
+            self.ctx.stop()
+            return
         self.device.calibrate()
         start = time.time_ns()
         end = start + int(self.duration_s * 1e9) if self.duration_s else None
@@ -123,15 +132,24 @@ class IngestNode:
             self.ctx.log.info("operator: %s", c.kind.value)
 
 
+SOURCES = ("virtual", "csv", "myo", "lsl")
+
+
 def make_device(source: str, shape: str, path: Optional[Path], imu: Optional[Path], profile: str, seed: int,
-                arm: ArmModel) -> Device:
+                arm: ArmModel, emg_csv: Optional[Path] = None, upper_address: Optional[str] = None,
+                forearm_address: Optional[str] = None, lsl_prefix: str = DEFAULT_PREFIX) -> Device:
     """The device the options ask for; ValueError (with a clear message) for bad options or files."""
     if source == "csv":
-        if imu is None:
-            raise ValueError("--source csv needs --imu FILE.csv")
-        return CsvReplay(imu)
+        if imu is None and emg_csv is None:
+            raise ValueError("--source csv needs --imu FILE.csv and/or --emg-csv SESSION_DIR_OR_FILE")
+        replays = ([CsvReplay(imu)] if imu is not None else []) + ([EmgCsvReplay(emg_csv)] if emg_csv is not None else [])
+        return replays[0] if len(replays) == 1 else CombinedDevice(replays)
+    if source == "myo":
+        return MyoDevice(upper_address or "", forearm_address or "")
+    if source == "lsl":
+        return LslInlet(lsl_prefix)
     if source != "virtual":
-        raise ValueError(f"unknown source {source!r}; choose virtual or csv")
+        raise ValueError(f"unknown source {source!r}; choose from {', '.join(SOURCES)}")
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
     if shape not in SHAPES:
@@ -143,10 +161,14 @@ def make_device(source: str, shape: str, path: Optional[Path], imu: Optional[Pat
 def main(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    source: Annotated[str, typer.Option(help="virtual (the scripted operator) or csv (replay --imu).")] = "virtual",
+    source: Annotated[str, typer.Option(help="virtual (the scripted operator), csv (replay --imu and/or --emg-csv), myo (two bands over Bluetooth LE) or lsl (Lab Streaming Layer inlets).")] = "virtual",
     shape: Annotated[str, typer.Option(help=f"Shape the virtual operator traces: {', '.join(SHAPES)}.")] = "square",
     path: Annotated[Optional[Path], typer.Option(help="Wrist path CSV t_s,x_m,y_m,z_m (displacement from the start) instead of a shape.")] = None,
     imu: Annotated[Optional[Path], typer.Option(help="Band quaternions CSV t_s,qu_w..qu_z,qf_w..qf_z to replay (--source csv).")] = None,
+    emg_csv: Annotated[Optional[Path], typer.Option(help="Recorded EMG to replay (--source csv): a myo-readings session folder (0.txt, 7.txt) or one file of e1..e8,label lines at 200 Hz.")] = None,
+    upper_address: Annotated[Optional[str], typer.Option(help="Bluetooth address of the upper-arm Myo (--source myo).")] = None,
+    forearm_address: Annotated[Optional[str], typer.Option(help="Bluetooth address of the forearm Myo, which also streams EMG (--source myo).")] = None,
+    lsl_prefix: Annotated[str, typer.Option(help="LSL stream names <prefix>-upper, -forearm, -emg (--source lsl).")] = DEFAULT_PREFIX,
     profile: Annotated[str, typer.Option(help=f"Sensor model of the virtual operator: {', '.join(PROFILES)}.")] = "paper",
     seed: Annotated[int, typer.Option(help="Seed of the virtual operator's random processes.")] = 0,
     upper_arm_m: Annotated[float, typer.Option(help="Upper arm length l_U [m].")] = DEFAULT_UPPER_ARM_M,
@@ -154,11 +176,13 @@ def main(
     duration: Annotated[Optional[float], typer.Option(help="Stop after this many seconds (default: until stopped).")] = None,
     wait_for: Annotated[Optional[str], typer.Option(help="Comma-separated services to wait for (liveliness) before the script starts, e.g. robot,sync,kinematics,emg.")] = None,
 ) -> None:
-    """Ingest: the virtual operator (or a replayed recording) streaming band IMU, EMG and commands."""
+    """Ingest: the virtual operator, a replayed recording, Myo bands or LSL streams: band IMU, EMG and commands."""
     if duration is not None and not duration > 0:
         raise typer.BadParameter("must be positive", param_hint="--duration")
     try:
-        device = make_device(source, shape, path, imu, profile, seed, ArmModel(upper_arm_m, forearm_m))
+        device = make_device(source, shape, path, imu, profile, seed, ArmModel(upper_arm_m, forearm_m),
+                             emg_csv=emg_csv, upper_address=upper_address, forearm_address=forearm_address,
+                             lsl_prefix=lsl_prefix)
     except (ValueError, CsvFormatError) as exc:
         raise typer.BadParameter(str(exc)) from exc
     with ServiceContext("ingest", zconf, session) as ctx:
