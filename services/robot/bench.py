@@ -3,7 +3,7 @@
 ``python -m services.robot.bench [--seconds 3]`` prints p50 / p99 [µs] of the whole tick and of
 its parts while the TCP follows a 0.3 m/s circle, with a new target every tick, and the mean
 CPU time of one iteration (conversion + tick + the bench's own bookkeeping), which other
-processes on a busy machine do not inflate. "tick" is the
+processes on a busy machine inflate less than wall time. "tick" is the
 whole tick (accepting the target, governor, IK, controller, physics); "convert target" is the
 validation the node does on the zenoh thread, outside the tick; the parts include the timer's own
 overhead of about 0.3 µs each.
@@ -23,8 +23,9 @@ from services.robot.params import CONTROL_PERIOD_S
 from services.robot.safety import goal_from_target
 
 
-def measure(seconds: float = 3.0) -> dict[str, np.ndarray]:
-    """Per-tick durations [µs] of the tick and its parts, following a circle for ``seconds``."""
+def measure(seconds: float = 3.0) -> tuple[dict[str, np.ndarray], float]:
+    """Per-tick durations [µs] of the tick and its parts, following a circle for ``seconds``, and
+    the mean CPU time of one iteration [µs]."""
     core = RobotCore()
     start = core.sim.tcp_position
     quaternion = tuple(core.sim.tcp_quaternion)
@@ -57,17 +58,17 @@ def measure(seconds: float = 3.0) -> dict[str, np.ndarray]:
         core.tick(now)
         parts["convert target"].append(t1 - t0)
         parts["tick"].append(clock() - t1)
-    out = {name: np.array(v) / 1e3 for name, v in parts.items()}
-    # CPU time of this thread per iteration: unlike wall time, not inflated by other processes
-    out["cpu per iteration"] = np.array([(time.thread_time_ns() - cpu_start) / ticks / 1e3])
-    return out
+    cpu_us = (time.thread_time_ns() - cpu_start) / ticks / 1e3
+    return {name: np.array(v) / 1e3 for name, v in parts.items()}, cpu_us
 
 
 def main(seconds: Annotated[float, typer.Option(help="Simulated seconds to run.")] = 3.0) -> None:
     """Print the cost of the control tick and its parts."""
-    for name, us in measure(seconds).items():
+    parts, cpu_us = measure(seconds)
+    for name, us in parts.items():
         p50, p99 = np.percentile(us, [50, 99])
-        print(f"{name:>20}: p50 {p50:7.1f} µs   p99 {p99:7.1f} µs")
+        print(f"{name:>15}: p50 {p50:7.1f} µs   p99 {p99:7.1f} µs")
+    print(f"{'CPU':>15}: {cpu_us:.1f} µs per iteration (conversion + tick + bench bookkeeping)")
 
 
 if __name__ == "__main__":

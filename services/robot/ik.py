@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesdd
 
 from common import panda
 from schemas.messages import RobotStatus
@@ -63,9 +64,14 @@ class DlsIk:
         self.step_caps = params.joint_step_caps_rad
         self.accel_steps = np.array(params.joint_accel_limits_rad_s2) * CONTROL_PERIOD_S**2  # per tick² [rad]
         self._dq = np.zeros(7)  # last step [rad]
-        # distance a joint needs to stop from its step cap (n = cap / a·dt² braking ticks)
+        self._inv_step_caps = 1.0 / self.step_caps
+        self._inv_accel_steps = 1.0 / self.accel_steps
+        # Beyond the distance a joint needs to stop from its step cap (n = cap / a·dt² braking
+        # ticks), the caps are tighter than the joint-limit braking.
         n = self.step_caps / self.accel_steps
-        self._braking_distance = self.accel_steps * n * (n + 1) / 2 + self.step_caps
+        braking_distance = self.accel_steps * n * (n + 1) / 2 + self.step_caps
+        self._free_lower = (self.lower + braking_distance).tolist()
+        self._free_upper = (self.upper - braking_distance).tolist()
         self.max_tcp_step_m = params.ee_speed_limit_m_s * CONTROL_PERIOD_S
         self.max_tcp_rotation_rad = params.ee_angular_speed_limit_rad_s * CONTROL_PERIOD_S
         self.damping_sq = params.ik_damping**2
@@ -109,7 +115,7 @@ class DlsIk:
         e = self._error
         e[:3] = target_position - tcp.translation
         e[3:] = pin.log3(target_rotation @ tcp.rotation.T)  # world-frame rotation error [rad]
-        U, s, Vt = np.linalg.svd(J)  # Vt is 7×7: its last row spans the null space of J
+        U, s, Vt = self._svd(J)  # Vt is 7×7: its last row spans the null space of J
         cond = self.condition_number(s)
         # damped pseudo-inverse V diag(σ / (σ² + λ²)) Uᵀ
         J_pinv = (Vt[:6].T * (s / (s * s + self.damping_sq))) @ U.T
@@ -123,10 +129,9 @@ class DlsIk:
         dq *= scale
         # Joint limits: near a limit a joint may only move as fast as it can still stop before it.
         # (Far from every limit the step caps are the tighter bound: nothing to check.)
-        to_upper, to_lower = self.upper - q, q - self.lower
-        near_limit = not ((to_upper > self._braking_distance).all() and (to_lower > self._braking_distance).all())
+        near_limit = not all(lo < x < hi for lo, x, hi in zip(self._free_lower, q.tolist(), self._free_upper))
         if near_limit:
-            up, down = self._braking_steps(to_upper), -self._braking_steps(to_lower)
+            up, down = self._braking_steps(self.upper - q), -self._braking_steps(q - self.lower)
             blocked = (dq > up) | (dq < down)
             if blocked.any():
                 status = RobotStatus.JOINT_LIMIT
@@ -149,13 +154,14 @@ class DlsIk:
                 limited = True
                 dq *= scale
         change = dq - self._dq
-        ratio = float(np.max(np.abs(change) / self.accel_steps))
+        ratio = max(map(abs, (change * self._inv_accel_steps).tolist()))
         if ratio > 1.0:  # joint accelerations beyond what the drives can follow
             dq = self._dq + change / ratio
         if near_limit:
             dq = np.minimum(np.maximum(dq, down), up)  # the joint limits win over smoothness
         self._dq = dq
-        return IkStep(q + dq, cond, status, limited, math.sqrt(e[:3] @ e[:3]), math.sqrt(e[3:] @ e[3:]))
+        ex, ey, ez, rx, ry, rz = e.tolist()
+        return IkStep(q + dq, cond, status, limited, math.hypot(ex, ey, ez), math.hypot(rx, ry, rz))
 
     def stop(self) -> None:
         """The joints were stopped (e-stop): the next step starts from rest."""
@@ -182,12 +188,11 @@ class DlsIk:
     def _step_scale(self, J: np.ndarray, dq: np.ndarray) -> float:
         """Largest factor <= 1 keeping every joint step and the TCP step within their caps."""
         scale = 1.0
-        joint_ratio = float(np.max(np.abs(dq) / self.step_caps))
+        joint_ratio = max(map(abs, (dq * self._inv_step_caps).tolist()))
         if joint_ratio > 1.0:
             scale = 1.0 / joint_ratio
-        twist = J @ dq
-        linear = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
-        angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
+        vx, vy, vz, wx, wy, wz = (J @ dq).tolist()  # plain floats: cheaper than numpy for 6 values
+        linear, angular = math.hypot(vx, vy, vz), math.hypot(wx, wy, wz)
         if linear > self.max_tcp_step_m:
             scale = min(scale, self.max_tcp_step_m / linear)
         if angular > self.max_tcp_rotation_rad:
@@ -196,4 +201,12 @@ class DlsIk:
 
     def _condition_after(self, q: np.ndarray) -> float:
         """κ at a candidate command (overwrites the Jacobian data of the current one)."""
-        return self.condition_number(np.linalg.svd(self.jacobian(q), compute_uv=False))
+        J = self.jacobian(q)
+        s, info = dgesdd(J, compute_uv=0)[1::2]
+        return self.condition_number(s if info == 0 else np.linalg.svd(J, compute_uv=False))
+
+    @staticmethod
+    def _svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Full SVD; LAPACK's dgesdd directly costs 9 µs where numpy's wrapper costs 15."""
+        U, s, Vt, info = dgesdd(J)
+        return (U, s, Vt) if info == 0 else np.linalg.svd(J)

@@ -50,16 +50,18 @@ def approach_velocity(error: np.ndarray, velocity: np.ndarray, v_max: float, a_m
     The desired speed is the largest that can still stop at the goal, reach it this tick
     (d / dt) and respect v_max; the change from the current velocity is clipped to a_max·dt.
     """
-    distance = _norm3(error)
-    desired = np.zeros(3)
+    ex, ey, ez = error.tolist()  # plain floats: much cheaper than numpy for 3 values
+    vx, vy, vz = velocity.tolist()
+    distance = math.hypot(ex, ey, ez)
+    gain = 0.0  # desired velocity = gain · error
     if distance > 1e-12:
-        speed = min(v_max, stopping_speed(distance, a_max, dt), distance / dt)
-        desired = error * (speed / distance)
-    change = desired - velocity
-    change_norm = _norm3(change)
-    if change_norm > a_max * dt:
-        change *= a_max * dt / change_norm
-    return velocity + change
+        gain = min(v_max, stopping_speed(distance, a_max, dt), distance / dt) / distance
+    cx, cy, cz = gain * ex - vx, gain * ey - vy, gain * ez - vz
+    change = math.hypot(cx, cy, cz)
+    if change > a_max * dt:
+        shrink = a_max * dt / change
+        cx, cy, cz = cx * shrink, cy * shrink, cz * shrink
+    return np.array([vx + cx, vy + cy, vz + cz])
 
 
 def braking_velocity(velocity: np.ndarray, decel: float, dt: float) -> np.ndarray:
