@@ -34,7 +34,7 @@ services:
 
   emg:
     <<: *service
-    command: ["service", "emg", "-m", "client", "-e", "tcp/router:7447", "--no-multicast-scouting", "--session", "demo", "--calibrate-stream", "rest:2.5,fist:2.0"]
+    command: ["service", "emg", "-m", "client", "-e", "tcp/router:7447", "--no-multicast-scouting", "--session", "demo", "--calibrate-stream", "rest:2.5,fist:2.0", "--detector", "robust"]
 
   viewer:
     <<: *service

@@ -14,17 +14,21 @@ import os
 import signal
 import threading
 import time
+from pathlib import Path
 from typing import Callable
 
 import zenoh
 
 from common.bus import Bus
-from common.impair import Impairment
+from common.impair import Impairment, control_key
 from common.rate import RateLoop
 from schemas.keys import SessionKeys
 from schemas.messages import ServiceStats
 
 STATS_PERIOD_S = 1.0
+#: Set by the launcher (teleop.stack): a directory that outlives a service's process for one run
+#: of the stack, so that a restarted process finds what its predecessor learnt (calibrations).
+STATE_DIR_ENV = "TELEOP_STATE_DIR"
 
 
 def setup_logging(service: str, level: str | None = None) -> None:
@@ -59,7 +63,9 @@ class ServiceContext:
         impairment = Impairment.from_env()  # TELEOP_IMPAIR; a bad spec fails before connecting
         self.session = zenoh.open(self._zconf)
         self.bus = Bus(self.session, self.name, impairment=impairment)
-        self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
+        if impairment is not None and impairment.control:  # benchmarks change it while we run
+            self.bus.impaired_link.follow(self.session, control_key(self.keys.session))
+        self._token = None
         self._stats_pub = self.bus.publisher(self.keys.stats(self.name))
         self._stats_seq = 0
         self.spawn("stats", self._publish_stats)
@@ -71,7 +77,8 @@ class ServiceContext:
         for t in self._threads:
             t.join(timeout=2.0)
         try:
-            self._token.undeclare()
+            if self._token is not None:
+                self._token.undeclare()
             self.bus.close()
             self.session.close()
         except Exception:  # closing a session whose router vanished must not mask the real error
@@ -86,7 +93,18 @@ class ServiceContext:
     def running(self) -> bool:
         return not self.stop_event.is_set()
 
+    def ready(self) -> None:
+        """Declare the liveliness token ``alive/<name>``: subscribers and publishers are in place.
+
+        Supervisors (``teleop up``, ``--wait-for``) treat the token as "ready", so it is declared
+        only once the node is set up, never before its subscriptions exist.
+        """
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
+
     def run_until_stopped(self, poll_s: float = 0.1) -> None:
+        """Declare readiness, then block until SIGINT/SIGTERM or ``stop()``."""
+        self.ready()
         while not self.stop_event.wait(poll_s):
             pass
 
@@ -101,6 +119,28 @@ class ServiceContext:
                 self.log.info("waiting for %s", ", ".join(sorted(missing)))
                 self.stop_event.wait(poll_s)
         return not missing
+
+    def _state_path(self, name: str) -> Path | None:
+        root = os.environ.get(STATE_DIR_ENV)
+        return Path(root) / self.keys.session / self.name / name if root else None
+
+    def load_state(self, name: str) -> str | None:
+        """What a previous process of this service saved under ``name`` in this run, or None."""
+        path = self._state_path(name)
+        try:
+            return path.read_text() if path is not None else None
+        except FileNotFoundError:
+            return None
+
+    def save_state(self, name: str, text: str) -> None:
+        """Keep ``text`` for a restarted process of this run (atomic; nothing without a launcher)."""
+        path = self._state_path(name)
+        if path is None:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)  # a kill -9 mid-write leaves the old file, never half a new one
 
     def spawn(self, name: str, target: Callable[[], None]) -> threading.Thread:
         """Start a daemon thread; an exception in it stops the whole service, loudly."""

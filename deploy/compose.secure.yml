@@ -17,7 +17,7 @@ services:
     command: [service, kinematics, -c, /deploy/zenoh/kinematics.json5, -m, client, -e, 'tcp/router:7447', --no-multicast-scouting, --session, demo]
     volumes: ['./out/zenoh/kinematics.json5:/deploy/zenoh/kinematics.json5:ro']
   emg:
-    command: [service, emg, -c, /deploy/zenoh/emg.json5, -m, client, -e, 'tcp/router:7447', --no-multicast-scouting, --session, demo, --calibrate-stream, 'rest:2.5,fist:2.0']
+    command: [service, emg, -c, /deploy/zenoh/emg.json5, -m, client, -e, 'tcp/router:7447', --no-multicast-scouting, --session, demo, --calibrate-stream, 'rest:2.5,fist:2.0', --detector, robust]
     volumes: ['./out/zenoh/emg.json5:/deploy/zenoh/emg.json5:ro']
   viewer:
     command: [service, viewer, -c, /deploy/zenoh/viewer.json5, -m, client, -e, 'tcp/router:7447', --no-multicast-scouting, --session, demo, --rerun, 'serve:9090']

@@ -59,7 +59,8 @@ class StackOptions:
             ingest += ["--path", str(self.path)]
         else:
             ingest += ["--shape", self.shape]
-        emg = ["--model", str(self.emg_model)] if self.emg_model else ["--calibrate-stream", DEMO_EMG_CALIBRATION]
+        emg = (["--model", str(self.emg_model)] if self.emg_model
+               else ["--calibrate-stream", DEMO_EMG_CALIBRATION, "--detector", "robust"])
         specs = [
             ServiceSpec("robot"),
             ServiceSpec("sync", ["--filter", self.filter, "--scale", f"{self.scale:g}"]),

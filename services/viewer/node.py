@@ -9,6 +9,7 @@ import typer
 import zenoh
 
 from common.cli import DEFAULT, SessionOpt
+from common.panda import joint_polyline
 from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
 from schemas.messages import ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotTarget
@@ -40,15 +41,6 @@ def open_sink(rerun_mode: str) -> str:
     raise typer.BadParameter(f"--rerun takes spawn, save:FILE, serve[:PORT] or connect[:URL], not {rerun_mode!r}")
 
 
-def _links_drawer():
-    """Pinocchio FK of the Panda's joints as a polyline, if the shared description is available."""
-    try:
-        from common.panda import joint_polyline
-    except ImportError:
-        return None
-    return joint_polyline
-
-
 @zenoh_command
 def main(
     zconf: zenoh.Config,
@@ -67,8 +59,8 @@ def main(
         bus.subscribe(keys.robot_target, RobotTarget, rec.on_target)
         bus.subscribe(keys.operator_truth, OperatorTruth, rec.on_truth)
         bus.subscribe(keys.robot_state, RobotState, rec.on_state)
-        links_of = _links_drawer()
+        ctx.ready()
         while not ctx.stop_event.wait(1.0 / FLUSH_HZ):
-            rec.flush(links_of)
-        rec.flush(links_of)
+            rec.flush(joint_polyline)
+        rec.flush(joint_polyline)
         rr.disconnect()

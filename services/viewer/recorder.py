@@ -100,7 +100,8 @@ class ViewerRecorder:
 
     # -- output (viewer thread) -----------------------------------------------------------------
     def flush(self, links_of=None) -> None:
-        """Send buffered series as columns and the latest trails; ``links_of(q)`` draws the arm."""
+        """Send buffered series as columns and the latest trails; ``links_of(q)`` draws the arm
+        (joint positions -> polyline of joint origins, e.g. ``common.panda.joint_polyline``)."""
         with self._lock:
             series = {k: v for k, v in self._series.items() if v[0]}
             self._series = defaultdict(lambda: ([], []))
