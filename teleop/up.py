@@ -112,8 +112,8 @@ def run_stack(opts: StackOptions, console: Console | None = None, sessions: int 
                 (operators if spec.name == "ingest" else pipeline).append(spec)
         with console.status(f"starting {len(pipeline)} services (router {stack.endpoint})"):
             stack.wait_alive([stack.start(spec) for spec in pipeline])
-        cpu = CpuMeter(stack)
         operator_ids = [stack.start(spec) for spec in operators]
+        cpu = CpuMeter(stack)
         start = time.monotonic()
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TimeRemainingColumn(),
                       console=console, transient=True) as progress:
