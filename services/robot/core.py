@@ -1,4 +1,4 @@
-"""One 1 kHz control tick of the robot bridge: governor -> IK -> joint PD -> physics step.
+"""One 1 kHz control tick of the robot bridge: governor -> IK -> joint PD + feedforward -> physics.
 
 No I/O here: the node feeds targets and commands in and reads snapshots out; tests drive the
 same object with real MuJoCo and Pinocchio, without a bus.
