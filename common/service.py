@@ -157,9 +157,12 @@ class ServiceContext:
         t.start()
         return t
 
-    def rate_loop(self, name: str, rate_hz: float) -> RateLoop:
-        """A RateLoop whose statistics are published in this service's ServiceStats."""
-        loop = RateLoop(rate_hz)
+    def rate_loop(self, name: str, rate_hz: float, realtime: bool = False) -> RateLoop:
+        """A RateLoop whose statistics are published in this service's ServiceStats.
+
+        ``realtime``: run the loop's thread under SCHED_FIFO where permitted (1 kHz loops).
+        """
+        loop = RateLoop(rate_hz, realtime=realtime)
         self._loops[name] = loop
         return loop
 

@@ -41,7 +41,7 @@ class SyncNode:
         ctx.add_counters(self._counters)
         ctx.add_timings(lambda: {"control_tick": self._control_us.summary(), "check": self._check_us.summary()})
         check = ctx.rate_loop("check", CHECK_RATE_HZ)
-        control = ctx.rate_loop("control", CONTROL_RATE_HZ)
+        control = ctx.rate_loop("control", CONTROL_RATE_HZ, realtime=True)
         ctx.spawn("check", lambda: self._run_check(check))
         ctx.spawn("control", lambda: self._run_control(control))
 
