@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -19,13 +21,14 @@ from pathlib import Path
 import zenoh
 
 from common.net import free_tcp_port, tcp_endpoint, wait_for_tcp
+from common.service import STATE_DIR_ENV
 from common.zenoh_args import client_config
 from schemas.keys import ALIVE_ALL_SESSIONS, SessionKeys, split_key
 
 log = logging.getLogger("stack")
 
 #: How long a service may take to import its libraries and declare its liveliness token [s].
-START_TIMEOUT_S = 60.0
+START_TIMEOUT_S = 120.0
 STOP_TIMEOUT_S = 5.0
 
 
@@ -58,7 +61,10 @@ class Stack:
         self.port = port or free_tcp_port()
         self.endpoint = tcp_endpoint(self.port)
         self.log_dir = log_dir
-        self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        # What a restarted service must find of its predecessor's work (e.g. calibrations): one
+        # fresh directory per stack run, removed by stop().
+        self.state_dir = Path(tempfile.mkdtemp(prefix="teleop-state-"))
+        self.env = {**os.environ, "PYTHONUNBUFFERED": "1", STATE_DIR_ENV: str(self.state_dir), **(env or {})}
         self.procs: dict[str, subprocess.Popen] = {}
         self.specs: dict[str, ServiceSpec] = {}
         self.restarts: dict[str, int] = {}
@@ -76,15 +82,29 @@ class Stack:
         self.stop()
 
     def start_router(self) -> None:
-        argv = [sys.executable, "-m", "teleop.router", "-l", self.endpoint, "--no-multicast-scouting"]
-        self.procs["router"] = self._popen("router", argv)
-        wait_for_tcp("127.0.0.1", self.port, timeout_s=15.0)
+        self._start_router_process()
         self._session = zenoh.open(client_config(self.endpoint))
         # Every session's tokens: one router may serve several operator/robot pairs.
         self._session.liveliness().declare_subscriber(
             ALIVE_ALL_SESSIONS, self._on_liveliness, history=True
         )
         log.info("router on %s", self.endpoint)
+
+    def _start_router_process(self) -> None:
+        argv = [sys.executable, "-m", "teleop.router", "-l", self.endpoint, "--no-multicast-scouting"]
+        self.procs["router"] = self._popen("router", argv)
+        wait_for_tcp("127.0.0.1", self.port, timeout_s=15.0)
+
+    def restart_router(self, down_s: float = 1.0) -> None:
+        """Kill the router (SIGKILL, as if its host failed), wait ``down_s``, start it again on
+        the same port. Every client session, this one included, reconnects by itself."""
+        router = self.procs["router"]
+        router.kill()
+        router.wait()
+        log.warning("router killed; restarting it in %.1f s", down_s)
+        time.sleep(down_s)
+        self._start_router_process()
+        log.info("router on %s again", self.endpoint)
 
     @property
     def session(self) -> zenoh.Session:
@@ -160,6 +180,7 @@ class Stack:
                     log.warning("%s ignored SIGTERM; killing it", name)
                     proc.kill()
                     proc.wait()
+        shutil.rmtree(self.state_dir, ignore_errors=True)
 
     # -- internal -----------------------------------------------------------------------------
     def _popen(self, name: str, argv: list[str]) -> subprocess.Popen:
