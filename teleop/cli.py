@@ -28,6 +28,10 @@ app.add_typer(bench_app, name="bench")
 bench_app.command("tracking")(tracking_bench)
 bench_app.command("latency")(latency_bench)
 app.add_typer(importlib.import_module("services.emg.cli").emg_app, name="emg")
+bench_app.command("calibration")(importlib.import_module("services.kinematics.bench").calibration)
+app.command("calibrate")(importlib.import_module("teleop.calibrate").calibrate)
+app.command("rezero")(importlib.import_module("teleop.calibrate").rezero)
+app.command("lsl-outlet")(importlib.import_module("teleop.lsl_outlet").lsl_outlet)
 
 #: Every service, by name: ``teleop service <name>`` runs ``services.<name>.node:main``.
 SERVICES = ("ingest", "emg", "kinematics", "sync", "robot", "viewer")

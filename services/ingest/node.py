@@ -21,6 +21,7 @@ from common.percentiles import PercentileWindow
 from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
 from schemas.messages import Band, Command, EmgFrame, ImuSample, OperatorTruth
+from services.ingest.calibration_poses import CalibrationPoseScript
 from services.ingest.csv_table import CsvFormatError
 from services.ingest.devices.base import Device, Reading
 from services.ingest.devices.combined import CombinedDevice
@@ -152,8 +153,10 @@ def make_device(source: str, shape: str, path: Optional[Path], imu: Optional[Pat
         raise ValueError(f"unknown source {source!r}; choose from {', '.join(SOURCES)}")
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    if shape == "calibration":
+        return VirtualOperator(CalibrationPoseScript(arm), profile, seed)
     if shape not in SHAPES:
-        raise ValueError(f"unknown shape {shape!r}; choose from {', '.join(SHAPES)}")
+        raise ValueError(f"unknown shape {shape!r}; choose from {', '.join(SHAPES)} or calibration")
     return VirtualOperator(make_script(arm, shape, path), profile, seed)
 
 
@@ -162,7 +165,7 @@ def main(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
     source: Annotated[str, typer.Option(help="virtual (the scripted operator), csv (replay --imu and/or --emg-csv), myo (two bands over Bluetooth LE) or lsl (Lab Streaming Layer inlets).")] = "virtual",
-    shape: Annotated[str, typer.Option(help=f"Shape the virtual operator traces: {', '.join(SHAPES)}.")] = "square",
+    shape: Annotated[str, typer.Option(help=f"Shape the virtual operator traces: {', '.join(SHAPES)}; or calibration (arm hanging, then forward: for teleop calibrate).")] = "square",
     path: Annotated[Optional[Path], typer.Option(help="Wrist path CSV t_s,x_m,y_m,z_m (displacement from the start) instead of a shape.")] = None,
     imu: Annotated[Optional[Path], typer.Option(help="Band quaternions CSV t_s,qu_w..qu_z,qf_w..qf_z to replay (--source csv).")] = None,
     emg_csv: Annotated[Optional[Path], typer.Option(help="Recorded EMG to replay (--source csv): a myo-readings session folder (0.txt, 7.txt) or one file of e1..e8,label lines at 200 Hz.")] = None,

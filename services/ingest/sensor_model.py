@@ -3,7 +3,9 @@
 A band measures its orientation w.r.t. its own inertial frame Σ_I, which differs from Σ_S by a
 heading (yaw) that nobody knows and that drifts (no magnetometer), plus noise:
 
-    Q_meas(t) = Rz(ψ0 + ψ_drift(t)) ⊗ Q_true(t) ⊗ Exp(n(t)),   n ~ N(0, σ² I) per axis (white)
+    Q_meas(t) = Rz(ψ0 + ψ_drift(t)) ⊗ Q_true(t) ⊗ Rx(φ) ⊗ Exp(n(t)),   n ~ N(0, σ² I) per axis (white)
+
+with φ how the band sits on its limb (turned about the limb axis, fixed; 0 unless the profile says),
 
 quantised to the Myo's int16 / 16384. Samples are taken every ``period_s`` (each band with its own
 sampling phase) and stamped with the sampling time; Bluetooth delivers them later, in order, by
@@ -29,13 +31,15 @@ class SensorProfile:
     """Every parameter of the simulated bands and their Bluetooth links, with units.
 
     ``ideal``: exact quaternions, no offsets, exact 50 Hz, no delay. ``paper``: what the paper's
-    hardware (two Myo bands over Bluetooth LE) plausibly saw.
+    hardware (two Myo bands over Bluetooth LE) plausibly saw. ``worn``: ``paper`` with each band
+    also turned about its limb by up to ±30° (what ``teleop calibrate`` estimates).
     """
 
     name: str
     imu_rate_hz: float = 50.0  # band sampling rate
     max_phase_ms: float = 0.0  # each band's sampling phase, uniform in [0, max) [ms]
     max_yaw_offset_deg: float = 0.0  # unknown heading of each band's Σ_I, uniform in ±max [deg]
+    max_mount_roll_deg: float = 0.0  # band turned about its limb's axis, uniform in ±max per band [deg]
     yaw_drift_deg_per_min: float = 0.0  # gyro bias: heading drift rate, random sign per band [deg/min]
     yaw_random_walk_deg_per_sqrt_min: float = 0.0  # heading random walk [deg/√min]
     orientation_noise_deg: float = 0.0  # white orientation noise, std per axis [deg]
@@ -71,6 +75,7 @@ PROFILES: dict[str, SensorProfile] = {
         loss_probability=0.01,
     ),
 }
+PROFILES["worn"] = replace(PROFILES["paper"], name="worn", max_mount_roll_deg=30.0)
 
 
 def get_profile(name: str, **overrides) -> SensorProfile:
@@ -90,6 +95,8 @@ class BandImu:
         self._rng = rng
         self.yaw_offset_deg = float(rng.uniform(-1, 1) * profile.max_yaw_offset_deg)
         self.drift_rate_deg_per_s = float(rng.choice([-1.0, 1.0]) * profile.yaw_drift_deg_per_min / 60.0)
+        # Drawn only when used, so the other profiles' random streams are unchanged.
+        self.mount_roll_deg = float(rng.uniform(-1, 1) * profile.max_mount_roll_deg) if profile.max_mount_roll_deg else 0.0
         self._walk_deg = 0.0
         self._last_t_s: float | None = None
 
@@ -113,6 +120,8 @@ class BandImu:
         p = self.profile
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         r = Rotation.from_euler("z", self.heading_deg(t)[:, None], degrees=True) * to_rotation(np.atleast_2d(q_true))
+        if self.mount_roll_deg:
+            r = r * Rotation.from_euler("x", self.mount_roll_deg, degrees=True)
         if p.orientation_noise_deg > 0:
             r = r * Rotation.from_rotvec(self._rng.normal(0.0, np.radians(p.orientation_noise_deg), (len(t), 3)))
         q = from_rotation(r)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Annotated
+from pathlib import Path
+from typing import Annotated, Optional
 
 import typer
 import zenoh
@@ -15,6 +16,7 @@ from common.percentiles import PercentileWindow
 from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
 from schemas.messages import ArmIncrement, Band, Command, CommandKind, ImuSample
+from services.kinematics import calibration_file
 from services.kinematics.increments import ArmIncrementValue
 from services.kinematics.pipeline import KinematicsPipeline
 
@@ -41,8 +43,11 @@ class KinematicsNode:
         ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
         ctx.add_counters(self.counters)
         ctx.add_timings(lambda: {"process_sample": self._process_us.summary()})
-        ctx.log.info("calibrating from the first %.2f s of samples: hold the reference pose (arm straight forward)",
-                     pipeline.calibration.duration_ns / 1e9)
+        if pipeline.alignment is not None:
+            ctx.log.info("band alignment from the calibration file: no start-up calibration")
+        else:
+            ctx.log.info("calibrating from the first %.2f s of samples: hold the reference pose (arm straight "
+                         "forward)", pipeline.calibration.duration_ns / 1e9)
 
     def _on_imu(self, band: Band, msg: ImuSample) -> None:
         start = time.perf_counter_ns()
@@ -78,6 +83,11 @@ class KinematicsNode:
             with self._lock:
                 self.pipeline.request_calibration()
             self.ctx.log.info("calibrate command from %s: re-estimating band offsets", msg.issuer)
+        elif msg.kind is CommandKind.REZERO:
+            with self._lock:
+                started = self.pipeline.request_rezero()
+            if started:
+                self.ctx.log.info("re-zero command from %s: hold the arm straight forward", msg.issuer)
 
     def counters(self) -> dict[str, int]:
         with self._lock:
@@ -96,11 +106,14 @@ def main(
     forearm_m: Annotated[float, typer.Option(help="Forearm length l_F [m].")] = DEFAULT_FOREARM_M,
     calibration_s: Annotated[float, typer.Option(help="Reference-pose samples averaged for the band offsets [s].")] = 1.0,
     pair_wait_s: Annotated[float, typer.Option(help="Longest wait for the upper-arm sample of a forearm sample, in source time [s]; 0: never wait.")] = 0.02,
+    calibration: Annotated[Optional[Path], typer.Option(help="Band calibration of `teleop calibrate` (mount and heading of each band); then no start-up calibration window.")] = None,
+    rezero_s: Annotated[float, typer.Option(help="Reference-pose samples averaged by a re-zero (Command REZERO) [s].")] = 0.5,
 ) -> None:
     """Kinematics: pairs the two bands' IMU samples, calibrates their offsets, publishes arm increments."""
     try:
+        alignment = None if calibration is None else calibration_file.load(calibration).alignment()
         pipeline = KinematicsPipeline(ArmModel(upper_arm_m, forearm_m), calibration_s=calibration_s,
-                                      pair_wait_s=pair_wait_s)
+                                      pair_wait_s=pair_wait_s, alignment=alignment, rezero_s=rezero_s)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc
     with ServiceContext("kinematics", zconf, session) as ctx:

@@ -1,13 +1,17 @@
 """The kinematics service's logic: IMU samples in, arm increments out (paper eq. 1-4).
 
     band samples ──ImuPairer──▶ (Q_U, Q_F) measured at the forearm sample time
-                 ──ReferencePoseCalibration──▶ C_b ⊗ Q_meas, in Σ_S
+                 ──ArmAlignment──▶ F_b ⊗ Q_meas ⊗ M_b⁻¹, in Σ_S
                  ──ArmModel.wrist_position (eq. 1-2)──▶ p_SW, Q_F
                  ──IncrementTracker (eq. 3-4)──▶ Δp_SW, ΔQ_F
 
-Nothing is produced while a calibration window is open; the first pose after each calibration
-starts a new increment chain (zero increment, ``first``), so a change of offsets never shows up as
-motion. Not thread-safe: the caller serialises calls.
+The alignment comes from a calibration file (``teleop calibrate``: mount and heading of each band)
+or, without one, from the reference pose held during the first ``calibration_s``
+(ReferencePoseCalibration). Nothing is produced while a calibration window is open. A re-zero
+(``request_rezero``) keeps producing with the old alignment during its window, then corrects the
+headings. The first pose after each calibration or re-zero starts a new increment chain (zero
+increment, ``first``), so a change of alignment never shows up as motion. Not thread-safe: the
+caller serialises calls.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import numpy as np
 
 from common.arm_model import ArmModel
 from schemas.messages import Band
+from services.kinematics.alignment import ArmAlignment
 from services.kinematics.calibration import (
     MAX_STILL_SPREAD_DEG,
     CalibrationResult,
@@ -26,6 +31,7 @@ from services.kinematics.calibration import (
 )
 from services.kinematics.increments import ArmIncrementValue, IncrementTracker
 from services.kinematics.pairing import ImuPair, ImuPairer
+from services.kinematics.rezero import RezeroResult, RezeroWindow
 
 log = logging.getLogger(__name__)
 
@@ -37,13 +43,21 @@ class KinematicsPipeline:
         calibration_s: float = 1.0,
         pair_wait_s: float = 0.02,
         max_gap_s: float = 0.1,
+        alignment: ArmAlignment | None = None,
+        rezero_s: float = 0.5,
     ):
+        """``alignment``: from a calibration file; then no start-up calibration window."""
         self.arm = arm or ArmModel()
         self.pairer = ImuPairer(max_wait_s=pair_wait_s, max_gap_s=max_gap_s)
-        self.calibration = ReferencePoseCalibration(calibration_s)
+        mounts = None if alignment is None else (alignment.upper.mount, alignment.forearm.mount)
+        self.calibration = ReferencePoseCalibration(calibration_s, mounts=mounts)
+        self.calibration.collecting = alignment is None
+        self.alignment = alignment
+        self.rezero = RezeroWindow(rezero_s)
         self.tracker = IncrementTracker()
         self.counts: Counter[str] = Counter()
         self.last_calibration: CalibrationResult | None = None
+        self.last_rezero: RezeroResult | None = None
 
     def add_sample(self, band: Band, source_ts_ns: int, quaternion) -> list[ArmIncrementValue]:
         """Feed one IMU sample; returns the increments it completes (usually 0 or 1)."""
@@ -66,13 +80,28 @@ class KinematicsPipeline:
         self.calibration.start()
         self.counts["calibration_requests"] += 1
 
+    def request_rezero(self) -> bool:
+        """The operator is in the reference pose: re-estimate the headings only (see ``rezero``).
+
+        False (ignored) before the first calibration, or while a calibration is under way.
+        """
+        self.counts["rezero_requests"] += 1
+        if self.alignment is None or self.calibration.collecting:
+            self.counts["rezeros_ignored"] += 1
+            log.warning("re-zero ignored: the bands are not calibrated yet")
+            return False
+        self.rezero.start()
+        return True
+
     def _process(self, pair: ImuPair) -> ArmIncrementValue | None:
         if self.calibration.collecting:
             result = self.calibration.add(pair.source_ts_ns, pair.q_upper, pair.q_forearm)
             if result is None:
                 return None
             self._on_calibrated(result)
-        q_u, q_f = self.calibration.correct(pair.q_upper, pair.q_forearm)
+        elif self.rezero.collecting and self.rezero.add(pair.source_ts_ns, pair.q_upper, pair.q_forearm):
+            self._on_rezero(self.rezero.estimate(self.alignment))
+        q_u, q_f = self.alignment.correct(pair.q_upper, pair.q_forearm)
         p = self.arm.wrist_position(q_u, q_f)
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q_f))):
             self.counts["dropped_nonfinite"] += 1
@@ -85,8 +114,26 @@ class KinematicsPipeline:
         self.counts["increments"] += 1
         return inc
 
+    def _on_rezero(self, result: RezeroResult) -> None:
+        self.last_rezero = result
+        if not result.applied:
+            self.counts["rezeros_refused"] += 1
+            log.warning("re-zero refused: %s; hold the arm straight forward and try again", result.refused)
+            return
+        self.alignment = self.alignment.with_heading_corrections(result.delta_upper_deg, result.delta_forearm_deg)
+        # The alignment in use is what a restarted process must restore (node state file).
+        self.last_calibration = CalibrationResult.from_alignment(self.alignment, result.samples, result.spread_deg)
+        self.tracker.reset()
+        self.counts["rezeros"] += 1
+        self.counts["last_rezero_upper_mdeg"] = round(result.delta_upper_deg * 1000)  # for `teleop rezero`
+        self.counts["last_rezero_forearm_mdeg"] = round(result.delta_forearm_deg * 1000)
+        log.info("re-zeroed from %d samples: heading drift upper %+.2f°, forearm %+.2f° removed (new increment chain)",
+                 result.samples, result.delta_upper_deg, result.delta_forearm_deg)
+
     def _on_calibrated(self, result: CalibrationResult) -> None:
         self.last_calibration = result
+        self.alignment = result.alignment
+        self.rezero.collecting = False
         self.tracker.reset()
         self.counts["calibrations"] += 1
         yaw_u, yaw_f = result.yaw_deg

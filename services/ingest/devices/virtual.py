@@ -31,6 +31,7 @@ Sensor model (``--profile``; every parameter in ``services.ingest.sensor_model.S
     IMU rate                                         50 Hz      50 Hz
     sampling phase of each band                      0          uniform 0-20 ms
     unknown yaw offset of each band's Σ_I            0          uniform ±30°, fixed per run
+    band turned about its limb axis (mount roll)     0          0 (profile ``worn``: ±30°)
     yaw drift (gyro bias), random sign per band      0          0.5 °/min
     yaw random walk                                  0          0.1 °/√min
     orientation noise (white, per axis, band frame)  0          0.3° std
@@ -41,7 +42,7 @@ Sensor model (``--profile``; every parameter in ``services.ingest.sensor_model.S
     lost packets                                     0          1 %
     ==============================================  =========  ==========================
 
-    Measured band quaternion: Q_meas = Rz(offset + drift) ⊗ Q_true ⊗ noise. Each sample carries
+    Measured band quaternion: Q_meas = Rz(offset + drift) ⊗ Q_true ⊗ Rx(mount roll) ⊗ noise. Each sample carries
     the time the band sampled it (``source_ts_ns``) and is delivered (published) later by its
     simulated Bluetooth delay, in order per band. Tremor is a small sway of the whole arm about
     the shoulder (axes normal to the arm); it is real motion, so the ground truth includes it.

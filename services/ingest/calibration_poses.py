@@ -1,0 +1,51 @@
+"""The virtual operator's calibration poses (ingest ``--shape calibration``), for ``teleop calibrate``.
+
+Times are seconds from the operator's start; positions metres in Σ_S.
+
+    0.0 - 4.0   the straight arm hangs still, the wrist 0.2° forward of straight below the shoulder
+                (the slight lean gives the elbow-down rule of ``arm_ik`` a direction, so the arm
+                is raised without twisting; a person's real pose errors are what
+                ``teleop bench calibration`` varies)
+    4.0 - 5.5   minimum-jerk raise of the wrist to the reference pose
+    5.5 - ...   hold the reference pose (arm straight forward, band z up) until stopped
+
+No squeeze. The virtual operator still sends its ENGAGE commands at 6, 6.5 and 7 s; nothing needs
+them during a calibration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.ingest.paths import SampledPath, WristPath, min_jerk
+from services.ingest.script import OperatorScript
+
+#: Forward lean of the hanging arm [deg].
+HANG_FORWARD_DEG = 0.2
+#: No shape is traced.
+_NO_PATH = SampledPath(np.array([0.0, 1.0]), np.zeros((2, 3)))
+
+
+@dataclass(frozen=True)
+class CalibrationPoseScript(OperatorScript):
+    """Hanging, then straight forward, instead of the shape script's phases."""
+
+    path: WristPath = field(default=_NO_PATH)
+    hang_s: float = 4.0
+    raise_s: float = 1.5
+
+    @property
+    def hang_m(self) -> np.ndarray:
+        lean = np.radians(HANG_FORWARD_DEG)
+        return self.arm.reach_m * np.array([np.sin(lean), 0.0, -np.cos(lean)])
+
+    def wrist_position(self, t_s) -> np.ndarray:
+        """(n, 3) wrist positions [m] at times ``t_s``."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        s = min_jerk((t - self.hang_s) / self.raise_s)[:, None]
+        return self.hang_m + s * (self.arm.reference_wrist_position - self.hang_m)
+
+    def grip_intent(self, t_s) -> np.ndarray:
+        return np.zeros(len(np.atleast_1d(t_s)), dtype=bool)
