@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 UV_VERSION := 0.13.14
 
-.PHONY: venv demo test lock schemas clean
+.PHONY: venv demo test lock schemas clean browser
 
 $(BIN)/.installed: requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,8 +19,15 @@ venv: $(BIN)/.installed
 demo: venv
 	$(BIN)/teleop up --duration 20 --shape square --rerun save:demo.rrd
 
-test: venv
+test: venv browser
 	$(BIN)/python -m pytest -q
+
+# Headless Chromium for the web viewer test, from Debian's packages (root only; the test is
+# reported as skipped where it cannot be installed).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) || \
+	  echo "chromium not installed: the web viewer test will be skipped"; }
 
 lock: venv
 	$(BIN)/uv pip compile --quiet -p 3.11 requirements.in -o requirements.lock

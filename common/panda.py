@@ -86,6 +86,19 @@ def cache_dir() -> Path:
     return path
 
 
+def _cached_urdf(name: str, rewrite) -> Path:
+    """``rewrite(source_text) -> text``, written once per source content into the cache dir."""
+    source = urdf_path().read_text()
+    text = rewrite(source)
+    digest = hashlib.sha256(f"{_GENERATOR_VERSION}\n{text}".encode()).hexdigest()[:16]
+    out = cache_dir() / f"panda_{name}_{digest}.urdf"
+    if not out.exists():
+        tmp = out.with_suffix(f".{os.getpid()}.tmp")  # several processes may build it at once
+        tmp.write_text(text)
+        os.replace(tmp, out)
+    return out
+
+
 def mujoco_urdf_path() -> Path:
     """The Panda URDF rewritten for MuJoCo's importer (cached, keyed by the source's content).
 
@@ -93,12 +106,24 @@ def mujoco_urdf_path() -> Path:
     ``<mujoco><compiler .../></mujoco>`` element tells MuJoCo where they are, to keep the visual
     geoms and not to fuse fixed links (``panda_hand`` must stay a body to carry the tcp site).
     """
-    source = urdf_path().read_text()
     meshdir = description_dir() / "meshes" / "collision"
-    digest = hashlib.sha256(f"{_GENERATOR_VERSION}\n{meshdir}\n{source}".encode()).hexdigest()[:16]
-    out = cache_dir() / f"panda_mujoco_{digest}.urdf"
-    if out.exists():
-        return out
+
+    def rewrite(source: str) -> str:
+        text = _PACKAGE_MESH.sub(r"\1.stl", source)
+        compiler = f'<mujoco><compiler meshdir="{meshdir}" discardvisual="false" fusestatic="false"/></mujoco>'
+        text, n = re.subn(r"(<robot\b[^>]*>)", rf"\1\n    {compiler}", text, count=1)
+        if n != 1:
+            raise ValueError(f"{urdf_path()}: no <robot> element")
+        return text
+
+    return _cached_urdf("mujoco", rewrite)
+
+
+def viewer_urdf_path() -> Path:
+    """The Panda URDF with every mesh an absolute path to its STL collision mesh, for rerun
+    (its importer resolves ``package://`` only through ROS environment variables, and reads no DAE)."""
+    meshdir = description_dir() / "meshes" / "collision"
+    return _cached_urdf("viewer", lambda source: _PACKAGE_MESH.sub(rf"{meshdir}/\1.stl", source))
     text = _PACKAGE_MESH.sub(r"\1.stl", source)
     compiler = f'<mujoco><compiler meshdir="{meshdir}" discardvisual="false" fusestatic="false"/></mujoco>'
     text, n = re.subn(r"(<robot\b[^>]*>)", rf"\1\n    {compiler}", text, count=1)

@@ -18,6 +18,7 @@ from common.cli import DEFAULT, SessionOpt, ImpairOpt, parse_impair
 from common.zenoh_args import zenoh_command
 from schemas.keys import SessionKeys
 from teleop import router as router_module
+from teleop.bench.faults import faults as faults_bench
 from teleop.bench.latency import latency as latency_bench
 from teleop.bench.tracking import tracking as tracking_bench
 
@@ -27,6 +28,8 @@ bench_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Bench
 app.add_typer(bench_app, name="bench")
 bench_app.command("tracking")(tracking_bench)
 bench_app.command("latency")(latency_bench)
+bench_app.command("tasks")(importlib.import_module("teleop.bench.tasks").tasks)
+bench_app.command("faults")(faults_bench)
 app.add_typer(importlib.import_module("services.emg.cli").emg_app, name="emg")
 bench_app.command("calibration")(importlib.import_module("services.kinematics.bench").calibration)
 app.command("calibrate")(importlib.import_module("teleop.calibrate").calibrate)
@@ -50,6 +53,23 @@ def service(ctx: typer.Context, name: Annotated[str, typer.Argument(help=f"One o
 
 
 app.command("router")(router_module.router)
+
+
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+def view(
+    ctx: typer.Context,
+    web: Annotated[bool, typer.Option("--web", help="Serve rerun's web viewer instead of spawning the native one.")] = False,
+    web_port: Annotated[int, typer.Option(help="Port of the web viewer (with --web).")] = 9090,
+    grpc_port: Annotated[int, typer.Option(help="Port of rerun's gRPC server the web viewer reads (with --web).")] = 9876,
+) -> None:
+    """Look at a running session in rerun (the viewer service; zenoh flags and --session follow)."""
+    from common.cli import single_command_app
+
+    node = importlib.import_module("services.viewer.node")
+    rerun = f"serve:{web_port}:{grpc_port}" if web else "spawn"
+    if web:
+        Console(stderr=True).print(f"open {node.web_viewer_url(web_port, grpc_port)} (Ctrl-C to stop)", soft_wrap=True)
+    single_command_app(node.main)([*ctx.args, "--rerun", rerun], prog_name="teleop view")
 
 
 @app.command()

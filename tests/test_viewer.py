@@ -55,6 +55,6 @@ def test_viewer_writes_trails_emg_and_grip_to_an_rrd(router_endpoint, zsession, 
     verify = subprocess.run([str(RERUN), "rrd", "verify", str(rrd)], capture_output=True, text=True)
     assert verify.returncode == 0, verify.stderr
     printed = subprocess.run([str(RERUN), "rrd", "print", str(rrd)], capture_output=True, text=True).stdout
-    for entity in ("/world/robot/tcp_trail", "/world/operator/wrist_trail", "/world/robot/links", "/emg/ch8",
+    for entity in ("/world/robot/tcp_trail", "/world/operator/wrist_trail", "/world/robot/joint_transforms/panda_joint4", "/world/panda/collision_geometries/mesh/panda_link4/collision_0", "/emg/ch8",
                    "/grip/probability"):
         assert entity in printed, entity

@@ -7,8 +7,11 @@ import rerun.blueprint as rrb
 WORLD = "world"  # robot base frame Σ_MB (Σ_S is aligned with it by P1)
 ROBOT_TCP_TRAIL = f"{WORLD}/robot/tcp_trail"
 ROBOT_TCP = f"{WORLD}/robot/tcp"
-ROBOT_LINKS = f"{WORLD}/robot/links"
+ROBOT_JOINTS = f"{WORLD}/robot/joint_transforms"
 OPERATOR_WRIST_TRAIL = f"{WORLD}/operator/wrist_trail"
+TASK_SCENE = f"{WORLD}/task/scene"  # table, obstacles, markers (robot --scene)
+TASK_OBJECT = f"{WORLD}/task/cube"
+TASK_LOG = "task"
 EMG = "emg"
 GRIP = "grip"
 LATENCY = "latency_ms"
@@ -26,6 +29,7 @@ def blueprint() -> rrb.Blueprint:
                 rrb.TimeSeriesView(origin=f"/{GRIP}", name="grip probability / closed"),
                 rrb.TimeSeriesView(origin=f"/{LATENCY}", name="latency per hop (ms)"),
                 rrb.TimeSeriesView(origin=f"/{STATUS}", name="robot status code"),
+                rrb.TextLogView(origin=f"/{TASK_LOG}", name="task"),
             ),
             column_shares=[3, 2],
         ),

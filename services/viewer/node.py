@@ -3,25 +3,38 @@
 from __future__ import annotations
 
 from typing import Annotated
+from urllib.parse import quote
 
 import rerun as rr
 import typer
 import zenoh
 
 from common.cli import DEFAULT, SessionOpt
-from common.panda import joint_polyline
 from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
-from schemas.messages import ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotTarget
+from schemas.messages import ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotTarget, TaskState
 from services.viewer.layout import blueprint
 from services.viewer.recorder import ViewerRecorder
+from services.viewer.robot_model import RobotModel
 
 FLUSH_HZ = 10.0
 APPLICATION_ID = "armband_teleop"
 
 
+DEFAULT_WEB_PORT = 9090
+DEFAULT_GRPC_PORT = 9876
+
+
+def web_viewer_url(web_port: int = DEFAULT_WEB_PORT, grpc_port: int = DEFAULT_GRPC_PORT, host: str = "localhost") -> str:
+    """The page to open: rerun's web viewer, told where our gRPC stream is (it does not guess)."""
+    grpc_url = f"rerun+http://{host}:{grpc_port}/proxy"
+    return f"http://{host}:{web_port}/?url={quote(grpc_url, safe='')}"
+
+
 def open_sink(rerun_mode: str) -> str:
-    """Start the rerun sink: spawn | save:FILE | serve | connect:URL. Returns a description."""
+    """Start the rerun sink: spawn | save:FILE | serve[:WEB_PORT[:GRPC_PORT]] | connect:URL.
+
+    Returns a description for the log."""
     bp = blueprint()
     rr.init(APPLICATION_ID, default_blueprint=bp)
     kind, _, arg = rerun_mode.partition(":")
@@ -32,20 +45,23 @@ def open_sink(rerun_mode: str) -> str:
         rr.save(arg, default_blueprint=bp)
         return f"saving to {arg}"
     if kind == "serve":
-        url = rr.serve_grpc(default_blueprint=bp)
-        rr.serve_web_viewer(connect_to=url, open_browser=False, web_port=int(arg) if arg else None)
-        return f"serving gRPC at {url} and the web viewer (port {arg or 'default 9090'})"
+        web, _, grpc = arg.partition(":")
+        web_port, grpc_port = int(web or DEFAULT_WEB_PORT), int(grpc or DEFAULT_GRPC_PORT)
+        url = rr.serve_grpc(default_blueprint=bp, grpc_port=grpc_port)
+        rr.serve_web_viewer(connect_to=url, open_browser=False, web_port=web_port)
+        return f"web viewer: {web_viewer_url(web_port, grpc_port)}"
     if kind == "connect":
         rr.connect_grpc(arg or None, default_blueprint=bp)
         return f"streaming to {arg or 'the default viewer'}"
-    raise typer.BadParameter(f"--rerun takes spawn, save:FILE, serve[:PORT] or connect[:URL], not {rerun_mode!r}")
+    raise typer.BadParameter(f"--rerun takes spawn, save:FILE, serve[:WEB_PORT[:GRPC_PORT]] or connect[:URL], "
+                             f"not {rerun_mode!r}")
 
 
 @zenoh_command
 def main(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    rerun: Annotated[str, typer.Option("--rerun", help="spawn, save:FILE, serve[:WEB_PORT] or connect[:URL].")] = "spawn",
+    rerun: Annotated[str, typer.Option("--rerun", help="spawn, save:FILE, serve[:WEB_PORT[:GRPC_PORT]] or connect[:URL].")] = "spawn",
     scale: Annotated[float, typer.Option(help="Mapping scale, to overlay the operator's wrist trail.")] = 1.0,
 ) -> None:
     """Log the operator's wrist, the robot's TCP, EMG, grip and latency to rerun."""
@@ -59,8 +75,10 @@ def main(
         bus.subscribe(keys.robot_target, RobotTarget, rec.on_target)
         bus.subscribe(keys.operator_truth, OperatorTruth, rec.on_truth)
         bus.subscribe(keys.robot_state, RobotState, rec.on_state)
+        bus.subscribe(keys.task, TaskState, rec.on_task)
+        robot = RobotModel()
         ctx.ready()
         while not ctx.stop_event.wait(1.0 / FLUSH_HZ):
-            rec.flush(joint_polyline)
-        rec.flush(joint_polyline)
+            rec.flush(robot)
+        rec.flush(robot)
         rr.disconnect()

@@ -13,8 +13,9 @@ from collections import defaultdict
 import numpy as np
 import rerun as rr
 
-from schemas.messages import ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotTarget
-from services.viewer import layout
+from schemas.messages import ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotTarget, TaskState
+from services.viewer import layout, task_scene
+from services.viewer.robot_model import RobotModel
 
 #: Maximum points kept in a 3D trail (older ones fall off) — 60 s at 100 Hz.
 TRAIL_POINTS = 6000
@@ -38,6 +39,8 @@ class ViewerRecorder:
         self._engaged = False
         self._last_state: RobotState | None = None
         self._dirty = False
+        self._task: TaskState | None = None  # newest, not yet logged
+        self._task_logged: tuple | None = None  # (task, seed, outcome, steps) of the last verdict logged
 
     # -- message handlers (zenoh threads) -------------------------------------------------------
     def _scalar(self, path: str, t_ns: int, value: float) -> None:
@@ -98,10 +101,13 @@ class ViewerRecorder:
             self._last_state = msg
             self._dirty = True
 
+    def on_task(self, msg: TaskState, _key: str = "") -> None:
+        with self._lock:
+            self._task = msg
+
     # -- output (viewer thread) -----------------------------------------------------------------
-    def flush(self, links_of=None) -> None:
-        """Send buffered series as columns and the latest trails; ``links_of(q)`` draws the arm
-        (joint positions -> polyline of joint origins, e.g. ``common.panda.joint_polyline``)."""
+    def flush(self, robot: RobotModel | None = None) -> None:
+        """Send buffered series as columns and the latest trails; pose the robot model if given."""
         with self._lock:
             series = {k: v for k, v in self._series.items() if v[0]}
             self._series = defaultdict(lambda: ([], []))
@@ -109,6 +115,9 @@ class ViewerRecorder:
             robot_trail = list(self._robot_trail) if dirty else []
             wrist_trail = list(self._wrist_trail) if dirty else []
             state = self._last_state
+            task, self._task = self._task, None
+        if task is not None:
+            self._flush_task(task)
         for path, (ts, vs) in series.items():
             rr.send_columns(path, indexes=[rr.TimeColumn(layout.TIMELINE, timestamp=np.asarray(ts) / 1e9)],
                             columns=rr.Scalars.columns(scalars=vs))
@@ -121,6 +130,15 @@ class ViewerRecorder:
         if len(wrist_trail) > 1:
             rr.log(layout.OPERATOR_WRIST_TRAIL, rr.LineStrips3D([np.asarray(wrist_trail)], radii=0.002,
                                                                   colors=[[40, 140, 230]]))
-        if links_of is not None:
-            rr.log(layout.ROBOT_LINKS, rr.LineStrips3D([links_of(state.joint_positions_rad)], radii=0.02,
-                                                         colors=[[200, 200, 200]]))
+        if robot is not None:
+            robot.log_pose(state.joint_positions_rad, state.gripper_width_m)
+
+    def _flush_task(self, task: TaskState) -> None:
+        rr.set_time(layout.TIMELINE, timestamp=task.source_ts_ns / 1e9)
+        logged = self._task_logged
+        if logged is None or logged[:2] != (task.task, task.scene_seed):
+            task_scene.log_scene(task.task, task.scene_seed)
+        if logged != (task.task, task.scene_seed, task.outcome, task.steps_done):
+            task_scene.log_verdict(task)
+            self._task_logged = (task.task, task.scene_seed, task.outcome, task.steps_done)
+        task_scene.log_object(task)
