@@ -95,7 +95,8 @@ def _publish_time(data: bytes, default: int) -> int:
 @dataclass(frozen=True)
 class RecordedMessage:
     key: str
-    log_time_ns: int
+    log_time_ns: int  # when the recorder received it
+    publish_time_ns: int  # when the sender sent it (its publish_ts_ns), else the log time
     data: bytes
 
 
@@ -114,7 +115,7 @@ def read_recording(path: Path, include: list[str] | None = None,
                     continue
                 if exclude and any(fnmatch.fnmatch(suffix, p) for p in exclude):
                     continue
-                yield RecordedMessage(channel.topic, message.log_time, message.data)
+                yield RecordedMessage(channel.topic, message.log_time, message.publish_time, message.data)
     except (McapError, EOFError, struct.error, ValueError) as exc:  # struct.error: file cut short
         raise ValueError(f"{path}: not a readable MCAP recording, truncated or corrupt ({exc})") from exc
 
@@ -154,19 +155,22 @@ def replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: f
            live_timestamps: bool = True) -> int:
     """Publish recorded messages with their original spacing divided by ``speed``; returns the count.
 
+    The spacing is the senders' (publish times): a recorder that fell behind and received a burst
+    does not turn it into a burst on replay. Messages go out in the recording's order.
+
     With ``live_timestamps`` (default) every timestamp is shifted so that each message is as old,
     when it is replayed, as it was when it was recorded."""
     if speed <= 0:
         raise ValueError(f"speed must be positive, got {speed}")
     publishers: dict[str, zenoh.Publisher] = {}
     start_wall = time.perf_counter_ns()
-    first_log: int | None = None
+    first_sent: int | None = None
     count = 0
     for msg in messages:
         if stop is not None and stop.is_set():
             break
-        first_log = msg.log_time_ns if first_log is None else first_log
-        due = start_wall + int((msg.log_time_ns - first_log) / speed)
+        first_sent = msg.publish_time_ns if first_sent is None else first_sent
+        due = start_wall + int((msg.publish_time_ns - first_sent) / speed)
         delay = due - time.perf_counter_ns()
         if delay > 0:
             time.sleep(delay / 1e9)
@@ -176,7 +180,7 @@ def replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: f
         data = msg.data
         if live_timestamps or to_session is not None:
             # Each message is as old, relative to now, as it was when it was recorded.
-            offset = time.time_ns() - msg.log_time_ns if live_timestamps else 0
+            offset = time.time_ns() - msg.publish_time_ns if live_timestamps else 0
             data = retime(data, offset, to_session)
         publishers[key].put(data)
         count += 1
