@@ -68,6 +68,11 @@ class Bus:
         self._lock = threading.Lock()
         self._subscribers: list[zenoh.Subscriber] = []
 
+    @property
+    def impaired_link(self) -> ImpairedLink | None:
+        """The link that impairs matching publishers (None without an impairment)."""
+        return self._impaired
+
     def publisher(self, key: str, block: bool = False) -> Publisher:
         pub = Publisher(self.session, key, block=block)
         if self._impaired is not None and self._impaired.applies_to(key):

@@ -15,11 +15,20 @@ reorder=P  probability that a put is held back and sent right after the key's ne
            (or after ``REORDER_MAX_HOLD_MS`` if no next put comes)
 seed=N     seed of the random draws (default 0)
 keys=A|B   key expressions to impair (default: sensor data and arm increments)
+control=1  also take new specs while running, from ``teleop/<session>/impair`` (benchmarks)
 =========  =================================================================================
 
 Each key has its own generator seeded by ``(seed, key)`` and makes the same four draws for every
 put, so the n-th put of a key gets the same fate in every run; only where a burst ends depends on
 the clock. Delayed puts are released by one scheduler thread at their due times.
+
+With ``control=1`` a benchmark can change the impairment of running processes (e.g. a burst in
+the middle of a motion, then recovery) by putting a spec as UTF-8 text on
+``teleop/<session>/impair`` (an empty payload: no impairment). It applies from the next put, to
+the publishers that match both its ``keys`` and those of the start (which publishers can be
+impaired at all is decided when they are declared); the random streams keep the start's seed.
+The key is outside schemas/keys.py on purpose: the secure deployment's default-deny ACL never
+grants it.
 """
 
 from __future__ import annotations
@@ -31,8 +40,8 @@ import random
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass, fields
-from typing import Callable
+from dataclasses import dataclass, fields, replace
+from typing import Callable, NamedTuple
 
 import zenoh
 
@@ -46,6 +55,12 @@ REORDER_MAX_HOLD_MS = 100.0
 
 _PROBABILITIES = {"loss": "loss", "dup": "dup", "reorder": "reorder"}
 _DURATIONS_MS = {"burst": "burst_ms", "delay": "delay_ms", "jitter": "jitter_ms"}
+_OTHERS = ("seed", "keys", "control")
+
+
+def control_key(session: str) -> str:
+    """Where a process started with ``control=1`` takes new specs (UTF-8 text) at run time."""
+    return f"teleop/{session}/impair"
 
 
 @dataclass(frozen=True)
@@ -60,6 +75,7 @@ class Impairment:
     reorder: float = 0.0
     seed: int = 0
     keys: tuple[str, ...] = DEFAULT_KEYS
+    control: bool = False  # take new specs at run time from teleop/<session>/impair
 
     def __post_init__(self) -> None:
         for name, attr in _PROBABILITIES.items():
@@ -90,9 +106,9 @@ class Impairment:
             name, sep, raw = (s.strip() for s in item.partition("="))
             if not sep or not raw:
                 raise ValueError(f"impairment item {item!r}: expected NAME=VALUE")
-            attr = _PROBABILITIES.get(name) or _DURATIONS_MS.get(name) or (name if name in ("seed", "keys") else None)
+            attr = _PROBABILITIES.get(name) or _DURATIONS_MS.get(name) or (name if name in _OTHERS else None)
             if attr is None:
-                known = ", ".join([*_PROBABILITIES, *_DURATIONS_MS, "seed", "keys"])
+                known = ", ".join([*_PROBABILITIES, *_DURATIONS_MS, *_OTHERS])
                 raise ValueError(f"unknown impairment {name!r} (known: {known})")
             if attr in values:
                 raise ValueError(f"impairment {name!r} given twice")
@@ -113,7 +129,7 @@ class Impairment:
             value = getattr(self, f.name)
             if value == f.default:
                 continue
-            text = "|".join(value) if f.name == "keys" else repr(value)
+            text = "|".join(value) if f.name == "keys" else str(int(value)) if f.name == "control" else repr(value)
             items.append(f"{names.get(f.name, f.name)}={text}")
         return ",".join(items)
 
@@ -133,6 +149,10 @@ class Impairment:
 def _convert(name: str, raw: str):
     if name == "keys":
         return tuple(k.strip() for k in raw.split("|") if k.strip())
+    if name == "control":
+        if raw.lower() not in ("0", "1", "true", "false"):
+            raise ValueError(f"impairment control must be 0 or 1, got {raw!r}")
+        return raw.lower() in ("1", "true")
     if name == "seed":
         try:
             return int(raw)
@@ -146,6 +166,25 @@ def _convert(name: str, raw: str):
     if value != value:  # NaN passes every range check
         raise ValueError(f"impairment {name} must be a number, got {raw!r}")
     return value
+
+
+class _Params(NamedTuple):
+    """The numbers a put needs, in the units it uses, swapped as one object by ``update``."""
+
+    loss: float
+    burst_ns: int
+    delay_ns: int
+    jitter_ns: float
+    dup: float
+    reorder: float
+
+    @classmethod
+    def of(cls, spec: Impairment) -> "_Params":
+        return cls(spec.loss, int(spec.burst_ms * 1e6), int(spec.delay_ms * 1e6), spec.jitter_ms * 1e6,
+                   spec.dup, spec.reorder)
+
+
+_UNIMPAIRED = _Params.of(Impairment())
 
 
 class _KeyState:
@@ -163,7 +202,9 @@ class ImpairedLink:
     """Applies one :class:`Impairment` to the sends of a process's matching publishers."""
 
     def __init__(self, spec: Impairment, clock_ns: Callable[[], int] = time.monotonic_ns):
-        self.spec = spec
+        self.spec = spec  # the start's: decides which publishers are wrapped
+        self.current = spec  # what impairs them now (``update``)
+        self._params: dict[str, _Params] = {}  # per wrapped key; replaced whole by ``update``
         self._clock = clock_ns
         self.counts: Counter[str] = Counter()
         self._counts_lock = threading.Lock()
@@ -176,17 +217,39 @@ class ImpairedLink:
     def applies_to(self, key: str) -> bool:
         return self.spec.applies_to(key)
 
+    def update(self, spec: Impairment) -> None:
+        """Impair the next puts of the wrapped publishers that match ``spec.keys`` as it says,
+        leave the others alone (its seed is ignored: see the module doc)."""
+        self.current = replace(spec, seed=self.spec.seed, control=self.spec.control)
+        self._params = {key: self._params_for(key) for key in self._params}
+
+    def _params_for(self, key: str) -> "_Params":
+        return _Params.of(self.current) if self.current.applies_to(key) else _UNIMPAIRED
+
+    def follow(self, session: zenoh.Session, key: str) -> zenoh.Subscriber:
+        """Take each spec put on ``key`` (UTF-8 text; empty: none) as the new impairment."""
+
+        def on_spec(sample: zenoh.Sample) -> None:
+            text = sample.payload.to_bytes().decode("utf-8", errors="replace").strip()
+            try:
+                spec = Impairment.parse(text) if text else Impairment()
+            except ValueError as exc:
+                log.warning("ignored impairment update on %s: %s", key, exc)
+                return
+            self.update(spec)
+            log.warning("network impairment now %r on %s", str(self.current), ", ".join(self.current.keys))
+
+        self._control_sub = session.declare_subscriber(key, on_spec)  # kept: lives as long as the link
+        return self._control_sub
+
     def wrap(self, key: str, send: Callable[[bytes], None]) -> Callable[[bytes], None]:
         """An impaired ``send(payload)`` for ``key``."""
         state = _KeyState(self.spec, key)
-        spec = self.spec
-        loss, dup, reorder = spec.loss, spec.dup, spec.reorder
-        burst_ns = int(spec.burst_ms * 1e6)
-        delay_ns, jitter_ns = int(spec.delay_ms * 1e6), spec.jitter_ms * 1e6
+        self._params = {**self._params, key: self._params_for(key)}
 
-        def emit(copies: list[bytes], now: int, u_jitter: float) -> None:
+        def emit(copies: list[bytes], now: int, u_jitter: float, p: _Params) -> None:
             # FIFO per key: jitter never overtakes (only `reorder` reorders).
-            due = max(now + delay_ns + int(u_jitter * jitter_ns), state.last_due_ns)
+            due = max(now + p.delay_ns + int(u_jitter * p.jitter_ns), state.last_due_ns)
             state.last_due_ns = due
             if due <= now:
                 for payload in copies:
@@ -197,28 +260,29 @@ class ImpairedLink:
         def release_held(now: int) -> None:
             held, state.held = state.held, None
             if held is not None:
-                emit(held, now, 0.0)
+                emit(held, now, 0.0, self._params[key])
 
         def impaired_send(payload: bytes) -> None:
             with state.lock:
                 now = self._clock()
+                p = self._params[key]  # one read: an update between two puts applies to the whole put
                 # Always the same four draws per put: the n-th put's fate depends on seed and n only.
                 u_loss, u_dup, u_reorder, u_jitter = (state.rng.random() for _ in range(4))
-                if now < state.burst_until_ns or u_loss < loss:
+                if now < state.burst_until_ns or u_loss < p.loss:
                     if now >= state.burst_until_ns:
-                        state.burst_until_ns = now + burst_ns
+                        state.burst_until_ns = now + p.burst_ns
                     self._count("impair_lost", key)
                     return
-                copies = [payload, payload] if u_dup < dup else [payload]
+                copies = [payload, payload] if u_dup < p.dup else [payload]
                 if len(copies) == 2:
                     self._count("impair_duplicated", key)
-                if state.held is None and u_reorder < reorder:
+                if state.held is None and u_reorder < p.reorder:
                     state.held = copies
                     self._count("impair_reordered", key)
-                    self._schedule(now + delay_ns + int(REORDER_MAX_HOLD_MS * 1e6),
+                    self._schedule(now + p.delay_ns + int(REORDER_MAX_HOLD_MS * 1e6),
                                    lambda held=copies: self._release_if_held(state, held, release_held))
                     return
-                emit(copies, now, u_jitter)
+                emit(copies, now, u_jitter, p)
                 release_held(now)
 
         return impaired_send

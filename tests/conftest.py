@@ -15,6 +15,10 @@ from common.zenoh_args import client_config
 REPO = Path(__file__).resolve().parents[1]
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "netns: needs root and iproute2; creates network namespaces (two hosts)")
+
+
 def shared_dir() -> Path:
     """The read-only shared/ folder beside the repository (CI lays it there too)."""
     for candidate in (REPO.parent / "shared", Path("/work/shared")):

@@ -26,12 +26,14 @@ from common.zenoh_args import zenoh_command
 from schemas.messages import EmgFrame, EmgModel, GripState
 from services.emg.decision import DECISIONS
 from services.emg.configs import CONFIGS, detector_config
-from services.emg.model import GraspModel, ModelError, StreamSpec, load, loads, train
+from services.emg.model import GraspModel, ModelError, StreamSpec, dumps, load, loads, train
 from services.emg.calibration import StreamCalibrator, parse_plan
 from services.emg.stream import GraspStream, sample_times_ns
 
 log = logging.getLogger("emg")
 
+#: State file of the model in use, so that a restarted process keeps it (ServiceContext.save_state).
+MODEL_STATE = "model.skops.b64"
 #: Relative deviation of a frame's sample rate from the expected one that is still accepted.
 RATE_TOLERANCE = 0.01
 
@@ -63,15 +65,19 @@ class EmgNode:
         self.spec = spec
         self.stream = GraspStream(spec.channels, decision_override=decision)
         self._config_name = config_name
+        restored = self._restore_model()
+        if restored is not None:  # a restarted process: the operator is no longer calibrating
+            model, calibrate_plan = restored, None
         self._calibrator = StreamCalibrator(calibrate_plan, spec.sample_rate_hz, spec.channels) if calibrate_plan else None
         self._lock = threading.Lock()
         self._counts = dict.fromkeys(
-            ("frames", "samples", "dropped_rate", "dropped_channels", "dropped_nonfinite", "frames_lost",
+            ("frames", "samples", "dropped_rate", "dropped_channels", "dropped_nonfinite", "dropped_stale", "frames_lost",
              "decisions", "models_accepted", "models_rejected"), 0)
         self._last_seq: int | None = None
+        self._newest_ts_ns: int | None = None  # source time of the newest frame used
         self._seq = 0
         if model is not None:
-            self._switch(model, "file")
+            self._switch(model, "this run's previous process" if restored is not None else "file")
         self._grip_pub = ctx.bus.publisher(ctx.keys.grip)
         ctx.bus.subscribe(ctx.keys.emg_raw, EmgFrame, self._on_frame)
         ctx.bus.subscribe(ctx.keys.emg_model, EmgModel, self._on_model)
@@ -92,6 +98,14 @@ class EmgNode:
             return self._drop("dropped_nonfinite", "frame has non-finite samples")
         if abs(frame.sample_rate_hz - rate) > RATE_TOLERANCE * rate:
             return self._drop("dropped_rate", f"frame at {frame.sample_rate_hz:g} Hz, expected {rate:g} Hz")
+        with self._lock:
+            # A frame no newer than the newest one (replayed, reordered or duplicated on the way)
+            # would put old samples behind new ones in the window.
+            stale = self._newest_ts_ns is not None and frame.source_ts_ns <= self._newest_ts_ns
+            if not stale:
+                self._newest_ts_ns = frame.source_ts_ns
+        if stale:
+            return self._drop("dropped_stale", f"frame seq {frame.seq} is not newer than the newest one received")
         with self._lock:
             self._counts["frames"] += 1
             self._counts["samples"] += len(samples)
@@ -125,6 +139,17 @@ class EmgNode:
         self._switch(model, "bus")
 
     # -- internals ---------------------------------------------------------------------------
+    def _restore_model(self) -> GraspModel | None:
+        """The model the previous process of this run was using (ServiceContext.save_state)."""
+        text = self.ctx.load_state(MODEL_STATE)
+        if text is None:
+            return None
+        try:
+            return loads(base64.b64decode(text, validate=True), expect=self.spec)
+        except (binascii.Error, ModelError) as exc:
+            log.warning("ignored the saved model (%s)", exc)
+            return None
+
     def _switch(self, model: GraspModel, source: str) -> None:
         try:
             self.stream.set_model(model)
@@ -135,6 +160,7 @@ class EmgNode:
             return
         with self._lock:
             self._counts["models_accepted"] += 1
+        self.ctx.save_state(MODEL_STATE, base64.b64encode(dumps(model)).decode())
         log.info("switched to model from %s: %s", source, describe(model))
 
     def _train_from_stream(self) -> None:

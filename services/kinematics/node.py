@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from pathlib import Path
@@ -16,10 +17,13 @@ from common.percentiles import PercentileWindow
 from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
 from schemas.messages import ArmIncrement, Band, Command, CommandKind, ImuSample
+from services.kinematics.calibration import CalibrationResult
 from services.kinematics import calibration_file
 from services.kinematics.increments import ArmIncrementValue
 from services.kinematics.pipeline import KinematicsPipeline
 
+#: State file of the band offsets (see ServiceContext.save_state).
+CALIBRATION_STATE = "calibration.json"
 #: A sample stamped further in the future than this is unusable [ns]: it would make every later
 #: sample of its band look stale.
 MAX_FUTURE_NS = 1_000_000_000
@@ -37,17 +41,34 @@ class KinematicsNode:
         self._seq = 0
         self._prev_seq = -1
         self._process_us = PercentileWindow()
+        self._saved = self._restore_calibration()  # before the first sample can arrive
+        if self._saved is None and pipeline.alignment is not None:
+            ctx.log.info("band alignment from the calibration file: no start-up calibration")
+        elif self._saved is None:
+            ctx.log.info("calibrating from the first %.2f s of samples: hold the reference pose (arm straight "
+                         "forward)", pipeline.calibration.duration_ns / 1e9)
         self._pub = ctx.bus.publisher(ctx.keys.arm_increment)
         ctx.bus.subscribe(ctx.keys.imu_upper, ImuSample, lambda m, _k: self._on_imu(Band.UPPER, m))
         ctx.bus.subscribe(ctx.keys.imu_forearm, ImuSample, lambda m, _k: self._on_imu(Band.FOREARM, m))
         ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
         ctx.add_counters(self.counters)
         ctx.add_timings(lambda: {"process_sample": self._process_us.summary()})
-        if pipeline.alignment is not None:
-            ctx.log.info("band alignment from the calibration file: no start-up calibration")
-        else:
-            ctx.log.info("calibrating from the first %.2f s of samples: hold the reference pose (arm straight "
-                         "forward)", pipeline.calibration.duration_ns / 1e9)
+
+    def _restore_calibration(self) -> CalibrationResult | None:
+        """A restarted process keeps the run's calibration: the operator is no longer in the
+        reference pose, so calibrating again would take a bent arm for a straight one."""
+        text = self.ctx.load_state(CALIBRATION_STATE)
+        if text is None:
+            return None
+        try:
+            result = CalibrationResult.from_json(json.loads(text))
+        except (ValueError, KeyError, TypeError) as exc:
+            self.ctx.log.warning("ignored the saved calibration (%s): calibrating again", exc)
+            return None
+        self.pipeline.restore_calibration(result)
+        yaw_u, yaw_f = result.yaw_deg
+        self.ctx.log.info("restored this run's calibration: yaw offset upper %.1f°, forearm %.1f°", yaw_u, yaw_f)
+        return result
 
     def _on_imu(self, band: Band, msg: ImuSample) -> None:
         start = time.perf_counter_ns()
@@ -60,6 +81,9 @@ class KinematicsNode:
                 return
             for inc in self.pipeline.add_sample(band, msg.source_ts_ns, msg.quaternion):
                 self._publish(inc)
+            if self.pipeline.last_calibration is not self._saved:  # once per calibration
+                self._saved = self.pipeline.last_calibration
+                self.ctx.save_state(CALIBRATION_STATE, json.dumps(self._saved.to_json()))
         self._process_us.add((time.perf_counter_ns() - start) / 1e3)
 
     def _publish(self, inc: ArmIncrementValue) -> None:

@@ -75,6 +75,14 @@ class KinematicsPipeline:
                 out.append(inc)
         return out
 
+    def restore_calibration(self, result: CalibrationResult) -> None:
+        """Offsets of an earlier calibration: no calibration window; a new increment chain."""
+        self.calibration.restore(result)
+        self.last_calibration = result
+        self.alignment = result.alignment
+        self.tracker.reset()
+        self.counts["calibrations_restored"] += 1
+
     def request_calibration(self) -> None:
         """The operator is in the reference pose: re-estimate the offsets from the next samples."""
         self.calibration.start()

@@ -38,12 +38,20 @@ class SyncNode:
         bus.subscribe(keys.command, Command, lambda m, _k: sync.push_command(m, time.time_ns()))
         bus.subscribe(keys.robot_state, RobotState, lambda m, _k: sync.set_robot_state(m))
         bus.subscribe(keys.grip, GripState, lambda m, _k: sync.set_grip(m, time.time_ns()))
+        # Liveliness sees the robot process die at once (the seq check in set_robot_state only
+        # when a new one publishes): the clutch opens before a restarted robot can follow.
+        self._robot_token = ctx.session.liveliness().declare_subscriber(keys.alive("robot"), self._on_robot_token)
         ctx.add_counters(self._counters)
         ctx.add_timings(lambda: {"control_tick": self._control_us.summary(), "check": self._check_us.summary()})
         check = ctx.rate_loop("check", CHECK_RATE_HZ)
         control = ctx.rate_loop("control", CONTROL_RATE_HZ, realtime=True)
         ctx.spawn("check", lambda: self._run_check(check))
         ctx.spawn("control", lambda: self._run_control(control))
+
+    def _on_robot_token(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self._ctx.log.warning("the robot's liveliness token is gone: opening the clutch")
+            self.sync.robot_lost("robot lost", time.time_ns())
 
     def _counters(self) -> dict[str, int]:
         out = self.sync.counters()

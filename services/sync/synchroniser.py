@@ -5,7 +5,9 @@ the 250 Hz check loop calls ``check`` (drains the queue into the clutch and the 
 1 kHz control loop calls ``control``. One lock serialises ``check`` and ``control``.
 
 Target while disengaged: before the first ENGAGE it is the robot's latest measured pose; after a
-DISENGAGE/ESTOP it holds where it was. ENGAGE latches (p_R0, Q_R0) from the latest RobotState
+DISENGAGE/ESTOP it holds where it was. Losing the robot (its liveliness token gone, or its
+RobotState seq back to 0: a new process) opens the clutch like a DISENGAGE: the operator
+engages again from wherever the new robot is. ENGAGE latches (p_R0, Q_R0) from the latest RobotState
 (pending until one has arrived) and resets the smoother on the newest increment, so engaging
 never makes the target jump; a new increment chain (prev_seq = −1) while engaged re-references
 the smoother the same way, from the current target.
@@ -55,6 +57,7 @@ class Synchroniser:
         self.counts: Counter[str] = Counter()
         self._queue: deque[tuple[ArmIncrement | Command, int]] = deque()  # thread-safe append/popleft
         self._robot_pose: Pose | None = None
+        self._robot_seq: int | None = None  # seq of the newest RobotState: a drop means a new robot process
         self._lock = threading.Lock()
         self._newest: ArmIncrement | None = None  # newest accepted increment: the engage reference
         self._awaiting_reference = False  # engaged before any increment arrived
@@ -72,7 +75,21 @@ class Synchroniser:
             self._queue.append((command, recv_ns))
 
     def set_robot_state(self, state: RobotState) -> None:
+        restarted = self._robot_seq is not None and state.seq < self._robot_seq
+        self._robot_seq = state.seq
         self._robot_pose = (state.ee_position_m, state.ee_quaternion)
+        if restarted:  # a new robot process: its seq starts again at 0
+            self.robot_lost("the robot restarted", state.measured_ts_ns)
+
+    def robot_lost(self, reason: str, now_ns: int) -> None:
+        """The robot process we drive died or was replaced: open the clutch (target holds).
+
+        A restarted robot's arm is not where this engagement's targets assume (a simulation
+        starts at its home pose); following them would send it straight to the old target.
+        Holding is the only safe move until the operator engages again.
+        """
+        self._queue.append((Command(session="sync", seq=0, source_ts_ns=now_ns, kind=CommandKind.DISENGAGE,
+                                    issuer=f"sync ({reason})"), now_ns))
 
     def set_grip(self, grip: GripState, recv_ns: int) -> None:
         self.grip.update(grip.closed, recv_ns)
