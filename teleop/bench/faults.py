@@ -46,6 +46,7 @@ def run_scenarios(log_dir: Path, scenarios: tuple[str, ...] = SCENARIOS, filter_
         raise ValueError(f"unknown scenarios {sorted(unknown)}; choose from {', '.join(SCENARIOS)}")
     start = time.monotonic()
     results: dict[str, dict] = {}
+    lags: dict[str, float] = {}
     with console.status("starting the stack") as status, FaultHarness(log_dir, filter_name=filter_name) as h:
         runners = {
             "impairment": lambda: impairment.run(h),
@@ -56,14 +57,17 @@ def run_scenarios(log_dir: Path, scenarios: tuple[str, ...] = SCENARIOS, filter_
         }
         for name in (s for s in SCENARIOS if s in scenarios):  # the operator's loss must come last
             status.update(f"scenario {name}")
+            h.probe.take_lag_ms()
             try:
                 results[name] = runners[name]()
             except Exception as exc:  # one broken scenario is a failure to report, not the end of the bench
                 log.exception("scenario %s failed", name)
                 results[name] = {"pass": False, "error": f"{type(exc).__name__}: {exc}"}
+            lags[name] = round(h.probe.take_lag_ms(), 1)
         lag_ms = h.probe.max_truth_lag_ns / 1e6
     report = {"pass": all(_passed(r) for r in results.values()), "duration_s": round(time.monotonic() - start, 1),
-              "filter": filter_name, "operator_max_lag_ms": round(lag_ms, 1), "scenarios": results}
+              "filter": filter_name, "operator_max_lag_ms": round(lag_ms, 1), "operator_max_lag_ms_per_scenario": lags,
+              "scenarios": results}
     if lag_ms > MAX_OPERATOR_LAG_MS:
         report["warning"] = (f"the operator's samples arrived up to {lag_ms:.0f} ms late: this machine could not "
                              "run the stack in real time, so timing figures are not representative")

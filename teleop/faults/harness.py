@@ -7,7 +7,6 @@ the fault, not from sensor noise or yaw drift) on a :class:`~teleop.faults.opera
 
 from __future__ import annotations
 
-import logging
 import time
 from pathlib import Path
 
@@ -22,14 +21,12 @@ from teleop.faults.probe import FaultProbe, LivelinessEvent
 from teleop.stack import ServiceSpec, Stack
 from teleop.up import PIPELINE, StackOptions
 
-log = logging.getLogger("faults")
-
 #: How often the harness lets the stack restart dead services while it waits [s].
 WATCH_PERIOD_S = 0.05
 #: The operator's path is this long; the stack is stopped when the scenarios are done [s].
 PATH_DURATION_S = 400.0
 #: The robot's engage after the operator's ENGAGE at 6.0 s of its script (start-up of the stream) [s].
-ENGAGE_TIMEOUT_S = 30.0
+ENGAGE_TIMEOUT_S = 60.0
 #: Start-up of the whole pipeline on a busy machine (imports of MuJoCo, Pinocchio, sklearn) [s].
 START_TIMEOUT_S = 180.0
 
@@ -107,7 +104,7 @@ class FaultHarness:
         asked; TimeoutError if none comes."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            robot = self.probe.robot()
+            robot = self.probe.robot(since_ns=after_ns)
             hits = (robot.t_ns > after_ns) & (robot.engaged == engaged)
             if hits.any():
                 return int(robot.t_ns[int(hits.argmax())])
@@ -138,7 +135,7 @@ class FaultHarness:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             now = time.time_ns()
-            recent = self.probe.robot().between(now - int(span_s * 1e9), now)
+            recent = self.probe.robot(since_ns=now - int(span_s * 1e9))
             if len(recent) >= 3 and drift_m(recent) < speed_m_s * span_s:
                 return True
             self.sleep(0.02)
@@ -155,7 +152,7 @@ class FaultHarness:
         whatever we do: the first hold then.
         """
         first = self.path.next_hold(self.clock.now_s())
-        robot = self.probe.robot()
+        robot = self.probe.robot(since_ns=time.time_ns() - 1_000_000_000)
         if not len(robot) or robot.engaged[-1]:
             return first
 

@@ -7,6 +7,7 @@ message arrived, liveliness events carry both the epoch and the monotonic clock.
 
 from __future__ import annotations
 
+import bisect
 import threading
 import time
 from dataclasses import dataclass
@@ -59,6 +60,7 @@ class FaultProbe:
         #: Longest delay between an operator sample's time and its arrival here [ns]: more than a
         #: few tens of ms means the machine cannot run the operator in real time.
         self.max_truth_lag_ns = 0
+        self._lag_since_mark_ns = 0
         self._robot: list[tuple[int, tuple[float, float, float], int, bool, int]] = []
         self.increments: list[tuple[int, ArmIncrement]] = []
         self.commands: list[tuple[int, Command]] = []
@@ -86,11 +88,18 @@ class FaultProbe:
         with self._lock:
             self._truth.append((m.source_ts_ns, m.wrist_position_m, m.grip_intent))
             self._newest_truth_ns = max(self._newest_truth_ns, m.source_ts_ns)
-            self.max_truth_lag_ns = max(self.max_truth_lag_ns, time.time_ns() - m.source_ts_ns)
+            lag = time.time_ns() - m.source_ts_ns
+            self.max_truth_lag_ns = max(self.max_truth_lag_ns, lag)
+            self._lag_since_mark_ns = max(self._lag_since_mark_ns, lag)
 
     def _on_state(self, m: RobotState, _k: str) -> None:
         with self._lock:
-            self._robot.append((m.measured_ts_ns, m.ee_position_m, int(m.status), m.engaged, m.seq))
+            # Kept in measured-time order (arrivals are, almost always) for the bisection in robot().
+            row = (m.measured_ts_ns, m.ee_position_m, int(m.status), m.engaged, m.seq)
+            if self._robot and row[0] < self._robot[-1][0]:
+                bisect.insort(self._robot, row, key=lambda r: r[0])
+            else:
+                self._robot.append(row)
 
     def _on_stats(self, m: ServiceStats, _k: str) -> None:
         with self._lock:
@@ -138,6 +147,12 @@ class FaultProbe:
             time.sleep(0.05)
         raise TimeoutError(f"no operator truth within {timeout_s:.0f} s")
 
+    def take_lag_ms(self) -> float:
+        """The longest operator-sample delay since the previous call [ms]."""
+        with self._lock:
+            lag, self._lag_since_mark_ns = self._lag_since_mark_ns, 0
+        return lag / 1e6
+
     @property
     def newest_truth_ns(self) -> int:
         """Source time of the newest operator sample received: how far the operator has got."""
@@ -161,9 +176,12 @@ class FaultProbe:
         with self._lock:
             return [closed for recv, closed in self.grips if t0_ns <= recv <= t1_ns]
 
-    def robot(self) -> RobotSamples:
+    def robot(self, since_ns: int | None = None) -> RobotSamples:
+        """The robot states received, or only those measured at or after ``since_ns`` (cheap:
+        scenarios poll recent states every few milliseconds, the whole run holds 100 per second)."""
         with self._lock:
-            rows = list(self._robot)
+            start = 0 if since_ns is None else bisect.bisect_left(self._robot, since_ns, key=lambda r: r[0])
+            rows = self._robot[start:]
         return RobotSamples(
             np.array([r[0] for r in rows], dtype=np.int64), np.array([r[1] for r in rows], dtype=float).reshape(-1, 3),
             np.array([r[2] for r in rows], dtype=int), np.array([r[3] for r in rows], dtype=bool),

@@ -41,7 +41,7 @@ def run(h: FaultHarness) -> dict:
     h.wait_path(path.move_start(k) + path.move_s / 2)
     log_offset = robot_log.stat().st_size
     restarts_before = dict(stack.restarts)
-    last_before = probe.robot()
+    last_before = probe.robot(since_ns=time.time_ns() - 1_000_000_000)
     kill_mono, kill_ns = time.monotonic_ns(), time.time_ns()
     stack.restart_router(down_s=DOWN_S)
     up_mono, up_ns = time.monotonic_ns(), time.time_ns()
@@ -98,7 +98,7 @@ def _wait_targets_back(h: FaultHarness, up_ns: int) -> float | None:
     """Seconds from the router's restart to the first robot state that is no longer stale."""
     deadline = time.monotonic() + RECONNECT_TIMEOUT_S
     while time.monotonic() < deadline:
-        robot = h.probe.robot().between(up_ns, time.time_ns() + 10**9)
+        robot = h.probe.robot(since_ns=up_ns)
         fed = robot.status != RobotStatus.STALE_TARGET
         if fed.any():
             return round((int(robot.t_ns[int(fed.argmax())]) - up_ns) / 1e9, 2)
