@@ -12,6 +12,7 @@
 | teleop/<s>/robot/state               | RobotState     | robot       | 100 Hz   |
 | teleop/<s>/cmd                       | Command        | operator    | on demand|
 | teleop/<s>/truth/operator            | OperatorTruth  | ingest (virtual operator) | 100 Hz |
+| teleop/<s>/task                      | TaskState      | robot (with --scene) | 10 Hz |
 | teleop/<s>/stats/<service>           | ServiceStats   | every service | 1 Hz   |
 | teleop/<s>/alive/<service>           | liveliness token | every service | -    |
 """
@@ -92,6 +93,10 @@ class SessionKeys:
     def operator_truth(self) -> str:
         return f"{self.prefix}/truth/operator"
 
+    @property
+    def task(self) -> str:
+        return f"{self.prefix}/task"
+
     def stats(self, service: str) -> str:
         return f"{self.prefix}/stats/{service}"
 
@@ -119,6 +124,7 @@ _MODEL_OF_SUFFIX: dict[str, type[m.Message]] = {
     "robot/state": m.RobotState,
     "cmd": m.Command,
     "truth/operator": m.OperatorTruth,
+    "task": m.TaskState,
     "stats/*": m.ServiceStats,
 }
 

@@ -172,6 +172,32 @@ class OperatorTruth(Message):
     grip_intent: bool
 
 
+class TaskOutcome(str, Enum):
+    WAITING = "waiting"  # the scene is set, the operator has not engaged yet
+    RUNNING = "running"  # the clock runs from the first engage
+    SUCCESS = "success"
+    FAILURE = "failure"
+
+
+class TaskState(Message):
+    """Progress of the task the robot's scene poses (``robot --scene``), at 10 Hz and on change.
+
+    Times are simulation seconds from the first engage; ``source_ts_ns`` is when it was judged.
+    """
+
+    task: str = Field(max_length=64)
+    scene_seed: int = Field(ge=0, le=2**63 - 1)
+    outcome: TaskOutcome
+    steps_done: int = Field(ge=0, le=1000)
+    steps_total: int = Field(ge=0, le=1000)
+    elapsed_s: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+    completion_time_s: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = Field(
+        default=None, description="engage to success or failure [s]")
+    detail: str = Field(default="", max_length=256, description="what happened, e.g. which contact failed it")
+    object_position_m: Vector3 | None = Field(default=None, description="the task's object (cube) [m, Σ_MB]")
+    object_quaternion: Quaternion | None = None
+
+
 class EmgModel(Message):
     """A trained grasp model handed to the running emg service (live calibration)."""
 
@@ -211,6 +237,7 @@ ALL_MESSAGES: dict[str, type[Message]] = {
         RobotState,
         Command,
         OperatorTruth,
+        TaskState,
         EmgModel,
         ServiceStats,
     )

@@ -46,6 +46,8 @@ class StackOptions:
     port: int = 0
     log_dir: Path | None = Path("out/logs")
     impair: Impairment | None = None  # network impairment of the sensor and increment paths
+    task: str | None = None  # a task scene and the operator's script for it, instead of a shape
+    interface: str = "armband"  # with a task: armband, or haptic (no kinematics or emg needed)
 
     def specs_by_name(self) -> dict[str, ServiceSpec]:
         return {s.name: s for s in self.specs()}
@@ -53,7 +55,9 @@ class StackOptions:
     def specs(self) -> list[ServiceSpec]:
         ingest = ["--profile", self.profile, "--seed", str(self.seed),
                   "--duration", f"{self.duration_s:g}"]
-        if self.imu is not None:
+        if self.task is not None:
+            ingest += ["--task", self.task, "--interface", self.interface, "--scale", f"{self.scale:g}"]
+        elif self.imu is not None:
             ingest += ["--source", "csv", "--imu", str(self.imu)]
         elif self.path is not None:
             ingest += ["--path", str(self.path)]
@@ -61,12 +65,13 @@ class StackOptions:
             ingest += ["--shape", self.shape]
         emg = (["--model", str(self.emg_model)] if self.emg_model
                else ["--calibrate-stream", DEMO_EMG_CALIBRATION, "--detector", "robust"])
+        scene = ["--scene", self.task, "--scene-seed", str(self.seed)] if self.task else []
         specs = [
-            ServiceSpec("robot"),
+            ServiceSpec("robot", scene),
             ServiceSpec("sync", ["--filter", self.filter, "--scale", f"{self.scale:g}"]),
-            ServiceSpec("kinematics"),
-            ServiceSpec("emg", emg),
         ]
+        if not (self.task and self.interface == "haptic"):  # the haptic device gives pose and grip itself
+            specs += [ServiceSpec("kinematics"), ServiceSpec("emg", emg)]
         if self.rerun != "none":
             specs.append(ServiceSpec("viewer", ["--rerun", self.rerun, "--scale", f"{self.scale:g}"]))
         specs.append(ServiceSpec("ingest", ingest, restart=False))
@@ -92,8 +97,10 @@ def session_ids(base: str, count: int) -> list[str]:
 
 
 def run_stack(opts: StackOptions, console: Console | None = None, sessions: int = 1,
-              probe: Callable[[Bus, SessionKeys], object] | None = None) -> StackRun:
-    """Run every service as a process over one local router until the operators' scripts end.
+              probe: Callable[[Bus, SessionKeys], object] | None = None,
+              until: Callable[[], bool] | None = None) -> StackRun:
+    """Run every service as a process over one local router until the operators' scripts end
+    (or ``until()`` is true, e.g. a task has its verdict).
 
     With ``sessions`` > 1, that many independent operator/robot pairs share the router, each
     under its own session id. ``probe(bus, keys)`` is attached to each session before start.
@@ -117,14 +124,15 @@ def run_stack(opts: StackOptions, console: Console | None = None, sessions: int 
         start = time.monotonic()
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TimeRemainingColumn(),
                       console=console, transient=True) as progress:
-            task = progress.add_task(f"operator: {opts.imu or opts.path or opts.shape}", total=opts.duration_s)
-            while any(stack.procs[o].poll() is None for o in operator_ids):
+            task = progress.add_task(f"operator: {opts.task or opts.imu or opts.path or opts.shape}",
+                                     total=opts.duration_s)
+            while any(stack.procs[o].poll() is None for o in operator_ids) and not (until and until()):
                 time.sleep(0.25)
                 stack.watch_once()
                 progress.update(task, completed=min(opts.duration_s, time.monotonic() - start))
         cpu_percent = cpu.read()
         for o in operator_ids:
-            if stack.procs[o].returncode != 0:
+            if stack.procs[o].poll() not in (None, 0):  # None: still running, stopped early by until()
                 raise RuntimeError(f"the operator {o} exited with code {stack.procs[o].returncode}; "
                                    f"see the ingest log in {opts.log_dir}")
         time.sleep(0.3)  # let the last robot states arrive

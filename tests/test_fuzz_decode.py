@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from common.bus import MAX_PAYLOAD_BYTES, Bus
 from schemas.messages import (
     ALL_MESSAGES, QUATERNION_NORM_TOLERANCE, ArmIncrement, Command, EmgFrame, EmgModel, GripState, ImuSample,
-    LoopStats, Message, OperatorTruth, RobotState, RobotStatus, RobotTarget, ServiceStats,
+    LoopStats, Message, OperatorTruth, RobotState, RobotStatus, RobotTarget, ServiceStats, TaskOutcome, TaskState,
 )
 
 FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -39,6 +39,9 @@ EXAMPLES: dict[str, Message] = {type(m).__name__: m for m in (
     Command(**HEAD, kind="estop", issuer="operator"),
     OperatorTruth(**HEAD, wrist_position_m=(0.3, 0.1, -0.2), forearm_quaternion=Q, grip_intent=False),
     EmgModel(**HEAD, skops_b64="UEsDBBQAAAAIAA=="),
+    TaskState(**HEAD, task="pick_and_place", scene_seed=4, outcome=TaskOutcome.SUCCESS, steps_done=2, steps_total=2,
+              elapsed_s=10.2, completion_time_s=10.1, detail="placed", object_position_m=(0.3, -0.2, 0.365),
+              object_quaternion=Q),
     ServiceStats(**HEAD, service="sync", counters={"received:x": 3},
                  loops={"main": LoopStats(rate_hz=1000.0, period_p50_us=1000.0, jitter_p99_us=20.0, overruns=0, ticks=1000)},
                  timings_us={"ik": {"p50": 18.0, "p99": 40.0}}),

@@ -99,14 +99,16 @@ FLOWS: tuple[Flow, ...] = (
     Flow(_K.imu("*"), "ImuSample", ("ingest",), ("kinematics", "viewer")),
     Flow(_K.emg_raw, "EmgFrame", ("ingest",), ("emg", "viewer", "calibrator")),
     Flow(_K.emg_model, "EmgModel", ("calibrator",), ("emg",)),
-    Flow(_K.grip, "GripState", ("emg",), ("sync", "viewer")),
-    Flow(_K.arm_increment, "ArmIncrement", ("kinematics",), ("sync", "viewer")),
+    # A haptic device (ingest --interface haptic) measures the hand's pose and grip itself.
+    Flow(_K.grip, "GripState", ("emg", "ingest"), ("sync", "viewer")),
+    Flow(_K.arm_increment, "ArmIncrement", ("kinematics", "ingest"), ("sync", "viewer")),
     # Only sync commands the robot.
     Flow(_K.robot_target, "RobotTarget", ("sync",), ("robot", "viewer")),
     Flow(_K.robot_state, "RobotState", ("robot",), ("sync", "viewer", "operator")),
     # The virtual operator engages the clutch itself; every service may react to commands.
     Flow(_K.command, "Command", ("operator", "ingest"), SERVICES + ("operator",)),
     Flow(_K.operator_truth, "OperatorTruth", ("ingest",), ("viewer", "operator")),
+    Flow(_K.task, "TaskState", ("robot",), ("viewer", "operator")),
     # The calibrator watches the emg service's counters to see its model accepted.
     Flow(_K.stats(_USER), "ServiceStats", _EVERY_USER, _MONITORS + ("calibrator",), per_user=True),
 )

@@ -20,7 +20,7 @@ from common.cli import DEFAULT, SessionOpt
 from common.percentiles import PercentileWindow
 from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
-from schemas.messages import Band, Command, EmgFrame, ImuSample, OperatorTruth
+from schemas.messages import ArmIncrement, Band, Command, EmgFrame, GripState, ImuSample, OperatorTruth
 from services.ingest.calibration_poses import CalibrationPoseScript
 from services.ingest.csv_table import CsvFormatError
 from services.ingest.devices.base import Device, Reading
@@ -32,6 +32,8 @@ from services.ingest.devices.myo import MyoDevice
 from services.ingest.devices.virtual import VirtualOperator, make_script
 from services.ingest.paths import SHAPES
 from services.ingest.sensor_model import PROFILES
+from services.ingest.tasks import INTERFACES, TASKS, task_device
+from services.kinematics.increments import IncrementTracker
 
 #: Wake-up period when the device cannot say when its next data is due [ns].
 POLL_NS = 2_000_000
@@ -53,7 +55,11 @@ class IngestNode:
         self._emg_pub = bus.publisher(keys.emg_raw)
         self._truth_pub = bus.publisher(keys.operator_truth)
         self._cmd_pub = bus.publisher(keys.command)
-        self._seq = {name: 0 for name in (Band.UPPER, Band.FOREARM, "emg", "truth", "cmd")}
+        # devices that measure the hand's pose and grip themselves (haptic): increments and grip
+        self._increment_pub = bus.publisher(keys.arm_increment)
+        self._grip_pub = bus.publisher(keys.grip)
+        self._increments = IncrementTracker()
+        self._seq = {name: 0 for name in (Band.UPPER, Band.FOREARM, "emg", "truth", "cmd", "increment", "grip")}
         self._lateness_us = PercentileWindow()
         ctx.add_counters(self.counters)
         ctx.add_timings(lambda: {"publish_lateness": self._lateness_us.summary()})
@@ -131,6 +137,17 @@ class IngestNode:
             self._cmd_pub.put(Command(session=session, seq=self._next_seq("cmd"), source_ts_ns=c.source_ts_ns,
                                       kind=c.kind, issuer="virtual-operator"))
             self.ctx.log.info("operator: %s", c.kind.value)
+        for p in reading.poses:
+            inc = self._increments.update(p.source_ts_ns, p.position_m, p.quaternion)
+            seq = self._next_seq("increment")
+            self._increment_pub.put(ArmIncrement(
+                session=session, seq=seq, source_ts_ns=p.source_ts_ns, delta_p_m=tuple(inc.delta_p_m),
+                delta_q=tuple(inc.delta_q), wrist_position_m=tuple(inc.wrist_position_m),
+                forearm_quaternion=tuple(inc.forearm_quaternion), prev_seq=-1 if inc.first else seq - 1,
+            ))
+        for g in reading.grips:
+            self._grip_pub.put(GripState(session=session, seq=self._next_seq("grip"), source_ts_ns=g.source_ts_ns,
+                                         probability=float(g.closed), closed=g.closed))
 
 
 SOURCES = ("virtual", "csv", "myo", "lsl")
@@ -138,8 +155,13 @@ SOURCES = ("virtual", "csv", "myo", "lsl")
 
 def make_device(source: str, shape: str, path: Optional[Path], imu: Optional[Path], profile: str, seed: int,
                 arm: ArmModel, emg_csv: Optional[Path] = None, upper_address: Optional[str] = None,
-                forearm_address: Optional[str] = None, lsl_prefix: str = DEFAULT_PREFIX) -> Device:
+                forearm_address: Optional[str] = None, lsl_prefix: str = DEFAULT_PREFIX, task: Optional[str] = None,
+                interface: str = "armband", scale: Optional[float] = None) -> Device:
     """The device the options ask for; ValueError (with a clear message) for bad options or files."""
+    if task is not None:
+        if source != "virtual":
+            raise ValueError("--task needs --source virtual (the scripted operator)")
+        return task_device(task, interface, arm, profile, seed, scale)
     if source == "csv":
         if imu is None and emg_csv is None:
             raise ValueError("--source csv needs --imu FILE.csv and/or --emg-csv SESSION_DIR_OR_FILE")
@@ -178,14 +200,19 @@ def main(
     forearm_m: Annotated[float, typer.Option(help="Forearm length l_F [m].")] = DEFAULT_FOREARM_M,
     duration: Annotated[Optional[float], typer.Option(help="Stop after this many seconds (default: until stopped).")] = None,
     wait_for: Annotated[Optional[str], typer.Option(help="Comma-separated services to wait for (liveliness) before the script starts, e.g. robot,sync,kinematics,emg.")] = None,
+    task: Annotated[Optional[str], typer.Option(help=f"Perform a task instead of a shape: {', '.join(TASKS)} (the robot runs --scene of the same name and seed).")] = None,
+    interface: Annotated[str, typer.Option(help=f"With --task: {' or '.join(INTERFACES)} (a virtual Omega.7-like stylus: publishes increments and grip itself).")] = "armband",
+    scale: Annotated[Optional[float], typer.Option(help="With --task: the mapping scale the operator's plan assumes, as the sync's --scale (default 1 armband, 100 haptic).")] = None,
 ) -> None:
     """Ingest: the virtual operator, a replayed recording, Myo bands or LSL streams: band IMU, EMG and commands."""
     if duration is not None and not duration > 0:
         raise typer.BadParameter("must be positive", param_hint="--duration")
+    if scale is not None and not scale > 0:
+        raise typer.BadParameter("must be positive", param_hint="--scale")
     try:
         device = make_device(source, shape, path, imu, profile, seed, ArmModel(upper_arm_m, forearm_m),
                              emg_csv=emg_csv, upper_address=upper_address, forearm_address=forearm_address,
-                             lsl_prefix=lsl_prefix)
+                             lsl_prefix=lsl_prefix, task=task, interface=interface, scale=scale)
     except (ValueError, CsvFormatError) as exc:
         raise typer.BadParameter(str(exc)) from exc
     with ServiceContext("ingest", zconf, session) as ctx:

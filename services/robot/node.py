@@ -25,6 +25,8 @@ from schemas.messages import Command, CommandKind, RobotState, RobotStatus, Robo
 from services.robot.core import RobotCore, RobotSnapshot
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
 from services.robot.safety import Goal, goal_from_target
+from services.robot.scenes import BUILDERS as SCENES, scene as task_scene
+from services.robot.tasks.report import TaskReporter
 
 CONTROL_LOOP = "robot"
 #: How long the state thread waits for the control loop to hand over a snapshot [s].
@@ -34,10 +36,13 @@ SNAPSHOT_WAIT_S = 0.1
 class RobotNode:
     """Runs the control loop and the state publisher of one simulated Panda."""
 
-    def __init__(self, ctx: ServiceContext, params: RobotParams):
+    def __init__(self, ctx: ServiceContext, params: RobotParams, scene: str | None = None, scene_seed: int = 0):
         self.ctx = ctx
         self.params = params
-        self.core = RobotCore(params)
+        scene_fn, layout = task_scene(scene, scene_seed) if scene else (None, None)
+        self.core = RobotCore(params, scene=scene_fn)
+        # the task's success detector, if the scene poses one (TaskState on teleop/<s>/task)
+        self.task = TaskReporter(ctx, self.core.sim.model, layout, scene_seed) if layout else None
         # newest target, converted on arrival (None if invalid), in a 1-tuple so that every arrival
         # is a new object even when two invalid ones follow each other
         self._target: tuple[Goal | None] | None = None
@@ -75,7 +80,7 @@ class RobotNode:
 
     # -- control thread (1 kHz: no logging, no I/O) ------------------------------------------
     def _control_loop(self) -> None:
-        core, counts, loop = self.core, self._counts, self._loop
+        core, counts, loop, task = self.core, self._counts, self._loop, self.task
         used = None
         while self.ctx.running:
             start = time.perf_counter_ns()
@@ -93,9 +98,13 @@ class RobotNode:
                     self._applied = (goal.source_ts_ns, time.time_ns())
             core.tick(time.monotonic())
             counts["ticks"] += 1
+            if task is not None:
+                task.step(core.sim.data)
             if self._snapshot_wanted.is_set():
                 self._snapshot_wanted.clear()
                 self._snapshot = core.snapshot()
+                if task is not None:
+                    task.judge(core.sim.data, self._snapshot.engaged)
                 self._snapshot_ready.set()
             if core.ik_ns:
                 self._ik_us.add(core.ik_ns / 1e3)
@@ -115,6 +124,8 @@ class RobotNode:
                 continue  # the control loop is stalled or stopping
             snap = self._snapshot
             self._publish(snap, self._applied)
+            if self.task is not None:
+                self.task.publish()
             if snap.status != status:
                 self._counts["status_changes"] += 1
                 self.ctx.log.info("status %s (engaged %s, tcp %s m)", snap.status.name, snap.engaged,
@@ -157,9 +168,16 @@ def main(
     session: SessionOpt = DEFAULT,
     params: Annotated[Optional[Path], typer.Option(
         "--params", metavar="FILE", help="JSON or YAML file overriding RobotParams fields.")] = None,
+    scene: Annotated[Optional[str], typer.Option(
+        help=f"Task scene ({', '.join(SCENES)}): table and objects, and TaskState on teleop/<s>/task.")] = None,
+    scene_seed: Annotated[int, typer.Option(help="Trial seed of the scene's layout (object positions).")] = 0,
 ) -> None:
     """Robot bridge: RobotTarget -> safety governor -> IK -> simulated Panda (MuJoCo, 1 kHz) -> RobotState."""
     robot_params = load_params(params)
+    if scene is not None and scene not in SCENES:
+        raise typer.BadParameter(f"unknown scene {scene!r}; choose from {', '.join(SCENES)}", param_hint="--scene")
+    if scene_seed < 0:
+        raise typer.BadParameter("must be >= 0", param_hint="--scene-seed")
     with ServiceContext("robot", zconf, session) as ctx:
-        RobotNode(ctx, robot_params)
+        RobotNode(ctx, robot_params, scene, scene_seed)
         ctx.run_until_stopped()

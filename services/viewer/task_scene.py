@@ -21,7 +21,7 @@ def _boxes(boxes: list[Box], color, fill: bool = True) -> rr.Boxes3D:
     return rr.Boxes3D(
         centers=[b.center_m for b in boxes], half_sizes=[b.half_size_m for b in boxes],
         quaternions=[rr.Quaternion(xyzw=[0.0, 0.0, np.sin(b.yaw_rad / 2), np.cos(b.yaw_rad / 2)]) for b in boxes],
-        colors=[color], fill_mode="solid" if fill else "major_wireframe",
+        colors=[color], fill_mode=rr.components.FillMode.Solid if fill else rr.components.FillMode.MajorWireframe,
     )
 
 
@@ -50,7 +50,7 @@ def log_object(state: TaskState) -> None:
     w, x, y, z = state.object_quaternion
     rr.log(TASK_OBJECT, rr.Boxes3D(centers=[state.object_position_m], half_sizes=[[CUBE_EDGE_M / 2] * 3],
                                    quaternions=[rr.Quaternion(xyzw=[x, y, z, w])], colors=[[215, 40, 40]],
-                                   fill_mode="solid"))
+                                   fill_mode=rr.components.FillMode.Solid))
 
 
 def log_verdict(state: TaskState) -> None:

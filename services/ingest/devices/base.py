@@ -63,6 +63,23 @@ class ScriptCommand:
     kind: CommandKind
 
 
+@dataclass(frozen=True)
+class PoseSample:
+    """A hand pose a device measures itself (a haptic stylus), in Σ_S; becomes an ArmIncrement."""
+
+    source_ts_ns: int
+    position_m: np.ndarray  # (3,)
+    quaternion: np.ndarray  # (4,) w x y z
+
+
+@dataclass(frozen=True)
+class GripSample:
+    """A grip decision a device makes itself (a gripper button); becomes a GripState."""
+
+    source_ts_ns: int
+    closed: bool
+
+
 @dataclass
 class Reading:
     """What arrived since the previous :meth:`Device.read`, each list in arrival order."""
@@ -71,9 +88,11 @@ class Reading:
     emg: list[EmgChunk] = field(default_factory=list)
     truth: list[TruthSample] = field(default_factory=list)
     commands: list[ScriptCommand] = field(default_factory=list)
+    poses: list[PoseSample] = field(default_factory=list)
+    grips: list[GripSample] = field(default_factory=list)
 
     def __bool__(self) -> bool:
-        return bool(self.imu or self.emg or self.truth or self.commands)
+        return bool(self.imu or self.emg or self.truth or self.commands or self.poses or self.grips)
 
 
 class Device(ABC):
