@@ -240,9 +240,10 @@ def run_trial(task: str, interface: str, seed: int, console: Console, profile: s
     try:
         run_stack(opts, console=console, probe=attach, until=lambda: bool(probes) and probes[0].finished())
     except (RuntimeError, TimeoutError, ValueError) as exc:  # a broken run is a failed trial, with why
-        if not probes:
-            raise
         console.print(f"  [red]trial error[/red]: {exc}")
+        if not probes:  # the stack did not even start (router or services too slow): the host's fault
+            return TrialResult(task, interface, seed, False, None, f"the stack did not start: {exc}", np.inf,
+                               time.monotonic() - wall, host_stall_ms=np.inf)
     probe = probes[0]
     state = probe.state
     success = state is not None and state.outcome is TaskOutcome.SUCCESS
