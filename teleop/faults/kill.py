@@ -107,7 +107,14 @@ def kill(h: FaultHarness, service: str) -> dict:
 
 
 def run(h: FaultHarness, services: tuple[str, ...] = SERVICES) -> dict[str, dict]:
-    return {service: kill(h, service) for service in services}
+    """Each service in turn; one that cannot be measured is a failure, the others still run."""
+    out: dict[str, dict] = {}
+    for service in services:
+        try:
+            out[service] = kill(h, service)
+        except (TimeoutError, ValueError) as exc:
+            out[service] = {"pass": False, "error": f"{type(exc).__name__}: {exc}"}
+    return out
 
 
 def kill_operator(h: FaultHarness) -> dict:
