@@ -229,6 +229,7 @@ def test_services_declare_liveliness_and_publish_their_own_stats(router, session
         history=True)
     monitor = Inbox(watcher, "operator").watch(KEYS.stats_all, ServiceStats)
     with ServiceContext("sync", router.config("sync"), KEYS.session, install_signals=False) as ctx:
+        ctx.ready()  # the token means "subscriptions in place", declared by the service when it is
         assert _wait(lambda: KEYS.alive("sync") in alive)
         # A liveliness query is allowed too. Polled: right after a token appears, a query can come
         # back empty, with or without access control (zenoh 1.10.2, observed).
