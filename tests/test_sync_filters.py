@@ -120,7 +120,8 @@ def test_bunched_increments_each_make_their_step():
 @pytest.mark.parametrize("name", ["paper", "best"])
 def test_total_displacement_is_applied_exactly_once(name):
     scale = 1.5
-    p, q, stamps = at_rest(*random_walk(np.random.default_rng(4), 40, step_deg=1.0), n_rest=100)
+    # 4 s of rest: at rest best averages over about a second, so it settles to < 1 µm in ~3 s.
+    p, q, stamps = at_rest(*random_walk(np.random.default_rng(4), 40, step_deg=1.0), n_rest=200)
     _, out_p, out_q = drive(make_smoother(name, scale=scale), make_increments(p, q, stamps))
     p_end, q_end = expected_pose(p, q, scale)
     np.testing.assert_allclose(out_p[-1], p_end, atol=1e-12 if name == "paper" else 1e-6)
@@ -140,7 +141,7 @@ def test_paper_needs_the_rest_increments_to_flush_its_window():
 
 
 def test_a_lost_increment_offsets_paper_but_not_best():
-    p, q, stamps = at_rest(*random_walk(np.random.default_rng(6), 40, step_deg=1.0), n_rest=100)
+    p, q, stamps = at_rest(*random_walk(np.random.default_rng(6), 40, step_deg=1.0), n_rest=200)
     full = make_increments(p, q, stamps)
     lost = (10, 25)
     received = [inc for k, inc in enumerate(full) if k not in lost]
@@ -161,12 +162,14 @@ def constant_velocity(v_m_s, n):
     return p, q, T0 + PERIOD * np.arange(n)
 
 
-def test_best_compensates_the_transport_delay_and_moves_continuously():
+@pytest.mark.parametrize("lead_s", [0.0, 0.015])
+def test_best_compensates_the_transport_delay_and_moves_continuously(lead_s):
     v = np.array([0.0, 0.2, 0.0])  # m/s
     p, q, stamps = constant_velocity(v, 60)
     increments = make_increments(p, q, stamps)
-    ticks, best_p, _ = drive(BestFilter(), increments, latency_ns=30_000_000, tail_ns=0)
-    truth = P_R0 + np.outer((ticks - T0) / 1e9, v)
+    best = BestFilter(params=BestParams(robot_lead_s=lead_s))
+    ticks, best_p, _ = drive(best, increments, latency_ns=30_000_000, tail_ns=0)
+    truth = P_R0 + np.outer((ticks - T0) / 1e9 + lead_s, v)  # where the wrist is lead_s from now
     settled = (ticks - T0) > 500_000_000
     # A filter without prediction would lag v·30 ms = 6 mm; the Kalman's velocity is exact here.
     assert np.abs(best_p[settled] - truth[settled]).max() < 1e-6
@@ -180,9 +183,9 @@ def test_best_compensates_the_transport_delay_and_moves_continuously():
 
 def test_best_spreads_a_sudden_jump_over_the_blend_time():
     jump = np.array([0.0, 0.0, 0.01])  # the wrist estimate jumps 1 cm between two samples
-    p = np.array([0.3, -0.2, 0.1]) + np.outer(np.arange(60) >= 30, jump)
-    q = np.tile([1.0, 0.0, 0.0, 0.0], (60, 1))
-    _, out_p, _ = drive(BestFilter(), make_increments(p, q, T0 + PERIOD * np.arange(60)))
+    p = np.array([0.3, -0.2, 0.1]) + np.outer(np.arange(130) >= 30, jump)  # 2 s after it to settle
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (130, 1))
+    _, out_p, _ = drive(BestFilter(), make_increments(p, q, T0 + PERIOD * np.arange(130)))
     steps = np.linalg.norm(np.diff(out_p, axis=0), axis=1)
     assert np.linalg.norm(out_p[-1] - out_p[0] - jump) < 1e-6
     assert steps.max() < 0.25 * np.linalg.norm(jump), "no single tick takes a large part of the jump"
@@ -230,14 +233,73 @@ def test_tangent_maps_match_scipy():
 
 
 def test_constant_velocity_gain_matches_the_matrix_kalman_filter():
-    q_acc, r, v0 = 0.3, 0.0015**2, 0.25
-    gain = ConstantVelocityGain(q_acc, r, v0)
-    P = np.diag([0.0, v0])
-    H = np.array([[1.0, 0.0]])
-    for dt in (0.02, 0.02, 0.001, 0.06, 0.02, 0.5):
-        F = np.array([[1.0, dt], [0.0, 1.0]])
-        Q = q_acc * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+    """State (x, v, x_ref): the reference is latched after three steps (a copy of x, fully
+    correlated with it), then refined, then fixed; process noise changes from step to step."""
+    r, v0 = 0.0015**2, 0.25
+    gain = ConstantVelocityGain(r, v0)
+    P = np.diag([0.0, v0, 0.0])
+    H = np.array([[1.0, 0.0, 0.0]])
+    steps = [(0.02, 0.3), (0.02, 1e-4), (0.001, 0.3), (0.06, 3e-3), (0.02, 1e-5), (0.5, 0.3), (0.02, 0.01)]
+    for k, (dt, q) in enumerate(steps):
+        if k == 3:
+            gain.latch()
+            P[2, :], P[:, 2] = P[0, :], P[:, 0]
+        if k == 6:
+            gain.fix_reference()
+            P[2, :2], P[:2, 2] = 0.0, 0.0
+        F = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+        Q = q * np.array([[dt**3 / 3, dt**2 / 2, 0.0], [dt**2 / 2, dt, 0.0], [0.0, 0.0, 0.0]])
         P = F @ P @ F.T + Q
         K = P @ H.T / (H @ P @ H.T + r)
-        P = (np.eye(2) - K @ H) @ P
-        np.testing.assert_allclose(gain.step(dt), K.ravel(), rtol=1e-12)
+        P = (np.eye(3) - K @ H) @ P
+        np.testing.assert_allclose(gain.step(dt, q), K.ravel(), rtol=1e-12, atol=1e-300)
+        assert (K[2, 0] == 0.0) == (k < 3 or k == 6)
+
+
+def noisy_rest_then_stroke(rng, noise_m, n_before, n_after, stroke_m=np.array([0.0, 0.1, 0.05])):
+    """Noisy samples of a still arm, the engage after ``n_before`` of them, ``n_after`` more still,
+    then a 1 s minimum-jerk stroke and rest; returns the true p_SW, the measured increments and
+    the index of the engage's reference sample."""
+    n = n_before + n_after + 150
+    tau = np.clip((np.arange(n) - (n_before + n_after)) / 50, 0.0, 1.0)
+    true_p = np.array([0.3, -0.2, 0.1]) + np.outer(tau**3 * (10 - 15 * tau + 6 * tau**2), stroke_m)
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    measured = true_p + rng.normal(0.0, noise_m, (n, 3))
+    return true_p, make_increments(measured, q, T0 + PERIOD * np.arange(n)), n_before - 1
+
+
+def test_best_filters_the_engage_reference():
+    """The reference is an estimate of the engage pose from the samples before and after it, not
+    the one noisy sample at the engage, which would stay as an offset of the whole stroke."""
+    noise = 0.0015
+    errors, single = [], []
+    for seed in range(20):
+        true_p, incs, ref = noisy_rest_then_stroke(np.random.default_rng(seed), noise, 40, 25)
+        f = BestFilter()
+        for inc in incs[:ref + 1]:
+            f.track(inc)
+        f.reset(P_R0, Q_R0, incs[ref])
+        for inc in incs[ref + 1:]:
+            f.add(inc)
+            f.tick(inc.source_ts_ns + LATENCY)
+        errors.append(f.reference_position_m - true_p[ref])
+        single.append(np.array(incs[ref].wrist_position_m) - true_p[ref])
+    error_rms, single_rms = np.sqrt(np.mean(np.square(errors))), np.sqrt(np.mean(np.square(single)))
+    assert single_rms > 0.8 * noise  # what latching the newest sample would leave
+    assert error_rms < 0.35 * noise
+
+
+def test_best_reference_is_fixed_after_reference_s():
+    """Once the reference is fixed, the displacement counts exactly once relative to it."""
+    _, incs, ref = noisy_rest_then_stroke(np.random.default_rng(1), 0.0015, 40, 60)
+    f = BestFilter()
+    for inc in incs[:ref + 1]:
+        f.track(inc)
+    f.reset(P_R0, Q_R0, incs[ref])
+    references = []
+    for inc in incs[ref + 1:]:
+        f.add(inc)
+        references.append(f.reference_position_m.copy())
+    fixed_from = int(BestParams().reference_s / (PERIOD / 1e9)) + 1
+    assert np.linalg.norm(references[fixed_from - 5] - references[0]) > 1e-6  # refined at first
+    assert all(np.array_equal(r, references[fixed_from]) for r in references[fixed_from:])

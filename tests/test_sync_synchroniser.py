@@ -6,6 +6,7 @@ import pytest
 from schemas.messages import ArmIncrement, Command, CommandKind, GripState, RobotState, RobotStatus
 from services.sync.benchmark import make_increments
 from services.sync.clutch import ClutchState
+from services.sync.filters.paper import PaperFilter
 from services.sync.smoother import make_smoother
 from services.sync.synchroniser import Synchroniser
 
@@ -92,7 +93,7 @@ def test_engage_before_any_increment_uses_the_first_one_as_reference(sync):
     sync.set_robot_state(robot_state())
     sync.push_command(command(CommandKind.ENGAGE), clock.now)
     assert clock.run(10).position_m == ROBOT_P
-    clock.deliver(line(20, n_rest=15))
+    clock.deliver(line(20, n_rest=100))  # best averages over ~1 s at rest: 2 s to settle
     moved = np.array(clock.run(300).position_m) - ROBOT_P
     np.testing.assert_allclose(moved, [0.0, 19 * 0.002, 0.0], atol=1e-6)
 
@@ -201,5 +202,28 @@ def test_a_non_finite_target_is_never_published(sync):
     clock.deliver([bad])
     targets = [t for t in clock.targets if t is not None]
     assert all(np.all(np.isfinite(t.position_m + t.quaternion)) for t in targets)
-    assert not clock.targets[-1].engaged and clock.targets[-1].position_m == last_good.position_m
-    assert sync.counts["non_finite"] >= 1
+    if isinstance(sync.smoother, PaperFilter):  # it sums the NaN Δp: the clutch opens, the target holds
+        assert not clock.targets[-1].engaged and clock.targets[-1].position_m == last_good.position_m
+        assert sync.counts["non_finite"] >= 1
+    else:  # best ignores a non-finite pose and follows the next good one
+        clock.deliver(line(8)[6:])
+        assert clock.targets[-1].engaged and sync.counts["non_finite"] == 0
+        assert np.array(clock.run(1).position_m)[1] > last_good.position_m[1]
+
+
+def test_best_filters_while_disengaged_and_references_the_filtered_pose():
+    """Increments before the engage reach the filter (``track``): the reference is an average of
+    them, not the newest noisy sample."""
+    sync = Synchroniser(make_smoother("best"))
+    clock = Clock(sync)
+    sync.set_robot_state(robot_state())
+    true_p = np.array([0.3, -0.1, 0.05])
+    measured = true_p + np.random.default_rng(3).normal(0.0, 0.0015, (60, 3))
+    increments = make_increments(measured, np.tile([1.0, 0.0, 0.0, 0.0], (60, 1)),
+                                 T0 + 20 * MS * np.arange(60), session="t")
+    clock.deliver(increments)  # 1.2 s of a still arm, disengaged
+    sync.push_command(command(CommandKind.ENGAGE), clock.now)
+    assert clock.run(8).position_m == ROBOT_P
+    reference = sync.smoother.reference_position_m
+    single_sample_error_m = 0.0015 * np.sqrt(3)  # expected |error| of one sample
+    assert np.linalg.norm(reference - true_p) < 0.6 * single_sample_error_m

@@ -11,9 +11,20 @@ as a function of time [s] from its start: zero at t <= 0, held at its end after 
   and down), as the two-thirds power law predicts for constant curvature.
 - A recorded or hand-made path (CSV ``t_s,x_m,y_m,z_m``) is interpolated linearly.
 
-Shapes lie in the frontal y-z plane, 0.30 m across (square side, triangle side, circle diameter,
-pentagram width), with their bounding box centred on the start pose's y and their bottom at its z;
-each starts at its lower-left corner (circle: its bottom point) as seen by the operator.
+Shapes are designed in the frontal y-z plane, 0.30 m across (square side, triangle side, circle
+diameter, pentagram width), with their bounding box centred on the start pose's y and their bottom
+at its z; each starts at its lower-left corner (circle: its bottom point) as seen by the operator.
+
+Nobody draws in the air on a plane, though: with nothing to press against, the hand moves on a
+surface curved towards the body (the arm swings about the shoulder and elbow) and wanders slowly
+in depth. :class:`FreehandPath` adds both to a planar shape, as x (depth) motion:
+
+- curvature: the hand sweeps a sphere of radius ``DRAWING_RADIUS_M`` = 0.5 m centred behind the
+  shape's centre (about where the shoulder is: the arm swings about it, the elbow opening a
+  little); a corner of the square, 0.21 m from its centre, lies 47 mm nearer the body;
+- depth wander: a sum of three sinusoids of random frequency in 0.2-0.8 Hz and random phase,
+  ``DEPTH_WANDER_RMS_M`` = 15 mm RMS, fading in and out over the first and last second of the path.
+  Mid-air drawing without a surface deviates from the intended plane by one to two centimetres.
 """
 
 from __future__ import annotations
@@ -34,6 +45,14 @@ SHAPE_SPEED_M_S = 0.12
 STROKE_OVERLAP = 0.15
 #: Circle speed ramps at start and end [s].
 CIRCLE_RAMP_S = 1.0
+#: Radius of the surface the hand sweeps when drawing in the air [m] (see the module doc).
+DRAWING_RADIUS_M = 0.5
+#: Slow wander of the hand in depth while drawing: RMS [m], frequency band [Hz], components.
+DEPTH_WANDER_RMS_M = 0.015
+DEPTH_WANDER_BAND_HZ = (0.2, 0.8)
+DEPTH_WANDER_COMPONENTS = 3
+#: The wander fades in over this long after the path starts, and out before it ends [s].
+DEPTH_WANDER_RAMP_S = 1.0
 
 
 def min_jerk(tau):
@@ -129,6 +148,65 @@ class SampledPath:
     def displacement(self, t_s) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         return np.column_stack([np.interp(t, self.t_s, self.xyz_m[:, i]) for i in range(3)])
+
+
+@dataclass(frozen=True)
+class DepthWander:
+    """Slow motion towards and away from the body while drawing: x(t) = e(t)·Σ_k a·sin(2π f_k t + φ_k),
+    zero outside [0, duration_s]; the envelope e rises and falls by s(τ) over ``ramp_s``."""
+
+    freq_hz: np.ndarray  # (K,)
+    phase_rad: np.ndarray  # (K,)
+    amplitude_m: float  # of each component
+    duration_s: float
+    ramp_s: float = DEPTH_WANDER_RAMP_S
+
+    @classmethod
+    def random(cls, rng: np.random.Generator, duration_s: float, rms_m: float = DEPTH_WANDER_RMS_M,
+               band_hz: tuple[float, float] = DEPTH_WANDER_BAND_HZ,
+               components: int = DEPTH_WANDER_COMPONENTS) -> "DepthWander":
+        # The RMS of a sum of K unit sinusoids is sqrt(K/2).
+        return cls(rng.uniform(*band_hz, components), rng.uniform(0, 2 * np.pi, components),
+                   rms_m / np.sqrt(components / 2), duration_s)
+
+    def depth_m(self, t_s) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        envelope = min_jerk(t / self.ramp_s) * min_jerk((self.duration_s - t) / self.ramp_s)
+        waves = np.sin(2 * np.pi * self.freq_hz[None] * t[:, None] + self.phase_rad[None]).sum(axis=1)
+        return envelope * self.amplitude_m * waves
+
+
+@dataclass(frozen=True)
+class FreehandPath:
+    """A planar shape (x = 0) as drawn in the air: bent onto a sphere of ``radius_m`` centred behind
+    the shape's centre, plus an optional depth wander (see the module doc). Displacements from the
+    start, like every path; the curvature adds nothing at the start or wherever the hand is as far
+    from the shape's centre as it started."""
+
+    shape: WristPath
+    radius_m: float = DRAWING_RADIUS_M
+    wander: DepthWander | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "duration_s", self.shape.duration_s)
+        p = self.shape.displacement(np.linspace(0.0, self.shape.duration_s, 2001))
+        object.__setattr__(self, "_centre_yz", (p[:, 1:].max(axis=0) + p[:, 1:].min(axis=0)) / 2)
+
+    def with_wander(self, rng: np.random.Generator) -> "FreehandPath":
+        return FreehandPath(self.shape, self.radius_m, DepthWander.random(rng, self.duration_s))
+
+    def _sag_m(self, yz: np.ndarray) -> np.ndarray:
+        """How much nearer the body the sphere is at these (y, z) than at the shape's centre [m]."""
+        rho_sq = np.sum(np.square(yz - self._centre_yz), axis=-1)
+        return self.radius_m - np.sqrt(self.radius_m**2 - rho_sq)
+
+    def displacement(self, t_s) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        p = self.shape.displacement(t)
+        p[:, 0] += self._sag_m(np.zeros(2)) - self._sag_m(p[:, 1:])
+        if self.wander is not None:
+            p[:, 0] += self.wander.depth_m(t)
+        return p
 
 
 def _yz(points_yz) -> np.ndarray:

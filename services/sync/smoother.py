@@ -37,6 +37,12 @@ class Smoother(ABC):
     def add(self, increment: ArmIncrement) -> None:
         """Take one new increment (in sequence order; duplicates are filtered before)."""
 
+    def track(self, increment: ArmIncrement) -> None:
+        """An increment received while disengaged (also before the first ``reset``): the target
+        does not follow it, but a filter may keep its estimate of the arm's pose current, so that
+        engaging references a filtered pose rather than one noisy sample. The paper's filter
+        ignores it (it only sums increments after engaging)."""
+
     @abstractmethod
     def tick(self, now_ns: int) -> Pose:
         """The target pose at ``now_ns`` (epoch ns); called at 1 kHz, so it must stay cheap."""

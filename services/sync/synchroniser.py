@@ -157,6 +157,7 @@ class Synchroniser:
                         self.stream.counts["lost"])
         self._newest = increment
         if not self.clutch.engaged:
+            self.smoother.track(increment)
             return
         if self._awaiting_reference or verdict is Verdict.RESTART:
             # A new reference: the motion after it moves the target from where it is now.

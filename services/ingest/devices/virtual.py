@@ -67,6 +67,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
@@ -78,7 +79,7 @@ from schemas.messages import Band, CommandKind
 from services.ingest.arm_ik import arm_orientations
 from services.ingest.devices.base import BandSample, Device, EmgChunk, Reading, ScriptCommand, TruthSample
 from services.ingest.emg_synth import EMG_RATE_HZ, EmgSynth
-from services.ingest.paths import load_path_csv, shape_path
+from services.ingest.paths import FreehandPath, load_path_csv, shape_path
 from services.ingest.script import ENGAGE_TIMES_S, OperatorScript
 from services.ingest.sensor_model import BandImu, BluetoothLink, SensorProfile, Tremor, get_profile
 
@@ -99,7 +100,7 @@ def make_script(arm: ArmModel, shape: str = "square", path_csv: Path | None = No
         script = OperatorScript(arm, load_path_csv(path_csv))
     else:
         start_offset, path = shape_path(shape)
-        script = OperatorScript(arm, path, start_offset)
+        script = OperatorScript(arm, FreehandPath(path), start_offset)
     script.check_reachable()
     return script
 
@@ -112,10 +113,12 @@ class VirtualOperator(Device):
     def __init__(self, script: OperatorScript, profile: SensorProfile | str = "paper", seed: int = 0,
                  clock: Callable[[], int] = time.time_ns):
         super().__init__()
-        self.script = script
         self.profile = get_profile(profile) if isinstance(profile, str) else profile
         self._clock = clock
-        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(8)]
+        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(9)]
+        if isinstance(script.path, FreehandPath):  # a shape drawn in the air: this operator's wander
+            script = replace(script, path=script.path.with_wander(rngs[8]))
+        self.script = script
         self.imus = {Band.UPPER: BandImu(self.profile, rngs[0]), Band.FOREARM: BandImu(self.profile, rngs[1])}
         self._links = {Band.UPPER: BluetoothLink(self.profile, rngs[2]),
                        Band.FOREARM: BluetoothLink(self.profile, rngs[3]),

@@ -1,0 +1,119 @@
+"""The tracking chain in virtual time, without processes or network (``teleop bench tracking --offline``).
+
+    virtual operator ──(Bluetooth model)──▶ kinematics pipeline ──▶ Synchroniser ──▶ robot core
+       (ingest)                               (eq. 1-4)            (250/1000 Hz)     (MuJoCo, 1 kHz)
+
+The services' own logic modules, stepped together at 1 kHz of simulated time: the operator's
+samples arrive when its Bluetooth model delivers them, every hop over the bus costs a fixed
+``hop_ms`` (zenoh on loopback: well under 1 ms), the sync checks its queue every 4th tick and
+publishes a target every tick, the robot reports its state at 100 Hz. What the process run adds
+(scheduling jitter of a loaded machine, lost messages) is absent, so the result is deterministic
+given the seed and shows what the pipeline itself achieves. It scores the sync's target and the
+robot's TCP separately against the operator's wrist (teleop.tracking, eq. 18-19), which tells
+which part of the error the filter owes and which the robot.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from common.arm_model import ArmModel
+from schemas.messages import ArmIncrement, Command, RobotState, RobotStatus, RobotTarget
+from services.ingest.devices.virtual import VirtualOperator, make_script
+from services.kinematics.pipeline import KinematicsPipeline
+from services.robot.core import RobotCore
+from services.robot.params import RobotParams
+from services.robot.safety import goal_from_target
+from services.sync.smoother import make_smoother
+from services.sync.synchroniser import Synchroniser
+from teleop.tracking import TrackingResult, align
+
+TICK_NS = 1_000_000
+CHECK_EVERY_TICKS = 4  # 250 Hz
+STATE_EVERY_TICKS = 10  # 100 Hz
+SESSION = "offline"
+
+
+@dataclass(frozen=True)
+class OfflineOptions:
+    shape: str = "square"
+    path: Path | None = None  # wrist path CSV instead of the shape
+    filter: str = "best"
+    profile: str = "paper"
+    scale: float = 1.0
+    seed: int = 0
+    duration_s: float = 24.0
+    hop_ms: float = 1.0  # bus delay of each hop (kinematics -> sync -> robot, robot -> sync)
+
+
+def run_offline(opts: OfflineOptions, robot_params: RobotParams | None = None) -> dict[str, TrackingResult]:
+    """Run the chain for ``opts.duration_s`` of simulated time; "target" and "tcp" results."""
+    now = [1_700_000_000_000_000_000]
+    arm = ArmModel()
+    operator = VirtualOperator(make_script(arm, opts.shape, opts.path), opts.profile, opts.seed, clock=lambda: now[0])
+    kinematics = KinematicsPipeline(arm)
+    sync = Synchroniser(make_smoother(opts.filter, scale=opts.scale))
+    robot = RobotCore(robot_params)
+    hop_ns = int(opts.hop_ms * 1e6)
+    in_flight: deque[tuple[int, str, object]] = deque()  # (delivery ns, kind, message): one delay, FIFO
+    truth_t, truth_p, target_log, tcp_log = [], [], [], []
+    seq = 0
+    operator.connect()
+    for tick in range(int(opts.duration_s * 1e9 / TICK_NS)):
+        now[0] += TICK_NS
+        t = now[0]
+        reading = operator.read()
+        for sample in reading.imu:
+            for inc in kinematics.add_sample(sample.band, sample.source_ts_ns, sample.quaternion):
+                in_flight.append((t + hop_ns, "increment", ArmIncrement(
+                    session=SESSION, seq=seq, prev_seq=-1 if inc.first else seq - 1, source_ts_ns=inc.source_ts_ns,
+                    delta_p_m=tuple(inc.delta_p_m), delta_q=tuple(inc.delta_q),
+                    wrist_position_m=tuple(inc.wrist_position_m), forearm_quaternion=tuple(inc.forearm_quaternion))))
+                seq += 1
+        for truth in reading.truth:
+            truth_t.append(truth.source_ts_ns)
+            truth_p.append(truth.wrist_position_m)
+        for command in reading.commands:
+            msg = Command(session=SESSION, seq=0, source_ts_ns=t, kind=command.kind, issuer="virtual-operator")
+            sync.push_command(msg, t)
+            robot.command(command.kind)
+        if tick % STATE_EVERY_TICKS == 0:
+            in_flight.append((t + hop_ns, "state", _state(robot, t)))
+        goal = None
+        while in_flight and in_flight[0][0] <= t:
+            _, kind, msg = in_flight.popleft()
+            if kind == "increment":
+                sync.push_increment(msg, t)
+            elif kind == "state":
+                sync.set_robot_state(msg)
+            else:
+                goal = msg
+        if goal is not None:
+            robot.accept(goal_from_target(goal, t / 1e9, robot.params.max_target_distance_m))
+        if tick % CHECK_EVERY_TICKS == 0:
+            sync.check()
+        target = sync.control(t)
+        if target is not None:
+            target_log.append((t, target.position_m, target.engaged))
+            in_flight.append((t + hop_ns, "target", RobotTarget(
+                session=SESSION, seq=tick, source_ts_ns=target.source_ts_ns, position_m=target.position_m,
+                quaternion=target.quaternion, gripper_closed=target.gripper_closed, engaged=target.engaged)))
+        robot.tick(t / 1e9)
+        if tick % STATE_EVERY_TICKS == 0:
+            tcp_log.append((t, robot.sim.tcp_position.copy(), bool(robot.last_output and robot.last_output.engaged)))
+    truth_t, truth_p = np.array(truth_t, dtype=np.int64), np.array(truth_p)
+    return {name: align(truth_t, truth_p, np.array([t for t, _, _ in log], dtype=np.int64),
+                        np.array([p for _, p, _ in log]), np.array([e for _, _, e in log]), scale=opts.scale)
+            for name, log in (("target", target_log), ("tcp", tcp_log))}
+
+
+def _state(robot: RobotCore, t_ns: int) -> RobotState:
+    out = robot.last_output
+    return RobotState(
+        session=SESSION, seq=0, source_ts_ns=t_ns, measured_ts_ns=t_ns, joint_positions_rad=robot.sim.q_arm.tolist(),
+        ee_position_m=tuple(robot.sim.tcp_position.tolist()), ee_quaternion=tuple(robot.sim.tcp_quaternion.tolist()),
+        gripper_width_m=robot.sim.gripper_width_m, status=RobotStatus.OK, engaged=bool(out and out.engaged))
