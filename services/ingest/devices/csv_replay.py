@@ -19,7 +19,8 @@ import numpy as np
 
 from schemas.messages import QUATERNION_NORM_TOLERANCE, Band
 from services.ingest.csv_table import CsvFormatError, read_time_table
-from services.ingest.devices.base import BandSample, Device, Reading
+from services.ingest.devices.base import BandSample, Reading
+from services.ingest.devices.replay import ScheduledReplay
 
 HEADER = ["t_s", "qu_w", "qu_x", "qu_y", "qu_z", "qf_w", "qf_x", "qf_y", "qf_z"]
 
@@ -37,45 +38,22 @@ def load_quaternion_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return data[:, 0], q_u, q_f
 
 
-class CsvReplay(Device):
+class CsvReplay(ScheduledReplay):
     """Delivers each row's two band samples when its time (relative to the first row) comes."""
 
     name = "csv"
 
     def __init__(self, path: Path, clock: Callable[[], int] = time.time_ns):
-        super().__init__()
+        super().__init__(clock)
         self.path = Path(path)
         self._t_s, self._q_u, self._q_f = load_quaternion_csv(self.path)
-        self._clock = clock
-        self._next = 0
-        self.t0_ns = 0
 
     def __len__(self) -> int:
         return len(self._t_s)
 
-    def _row_ts_ns(self, i: int) -> int:
-        return self.t0_ns + int(round((self._t_s[i] - self._t_s[0]) * 1e9))
+    def _offset_ns(self, i: int) -> int:
+        return int(round((self._t_s[i] - self._t_s[0]) * 1e9))
 
-    def connect(self) -> None:
-        self.t0_ns = self._clock()
-        self._next = 0
-        self.is_connected = True
-
-    def read(self) -> Reading:
-        now = self._clock()
-        reading = Reading()
-        while self._next < len(self) and (ts := self._row_ts_ns(self._next)) <= now:
-            reading.imu.append(BandSample(Band.UPPER, ts, self._q_u[self._next]))
-            reading.imu.append(BandSample(Band.FOREARM, ts, self._q_f[self._next]))
-            self._next += 1
-        return reading
-
-    def next_due_ns(self) -> int | None:
-        return self._row_ts_ns(self._next) if self._next < len(self) else None
-
-    def disconnect(self) -> None:
-        self.is_connected = False
-
-    @property
-    def finished(self) -> bool:
-        return self._next >= len(self)
+    def _deliver(self, reading: Reading, i: int, ts_ns: int) -> None:
+        reading.imu.append(BandSample(Band.UPPER, ts_ns, self._q_u[i]))
+        reading.imu.append(BandSample(Band.FOREARM, ts_ns, self._q_f[i]))

@@ -22,7 +22,8 @@ from typing import Callable
 import numpy as np
 
 from services.emg.dataset import SAMPLE_RATE_HZ, load_file, load_session
-from services.ingest.devices.base import Device, EmgChunk, Reading
+from services.ingest.devices.base import EmgChunk, Reading
+from services.ingest.devices.replay import ScheduledReplay
 
 #: Samples per delivered frame, as in a Myo EMG notification.
 FRAME_SAMPLES = 2
@@ -43,48 +44,28 @@ def load_emg_recording(path: Path) -> np.ndarray:
     return emg.astype(np.int8)
 
 
-class EmgCsvReplay(Device):
+class EmgCsvReplay(ScheduledReplay):
     """Delivers a recording's EMG frames when their time (from connect) comes."""
 
     name = "emg-csv"
 
     def __init__(self, path: Path, clock: Callable[[], int] = time.time_ns):
-        super().__init__()
+        super().__init__(clock)
         self.path = Path(path)
         self._emg = load_emg_recording(self.path)
-        self._clock = clock
         self._frames = -(-len(self._emg) // FRAME_SAMPLES)
-        self._next = 0
-        self.t0_ns = 0
 
     @property
     def duration_s(self) -> float:
         return len(self._emg) / SAMPLE_RATE_HZ
 
-    def _frame_ts_ns(self, k: int) -> int:
+    def __len__(self) -> int:
+        return self._frames
+
+    def _offset_ns(self, k: int) -> int:
         last = min((k + 1) * FRAME_SAMPLES, len(self._emg)) - 1
-        return self.t0_ns + int(round(last * 1e9 / SAMPLE_RATE_HZ))
+        return int(round(last * 1e9 / SAMPLE_RATE_HZ))
 
-    def connect(self) -> None:
-        self.t0_ns = self._clock()
-        self._next = 0
-        self.is_connected = True
-
-    def read(self) -> Reading:
-        now = self._clock()
-        reading = Reading()
-        while self._next < self._frames and (ts := self._frame_ts_ns(self._next)) <= now:
-            rows = self._emg[self._next * FRAME_SAMPLES:(self._next + 1) * FRAME_SAMPLES]
-            reading.emg.append(EmgChunk(ts, rows, SAMPLE_RATE_HZ))
-            self._next += 1
-        return reading
-
-    def next_due_ns(self) -> int | None:
-        return self._frame_ts_ns(self._next) if self._next < self._frames else None
-
-    def disconnect(self) -> None:
-        self.is_connected = False
-
-    @property
-    def finished(self) -> bool:
-        return self._next >= self._frames
+    def _deliver(self, reading: Reading, k: int, ts_ns: int) -> None:
+        rows = self._emg[k * FRAME_SAMPLES:(k + 1) * FRAME_SAMPLES]
+        reading.emg.append(EmgChunk(ts_ns, rows, SAMPLE_RATE_HZ))
