@@ -58,6 +58,9 @@ def test_the_safety_relevant_grants():
         others = USERS - {user}
         assert not any(policy.may_publish(other, S.stats(user)) for other in others)
         assert not any(policy.may_publish(other, S.alive(user)) for other in others)
+    # sync watches the robot's token (it opens the clutch when the robot dies), no other service's
+    assert policy.may_subscribe("sync", S.alive("robot"))
+    assert not any(policy.may_subscribe("sync", S.alive(u)) for u in USERS - {"robot"})
 
 
 def test_access_control_block_is_consistent():
@@ -122,13 +125,15 @@ def test_the_example_credentials_are_not_the_committed_passwords():
 
 
 # -- the services' own code against the table ----------------------------------------------------
-_USE = re.compile(r"\.(subscribe|publisher)\(\s*(?:\w+\.)*keys\.(\w+)(?:\(\s*(['\"]?)(\w*)\3\s*\))?")
+_USE = re.compile(r"\.(subscribe|publisher|declare_subscriber)\(\s*(?:\w+\.)*keys\.(\w+)(?:\(\s*(['\"]?)(\w*)\3\s*\))?")
 
 
 def _key_uses(path: Path) -> list[tuple[str, str]]:
-    """(subscribe|publisher, concrete key) for each `.subscribe(...keys.X` in a source file."""
+    """(subscribe|publisher, concrete key) for each `.subscribe(...keys.X` in a source file (a
+    liveliness ``declare_subscriber`` is a subscription too)."""
     uses = []
     for verb, attr, _, arg in _USE.findall(path.read_text()):
+        verb = "subscribe" if verb == "declare_subscriber" else verb
         member = getattr(SessionKeys, attr, None)
         if isinstance(member, property):
             uses.append((verb, getattr(S, attr)))

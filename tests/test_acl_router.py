@@ -24,6 +24,9 @@ from common.service import ServiceContext
 from deploy.zenoh import policy
 from schemas.keys import SessionKeys
 from schemas.messages import ArmIncrement, Command, CommandKind, EmgFrame, GripState, RobotTarget, ServiceStats
+from services.sync.node import SyncNode
+from services.sync.smoother import make_smoother
+from services.sync.synchroniser import Synchroniser
 
 KEYS = SessionKeys("acl")
 #: Authenticated (it is in the router's dictionary) but in no policy.
@@ -255,6 +258,31 @@ def test_a_token_under_another_name_is_denied(sessions):
     assert _wait(lambda: KEYS.alive("viewer") in alive)
     time.sleep(0.2)
     assert KEYS.alive("robot") not in alive
+
+
+def test_sync_watches_the_robots_token_and_no_other(router, sessions):
+    # The real sync node: when the robot's token goes it opens the clutch (before a restarted robot
+    # could follow the old engagement). Its user may watch alive/robot, not the other services.
+    seen: list[tuple[str, bool]] = []
+    as_sync = sessions("sync")
+    for service in ("emg", "robot"):
+        as_sync.liveliness().declare_subscriber(
+            KEYS.alive(service), lambda s: seen.append((str(s.key_expr), s.kind == zenoh.SampleKind.PUT)))
+    monitor: list[str] = []
+    sessions("operator").liveliness().declare_subscriber(KEYS.alive("emg"), lambda s: monitor.append(str(s.key_expr)))
+    with ServiceContext("sync", router.config("sync"), KEYS.session, install_signals=False) as ctx:
+        node = SyncNode(ctx, Synchroniser(make_smoother("best", 1.0, 10)))
+        _settle_subscriptions()
+        sessions("emg").liveliness().declare_token(KEYS.alive("emg"))
+        assert _wait(lambda: KEYS.alive("emg") in monitor)  # the token exists, for those who may see it
+        robot_token = sessions("robot").liveliness().declare_token(KEYS.alive("robot"))
+        assert _wait(lambda: (KEYS.alive("robot"), True) in seen)
+        assert node.sync.counts["commands"] == 0
+        robot_token.undeclare()
+        assert _wait(lambda: (KEYS.alive("robot"), False) in seen)
+        assert _wait(lambda: node.sync.counts["commands"] == 1)  # the DISENGAGE of "robot lost"
+    time.sleep(0.2)
+    assert all(key != KEYS.alive("emg") for key, _ in seen)
 
 
 def test_increments_and_grip_reach_sync(sessions):

@@ -63,16 +63,17 @@ def test_node_drives_the_tcp_5cm_and_survives_garbage(robot_process, zsession):
     publisher = bus.publisher(keys.robot_target)
     seq = 0
 
-    def send_for(seconds):
+    def send_for(seconds, engaged=True):
         nonlocal seq
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             publisher.put(RobotTarget(session=SESSION, seq=seq, source_ts_ns=time.time_ns(),
                                       position_m=tuple(goal), quaternion=start.ee_quaternion,
-                                      gripper_closed=False, engaged=True))
+                                      gripper_closed=False, engaged=engaged))
             seq += 1
             time.sleep(0.005)  # 200 Hz is plenty for a fixed goal
 
+    send_for(0.1, engaged=False)  # the start-up guard waits for a rising edge of `engaged`
     send_for(1.5)
     zsession.put(keys.robot_target, b'{"not": "a target"')  # garbage on the target key
     zsession.put(keys.robot_target, b"\xff\x00")

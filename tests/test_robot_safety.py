@@ -13,7 +13,7 @@ import pytest
 from schemas.messages import CommandKind, RobotStatus, RobotTarget
 from services.robot.motion import AchievedPose
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
-from services.robot.safety import TargetGovernor
+from services.robot.safety import TargetGovernor, TargetStream
 
 DT = CONTROL_PERIOD_S
 START = np.array([0.307, 0.0, 0.487])
@@ -65,6 +65,75 @@ def test_startup_guard_holds_until_an_engaged_target_arrives():
     h.run(400, target(START + [0.05, 0, 0]))
     assert h.out.engaged and np.linalg.norm(h.position - (START + [0.05, 0, 0])) < 1e-6
     assert h.out.status is RobotStatus.OK
+
+
+def test_a_restarted_robot_does_not_follow_the_engagement_it_finds_until_a_fresh_engage():
+    h = Harness()
+    h.gov.require_fresh_engage()  # what the robot service does at start-up
+    stale = START + [0.2, -0.1, 0.05]  # where the previous robot process's arm was
+    h.run(300, target(stale))
+    assert np.array_equal(h.position, START) and h.out.status is RobotStatus.NOT_ENGAGED and not h.out.engaged
+    h.gov.command(CommandKind.ENGAGE)  # the publisher may not have re-engaged yet: not enough
+    h.run(300, target(stale))
+    assert np.array_equal(h.position, START) and h.out.status is RobotStatus.NOT_ENGAGED
+    fresh = START + [0.03, 0.0, 0.0]
+    h.run(10, target(fresh, engaged=False))  # the publisher opened its clutch ...
+    assert np.array_equal(h.position, START)
+    h.run(400, target(fresh))  # ... and engaged again, from this arm's pose
+    assert h.out.engaged and h.out.status is RobotStatus.OK and np.linalg.norm(h.position - fresh) < 1e-9
+
+
+def _stamped(seq, publish_ns, source_ns, engaged=True):
+    return RobotTarget(session="t", seq=seq, source_ts_ns=source_ns, publish_ts_ns=publish_ns,
+                       position_m=tuple(START), quaternion=DOWN_WXYZ, gripper_closed=False, engaged=engaged)
+
+
+def test_out_of_order_and_duplicate_targets_are_dropped_and_a_restarted_publisher_is_not():
+    stream = TargetStream(RobotParams())
+    now = 10**18
+    assert stream.check(_stamped(10, now, now), now) is None
+    assert stream.check(_stamped(10, now, now), now + 1000) == "out_of_order"  # duplicate
+    assert stream.check(_stamped(9, now - 1000, now - 1000), now + 2000) == "out_of_order"  # reordered
+    assert stream.check(_stamped(11, now + 1000, now + 1000), now + 3000) is None
+    assert stream.check(_stamped(0, now + 2000, now + 2000), now + 4000) is None  # new publisher process
+    assert stream.check(_stamped(1, now + 3000, now + 3000), now + 5000) is None
+    assert stream.counts == {"out_of_order": 2}
+    assert stream.counters()["targets_dropped_out_of_order"] == 2
+
+
+def test_stale_targets_are_dropped_by_publish_time_and_engaged_ones_by_source_time():
+    p = RobotParams(target_max_age_s=0.1, target_max_source_age_s=1.0)
+    stream = TargetStream(p)
+    now = 10**18
+    assert stream.check(_stamped(1, now - 150_000_000, now - 150_000_000), now) == "stale"  # replayed / held up
+    assert stream.check(_stamped(2, now - 50_000_000, now - 1_200_000_000), now) == "stale_source"
+    # a disengaged target moves nothing (and carries the engage edge), a source of 0 means none
+    assert stream.check(_stamped(3, now, now - 5_000_000_000, engaged=False), now) is None
+    assert stream.check(_stamped(4, now, 0), now) is None
+    assert stream.check(_stamped(5, now - 50_000_000, now - 900_000_000), now) is None  # within both
+    assert stream.check(_stamped(6, 0, now), now) == "stale"  # no publish time: never stamped by a bus
+    assert stream.counters() == {"targets_dropped_out_of_order": 0, "targets_dropped_stale": 2,
+                                 "targets_dropped_stale_source": 1}
+
+
+def test_targets_that_keep_being_dropped_end_in_stale_target():
+    p = RobotParams()
+    h, stream = Harness(p), TargetStream(p)
+    now_ns = 10**18
+    goal = START + [0.05, 0.0, 0.0]
+    for k in range(300):  # fresh targets: followed
+        msg = _stamped(k, now_ns, now_ns)
+        if stream.check(msg, now_ns) is None:
+            h.gov.receive(msg.model_copy(update={"position_m": tuple(goal)}), h.now)
+        h.run(1)
+        now_ns += 1_000_000
+    assert h.out.status is not RobotStatus.STALE_TARGET and h.out.engaged
+    for k in range(300):  # the publisher's stream is replayed: every target arrives too late
+        msg = _stamped(300 + k, now_ns - 500_000_000, now_ns - 500_000_000)
+        assert stream.check(msg, now_ns) == "stale"
+        h.run(1)
+        now_ns += 1_000_000
+    assert h.out.status is RobotStatus.STALE_TARGET and stream.counts["stale"] == 300
 
 
 def test_a_target_jump_moves_the_pose_within_speed_and_acceleration_limits():

@@ -115,6 +115,11 @@ FLOWS: tuple[Flow, ...] = (
 
 #: Liveliness tokens: every user declares its own, monitors watch them all.
 ALIVE = Flow(_K.alive(_USER), "liveliness", _EVERY_USER, _MONITORS, per_user=True)
+#: Services that watch one other service's token: sync opens the clutch the moment the robot's
+#: token goes (services/sync/node.py), before a restarted robot could follow the old engagement.
+WATCHED: tuple[Flow, ...] = (
+    Flow(_K.alive("robot"), "liveliness", ("robot",), ("sync",)),
+)
 
 _PUBLISH = ((("put", "delete"), "ingress"),)
 _DISCOVER = ((("declare_subscriber",), "egress"),)
@@ -149,6 +154,8 @@ def access_control() -> dict:
     for user in ALIVE.publishers:
         grant("token", ALIVE.publish_key(user), _TOKEN, [user])
     grant("watch", ALIVE.subscribe_key, _WATCH, ALIVE.subscribers)
+    for flow in WATCHED:
+        grant("watch", flow.key, _WATCH, flow.subscribers)
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -167,7 +174,7 @@ def may_subscribe(user: str, key: str) -> bool:
     """Whether the table lets ``user`` subscribe to the concrete ``key`` (used by tests)."""
     if user in WHOLE_SESSION_READERS:
         return True
-    return any(user in f.subscribers and _matches(f.subscribe_key, key) for f in FLOWS + (ALIVE,))
+    return any(user in f.subscribers and _matches(f.subscribe_key, key) for f in FLOWS + (ALIVE,) + WATCHED)
 
 
 def _matches(pattern: str, key: str) -> bool:
@@ -287,10 +294,11 @@ _TABLE_START, _TABLE_END = "<!-- policy table (generated) -->\n", "<!-- end of p
 def markdown_table() -> str:
     """The matrix as README.md shows it (whole-session readers included in every data row)."""
     rows = ["| key (any session) | message | publish | subscribe |", "|---|---|---|---|"]
-    for flow in FLOWS + (ALIVE,):
+    for flow in FLOWS + (ALIVE,) + WATCHED:
         key = flow.key.replace(_K.prefix + "/", "").replace(_USER, "<user>")
         publishers = "that user only" if flow.per_user else ", ".join(sorted(flow.publishers))
-        readers = set(flow.subscribers) | (set() if flow is ALIVE else set(WHOLE_SESSION_READERS))
+        liveliness = flow.message == "liveliness"
+        readers = set(flow.subscribers) | (set(_MONITORS) if liveliness else set(WHOLE_SESSION_READERS))
         rows.append(f"| `{key}` | {flow.message} | {publishers} | {', '.join(sorted(readers))} |")
     return "\n".join(rows) + "\n"
 

@@ -24,7 +24,7 @@ from common.zenoh_args import zenoh_command
 from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget
 from services.robot.core import RobotCore, RobotSnapshot
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
-from services.robot.safety import Goal, goal_from_target
+from services.robot.safety import Goal, TargetStream, goal_from_target
 from services.robot.scenes import BUILDERS as SCENES, scene as task_scene
 from services.robot.tasks.report import TaskReporter
 
@@ -41,6 +41,8 @@ class RobotNode:
         self.params = params
         scene_fn, layout = task_scene(scene, scene_seed) if scene else (None, None)
         self.core = RobotCore(params, scene=scene_fn)
+        self.core.governor.require_fresh_engage()  # this process may be a restarted one
+        self._stream = TargetStream(params)
         # the task's success detector, if the scene poses one (TaskState on teleop/<s>/task)
         self.task = TaskReporter(ctx, self.core.sim.model, layout, scene_seed) if layout else None
         # newest target, converted on arrival (None if invalid), in a 1-tuple so that every arrival
@@ -62,14 +64,20 @@ class RobotNode:
                      [round(float(v), 4) for v in start.tcp_position_m])
         ctx.bus.subscribe(ctx.keys.robot_target, RobotTarget, self._on_target)
         ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
-        ctx.add_counters(lambda: dict(self._counts))
+        ctx.add_counters(lambda: {**self._counts, **self._stream.counters()})
         ctx.add_timings(lambda: {"ik": self._ik_us.summary(), "control_tick": self._tick_us.summary()})
         self._loop = ctx.rate_loop(CONTROL_LOOP, 1.0 / CONTROL_PERIOD_S, realtime=True)
         ctx.spawn("control", self._control_loop)
         ctx.spawn("state", self._state_loop)
 
     # -- zenoh threads -------------------------------------------------------------------------
-    def _on_target(self, msg: RobotTarget, _key: str) -> None:
+    def _on_target(self, msg: RobotTarget, key: str) -> None:
+        dropped = self._stream.check(msg, time.time_ns())
+        if dropped is not None:
+            n = self._stream.counts[dropped]
+            if n <= 5 or n % 1000 == 0:  # a bad stream must not flood the log
+                self.ctx.log.warning("dropped target seq %d on %s: %s (#%d)", msg.seq, key, dropped, n)
+            return
         # validated and converted here, on the zenoh thread, to keep the control tick short
         self._target = (goal_from_target(msg, time.monotonic(), self.params.max_target_distance_m),)
 

@@ -73,6 +73,15 @@ class RobotParams(BaseModel):
     ee_angular_speed_limit_rad_s: Positive = Field(3.0, description="TCP angular speed limit [rad/s]")
     ee_angular_accel_limit_rad_s2: Positive = Field(15.0, description="TCP angular acceleration [rad/s²]")
     stale_timeout_s: Positive = Field(0.1, description="no new target for this long: stop [s]")
+    target_max_age_s: Positive = Field(
+        0.1, description="a target published (publish_ts_ns) longer ago than this when it arrives is "
+        "dropped as stale [s]: held up on the way or replayed; no fresher than the watchdog is useful"
+    )
+    target_max_source_age_s: Positive = Field(
+        1.0, description="an engaged target whose sensor sample (source_ts_ns) is older than this when it "
+        "arrives is dropped [s]: the chain from the bands has stalled. Allows for Bluetooth delivery, "
+        "network delay and sync holding the target through a lost burst of increments (0.3 s)"
+    )
     stop_decel_m_s2: Positive = Field(5.0, description="linear deceleration of a smooth stop [m/s²]")
     stop_angular_decel_rad_s2: Positive = Field(15.0, description="angular deceleration of a stop [rad/s²]")
     lag_tolerance_m: Positive = Field(

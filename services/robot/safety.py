@@ -2,7 +2,10 @@
 
 Behaviours, each with its RobotStatus (the most severe active one is reported):
 
-- start-up guard (NOT_ENGAGED): no motion until a valid target with ``engaged`` arrives;
+- start-up guard (NOT_ENGAGED): no motion until a valid target with ``engaged`` arrives; a robot
+  service process (which may be a restarted one) also calls :meth:`TargetGovernor.require_fresh_engage`:
+  the targets already flowing may belong to an engagement latched from an earlier process's arm, so
+  it holds until the target stream shows a new engagement (``engaged`` False, then True);
 - clutch (NOT_ENGAGED): ``engaged`` False, or a DISENGAGE command -> brake smoothly to a hold;
   when following resumes, the commanded pose starts from where it is, at rest, so the robot
   cannot jump;
@@ -17,12 +20,17 @@ Behaviours, each with its RobotStatus (the most severe active one is reported):
   clears it and leaves the robot disengaged until an ENGAGE command or a rising edge of
   ``engaged`` (a target with ``engaged`` False, then one with True).
 
+Before any of that, :class:`TargetStream` drops targets that arrive out of order or stale (seq and
+timestamps, checked on arrival); a dropped target does not feed the watchdog, so drops that
+persist end in STALE_TARGET.
+
 Times are seconds of a monotonic clock supplied by the caller (no clock is read here).
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,6 +92,7 @@ class TargetGovernor:
         self.goal: Goal | None = None
         self.estopped = False
         self.needs_engage = False  # after RESET or DISENGAGE: wait for a new engage
+        self._needs_edge = False  # only a rising edge of `engaged` ends the wait (start-up guard)
         self.last_target_invalid = False
         self.gripper_closed = False
 
@@ -99,7 +108,7 @@ class TargetGovernor:
             return False
         self.last_target_invalid = False
         if not goal.engaged:
-            self.needs_engage = False  # the next engaged target is a rising edge
+            self.needs_engage = self._needs_edge = False  # the next engaged target is a rising edge
         self.goal = goal
         return True
 
@@ -111,9 +120,21 @@ class TargetGovernor:
                 self.estopped = False
                 self.needs_engage = True
         elif kind is CommandKind.ENGAGE:
-            self.needs_engage = False
+            self.needs_engage = self._needs_edge
         elif kind is CommandKind.DISENGAGE:
             self.needs_engage = True
+
+    def require_fresh_engage(self) -> None:
+        """Start-up guard of a robot service: hold until the target stream shows a new engagement.
+
+        A restarted robot process (its arm at the home pose) may receive targets of an engagement
+        its publisher latched from the previous process's arm; following them would drive the arm
+        to where the old one was. Only a target with ``engaged`` False followed by one with True
+        proves the publisher has engaged anew, from this arm's pose (sync latches p_R0 from the
+        robot's state on ENGAGE). An ENGAGE command alone does not end this wait: it may reach the
+        robot before the publisher has re-engaged, or the publisher may ignore it.
+        """
+        self.needs_engage = self._needs_edge = True
 
     # -- one tick ------------------------------------------------------------------------------
     def update(self, now_s: float, achieved: AchievedPose) -> GovernorOutput:
@@ -164,3 +185,49 @@ class TargetGovernor:
         # angle between the commanded and target orientations, from the trace of the relative rotation
         cos_angle = (float(np.vdot(rotation, self.pose.rotation)) - 1.0) / 2.0
         return math.acos(max(-1.0, min(1.0, cos_angle))) > self.params.lag_tolerance_rad
+
+
+class TargetStream:
+    """Order and freshness of the RobotTarget stream, judged on arrival (before :meth:`TargetGovernor.accept`).
+
+    A target is dropped (and counted by reason) when it is
+
+    - ``out_of_order``: its seq is not newer than the newest accepted one's and neither is its
+      publish time (a duplicate, a reordered or a replayed target). A seq that starts again with
+      a newer publish time is a restarted publisher and is accepted;
+    - ``stale``: its publish time is more than ``target_max_age_s`` before its arrival (held up
+      on the way, or replayed);
+    - ``stale_source``: it is engaged and the sensor sample it derives from (``source_ts_ns``; 0
+      means none, e.g. a target latched before the first increment) is more than
+      ``target_max_source_age_s`` old: the chain from the bands has stalled.
+
+    Times are epoch nanoseconds: publisher and robot clocks must agree well within the limits
+    (one host, or NTP/PTP between hosts).
+    """
+
+    REASONS = ("out_of_order", "stale", "stale_source")
+
+    def __init__(self, params: RobotParams):
+        self._max_age_ns = int(params.target_max_age_s * 1e9)
+        self._max_source_age_ns = int(params.target_max_source_age_s * 1e9)
+        self._seq = -1
+        self._publish_ns = -1
+        self.counts: Counter[str] = Counter()
+
+    def check(self, target: RobotTarget, now_ns: int) -> str | None:
+        """None if ``target``, arriving at ``now_ns`` [epoch ns], may be used; else why it is dropped."""
+        if now_ns - target.publish_ts_ns > self._max_age_ns:
+            reason = "stale"
+        elif target.engaged and target.source_ts_ns and now_ns - target.source_ts_ns > self._max_source_age_ns:
+            reason = "stale_source"
+        elif target.seq <= self._seq and target.publish_ts_ns <= self._publish_ns:
+            reason = "out_of_order"
+        else:
+            self._seq, self._publish_ns = target.seq, target.publish_ts_ns
+            return None
+        self.counts[reason] += 1
+        return reason
+
+    def counters(self) -> dict[str, int]:
+        """For ServiceStats: ``targets_dropped_<reason>``."""
+        return {f"targets_dropped_{r}": self.counts[r] for r in self.REASONS}
