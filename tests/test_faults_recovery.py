@@ -234,11 +234,12 @@ def test_a_service_started_with_control_follows_specs_on_its_control_key(router_
 
 
 # -- the bench's measurements --------------------------------------------------------------------
-def _samples(t_s, p, seq=None, engaged=True) -> RobotSamples:
-    t = (np.asarray(t_s) * 1e9).astype(np.int64)
-    n = len(t)
-    return RobotSamples(t, np.asarray(p, dtype=float), np.zeros(n, int), np.full(n, engaged),
-                        np.arange(n) if seq is None else np.asarray(seq))
+def _samples(t_s, p, seq=None, engaged=True, lag_s=0.0) -> RobotSamples:
+    """Robot states derived from the operator samples at ``t_s``, measured ``lag_s`` later."""
+    source = (np.asarray(t_s) * 1e9).astype(np.int64)
+    n = len(source)
+    return RobotSamples(source + int(lag_s * 1e9), np.asarray(p, dtype=float), np.zeros(n, int), np.full(n, engaged),
+                        np.arange(n) if seq is None else np.asarray(seq), source)
 
 
 def test_speed_is_measured_per_robot_process_over_a_few_periods():
@@ -257,6 +258,22 @@ def test_offset_at_rest_compares_displacements_since_the_engage():
     robot = human + [0.3, 0.0, 0.5] + np.column_stack([0 * t, 0.002 * (t > 2.5), 0 * t])
     offset = offset_at_rest_m((t * 1e9).astype(np.int64), human, _samples(t, robot), 0, int(2.99e9), window_s=0.2)
     np.testing.assert_allclose(offset, [0.0, 0.002, 0.0], atol=1e-9)
+
+
+def test_an_operator_behind_its_script_is_no_offset():
+    # The operator's samples reach the robot 0.5 s late (a loaded machine): at the end of the hold
+    # in operator time the robot, by the wall clock, has just finished the move.
+    t = np.arange(0.0, 3.0, 0.01)
+    human = np.column_stack([0 * t, 0.08 * np.clip(t - 1, 0, 1), 0 * t])
+    robot = _samples(t, human + [0.3, 0.0, 0.5], lag_s=0.5)
+    at = int(2.2e9)  # operator time, 1.2 s into the hold
+    offset = offset_at_rest_m((t * 1e9).astype(np.int64), human, robot, 0, at, window_s=0.2)
+    np.testing.assert_allclose(offset, 0.0, atol=1e-12)
+    with pytest.raises(ValueError, match="derives from"):  # nothing derives from samples after 3 s
+        offset_at_rest_m((t * 1e9).astype(np.int64), human, robot, 0, int(3.5e9), window_s=0.2)
+    disengaged = _samples(t, human, engaged=False)
+    with pytest.raises(ValueError):
+        offset_at_rest_m((t * 1e9).astype(np.int64), human, disengaged, 0, at)
 
 
 def test_the_paper_filter_offline_turns_a_lost_increment_into_an_offset():

@@ -1,8 +1,12 @@
 """The fault bench's measurements, on recorded arrays (no I/O).
 
-Offsets follow teleop.tracking: T_H and T_R are displacements since the robot engaged (T_H
-interpolated at the robot's sample times), and the offset at rest is their difference averaged
-over a short window at the end of a hold, when a robot that tracks without offset has caught up.
+Offsets: T_R and T_H are displacements since the robot engaged, T_R of the robot's TCP in each
+robot state, T_H of the operator's true wrist at the *source time* of that state (the operator
+sample behind the target the robot followed, RobotState.source_ts_ns), not at its measured time:
+how late the operator's samples arrived (an operator process behind its script on a loaded
+machine, network delay) is then no offset, only where the robot ends up for a given wrist pose.
+The offset at rest is T_R − T_H averaged over the states that derive from the last samples of a
+hold, when a robot that tracks without offset has caught up.
 """
 
 from __future__ import annotations
@@ -13,7 +17,6 @@ from schemas.messages import ArmIncrement, Command, CommandKind, RobotState, Rob
 from services.sync.filters.paper import PaperFilter
 from services.sync.synchroniser import Synchroniser
 from teleop.faults.probe import RobotSamples
-from teleop.tracking import align
 
 #: Averaging window of an offset at rest [s].
 REST_WINDOW_S = 0.2
@@ -25,8 +28,7 @@ def split_by_process(samples: RobotSamples) -> list[RobotSamples]:
         return []
     cuts = np.flatnonzero(np.diff(samples.seq) < 0) + 1
     bounds = [0, *cuts.tolist(), len(samples)]
-    return [RobotSamples(*(a[i:j] for a in (samples.t_ns, samples.p_m, samples.status, samples.engaged, samples.seq)))
-            for i, j in zip(bounds[:-1], bounds[1:])]
+    return [samples.select(slice(i, j)) for i, j in zip(bounds[:-1], bounds[1:])]
 
 
 def max_speed_m_s(samples: RobotSamples, window_s: float = 0.03) -> float:
@@ -66,38 +68,61 @@ def statuses(samples: RobotSamples) -> list[str]:
     return seen
 
 
+def source_aligned(truth_t_ns: np.ndarray, truth_p: np.ndarray, robot: RobotSamples,
+                   engage_ns: int) -> tuple[RobotSamples, np.ndarray]:
+    """The engaged robot states of the engagement starting at ``engage_ns`` [measured time] and
+    their T_R − T_H [m], (n, 3): both displacements zero at the first of them.
+
+    Only engaged states (the robot following: not braking for stale targets either) that derive
+    from an operator sample within the truth's span.
+    """
+    span = robot.select((robot.t_ns >= engage_ns) & robot.engaged & (robot.source_ns >= truth_t_ns[0])
+                        & (robot.source_ns <= truth_t_ns[-1]))
+    if not len(span):
+        raise ValueError(f"no engaged robot state after {engage_ns} derives from an operator sample")
+    human = np.column_stack([np.interp(span.source_ns, truth_t_ns, truth_p[:, i]) for i in range(3)])
+    return span, (span.p_m - span.p_m[0]) - (human - human[0])
+
+
 def offset_at_rest_m(truth_t_ns: np.ndarray, truth_p: np.ndarray, robot: RobotSamples, engage_ns: int,
                      at_ns: int, window_s: float = REST_WINDOW_S) -> np.ndarray:
-    """Mean T_R − T_H [m] over ``window_s`` before ``at_ns``, both zero at the first engaged
-    robot sample at or after ``engage_ns``."""
-    span = robot.between(engage_ns, at_ns)
-    result = align(truth_t_ns, truth_p, span.t_ns, span.p_m, span.engaged)
-    t0_ns = span.t_ns[int(np.argmax(span.engaged))]
-    rest = result.t_s >= (at_ns - t0_ns) / 1e9 - window_s
+    """Mean T_R − T_H [m] over the robot states that derive from the operator's samples of the
+    ``window_s`` before ``at_ns`` [operator time], displacements since the engage at ``engage_ns``."""
+    span, error = source_aligned(truth_t_ns, truth_p, robot, engage_ns)
+    rest = (span.source_ns >= at_ns - int(window_s * 1e9)) & (span.source_ns <= at_ns)
     if not rest.any():
-        raise ValueError(f"no engaged robot sample in the {window_s:g} s before {at_ns} (robot samples up to "
-                         f"{int(robot.t_ns[-1]) if len(robot) else None}, truth up to {int(truth_t_ns[-1])}, "
-                         f"engaged {int(span.engaged.sum())} of {len(span)} since the engage)")
-    return -result.error_m[rest].mean(axis=0)
+        raise ValueError(f"no engaged robot state derives from the operator's {window_s:g} s before {at_ns} "
+                         f"(robot states derive from samples up to {int(span.source_ns.max())}, "
+                         f"truth up to {int(truth_t_ns[-1])})")
+    return error[rest].mean(axis=0)
 
 
 def tracking_rmse_m(truth_t_ns: np.ndarray, truth_p: np.ndarray, robot: RobotSamples, engage_ns: int,
                     end_ns: int) -> float:
-    """3-D RMS of T_R − T_H [m] from the engage to ``end_ns`` (lag counts as error)."""
-    span = robot.between(engage_ns, end_ns)
-    result = align(truth_t_ns, truth_p, span.t_ns, span.p_m, span.engaged)
-    return float(np.sqrt(np.mean(np.sum(result.error_m**2, axis=1))))
+    """3-D RMS of T_R − T_H [m] from the engage up to operator time ``end_ns`` (the robot's lag
+    behind the target counts as error, the operator samples' delivery does not)."""
+    span, error = source_aligned(truth_t_ns, truth_p, robot, engage_ns)
+    error = error[span.source_ns <= end_ns]
+    return float(np.sqrt(np.mean(np.sum(error**2, axis=1))))
+
+
+def measured_at_source_ns(robot: RobotSamples, source_ns: int) -> int | None:
+    """Measured time of the first engaged state that derives from an operator sample at or after
+    ``source_ns`` (when the robot had the operator's data up to then); None if none has yet."""
+    hit = robot.engaged & (robot.source_ns >= source_ns)
+    return int(robot.t_ns[int(hit.argmax())]) if hit.any() else None
 
 
 def paper_filter_offsets_m(increments: list[tuple[int, ArmIncrement]], engage_recv_ns: int,
                            truth_t_ns: np.ndarray, truth_p: np.ndarray, at_ns: list[int]) -> list[np.ndarray]:
     """What the paper's filter (pure increments, eq. 12-17) makes of the increments the bench
-    received: its target's displacement minus the wrist's at each ``at_ns`` [m].
+    received: its target's displacement minus the wrist's [m], for each operator time ``at_ns``.
 
     The real Synchroniser with the PaperFilter, fed in arrival order (so lost, duplicated and
     reordered increments are handled exactly as the sync service would), engaged at
-    ``engage_recv_ns``; the wrist's displacement counts from the source time of the increment
-    the engage referenced.
+    ``engage_recv_ns``; each ``at_ns`` is judged when the first increment from a sample at or
+    after it has arrived, against the wrist at the source time of the target (as the robot's
+    offsets are), displacements counted from the source time of the increment the engage referenced.
     """
     sync = Synchroniser(PaperFilter())
     sync.set_robot_state(RobotState(session="offline", seq=0, source_ts_ns=0, measured_ts_ns=0,
@@ -108,10 +133,10 @@ def paper_filter_offsets_m(increments: list[tuple[int, ArmIncrement]], engage_re
     reference: ArmIncrement | None = None
     engaged = False
     out: list[np.ndarray] = []
-    pending = sorted(at_ns)
     i = 0
-    for now in pending:
-        while i < len(events) and events[i][0] <= now:
+    for at in sorted(at_ns):
+        now = events[-1][0] if events else 0
+        while i < len(events):
             recv, inc = events[i]
             if not engaged and recv > engage_recv_ns:
                 sync.push_command(Command(session="offline", seq=0, source_ts_ns=engage_recv_ns,
@@ -123,10 +148,14 @@ def paper_filter_offsets_m(increments: list[tuple[int, ArmIncrement]], engage_re
             sync.push_increment(inc, recv)
             sync.check()
             i += 1
+            if engaged and inc.source_ts_ns >= at:
+                now = recv
+                break
         target = sync.control(now)
         if not engaged or reference is None or target is None:
             raise ValueError("the offline paper filter never engaged: no increments around the engage")
-        wrist_moved = _interp(truth_t_ns, truth_p, now) - _interp(truth_t_ns, truth_p, reference.source_ts_ns)
+        wrist_moved = (_interp(truth_t_ns, truth_p, target.source_ts_ns)
+                       - _interp(truth_t_ns, truth_p, reference.source_ts_ns))
         out.append(np.asarray(target.position_m) - wrist_moved)
     return out
 

@@ -99,6 +99,15 @@ class FaultHarness:
                 raise TimeoutError(f"the operator did not reach path time {t_s:.2f} s (is it still running?)")
             self.sleep(min(ahead, 0.02) if ahead < 0.1 else ahead - 0.05)
 
+    def wait_robot_source(self, source_ns: int, timeout_s: float = 30.0) -> int:
+        """Until an engaged robot state that derives from an operator sample at or after
+        ``source_ns`` has arrived (the robot has had the operator's data up to then); returns the
+        epoch time then. No error on timeout: the measurement then says what is missing."""
+        deadline = time.monotonic() + timeout_s
+        while self.probe.newest_robot_source_ns() < source_ns and time.monotonic() < deadline:
+            self.sleep(0.02)
+        return time.time_ns()
+
     def wait_engaged(self, after_ns: int, timeout_s: float, engaged: bool = True) -> int:
         """measured_ts_ns of the first robot state after ``after_ns`` whose ``engaged`` is as
         asked; TimeoutError if none comes."""

@@ -18,7 +18,7 @@ import numpy as np
 
 from schemas.messages import CommandKind
 from services.robot.params import RobotParams
-from teleop.faults.checks import max_speed_m_s, offset_at_rest_m, paper_filter_offsets_m
+from teleop.faults.checks import max_speed_m_s, measured_at_source_ns, offset_at_rest_m, paper_filter_offsets_m
 from teleop.faults.harness import FaultHarness
 
 #: name -> the impairment (common/impair.py syntax) during two moves and the hold between.
@@ -49,9 +49,9 @@ _STREAM_COUNTERS = ("increments_lost", "increments_duplicate", "increments_out_o
 class _Phase:
     name: str
     spec: str
-    on_ns: int
-    off_ns: int
-    rest_ns: int  # end of the rest window that measures the offset
+    on_ns: int  # epoch
+    off_ns: int  # epoch
+    rest_ns: int  # operator time: end of the rest window that measures the offset
 
 
 def run(h: FaultHarness, names: list[str] | None = None) -> dict[str, dict]:
@@ -70,6 +70,7 @@ def run(h: FaultHarness, names: list[str] | None = None) -> dict[str, dict]:
         off = time.time_ns()
         phases.append(_Phase(name, IMPAIRMENTS[name], on, off, clock.epoch_ns(path.hold_end(k + 1) - 0.1)))
     h.wait_path(path.hold_end(k + 1) + 1.2)  # the stats period after the last phase
+    h.wait_robot_source(phases[-1].rest_ns)
     return report(h, phases)
 
 
@@ -96,7 +97,8 @@ def report(h: FaultHarness, phases: list[_Phase]) -> dict[str, dict]:
     paper_before = np.zeros(3)
     for phase, paper_now in zip(phases, paper):
         offset = offset_at_rest_m(truth_t, truth_p, robot, h.engage_ns, phase.rest_ns)
-        speed = max_speed_m_s(robot.between(phase.on_ns - 500_000_000, phase.rest_ns))
+        at_rest_ns = measured_at_source_ns(robot, phase.rest_ns) or int(robot.t_ns[-1])
+        speed = max_speed_m_s(robot.between(phase.on_ns - 500_000_000, at_rest_ns))
         link = {c: sum(_counter_delta(h, s, c, phase) for s in ("ingest", "kinematics")) for c in _LINK_COUNTERS}
         stream = {c: _counter_delta(h, "sync", c, phase) for c in _STREAM_COUNTERS}
         offset_m = float(np.linalg.norm(offset))

@@ -61,8 +61,9 @@ def kill(h: FaultHarness, service: str) -> dict:
     h.wait_path(path.move_end(j) + 0.3)
     reengage_cmd_ns = time.time_ns()
     engaged_ns = h.reengage()
-    rest_ns = clock.epoch_ns(path.hold_end(j + 1) - 0.1)
+    rest_ns = clock.epoch_ns(path.hold_end(j + 1) - 0.1)  # operator time
     h.wait_path(path.hold_end(j + 1))
+    end_ns = h.wait_robot_source(rest_ns)  # epoch time: the robot has had the operator's data up to rest_ns
 
     truth_t, truth_p = probe.truth()
     robot = probe.robot()
@@ -85,12 +86,12 @@ def kill(h: FaultHarness, service: str) -> dict:
     grip_ok = True
     if service == "emg":
         # The restarted emg must decide with the run's model, not retrain on whatever comes.
-        grips = probe.grips_between(back_ns, rest_ns)
+        grips = probe.grips_between(back_ns, end_ns)
         relaxed = not probe.grip_intent_between(back_ns - 1_000_000_000, rest_ns)
         out["grip_decisions_after_restart"] = len(grips)
         out["grip_closed_while_relaxed"] = sum(grips) if relaxed else None
         grip_ok = len(grips) > 0 and (not relaxed or sum(grips) == 0)
-    speed = max_speed_m_s(robot.between(kill_ns - 1_000_000_000, rest_ns))
+    speed = max_speed_m_s(robot.between(kill_ns - 1_000_000_000, end_ns))
     offset = float(np.linalg.norm(offset_at_rest_m(truth_t, truth_p, robot, engaged_ns, rest_ns)))
     limit = RobotParams().ee_speed_limit_m_s
     out.update({

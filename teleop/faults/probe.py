@@ -23,17 +23,22 @@ from schemas.messages import ArmIncrement, Command, CommandKind, GripState, Oper
 
 @dataclass(frozen=True)
 class RobotSamples:
-    """RobotState fields as arrays, in arrival order."""
+    """RobotState fields as arrays, in measured-time order."""
 
     t_ns: np.ndarray  # measured_ts_ns
     p_m: np.ndarray  # (n, 3) TCP position, Σ_MB
     status: np.ndarray  # RobotStatus values
     engaged: np.ndarray  # bool
     seq: np.ndarray  # restarts at 0 with each robot process
+    source_ns: np.ndarray  # source_ts_ns: the operator sample behind the target in use (0: none)
+
+    def select(self, keep: np.ndarray | slice) -> "RobotSamples":
+        return RobotSamples(self.t_ns[keep], self.p_m[keep], self.status[keep], self.engaged[keep], self.seq[keep],
+                            self.source_ns[keep])
 
     def between(self, t0_ns: int, t1_ns: int) -> "RobotSamples":
-        keep = (self.t_ns >= t0_ns) & (self.t_ns <= t1_ns)
-        return RobotSamples(self.t_ns[keep], self.p_m[keep], self.status[keep], self.engaged[keep], self.seq[keep])
+        """The states measured in [t0, t1]."""
+        return self.select((self.t_ns >= t0_ns) & (self.t_ns <= t1_ns))
 
     def __len__(self) -> int:
         return len(self.t_ns)
@@ -61,7 +66,7 @@ class FaultProbe:
         #: few tens of ms means the machine cannot run the operator in real time.
         self.max_truth_lag_ns = 0
         self._lag_since_mark_ns = 0
-        self._robot: list[tuple[int, tuple[float, float, float], int, bool, int]] = []
+        self._robot: list[tuple[int, tuple[float, float, float], int, bool, int, int]] = []
         self.increments: list[tuple[int, ArmIncrement]] = []
         self.commands: list[tuple[int, Command]] = []
         self.grips: list[tuple[int, bool]] = []
@@ -95,7 +100,7 @@ class FaultProbe:
     def _on_state(self, m: RobotState, _k: str) -> None:
         with self._lock:
             # Kept in measured-time order (arrivals are, almost always) for the bisection in robot().
-            row = (m.measured_ts_ns, m.ee_position_m, int(m.status), m.engaged, m.seq)
+            row = (m.measured_ts_ns, m.ee_position_m, int(m.status), m.engaged, m.seq, m.source_ts_ns)
             if self._robot and row[0] < self._robot[-1][0]:
                 bisect.insort(self._robot, row, key=lambda r: r[0])
             else:
@@ -185,8 +190,13 @@ class FaultProbe:
         return RobotSamples(
             np.array([r[0] for r in rows], dtype=np.int64), np.array([r[1] for r in rows], dtype=float).reshape(-1, 3),
             np.array([r[2] for r in rows], dtype=int), np.array([r[3] for r in rows], dtype=bool),
-            np.array([r[4] for r in rows], dtype=np.int64),
+            np.array([r[4] for r in rows], dtype=np.int64), np.array([r[5] for r in rows], dtype=np.int64),
         )
+
+    def newest_robot_source_ns(self) -> int:
+        """Source time of the newest operator sample an engaged robot state derives from (0: none)."""
+        with self._lock:
+            return max((r[5] for r in self._robot[-50:] if r[3]), default=0)
 
     def latest_stats(self, service: str) -> ServiceStats | None:
         with self._lock:

@@ -65,12 +65,13 @@ def run(h: FaultHarness) -> dict:
     j = h.reengage_hold()
     h.wait_path(path.move_end(j) + 0.3)
     engaged_ns = h.reengage()
-    rest_ns = clock.epoch_ns(path.hold_end(j + 1) - 0.1)
+    rest_ns = clock.epoch_ns(path.hold_end(j + 1) - 0.1)  # operator time
     h.wait_path(path.hold_end(j + 1))
+    end_ns = h.wait_robot_source(rest_ns)
 
     truth_t, truth_p = probe.truth()
     robot = probe.robot()
-    speed = max_speed_m_s(robot.between(kill_ns - 1_000_000_000, rest_ns))
+    speed = max_speed_m_s(robot.between(kill_ns - 1_000_000_000, end_ns))
     offset = float(np.linalg.norm(offset_at_rest_m(truth_t, truth_p, robot, engaged_ns, rest_ns)))
     limit = RobotParams().ee_speed_limit_m_s
     held_mm = None if stopped_at is None or resumed_at is None else 1e3 * float(np.linalg.norm(resumed_at - stopped_at))
