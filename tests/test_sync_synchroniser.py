@@ -98,6 +98,40 @@ def test_engage_before_any_increment_uses_the_first_one_as_reference(sync):
     np.testing.assert_allclose(moved, [0.0, 19 * 0.002, 0.0], atol=1e-6)
 
 
+def test_motion_sampled_before_the_engage_instant_does_not_move_the_robot(sync):
+    """The increments of the arm moving into position arrive after the ENGAGE (their path is
+    longer): they were sampled before it, so they only set the reference."""
+    clock = Clock(sync)
+    sync.set_robot_state(robot_state())
+    moving_in = line(15, dy_m=0.004)  # sampled at T0 .. T0 + 280 ms
+    engage_ts = T0 + 300 * MS
+    sync.push_command(Command(session="t", seq=0, source_ts_ns=engage_ts, kind=CommandKind.ENGAGE), clock.now)
+    clock.run(8)
+    clock.deliver(moving_in)  # arriving late, after the engage
+    assert sync.engaged
+    engaged = [t for t in clock.targets if t is not None and t.engaged]
+    assert engaged and all(t.position_m == ROBOT_P for t in engaged), "still at p_R0"
+    y_in = 14 * 0.004
+    after = line(20, n_rest=100, first_seq=15, t0=engage_ts, x0_m=0.3)  # then moves 19 × 2 mm along +y
+    for k, inc in enumerate(after):  # the chain continues from where the arm moved in to
+        p = (inc.wrist_position_m[0], inc.wrist_position_m[1] + y_in, inc.wrist_position_m[2])
+        after[k] = inc.model_copy(update={"wrist_position_m": p, "prev_seq": 14 if k == 0 else inc.prev_seq})
+    clock.deliver(after)
+    moved = np.array(clock.run(300).position_m) - ROBOT_P
+    # Not the 56 mm of moving in; best's reference is an estimate over the samples around the
+    # engage, which this abrupt stop biases by a fraction of a millimetre.
+    np.testing.assert_allclose(moved, [0.0, 19 * 0.002, 0.0], atol=1e-3)
+
+
+def test_an_engage_from_a_clock_far_ahead_waits_at_most_engage_wait_s(sync):
+    clock = Clock(sync)
+    sync.set_robot_state(robot_state())
+    sync.push_command(Command(session="t", seq=0, source_ts_ns=T0 + 3600 * 10**9, kind=CommandKind.ENGAGE), clock.now)
+    clock.deliver(line(60, n_rest=120))  # 1.2 s of motion along +y, then rest
+    moved = np.array(clock.run(300).position_m) - ROBOT_P
+    assert 0.005 < moved[1] < 59 * 0.002, "engaged after the wait, on the motion since"
+
+
 def test_disengage_holds_and_reengage_latches_from_the_robot_again(sync):
     clock = Clock(sync)
     sync.set_robot_state(robot_state())

@@ -11,6 +11,14 @@ engages again from wherever the new robot is. ENGAGE latches (p_R0, Q_R0) from t
 (pending until one has arrived) and resets the smoother on the newest increment, so engaging
 never makes the target jump; a new increment chain (prev_seq = −1) while engaged re-references
 the smoother the same way, from the current target.
+
+The engage happens at the instant the operator gave it (the command's source_ts_ns), not when it
+arrived: the increments travel a longer path (Bluetooth, kinematics) than the command, so some
+sampled before the engage may arrive after it. The reference is the newest increment sampled at or
+after that instant; until one arrives the target holds at (p_R0, Q_R0). So motion the operator
+made before engaging (e.g. moving the arm into position) never moves the robot. A command whose
+clock runs ahead of the bands' is bounded: after ``engage_wait_s`` of waiting (arrival time) the
+newest increment is the reference.
 """
 
 from __future__ import annotations
@@ -48,9 +56,13 @@ def _log_sparsely(n: int) -> bool:
 class Synchroniser:
     """Clutch, engage latch, stream bookkeeping and gripper around one Smoother (see module doc)."""
 
+    #: Longest wait for an increment sampled after the engage instant [s] (see the module doc).
+    ENGAGE_WAIT_S = 1.0
+
     def __init__(self, smoother: Smoother, grip: GripperLatch | None = None,
-                 stream: IncrementStream | None = None):
+                 stream: IncrementStream | None = None, engage_wait_s: float = ENGAGE_WAIT_S):
         self.smoother = smoother
+        self._engage_wait_ns = int(engage_wait_s * 1e9)
         self.clutch = Clutch()
         self.grip = grip or GripperLatch()
         self.stream = stream or IncrementStream()
@@ -60,7 +72,9 @@ class Synchroniser:
         self._robot_seq: int | None = None  # seq of the newest RobotState: a drop means a new robot process
         self._lock = threading.Lock()
         self._newest: ArmIncrement | None = None  # newest accepted increment: the engage reference
-        self._awaiting_reference = False  # engaged before any increment arrived
+        self._awaiting_reference = False  # engaged, no increment sampled since the engage yet
+        self._engage_source_ns = 0  # when the operator engaged (the command's source time)
+        self._engage_recv_ns = 0  # when that command arrived
         self._latched: Pose | None = None  # (p_R0, Q_R0) of the current engagement
         self._hold: TargetPose | None = None  # the target held after disengaging
         self._last: TargetPose | None = None  # the last valid target
@@ -108,15 +122,17 @@ class Synchroniser:
             while self._queue:
                 item, recv_ns = self._queue.popleft()
                 if isinstance(item, Command):
-                    self._on_command(item)
+                    self._on_command(item, recv_ns)
                 else:
                     self._on_increment(item, recv_ns)
             self._try_latch()
 
-    def _on_command(self, command: Command) -> None:
+    def _on_command(self, command: Command, recv_ns: int) -> None:
         self.counts["commands"] += 1
         before = self.clutch.command(command.kind)
         after = self.clutch.state
+        if before is not ClutchState.PENDING and after is ClutchState.PENDING:
+            self._engage_source_ns, self._engage_recv_ns = command.source_ts_ns, recv_ns
         if before is ClutchState.ENGAGED and after is not ClutchState.ENGAGED:
             self._hold_last()
             log.info("%s from %s: disengaged, target holds", command.kind.value, command.issuer)
@@ -137,13 +153,17 @@ class Synchroniser:
         self._latched = self._robot_pose
         self.clutch.latch()
         self.counts["engages"] += 1
-        if self._newest is None:
-            self._awaiting_reference = True
-        else:
+        self._awaiting_reference = self._newest is None or self._newest.source_ts_ns < self._engage_source_ns
+        if not self._awaiting_reference:
             self.smoother.reset(*self._latched, self._newest)
         p, q = self._latched
         log.info("engaged at p_R0 = [%.4f %.4f %.4f] m, Q_R0 = [%.4f %.4f %.4f %.4f]%s", *p, *q,
-                 " (waiting for the first increment)" if self._newest is None else "")
+                 " (waiting for the first increment sampled since)" if self._awaiting_reference else "")
+
+    def _sampled_before_engage(self, increment: ArmIncrement, recv_ns: int) -> bool:
+        """Sampled before the engage instant, and still worth waiting for a later one."""
+        return (increment.source_ts_ns < self._engage_source_ns
+                and recv_ns - self._engage_recv_ns < self._engage_wait_ns)
 
     def _on_increment(self, increment: ArmIncrement, recv_ns: int) -> None:
         verdict = self.stream.classify(increment.seq, increment.prev_seq, recv_ns)
@@ -156,7 +176,7 @@ class Synchroniser:
             log.warning("gap before increment seq %d: %d lost so far", increment.seq,
                         self.stream.counts["lost"])
         self._newest = increment
-        if not self.clutch.engaged:
+        if not self.clutch.engaged or (self._awaiting_reference and self._sampled_before_engage(increment, recv_ns)):
             self.smoother.track(increment)
             return
         if self._awaiting_reference or verdict is Verdict.RESTART:
@@ -165,6 +185,7 @@ class Synchroniser:
                 current = self._latched  # no tick has shown a pose of this engagement yet
             else:
                 current = (self._last.position_m, self._last.quaternion)
+            self.smoother.track(increment)
             self.smoother.reset(*current, increment)
             self._awaiting_reference = False
             if verdict is Verdict.RESTART:
