@@ -54,6 +54,10 @@ def test_onset_latency_and_rates():
     assert score.onsets == 1 and score.missed_onsets == 0
     never = score_session("s", [seg], [np.zeros(n, bool)], CFG)
     assert never.balanced_accuracy == 0.5 and never.missed_onsets == 1 and never.onset_latency_ms is None
+    # Errors split by window start: fist windows starting 0.5-1.5 s after the change (starts 700..890)
+    # against the rest windows (starts 0..500) and the later fist windows (starts 900..1100).
+    assert score.reaction_error_rate == 0.0 and score.steady_error_rate == 0.0
+    assert never.reaction_error_rate == 1.0 and never.steady_error_rate == pytest.approx(21 / (51 + 21))
     always = score_session("s", [seg], [np.ones(n, bool)], CFG)
     assert always.false_close_rate == 1.0
 

@@ -12,6 +12,9 @@
   A change with no closed decision before the next release counts as a missed onset.
 - ``decision_switches`` vs ``label_switches``: how often the gripper toggles against how often
   the prompt did (extra toggles are chatter).
+- ``reaction_error_rate`` / ``steady_error_rate`` (diagnostics, not goals): share of wrong
+  decisions among scored windows that start less than ``REACTION_S`` after a label change
+  (where a slow reaction to the prompt shows) and among the later ones.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from services.emg.features import FeatureConfig, window_count, window_ends
 PROTOCOLS = ("within-session", "cross-session")
 SETTLE_S = 0.5
 ONSET_SMOOTH_S = 0.05
+REACTION_S = 1.5
 UNSCORED, REST, FIST = -1, 0, 1
 
 
@@ -101,9 +105,15 @@ class SessionScore:
     missed_onsets: int  # of those, with no closed decision before the release
     decision_switches: int  # open/close changes of the decision (chatter shows here)
     label_switches: int  # label changes in the tested data (what an ideal detector would do)
+    reaction_error_rate: float | None  # wrong / scored windows starting < REACTION_S after a change
+    steady_error_rate: float | None  # wrong / the other scored windows (None: no such window)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def _share(flags: np.ndarray) -> float | None:
+    return float(np.mean(flags)) if len(flags) else None
 
 
 def score_session(
@@ -114,6 +124,11 @@ def score_session(
     t = np.concatenate(targets)
     d = np.concatenate([np.asarray(c, dtype=bool) for c in closed])
     rest, fist = t == REST, t == FIST
+    soon = np.concatenate([  # window starts less than REACTION_S after a label change
+        s.since_change[np.arange(len(tg)) * config.hop] < round(REACTION_S * s.sample_rate_hz)
+        for s, tg in zip(segments, targets)
+    ])
+    scored, wrong = rest | fist, d != fist
     recalls = [np.mean(~d[rest])] if rest.any() else []
     recalls += [np.mean(d[fist])] if fist.any() else []
     levels = [activation(s.emg, s.sample_rate_hz) for s in segments]
@@ -138,4 +153,6 @@ def score_session(
         missed_onsets=sum(o.latency_ms is None for o in found),
         decision_switches=sum(int(np.count_nonzero(np.diff(np.asarray(c, dtype=np.int8)))) for c in closed),
         label_switches=sum(int(np.count_nonzero(s.grip[1:] != s.grip[:-1])) for s in segments),
+        reaction_error_rate=_share(wrong[scored & soon]),
+        steady_error_rate=_share(wrong[scored & ~soon]),
     )
