@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from services.emg.bench import cross_session, decide, within_session
+from services.emg.bench import cross_session, decide, run_protocol, within_session
 from services.emg.calibration import StreamCalibrator, label_by_schedule, parse_plan, prompt_schedule
 from services.emg.dataset import Segment, Session, load_session
 from services.emg.decision import HysteresisDecision, PaperDecision, make_decision, run
 from services.emg.features import FeatureConfig
 from services.emg.configs import CONFIGS
 from services.emg.model import train
-from services.emg.scoring import FIST, REST, UNSCORED, activation, score_session, window_targets
+from services.emg.scoring import CEILING, FIST, REST, UNSCORED, activation, score_session, window_targets
 from services.emg.stream import GraspStream, RingBuffer, sample_times_ns
 from tests.emg_data import session_dir
 
@@ -96,6 +96,14 @@ def test_session_without_fist_in_calibration_is_skipped():
     assert result.sessions == []
     assert result.skipped[0]["session"] == "p-1" and "no scored fist windows" in result.skipped[0]["reason"]
     assert cross_session([lonely], CONFIGS["paper"], "paper").skipped[0]["reason"] == "participant has a single session"
+    # The ceiling diagnostic fits on the test part (which has the fist) and scores that part.
+    ceiling = run_protocol(CEILING, [lonely], CONFIGS["paper"], "paper")
+    assert ceiling.protocol == CEILING and ceiling.skipped == []
+    assert [s.session for s in ceiling.sessions] == ["p-1"] and ceiling.sessions[0].balanced_accuracy == 1.0
+    step = step_segment(rest_s=7.0, fist_s=3.0)
+    early_fist = Segment("f", step.emg[::-1].copy(), step.grip[::-1].copy())  # fist only in the first 30 %
+    early_fist = Session(session_dir("10000-1"), "p", "2", (rest, early_fist))
+    assert "test part" in run_protocol(CEILING, [early_fist], CONFIGS["paper"], "paper").skipped[0]["reason"]
 
 
 def test_stream_matches_offline_decisions_and_switches_models():

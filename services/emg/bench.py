@@ -5,6 +5,11 @@
 - ``cross-session``: per participant, train on the first session (lowest number), test on each
   of the participant's other sessions (all of each).
 
+``within-session-ceiling`` is a diagnostic, not a protocol: the same test parts as
+``within-session``, scored by a model fitted on the test part itself. It is an optimistic bound
+for the configuration: where it stays low, the labels (the person's reaction to the prompts),
+not the calibration, limit the score.
+
 A session whose calibration part lacks a class (or a participant with a single session, for
 cross-session) is reported in ``skipped`` with the reason, not scored.
 """
@@ -23,7 +28,7 @@ from services.emg.decision import make_decision, run
 from services.emg.features import window_features
 from services.emg.configs import DetectorConfig
 from services.emg.model import GraspModel, ModelError, train
-from services.emg.scoring import PROTOCOLS, SessionScore, score_session
+from services.emg.scoring import CEILING, PROTOCOLS, SessionScore, score_session
 
 DEFAULT_CALIBRATION_FRACTION = 0.4
 
@@ -87,14 +92,17 @@ def within_session(
     config_name: str,
     fraction: float = DEFAULT_CALIBRATION_FRACTION,
     progress: Progress | None = None,
+    ceiling: bool = False,
 ) -> BenchResult:
-    result = BenchResult("within-session", config_name)
+    """Calibrate on the first ``fraction`` of every file, test on the rest (``ceiling``: fit on the test part)."""
+    result = BenchResult(CEILING if ceiling else "within-session", config_name)
     for session in sessions:
         calibration, test = session.split(fraction)
+        fit_on, part = (test, "test") if ceiling else (calibration, "calibration")
         try:
-            model = train(calibration, config, sources=[session.name], cross_validate=False)
+            model = train(fit_on, config, sources=[session.name], cross_validate=False)
         except ModelError as exc:
-            result.skipped.append({"session": session.name, "reason": f"calibration part: {exc}"})
+            result.skipped.append({"session": session.name, "reason": f"{part} part: {exc}"})
         else:
             result.sessions.append(evaluate(model, session.name, test))
         if progress:
@@ -141,4 +149,6 @@ def run_protocol(
         return within_session(sessions, config, config_name, fraction, progress)
     if protocol == "cross-session":
         return cross_session(sessions, config, config_name, progress)
-    raise ValueError(f"unknown protocol {protocol!r}: choose one of {', '.join(PROTOCOLS)}")
+    if protocol == CEILING:
+        return within_session(sessions, config, config_name, fraction, progress, ceiling=True)
+    raise ValueError(f"unknown protocol {protocol!r}: choose one of {', '.join(PROTOCOLS + (CEILING,))}")

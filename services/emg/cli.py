@@ -26,14 +26,14 @@ from common.cli import DEFAULT, SessionOpt
 from common.zenoh_args import zenoh_command
 from services.emg.configs import CONFIGS, detector_config
 from services.emg.decision import DECISIONS
-from services.emg.scoring import PROTOCOLS
+from services.emg.scoring import CEILING, PROTOCOLS
 
 emg_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, pretty_exceptions_enable=False,
                       help="Grasp recognition from forearm sEMG: train, evaluate, bench, calibrate.")
 out = Console(width=None if sys.stdout.isatty() else 132)  # tables stay readable in logs and pipes
 err = Console(stderr=True)
 
-Protocol = Enum("Protocol", {p: p for p in PROTOCOLS}, type=str)
+Protocol = Enum("Protocol", {p: p for p in PROTOCOLS + (CEILING,)}, type=str)
 Decision = Enum("Decision", {d: d for d in DECISIONS}, type=str)
 Detector = Enum("Detector", {d: d for d in CONFIGS}, type=str)
 
@@ -168,7 +168,8 @@ def evaluate(
 def bench(
     data: Annotated[Path, typer.Option("--data", metavar="ROOT", help="Folder holding session folders (searched recursively).")],
     protocol: Annotated[Optional[list[Protocol]], typer.Option(
-        "--protocol", help="within-session or cross-session (repeatable; default both).")] = None,
+        "--protocol", help="within-session or cross-session (repeatable; default both); within-session-ceiling: "
+        "diagnostic, the within-session test parts scored by a model fitted on them.")] = None,
     detector: Annotated[Optional[list[Detector]], typer.Option(
         "--detector", help="Configuration(s) to run (repeatable; default: paper, then robust).")] = None,
     calibration_fraction: Annotated[float, typer.Option(

@@ -26,8 +26,10 @@ import numpy as np
 from services.emg.dataset import Segment
 from services.emg.features import FeatureConfig, window_count, window_ends
 
-#: Bench protocols (see bench.py).
+#: Bench protocols (see bench.py), and a diagnostic that is not a protocol: the within-session
+#: test part scored by a model fitted on that very test part (what the labels allow).
 PROTOCOLS = ("within-session", "cross-session")
+CEILING = "within-session-ceiling"
 SETTLE_S = 0.5
 ONSET_SMOOTH_S = 0.05
 REACTION_S = 1.5
