@@ -78,9 +78,10 @@ class RobotParams(BaseModel):
         "dropped as stale [s]: held up on the way or replayed; no fresher than the watchdog is useful"
     )
     target_max_source_age_s: Positive = Field(
-        1.0, description="an engaged target whose sensor sample (source_ts_ns) is older than this when it "
-        "arrives is dropped [s]: the chain from the bands has stalled. Allows for Bluetooth delivery, "
-        "network delay and sync holding the target through a lost burst of increments (0.3 s)"
+        2.0, description="an engaged target whose sensor sample (source_ts_ns) is older than this when it "
+        "arrives is dropped [s]: the chain from the bands has stalled. Generous: it allows for Bluetooth "
+        "delivery, network delay, sync holding the target through a lost burst of increments (0.3 s) and "
+        "a virtual operator on a loaded host delivering its samples a second or more behind its script"
     )
     stop_decel_m_s2: Positive = Field(5.0, description="linear deceleration of a smooth stop [m/s²]")
     stop_angular_decel_rad_s2: Positive = Field(15.0, description="angular deceleration of a stop [rad/s²]")

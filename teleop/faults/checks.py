@@ -122,7 +122,8 @@ def paper_filter_offsets_m(increments: list[tuple[int, ArmIncrement]], engage_re
     reordered increments are handled exactly as the sync service would), engaged at
     ``engage_recv_ns``; each ``at_ns`` is judged when the first increment from a sample at or
     after it has arrived, against the wrist at the source time of the target (as the robot's
-    offsets are), displacements counted from the source time of the increment the engage referenced.
+    offsets are), displacements counted from the source time of the increment the engagement
+    references (the synchroniser's choice: the first target that derives from a sample).
     """
     sync = Synchroniser(PaperFilter())
     sync.set_robot_state(RobotState(session="offline", seq=0, source_ts_ns=0, measured_ts_ns=0,
@@ -130,7 +131,7 @@ def paper_filter_offsets_m(increments: list[tuple[int, ArmIncrement]], engage_re
                                     ee_quaternion=(1.0, 0.0, 0.0, 0.0), gripper_width_m=0.0,
                                     status=RobotStatus.OK, engaged=False))
     events = sorted(increments, key=lambda e: e[0])
-    reference: ArmIncrement | None = None
+    reference_ns = 0  # source time of the engagement's reference increment
     engaged = False
     out: list[np.ndarray] = []
     i = 0
@@ -143,19 +144,19 @@ def paper_filter_offsets_m(increments: list[tuple[int, ArmIncrement]], engage_re
                                           kind=CommandKind.ENGAGE), engage_recv_ns)
                 sync.check()
                 engaged = True
-            if not engaged:
-                reference = inc
             sync.push_increment(inc, recv)
             sync.check()
             i += 1
+            if engaged and not reference_ns:
+                first = sync.control(recv)
+                reference_ns = first.source_ts_ns if first is not None else 0
             if engaged and inc.source_ts_ns >= at:
                 now = recv
                 break
         target = sync.control(now)
-        if not engaged or reference is None or target is None:
+        if not reference_ns or target is None:
             raise ValueError("the offline paper filter never engaged: no increments around the engage")
-        wrist_moved = (_interp(truth_t_ns, truth_p, target.source_ts_ns)
-                       - _interp(truth_t_ns, truth_p, reference.source_ts_ns))
+        wrist_moved = _interp(truth_t_ns, truth_p, target.source_ts_ns) - _interp(truth_t_ns, truth_p, reference_ns)
         out.append(np.asarray(target.position_m) - wrist_moved)
     return out
 

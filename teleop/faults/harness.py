@@ -7,6 +7,7 @@ the fault, not from sensor noise or yaw drift) on a :class:`~teleop.faults.opera
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
@@ -21,12 +22,15 @@ from teleop.faults.probe import FaultProbe, LivelinessEvent
 from teleop.stack import ServiceSpec, Stack
 from teleop.up import PIPELINE, StackOptions
 
+log = logging.getLogger("faults")
 #: How often the harness lets the stack restart dead services while it waits [s].
 WATCH_PERIOD_S = 0.05
 #: The operator's path is this long; the stack is stopped when the scenarios are done [s].
 PATH_DURATION_S = 400.0
 #: The robot's engage after the operator's ENGAGE at 6.0 s of its script (start-up of the stream) [s].
 ENGAGE_TIMEOUT_S = 60.0
+#: A clutch command the robot has not acted on after this is sent again [s].
+CLUTCH_RETRY_S = 1.0
 #: Start-up of the whole pipeline on a busy machine (imports of MuJoCo, Pinocchio, sklearn) [s].
 START_TIMEOUT_S = 180.0
 
@@ -132,11 +136,61 @@ class FaultHarness:
 
     # -- acting -----------------------------------------------------------------------------
     def reengage(self) -> int:
-        """The operator opens and closes the clutch; returns when the robot follows again [epoch ns]."""
-        self.probe.command(CommandKind.DISENGAGE)
-        released = self.wait_engaged(after_ns=time.time_ns(), timeout_s=10.0, engaged=False)
-        self.probe.command(CommandKind.ENGAGE)
-        return self.wait_engaged(after_ns=released, timeout_s=10.0)
+        """The operator opens and closes the clutch; returns when the robot follows again (the
+        measured time of its first engaged state) [epoch ns]."""
+        released = self._clutch(CommandKind.DISENGAGE, engaged=False, after_ns=time.time_ns())
+        return self._clutch(CommandKind.ENGAGE, engaged=True, after_ns=released)
+
+    def _clutch(self, kind: CommandKind, engaged: bool, after_ns: int, timeout_s: float = 10.0) -> int:
+        """Send a clutch command until a robot state measured after ``after_ns`` shows it, as a
+        person presses again when nothing happens (a command can be lost: the sessions restart
+        in these scenarios); the measured time of that state."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.probe.command(kind)
+            try:
+                return self.wait_engaged(after_ns, min(CLUTCH_RETRY_S, max(0.0, deadline - time.monotonic())), engaged)
+            except TimeoutError:
+                if time.monotonic() >= deadline:
+                    raise
+                log.warning("the robot did not respond to %s within %.1f s: again", kind.value, CLUTCH_RETRY_S)
+
+    def reengage_in_hold(self, attempts: int = 3) -> tuple[int, int, int]:
+        """Re-engage during a hold (the operator still), as a person would; returns the epoch time
+        of the first DISENGAGE, the measured time of the first engaged robot state and the index j
+        of the hold it happened in (the move after it is the one to measure).
+
+        The engagement must start from operator samples of the hold: sync references the newest
+        increment, so a robot that engages only after the next move began (clutch commands slow
+        on a loaded machine) starts with a reference off by the distance moved since. Then the
+        operator tries again at the next hold.
+        """
+        path, clock = self.path, self.clock
+        j = self.reengage_hold()
+        first_cmd_ns = 0
+        for _ in range(attempts):
+            self.wait_path(path.move_end(j) + 0.3)
+            first_cmd_ns = first_cmd_ns or time.time_ns()
+            engaged_ns = self.reengage()
+            source = self._engage_source_ns(engaged_ns)
+            if clock.epoch_ns(path.move_end(j) + 0.1) <= source <= clock.epoch_ns(path.hold_end(j) - 0.05):
+                return first_cmd_ns, engaged_ns, j
+            log.warning("re-engaged from the operator's sample at path time %.2f s, outside hold %d "
+                        "(%.2f-%.2f s): again at the next hold", (source - clock.path_start_ns) / 1e9, j,
+                        path.move_end(j), path.hold_end(j))
+            j = path.next_hold(clock.now_s())
+        raise TimeoutError(f"the robot did not re-engage during a hold in {attempts} attempts")
+
+    def _engage_source_ns(self, engaged_ns: int, timeout_s: float = 2.0) -> int:
+        """Source time of the first engaged robot state since ``engaged_ns`` that derives from an
+        operator sample (the first ticks after an engage may carry none: source 0); 0 if none comes."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            robot = self.probe.robot(since_ns=engaged_ns)
+            hit = robot.engaged & (robot.source_ns > 0)
+            if hit.any() or time.monotonic() > deadline:
+                return int(robot.source_ns[int(hit.argmax())]) if hit.any() else 0
+            self.sleep(0.02)
 
     def wait_settled(self, timeout_s: float = 10.0, speed_m_s: float = 0.002, span_s: float = 0.1) -> bool:
         """Until the robot has moved slower than ``speed_m_s`` for ``span_s`` (False on timeout):

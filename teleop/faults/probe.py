@@ -81,7 +81,7 @@ class FaultProbe:
         bus.subscribe(keys.grip, GripState, lambda m, _k: self._append(self.grips, m.closed))
         bus.subscribe(keys.stats_all, ServiceStats, self._on_stats)
         self._liveliness_sub = session.liveliness().declare_subscriber(keys.alive_all, self._on_token)
-        self._cmd_pub = bus.publisher(keys.command)
+        self._cmd_pub = bus.publisher(keys.command, block=True)  # never dropped for congestion
         self._cmd_seq = 0
 
     # -- zenoh threads -------------------------------------------------------------------------
