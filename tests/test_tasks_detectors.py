@@ -50,6 +50,32 @@ def test_touching_a_wall_fails_free_motion_at_once():
     _assert_joints_within_limits(result)
 
 
+def test_a_waypoint_passed_5_cm_above_is_not_reached_and_free_motion_times_out():
+    seed = 5
+    real = layout("free_motion", seed)
+    believed = real.waypoints_m.copy()
+    believed[1] += [0.0, 0.0, 0.05]  # the operator aims 5 cm above the second waypoint
+    plan = _plan(replace(real, waypoints_m=believed))
+    result = run_direct("free_motion", "armband", seed, plan=plan, time_limit_s=plan.duration_s + 1.0)
+    assert not result.success
+    assert result.detail.startswith("time-out") and "(1/3 waypoints)" in result.detail  # in order: not 2/3
+    _assert_joints_within_limits(result)
+
+
+def test_a_cube_let_go_beyond_the_table_edge_fails_the_handover_when_it_falls():
+    seed = 5
+    real = layout("handover", seed)
+    beyond_edge = np.array([0.30, -0.545, real.palm.center_m[2]])  # the table ends at y = -0.50 m
+    wrong = replace(real, palm=Box(beyond_edge, real.palm.half_size_m),
+                    zone=Box(beyond_edge + [0.0, 0.0, 0.055], real.zone.half_size_m))
+    plan = _plan(wrong, seed)
+    result = run_direct("handover", "haptic", seed, plan=plan, time_limit_s=plan.duration_s + 1.5)
+    assert not result.success
+    assert result.detail == "the cube fell off the table"
+    assert result.completion_time_s < plan.duration_s  # when it fell, not a time-out
+    _assert_joints_within_limits(result)
+
+
 def test_a_cube_put_down_beside_the_receiver_is_a_handover_time_out():
     seed = 2
     real = layout("handover", seed)

@@ -11,8 +11,8 @@ no arm joint ever left its position limits (RobotState at 100 Hz).
 
 On a shared, overloaded host a process can be starved for a second or more; the operator's data
 then arrive in a burst and the robot cuts a corner that no sensor or network made it cut. A trial
-during which the ingest published more than HOST_STALL_MS late, or no RobotState came for that
-long, is repeated (at most HOST_STALL_RETRIES times; the JSON counts the repeats per task and
+during which the ingest published more than HOST_STALL_MS late (from its first sample: a starved
+calibration spoils a trial as much), or no RobotState came for that long while the task ran, is repeated (at most HOST_STALL_RETRIES times; the JSON counts the repeats per task and
 interface as ``repeated_for_host_stalls``).
 
 ``--direct`` runs the same operator and robot without the processes and sensors: the operator's
@@ -181,7 +181,7 @@ class TaskProbe:
         self._lock = threading.Lock()
         self.state: TaskState | None = None
         self.margin = np.inf
-        self.stall_ms = 0.0  # longest ingest publish lateness or RobotState gap while running [ms]
+        self.stall_ms = 0.0  # longest ingest publish lateness before the verdict or RobotState gap while running [ms]
         self._last_state_ns: int | None = None
         self._running = False  # engaged, no verdict yet
         self._final_at: float | None = None
@@ -207,7 +207,8 @@ class TaskProbe:
     def _on_ingest_stats(self, msg: ServiceStats, _key: str) -> None:
         late_us = msg.timings_us.get("publish_lateness", {}).get("max", 0.0)
         with self._lock:
-            if self._running:
+            # from the operator's first sample on: a starved calibration or engage spoils the trial too
+            if self._final_at is None:
                 self.stall_ms = max(self.stall_ms, late_us / 1e3)
 
     def finished(self) -> bool:
