@@ -102,23 +102,36 @@ def replay(
     only: Annotated[Optional[list[str]], typer.Option(help="Replay only keys matching this glob on the part after teleop/<s>/, e.g. 'imu/*' (repeatable).")] = None,
     exclude: Annotated[Optional[list[str]], typer.Option(help="Skip keys matching this glob (repeatable).")] = None,
     recorded_timestamps: Annotated[bool, typer.Option(help="Keep the recorded timestamps instead of shifting them to now.")] = False,
+    compare: Annotated[bool, typer.Option(help="Replay the robot host's inputs (default --only: arm/increment, grip, cmd) into a fresh sync + robot and compare the robot's path with the recorded one; exit code 1 beyond --tolerance-mm.")] = False,
+    tolerance_mm: Annotated[float, typer.Option(help="With --compare: largest TCP deviation allowed [mm].")] = 1.0,
 ) -> None:
     """Publish a recording again with its original timing."""
-    from teleop.recording import read_recording, replay as replay_messages
+    from teleop.recording import ROBOT_INPUTS, ReplayCheck, read_recording, replay as replay_messages
 
     if not file.is_file():
         raise typer.BadParameter(f"{file} does not exist", param_hint="FILE")
     if speed <= 0:
         raise typer.BadParameter("must be positive", param_hint="--speed")
+    if compare:
+        only = only or list(ROBOT_INPUTS)
     stop = _stop_on_signals()
+    console = Console(stderr=True)
     with zenoh.open(zconf) as zs:
-        time.sleep(0.5)  # let subscribers' interest reach us before the first put
         try:
-            n = replay_messages(zs, read_recording(file, only, exclude), speed=speed, to_session=to_session,
-                                stop=stop, live_timestamps=not recorded_timestamps)
+            check = ReplayCheck(zs, file, to_session, only, exclude) if compare else None
+            time.sleep(0.5)  # let subscribers' interest reach us before the first put
+            result = replay_messages(zs, read_recording(file, only, exclude), speed=speed, to_session=to_session,
+                                     stop=stop, live_timestamps=not recorded_timestamps)
+            if check is not None:
+                time.sleep(1.0)  # the last states of the replayed robot
+                comparison = check.compare(result.clock)
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="FILE") from exc
-    Console(stderr=True).print(f"replayed {n} messages from {file}")
+    console.print(f"replayed {result.count} messages from {file} (at most {result.max_late_s * 1e3:.1f} ms late)")
+    if check is not None:
+        console.print(comparison.summary(), soft_wrap=True)
+        if comparison.max_deviation_m > tolerance_mm / 1e3:
+            raise typer.Exit(1)
 
 
 def _stop_on_signals() -> threading.Event:

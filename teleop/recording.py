@@ -12,44 +12,53 @@ from __future__ import annotations
 import fnmatch
 import json
 import logging
-import queue
 import struct
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
+import numpy as np
 import zenoh
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import Writer
+from pydantic import ValidationError
 
+from common.bus import Bus
 from schemas.keys import ROOT, SessionKeys, model_of, split_key
+from schemas.messages import RobotState
 
 log = logging.getLogger("recording")
 PROFILE = "armband-teleop"
 
 
+#: Samples the recorder may fall behind by before zenoh waits for it (~45 s of a whole session).
+RECORDER_BACKLOG = 1 << 16
+
+
 class McapRecorder:
-    """Subscribes to ``teleop/<session>/**`` and writes each sample from a writer thread."""
+    """Subscribes to ``teleop/<session>/**`` and writes each sample from its own thread.
+
+    The samples wait in a native zenoh FIFO channel, not in a Python callback: zenoh's receive
+    thread then never waits for the GIL, so a recorder whose process is short of CPU falls
+    behind (log time = when it took the sample) instead of making the router drop samples for it.
+    Once subscribed it declares the liveliness token ``alive/recorder``, so that an operator can
+    wait for it like for a service (``ingest --wait-for ...,recorder``) and nothing is missed."""
 
     def __init__(self, session: zenoh.Session, keys: SessionKeys, path: Path):
         self.path = path
         self.count = 0
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._file = open(path, "wb")
         self._writer = Writer(self._file)
         self._writer.start(profile=PROFILE)
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
+        self._sub = session.declare_subscriber(keys.all, zenoh.handlers.FifoChannel(RECORDER_BACKLOG))
         self._thread = threading.Thread(target=self._write_loop, name="mcap-writer", daemon=True)
         self._thread.start()
-        self._sub = session.declare_subscriber(keys.all, self._on_sample)
-
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            self._queue.put((str(sample.key_expr), time.time_ns(), sample.payload.to_bytes()))
+        self._token = session.liveliness().declare_token(keys.alive("recorder"))
 
     def _channel(self, key: str) -> int:
         if key not in self._channels:
@@ -66,18 +75,17 @@ class McapRecorder:
         return self._channels[key]
 
     def _write_loop(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            key, log_time, data = item
-            self._writer.add_message(self._channel(key), log_time=log_time, data=data,
+        for sample in self._sub:  # ends when the subscriber is undeclared and the channel drained
+            if sample.kind != zenoh.SampleKind.PUT:
+                continue
+            log_time, data = time.time_ns(), sample.payload.to_bytes()
+            self._writer.add_message(self._channel(str(sample.key_expr)), log_time=log_time, data=data,
                                      publish_time=_publish_time(data, log_time), sequence=self.count)
             self.count += 1
 
     def close(self) -> None:
+        self._token.undeclare()
         self._sub.undeclare()
-        self._queue.put(None)
         self._thread.join()
         self._writer.finish()
         self._file.close()
@@ -100,22 +108,30 @@ class RecordedMessage:
     data: bytes
 
 
+def _selected(suffix: str, include: list[str] | None, exclude: list[str] | None) -> bool:
+    return ((not include or any(fnmatch.fnmatch(suffix, p) for p in include))
+            and not (exclude and any(fnmatch.fnmatch(suffix, p) for p in exclude)))
+
+
 def read_recording(path: Path, include: list[str] | None = None,
                    exclude: list[str] | None = None) -> Iterator[RecordedMessage]:
     """Messages of an MCAP recording in log-time order; ValueError on a file that is not one.
 
     ``include``/``exclude`` are glob patterns on the key's suffix after ``teleop/<session>/``
-    (e.g. ``imu/*``).
+    (e.g. ``imu/*``). The reader skips the other channels' chunks where the file's index allows:
+    a few increments among a minute of 1 kHz robot targets come out at once.
     """
     try:
         with open(path, "rb") as f:
-            for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
-                _, suffix = split_key(channel.topic)
-                if include and not any(fnmatch.fnmatch(suffix, p) for p in include):
-                    continue
-                if exclude and any(fnmatch.fnmatch(suffix, p) for p in exclude):
-                    continue
-                yield RecordedMessage(channel.topic, message.log_time, message.publish_time, message.data)
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            topics = None if summary is None else [
+                c.topic for c in summary.channels.values() if _selected(split_key(c.topic)[1], include, exclude)]
+            if topics == []:
+                return
+            for _, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+                if _selected(split_key(channel.topic)[1], include, exclude):
+                    yield RecordedMessage(channel.topic, message.log_time, message.publish_time, message.data)
     except (McapError, EOFError, struct.error, ValueError) as exc:  # struct.error: file cut short
         raise ValueError(f"{path}: not a readable MCAP recording, truncated or corrupt ({exc})") from exc
 
@@ -128,60 +144,194 @@ def retarget(key: str, session: str | None) -> str:
     return f"{ROOT}/{session}/{suffix}"
 
 
-#: Timestamp fields shifted by ``retime`` (every ``*_ts_ns`` of the messages).
-TIMESTAMP_FIELDS = ("source_ts_ns", "publish_ts_ns", "measured_ts_ns")
+@dataclass(frozen=True)
+class ReplayClock:
+    """The replay's time as a function of the recording's: the first replayed message's publish
+    time becomes ``epoch_start_ns`` and the rest follows ``speed`` times faster.
+
+    One mapping for every timestamp of every message, so the recorded spacing and order of all
+    of them is kept exactly (a sync's Kalman steps and prediction see the recorded sample times,
+    whatever the replay's own scheduling jitter); and a replayed robot's states map back onto
+    the recording's time with ``to_recorded``, to compare them with the recorded ones.
+    """
+
+    recorded_start_ns: int
+    epoch_start_ns: int  # time.time_ns() at the start
+    perf_start_ns: int  # time.perf_counter_ns() at the same moment, for the pacing
+    speed: float = 1.0
+
+    @classmethod
+    def starting_now(cls, recorded_start_ns: int, speed: float = 1.0) -> "ReplayClock":
+        return cls(recorded_start_ns, time.time_ns(), time.perf_counter_ns(), speed)
+
+    def _elapsed_ns(self, recorded_ns: int) -> int:
+        return round((recorded_ns - self.recorded_start_ns) / self.speed)
+
+    def to_replay(self, recorded_ns: int) -> int:
+        """The epoch time [ns] at which a recorded instant is replayed."""
+        return self.epoch_start_ns + self._elapsed_ns(recorded_ns)
+
+    def to_recorded(self, replay_ns: int) -> int:
+        """The recorded instant [epoch ns of the recording] a replay time corresponds to."""
+        return self.recorded_start_ns + round((replay_ns - self.epoch_start_ns) * self.speed)
+
+    def due_perf_ns(self, recorded_ns: int) -> int:
+        """When (perf_counter_ns) a message with this recorded publish time is due."""
+        return self.perf_start_ns + self._elapsed_ns(recorded_ns)
 
 
-def retime(data: bytes, offset_ns: int, to_session: str | None) -> bytes:
-    """The payload with its timestamps shifted by ``offset_ns`` (and its session renamed), so
-    that recorded input looks live to services that compare timestamps with the clock.
-    Payloads that are not JSON objects are returned unchanged (a faithful replay of garbage)."""
+def retime(data: bytes, clock: Callable[[int], int] | None, to_session: str | None) -> bytes:
+    """The payload with every timestamp (each top-level ``*_ts_ns``) mapped by ``clock`` (e.g.
+    ``ReplayClock.to_replay``; None keeps them) and its session renamed, so that recorded input
+    looks live to services that compare timestamps with the clock. Payloads that are not JSON
+    objects are returned unchanged (a faithful replay of garbage)."""
     try:
         obj = json.loads(data)
     except ValueError:
         return data
     if not isinstance(obj, dict):
         return data
-    for field in TIMESTAMP_FIELDS:
-        if isinstance(obj.get(field), int) and obj[field] > 0:
-            obj[field] += offset_ns
+    if clock is not None:
+        for field, value in obj.items():
+            if field.endswith("_ts_ns") and isinstance(value, int) and value > 0:
+                obj[field] = clock(value)
     if to_session is not None and "session" in obj:
         obj["session"] = to_session
     return json.dumps(obj, separators=(",", ":")).encode()
 
 
+@dataclass
+class ReplayResult:
+    count: int = 0  # messages published
+    clock: ReplayClock | None = None  # None if there was nothing to replay
+    max_late_s: float = 0.0  # the latest a message went out after it was due (a stalled replay)
+
+
 def replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: float = 1.0,
            to_session: str | None = None, stop: threading.Event | None = None,
-           live_timestamps: bool = True) -> int:
-    """Publish recorded messages with their original spacing divided by ``speed``; returns the count.
+           live_timestamps: bool = True) -> ReplayResult:
+    """Publish recorded messages with their original spacing divided by ``speed``.
 
     The spacing is the senders' (publish times): a recorder that fell behind and received a burst
-    does not turn it into a burst on replay. Messages go out in the recording's order.
+    does not turn it into a burst on replay. Messages go out in the recording's order. The clock
+    starts with the first message, however long finding it in the file took.
 
-    With ``live_timestamps`` (default) every timestamp is shifted so that each message is as old,
-    when it is replayed, as it was when it was recorded."""
+    With ``live_timestamps`` (default) every timestamp is mapped through the replay's clock
+    (:class:`ReplayClock`): each message is as old, when it is due, as it was when it was sent."""
     if speed <= 0:
         raise ValueError(f"speed must be positive, got {speed}")
     publishers: dict[str, zenoh.Publisher] = {}
-    start_wall = time.perf_counter_ns()
-    first_sent: int | None = None
-    count = 0
+    result = ReplayResult()
     for msg in messages:
         if stop is not None and stop.is_set():
             break
-        first_sent = msg.publish_time_ns if first_sent is None else first_sent
-        due = start_wall + int((msg.publish_time_ns - first_sent) / speed)
-        delay = due - time.perf_counter_ns()
-        if delay > 0:
-            time.sleep(delay / 1e9)
+        if result.clock is None:
+            result.clock = ReplayClock.starting_now(msg.publish_time_ns, speed)
         key = retarget(msg.key, to_session)
         if key not in publishers:
             publishers[key] = session.declare_publisher(key, express=True)
+        due = result.clock.due_perf_ns(msg.publish_time_ns)
+        delay = due - time.perf_counter_ns()
+        if delay > 0:
+            time.sleep(delay / 1e9)
+        result.max_late_s = max(result.max_late_s, (time.perf_counter_ns() - due) / 1e9)
         data = msg.data
         if live_timestamps or to_session is not None:
-            # Each message is as old, relative to now, as it was when it was recorded.
-            offset = time.time_ns() - msg.publish_time_ns if live_timestamps else 0
-            data = retime(data, offset, to_session)
+            data = retime(data, result.clock.to_replay if live_timestamps else None, to_session)
         publishers[key].put(data)
-        count += 1
-    return count
+        result.count += 1
+    return result
+
+
+#: What the robot host receives from the operator host. Replayed into a fresh sync + robot, they
+#: drive it as in the recorded run (``teleop replay --compare``).
+ROBOT_INPUTS = ("arm/increment", "grip", "cmd")
+
+
+@dataclass(frozen=True)
+class PathComparison:
+    """A replayed robot's TCP path against the recorded one (see :func:`compare_paths`)."""
+
+    compared: int  # recorded states inside the replayed path's time span
+    span_s: float  # the time they cover [s]
+    travel_m: float  # the recorded TCP's farthest distance from where the span starts [m]
+    max_deviation_m: float
+    rms_deviation_m: float
+    max_at_s: float  # when the largest deviation was, from the span's start [s]
+    shared_sources: float  # fraction of the recorded engaged states' source instants that replayed states derive from too
+
+    def summary(self) -> str:
+        return (f"robot path: {self.compared} recorded states over {self.span_s:.1f} s, TCP travel "
+                f"{self.travel_m * 1e3:.1f} mm; replayed path within {self.max_deviation_m * 1e3:.3f} mm "
+                f"(max, at {self.max_at_s:.2f} s; RMS {self.rms_deviation_m * 1e3:.3f} mm); "
+                f"{self.shared_sources:.0%} of the recorded source instants shared")
+
+
+def compare_paths(recorded: list[RobotState], replayed: list[RobotState], clock: ReplayClock) -> PathComparison:
+    """Each recorded robot state against the replayed TCP path at the same recorded instant.
+
+    The replayed states' ``measured_ts_ns`` are mapped back onto the recording's time through
+    the replay's clock, the same mapping that shifted every replayed timestamp; the replayed
+    path is interpolated linearly between its 100 Hz states at each recorded state's instant.
+    ``shared_sources`` checks that alignment: the replayed states' ``source_ts_ns`` mapped back
+    are the recorded increments' own source instants when both robots followed the same ones.
+    """
+    if not recorded or not replayed:
+        raise ValueError("no robot states to compare: "
+                         + ("none recorded" if not recorded else "the replayed robot published none"))
+    recorded = sorted(recorded, key=lambda s: s.measured_ts_ns)
+    replayed = sorted(replayed, key=lambda s: s.measured_ts_ns)
+    t_replayed = np.array([clock.to_recorded(s.measured_ts_ns) for s in replayed], dtype=np.int64)
+    t_recorded = np.array([s.measured_ts_ns for s in recorded], dtype=np.int64)
+    inside = (t_recorded >= t_replayed[0]) & (t_recorded <= t_replayed[-1])
+    if not inside.any():
+        raise ValueError("the replayed robot's states do not overlap the recorded ones in time")
+    t0 = t_recorded[inside][0]
+    t = (t_recorded[inside] - t0) / 1e9
+    p_recorded = np.array([s.ee_position_m for s in recorded])[inside]
+    p_replayed = np.array([s.ee_position_m for s in replayed])
+    at = np.column_stack([np.interp(t, (t_replayed - t0) / 1e9, p_replayed[:, i]) for i in range(3)])
+    deviation = np.linalg.norm(at - p_recorded, axis=1)
+    sources = {s.source_ts_ns for s, keep in zip(recorded, inside) if keep and s.engaged}
+    shared = sources & {clock.to_recorded(s.source_ts_ns) for s in replayed if s.engaged}
+    return PathComparison(
+        compared=int(inside.sum()), span_s=float(t[-1]),
+        travel_m=float(np.linalg.norm(p_recorded - p_recorded[0], axis=1).max()),
+        max_deviation_m=float(deviation.max()), rms_deviation_m=float(np.sqrt(np.mean(deviation**2))),
+        max_at_s=float(t[deviation.argmax()]), shared_sources=len(shared) / len(sources) if sources else 0.0)
+
+
+def recorded_robot_states(path: Path) -> tuple[str, list[RobotState]]:
+    """(session id, its valid RobotStates) of a recording; ValueError if it holds none."""
+    session, states = None, []
+    for msg in read_recording(path, include=["robot/state"]):
+        session = split_key(msg.key)[0]
+        try:
+            states.append(RobotState.model_validate_json(msg.data))
+        except ValidationError:
+            continue
+    if not states:
+        raise ValueError(f"{path}: no robot states recorded, nothing to compare the replay with")
+    return session, states
+
+
+class ReplayCheck:
+    """``teleop replay --compare``: collects the robot states of the session a replay drives
+    (create it before replaying), then compares their path with the recorded one."""
+
+    def __init__(self, session: zenoh.Session, path: Path, to_session: str | None,
+                 include: list[str] | None = None, exclude: list[str] | None = None):
+        if _selected("robot/state", include, exclude):
+            raise ValueError("a comparison needs the replayed robot's own states: replay its inputs only "
+                             f"(e.g. {' '.join('--only ' + k for k in ROBOT_INPUTS)})")
+        recorded_session, self.recorded = recorded_robot_states(path)
+        self.keys = SessionKeys(to_session or recorded_session)
+        self.replayed: list[RobotState] = []
+        Bus(session, "replay-check").subscribe(self.keys.robot_state, RobotState,
+                                               lambda m, _k: self.replayed.append(m))
+
+    def compare(self, clock: ReplayClock | None) -> PathComparison:
+        """``clock``: the replay's (None: nothing was replayed, a ValueError)."""
+        if clock is None:
+            raise ValueError("nothing was replayed: no message matched the selection")
+        return compare_paths(self.recorded, list(self.replayed), clock)

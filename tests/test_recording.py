@@ -8,8 +8,8 @@ import zenoh
 from common.bus import Bus
 from common.zenoh_args import client_config
 from schemas.keys import SessionKeys
-from schemas.messages import Command, GripState
-from teleop.recording import McapRecorder, read_recording, replay, retime
+from schemas.messages import Command, GripState, RobotState, RobotStatus
+from teleop.recording import McapRecorder, ReplayClock, compare_paths, read_recording, replay, retime
 
 KEYS = SessionKeys("rec")
 
@@ -42,22 +42,50 @@ def test_record_then_replay_reproduces_messages_and_timing(router_endpoint, zses
     rx = Bus(zsession, "rx")
     rx.subscribe(SessionKeys("again").grip, GripState, lambda m, k: got.append((time.perf_counter(), m)))
     time.sleep(0.3)
-    n = replay(publisher_session, read_recording(path, include=["grip"]), speed=1.0, to_session="again")
+    result = replay(publisher_session, read_recording(path, include=["grip"]), speed=1.0, to_session="again")
     time.sleep(0.3)
     publisher_session.close()
-    assert n == 11
+    assert result.count == 11
     assert [m.seq for _, m in got] == list(range(10))  # the garbage payload is dropped by the bus
     assert rx.dropped[SessionKeys("again").grip] == 1
     assert all(m.session == "again" for _, m in got)
     span = got[-1][0] - got[0][0]
     assert 0.1 < span < 1.0  # 9 gaps of >= 20 ms were recorded; replay keeps them (loosely)
+    # ... and the timestamps exactly: one clock maps them all, whatever the replay's jitter.
+    recorded = [GripState.model_validate_json(m.data) for m in messages if m.key == KEYS.grip and m.data[:1] == b"{"]
+    offsets = {b.source_ts_ns - a.source_ts_ns for a, b in zip(recorded, (m for _, m in got))}
+    assert offsets == {result.clock.to_replay(recorded[0].source_ts_ns) - recorded[0].source_ts_ns}
 
 
-def test_retime_shifts_every_timestamp():
-    msg = _grip(1)
-    out = GripState.model_validate_json(retime(msg.model_dump_json().encode(), 1000, None))
-    assert out.source_ts_ns == msg.source_ts_ns + 1000
-    assert retime(b"\x00garbage", 5, None) == b"\x00garbage"
+def _state(seq, t_ns, y_m, source_ts_ns):
+    return RobotState(session="rec", seq=seq, source_ts_ns=source_ts_ns, measured_ts_ns=t_ns, source_applied_ts_ns=t_ns,
+                      joint_positions_rad=[0.0] * 7, ee_position_m=(0.3, y_m, 0.5), ee_quaternion=(1.0, 0.0, 0.0, 0.0),
+                      gripper_width_m=0.08, status=RobotStatus.OK, engaged=True)
+
+
+def test_retime_maps_every_timestamp():
+    state = _state(0, 2_000, 0.0, 1_000)
+    out = RobotState.model_validate_json(retime(state.model_dump_json().encode(), lambda t: t + 10, "b"))
+    assert (out.source_ts_ns, out.measured_ts_ns, out.source_applied_ts_ns) == (1_010, 2_010, 2_010)
+    assert out.session == "b"
+    assert retime(b"\x00garbage", lambda t: t + 5, None) == b"\x00garbage"
+
+
+def test_compare_paths_aligns_on_the_replay_clock():
+    """A replayed path 2 mm off in y, sampled at other instants, 7 s later: 2 mm, sources shared."""
+    clock = ReplayClock(recorded_start_ns=10**18, epoch_start_ns=10**18 + 7 * 10**9, perf_start_ns=0)
+    t_rec = [10**18 + k * 10_000_000 for k in range(100)]  # 100 Hz, 1 s, moving 0.1 m/s in y
+    source = [t - t % 20_000_000 for t in t_rec]  # 50 Hz increments
+    recorded = [_state(k, t, 0.1 * (t - t_rec[0]) / 1e9, s) for k, (t, s) in enumerate(zip(t_rec, source))]
+    replayed = [_state(k, clock.to_replay(t + 3_000_000), 0.002 + 0.1 * (t + 3_000_000 - t_rec[0]) / 1e9,
+                       clock.to_replay(s)) for k, (t, s) in enumerate(zip(t_rec, source))]
+    result = compare_paths(recorded, replayed, clock)
+    assert result.compared == 99  # the first recorded state is before the replayed path starts
+    assert abs(result.max_deviation_m - 0.002) < 1e-9 and abs(result.rms_deviation_m - 0.002) < 1e-9
+    assert result.shared_sources == 1.0
+    assert abs(result.travel_m - 0.098) < 1e-9
+    with pytest.raises(ValueError):
+        compare_paths(recorded, [], clock)
 
 
 def test_a_truncated_recording_is_a_clear_error(tmp_path, zsession):
