@@ -50,6 +50,36 @@ class Publisher(Generic[M]):
         self._pub.undeclare()
 
 
+class Polled(Generic[M]):
+    """A subscription that a loop polls instead of a callback that runs per arrival.
+
+    Arrivals wait in a zenoh ring channel of ``capacity`` samples (the oldest is overwritten when
+    it is full), so no Python runs per arrival on a zenoh thread and nothing contends for the GIL
+    with the loop that polls. ``drain()`` validates and counts each payload like ``subscribe``
+    does; drops are logged later, by the stats thread (``Bus.flush_log``): a real-time loop must
+    not log.
+    """
+
+    def __init__(self, bus: "Bus", key: str, model: type[M], capacity: int):
+        self.key = key
+        self._bus = bus
+        self._model = model
+        self._sub = bus.session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
+
+    def drain(self) -> list[M]:
+        """The valid messages that arrived since the last call, oldest first."""
+        out = []
+        while (sample := self._sub.try_recv()) is not None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                msg = self._bus.decode(self.key, sample.payload.to_bytes(), self._model, log_now=False)
+                if msg is not None:
+                    out.append(msg)
+        return out
+
+    def undeclare(self) -> None:
+        self._sub.undeclare()
+
+
 class Bus:
     """A Zenoh session with typed, validating publishers and subscribers.
 
@@ -66,7 +96,8 @@ class Bus:
         self.received: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
         self._lock = threading.Lock()
-        self._subscribers: list[zenoh.Subscriber] = []
+        self._subscribers: list[zenoh.Subscriber | Polled] = []
+        self._deferred: list[tuple[str, int, str]] = []  # drops to log later: key, count, reason
 
     @property
     def impaired_link(self) -> ImpairedLink | None:
@@ -104,12 +135,21 @@ class Bus:
         self._subscribers.append(sub)
         return sub
 
-    def decode(self, key: str, payload: bytes, model: type[M]) -> M | None:
-        """Validate one payload; count and drop (return None) anything that is not a ``model``."""
+    def polled(self, key: str, model: type[M], capacity: int = 16) -> Polled[M]:
+        """A subscription to ``model`` on ``key`` that a loop polls (see :class:`Polled`)."""
+        polled = Polled(self, key, model, capacity)
+        self._subscribers.append(polled)
+        return polled
+
+    def decode(self, key: str, payload: bytes, model: type[M], log_now: bool = True) -> M | None:
+        """Validate one payload; count and drop (return None) anything that is not a ``model``.
+
+        ``log_now`` False: a drop is logged by the next :meth:`flush_log` (from a real-time loop).
+        """
         with self._lock:
             self.received[key] += 1
         if len(payload) > MAX_PAYLOAD_BYTES:
-            self._count_drop(key, f"oversized payload ({len(payload)} bytes)")
+            self._count_drop(key, f"oversized payload ({len(payload)} bytes)", log_now)
             return None
         try:
             # strict: no coercion of "1" to 1 or true to 1.0 — a sender with such bugs must be noticed.
@@ -117,15 +157,26 @@ class Bus:
         except ValidationError as exc:
             first = exc.errors()[0]
             where = ".".join(str(p) for p in first.get("loc", ())) or "payload"
-            self._count_drop(key, f"invalid {model.__name__}: {where}: {first.get('msg')}")
+            self._count_drop(key, f"invalid {model.__name__}: {where}: {first.get('msg')}", log_now)
         return None
 
-    def _count_drop(self, key: str, reason: str) -> None:
+    def _count_drop(self, key: str, reason: str, log_now: bool = True) -> None:
         with self._lock:
             self.dropped[key] += 1
             n = self.dropped[key]
-        # First few in full, then every 100th, so a flood of garbage cannot flood the log.
-        if n <= 5 or n % 100 == 0:
+            # First few in full, then every 100th, so a flood of garbage cannot flood the log.
+            if not (n <= 5 or n % 100 == 0):
+                return
+            if not log_now:
+                self._deferred.append((key, n, reason))
+                return
+        log.warning("%s: dropped message #%d on %s: %s", self.service, n, key, reason)
+
+    def flush_log(self) -> None:
+        """Log the drops that were counted with ``log_now`` False."""
+        with self._lock:
+            deferred, self._deferred = self._deferred, []
+        for key, n, reason in deferred:
             log.warning("%s: dropped message #%d on %s: %s", self.service, n, key, reason)
 
     def counters(self) -> dict[str, int]:

@@ -175,6 +175,7 @@ class ServiceContext:
     # -- internal -----------------------------------------------------------------------------
     def _publish_stats(self) -> None:
         while not self.stop_event.wait(STATS_PERIOD_S):
+            self.bus.flush_log()
             counters = self.bus.counters()
             for fn in self._counters:
                 counters.update(fn())

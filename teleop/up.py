@@ -129,6 +129,7 @@ def run_stack(opts: StackOptions, console: Console | None = None, sessions: int 
             while any(stack.procs[o].poll() is None for o in operator_ids) and not (until and until()):
                 time.sleep(0.25)
                 stack.watch_once()
+                cpu.sample()
                 progress.update(task, completed=min(opts.duration_s, time.monotonic() - start))
         cpu_percent = cpu.read()
         for o in operator_ids:
@@ -141,24 +142,42 @@ def run_stack(opts: StackOptions, console: Console | None = None, sessions: int 
 
 
 class CpuMeter:
-    """CPU use of every process of a stack between construction and ``read()`` [% of one core]."""
+    """CPU use of every process of a stack between construction and ``read()`` [% of one core].
+
+    ``sample()`` (called while the stack runs) keeps each process's latest CPU time, so a process
+    that exits before ``read()`` (the operator, at the end of its script) is still counted, over
+    the time it ran.
+    """
 
     def __init__(self, stack: Stack):
-        self._procs = {}
+        self._procs: dict[str, psutil.Process] = {}
+        self._start: dict[str, tuple[float, float]] = {}  # CPU time [s], monotonic time [s]
+        self._last: dict[str, tuple[float, float]] = {}
         for name, popen in stack.procs.items():
             try:
                 self._procs[name] = psutil.Process(popen.pid)
-                self._procs[name].cpu_percent(None)
+                self._start[name] = self._last[name] = (self._cpu_s(self._procs[name]), time.monotonic())
             except psutil.Error:
                 pass
 
-    def read(self) -> dict[str, float]:
-        out = {}
+    @staticmethod
+    def _cpu_s(proc: psutil.Process) -> float:
+        t = proc.cpu_times()
+        return t.user + t.system
+
+    def sample(self) -> None:
         for name, proc in self._procs.items():
             try:
-                out[name] = proc.cpu_percent(None)
-            except psutil.Error:
-                out[name] = float("nan")
+                self._last[name] = (self._cpu_s(proc), time.monotonic())
+            except psutil.Error:  # exited: its last sample stands
+                pass
+
+    def read(self) -> dict[str, float]:
+        self.sample()
+        out = {}
+        for name, (cpu0, t0) in self._start.items():
+            cpu1, t1 = self._last[name]
+            out[name] = 100.0 * (cpu1 - cpu0) / (t1 - t0) if t1 > t0 else float("nan")
         return out
 
 

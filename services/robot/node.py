@@ -1,9 +1,12 @@
 """Zenoh adapter of the robot bridge: RobotTarget and Command in, RobotState out.
 
-Threads: zenoh callbacks only store the newest target (with its arrival time) and queue
-commands; the 1 kHz control thread runs :class:`~services.robot.core.RobotCore` (governor -> IK ->
-PD -> MuJoCo step) in real time and never logs or publishes; a state thread asks it for a
-snapshot at ``state_publish_hz``, publishes the RobotState and logs status changes.
+Threads: the 1 kHz control thread takes the targets that arrived from a polled subscription
+(``Bus.polled``: no Python runs per arrival on a zenoh thread, so nothing contends with the loop
+for the GIL at 1 kHz), checks and converts each, and runs
+:class:`~services.robot.core.RobotCore` (governor -> IK -> PD -> MuJoCo step) in real time; it
+never logs or publishes. A zenoh callback queues commands; a state thread asks the loop for a
+snapshot at ``state_publish_hz``, publishes the RobotState and logs status changes and dropped
+targets.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from common.zenoh_args import zenoh_command
 from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget
 from services.robot.core import RobotCore, RobotSnapshot
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
-from services.robot.safety import Goal, TargetStream, goal_from_target
+from services.robot.safety import TargetStream, goal_from_target
 from services.robot.scenes import BUILDERS as SCENES, scene as task_scene
 from services.robot.tasks.report import TaskReporter
 
@@ -45,9 +48,7 @@ class RobotNode:
         self._stream = TargetStream(params)
         # the task's success detector, if the scene poses one (TaskState on teleop/<s>/task)
         self.task = TaskReporter(ctx, self.core.sim.model, layout, scene_seed) if layout else None
-        # newest target, converted on arrival (None if invalid), in a 1-tuple so that every arrival
-        # is a new object even when two invalid ones follow each other
-        self._target: tuple[Goal | None] | None = None
+        self._dropped_targets: deque[tuple[int, str, int]] = deque()  # seq, reason, count: to log
         self._commands: deque[CommandKind] = deque()
         self._snapshot_wanted = threading.Event()
         self._snapshot_ready = threading.Event()
@@ -62,7 +63,7 @@ class RobotNode:
         ctx.log.info("start pose: q = %s rad, tcp = %s m (base frame)",
                      [round(float(v), 3) for v in start.joint_positions_rad],
                      [round(float(v), 4) for v in start.tcp_position_m])
-        ctx.bus.subscribe(ctx.keys.robot_target, RobotTarget, self._on_target)
+        self._targets = ctx.bus.polled(ctx.keys.robot_target, RobotTarget)
         ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
         ctx.add_counters(lambda: {**self._counts, **self._stream.counters()})
         ctx.add_timings(lambda: {"ik": self._ik_us.summary(), "control_tick": self._tick_us.summary()})
@@ -71,39 +72,37 @@ class RobotNode:
         ctx.spawn("state", self._state_loop)
 
     # -- zenoh threads -------------------------------------------------------------------------
-    def _on_target(self, msg: RobotTarget, key: str) -> None:
-        dropped = self._stream.check(msg, time.time_ns())
-        if dropped is not None:
-            n = self._stream.counts[dropped]
-            if n <= 5 or n % 1000 == 0:  # a bad stream must not flood the log
-                self.ctx.log.warning("dropped target seq %d on %s: %s (#%d)", msg.seq, key, dropped, n)
-            return
-        # validated and converted here, on the zenoh thread, to keep the control tick short
-        self._target = (goal_from_target(msg, time.monotonic(), self.params.max_target_distance_m),)
-
     def _on_command(self, msg: Command, _key: str) -> None:
         if msg.kind in (CommandKind.ESTOP, CommandKind.RESET, CommandKind.ENGAGE, CommandKind.DISENGAGE):
             self._commands.append(msg.kind)
             self.ctx.log.info("command %s from %s", msg.kind.value, msg.issuer)
 
     # -- control thread (1 kHz: no logging, no I/O) ------------------------------------------
+    def _accept_targets(self) -> None:
+        """Offer the targets that arrived since the last tick to the governor, in arrival order."""
+        counts = self._counts
+        for msg in self._targets.drain():
+            dropped = self._stream.check(msg, time.time_ns())
+            if dropped is not None:
+                n = self._stream.counts[dropped]
+                if n <= 5 or n % 1000 == 0:  # a bad stream must not flood the log (the state thread logs)
+                    self._dropped_targets.append((msg.seq, dropped, n))
+                continue
+            goal = goal_from_target(msg, time.monotonic(), self.params.max_target_distance_m)
+            counts["targets_used"] += 1
+            if not self.core.accept(goal):
+                counts["targets_rejected"] += 1
+            elif goal.source_ts_ns != self._applied[0]:
+                self._applied = (goal.source_ts_ns, time.time_ns())
+
     def _control_loop(self) -> None:
         core, counts, loop, task = self.core, self._counts, self._loop, self.task
-        used = None
         while self.ctx.running:
             start = time.perf_counter_ns()
             while self._commands:
                 core.command(self._commands.popleft())
                 counts["commands"] += 1
-            target = self._target
-            if target is not used:
-                used = target
-                goal = target[0]
-                counts["targets_used"] += 1
-                if not core.accept(goal):
-                    counts["targets_rejected"] += 1
-                elif goal.source_ts_ns != self._applied[0]:
-                    self._applied = (goal.source_ts_ns, time.time_ns())
+            self._accept_targets()
             core.tick(time.monotonic())
             counts["ticks"] += 1
             if task is not None:
@@ -126,6 +125,9 @@ class RobotNode:
         status: RobotStatus | None = None
         while not self.ctx.stop_event.wait(max(0.0, deadline - time.monotonic())):
             deadline = max(deadline + period, time.monotonic() - period)
+            while self._dropped_targets:
+                seq, reason, n = self._dropped_targets.popleft()
+                self.ctx.log.warning("dropped target seq %d on %s: %s (#%d)", seq, self._targets.key, reason, n)
             self._snapshot_ready.clear()
             self._snapshot_wanted.set()
             if not self._snapshot_ready.wait(SNAPSHOT_WAIT_S):

@@ -33,9 +33,12 @@ class SyncNode:
         self._control_us = PercentileWindow()
         self._check_us = PercentileWindow()
         bus, keys, sync = ctx.bus, ctx.keys, synchroniser
-        # Callbacks only enqueue or store (Algorithm 1: the check loop takes the data).
-        bus.subscribe(keys.arm_increment, ArmIncrement, lambda m, _k: sync.push_increment(m, time.time_ns()))
-        bus.subscribe(keys.command, Command, lambda m, _k: sync.push_command(m, time.time_ns()))
+        # Callbacks enqueue or store (Algorithm 1: the check takes the data). An increment or a
+        # command is also checked at once, on its zenoh thread: waiting for the 250 Hz check loop
+        # would add 2 ms on average (4 ms at worst) to every increment's way to the robot. The
+        # loop still checks every 4 ms (commands latching on a later RobotState, faults).
+        bus.subscribe(keys.arm_increment, ArmIncrement, lambda m, _k: self._checked(sync.push_increment, m))
+        bus.subscribe(keys.command, Command, lambda m, _k: self._checked(sync.push_command, m))
         bus.subscribe(keys.robot_state, RobotState, lambda m, _k: sync.set_robot_state(m))
         bus.subscribe(keys.grip, GripState, lambda m, _k: sync.set_grip(m, time.time_ns()))
         # Liveliness sees the robot process die at once (the seq check in set_robot_state only
@@ -47,6 +50,10 @@ class SyncNode:
         control = ctx.rate_loop("control", CONTROL_RATE_HZ, realtime=True)
         ctx.spawn("check", lambda: self._run_check(check))
         ctx.spawn("control", lambda: self._run_control(control))
+
+    def _checked(self, push, msg) -> None:
+        push(msg, time.time_ns())
+        self.sync.check()
 
     def _on_robot_token(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:

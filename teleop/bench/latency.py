@@ -5,11 +5,16 @@ time; the robot state also says when the robot loop first commanded a target of 
 A probe on the bus matches them up per source sample:
 
 - ``sensor_to_host``: the band sampled it → ingest published it (simulated Bluetooth delay);
-- ``ingest_to_kinematics``: ImuSample published → ArmIncrement published;
+- ``ingest_to_kinematics``: forearm ImuSample published → ArmIncrement published; it is the sum of
+  - ``pairing_wait``: forearm sample published → the host has what eq. (2) needs to pair it (the
+    upper-arm sample at or after it, or the forearm stream one pair-wait period further, see
+    services/kinematics/pairing.py): the other band's simulated Bluetooth delay, not our software;
+  - ``kinematics``: the pair complete → ArmIncrement published;
 - ``kinematics_to_sync``: ArmIncrement published → first RobotTarget of that source published;
 - ``sync_to_robot``: that RobotTarget published → robot loop first commanded it;
 - ``emg_to_robot``: a GripState that flips the decision published → the first target carrying it;
-- ``e2e``: ImuSample published (the host has the sample) → robot loop first commanded it.
+- ``e2e``: the host has the pair (as ``pairing_wait``) → robot loop first commanded it: our
+  software path; ``e2e_from_forearm_ms`` starts at the forearm sample's publish time instead.
 
 The deliberate filter delay (the smoothing's lag) is reported apart: it is the lag that best
 aligns the robot's path with the operator's, minus the transport delays above.
@@ -36,6 +41,9 @@ from teleop.tracking import TrackingResult
 from teleop.up import StackOptions, run_stack
 
 OVERRUN_FACTOR = 2  # a period longer than 2x nominal is an overrun (RateLoop)
+#: The kinematics' default --pair-wait-s [ns]: how far the forearm stream may run ahead of a
+#: forearm sample before it is paired without a newer upper-arm sample.
+PAIR_WAIT_NS = 20_000_000
 
 
 class LatencyProbe:
@@ -44,6 +52,7 @@ class LatencyProbe:
     def __init__(self, bus: Bus, keys: SessionKeys):
         self._lock = threading.Lock()
         self.imu_publish: dict[int, int] = {}
+        self.upper_publish: dict[int, int] = {}
         self.imu_source_to_host: list[int] = []
         self.increment_publish: dict[int, int] = {}
         self.target_first_publish: dict[int, int] = {}
@@ -54,6 +63,7 @@ class LatencyProbe:
         self._last_grip: bool | None = None
         self._last_target_grip: bool | None = None
         bus.subscribe(keys.imu_forearm, ImuSample, self._on_imu)
+        bus.subscribe(keys.imu_upper, ImuSample, self._on_upper)
         bus.subscribe(keys.arm_increment, ArmIncrement, self._on_increment)
         bus.subscribe(keys.robot_target, RobotTarget, self._on_target)
         bus.subscribe(keys.robot_state, RobotState, self._on_state)
@@ -64,6 +74,10 @@ class LatencyProbe:
         with self._lock:
             self.imu_publish[m.source_ts_ns] = m.publish_ts_ns
             self.imu_source_to_host.append(m.publish_ts_ns - m.source_ts_ns)
+
+    def _on_upper(self, m: ImuSample, _k: str) -> None:
+        with self._lock:
+            self.upper_publish.setdefault(m.source_ts_ns, m.publish_ts_ns)
 
     def _on_increment(self, m: ArmIncrement, _k: str) -> None:
         with self._lock:
@@ -94,8 +108,9 @@ class LatencyProbe:
     # -- summaries ----------------------------------------------------------------------------
     def hops_ns(self) -> dict[str, np.ndarray]:
         with self._lock:
-            imu, inc, tgt, app = (dict(self.imu_publish), dict(self.increment_publish),
-                                  dict(self.target_first_publish), dict(self.applied))
+            imu, upper, inc, tgt, app = (dict(self.imu_publish), dict(self.upper_publish),
+                                         dict(self.increment_publish), dict(self.target_first_publish),
+                                         dict(self.applied))
             flips, tgrip = list(self.grip_flips), list(self.target_grip)
             s2h = np.array(self.imu_source_to_host, dtype=float)
 
@@ -103,6 +118,7 @@ class LatencyProbe:
             common = a.keys() & b.keys()
             return np.array([b[k] - a[k] for k in common], dtype=float)
 
+        ready = pair_ready_ns(imu, upper)
         emg = []
         for t_flip, closed in flips:
             later = [t for t, c in tgrip if t >= t_flip and c == closed]
@@ -111,10 +127,13 @@ class LatencyProbe:
         return {
             "sensor_to_host": s2h,
             "ingest_to_kinematics": pairs(imu, inc),
+            "pairing_wait": pairs(imu, ready),
+            "kinematics": pairs(ready, inc),
             "kinematics_to_sync": pairs(inc, tgt),
             "sync_to_robot": pairs(tgt, app),
             "emg_to_robot": np.array(emg, dtype=float),
-            "e2e": pairs(imu, app),
+            "e2e": pairs(ready, app),
+            "e2e_from_forearm": pairs(imu, app),
         }
 
     def loops(self, service: str, loop: str) -> dict[str, float]:
@@ -143,6 +162,33 @@ class LatencyProbe:
         return {"p50": float(np.median([r["p50"] for r in reports])), "p99": float(max(r["p99"] for r in reports))}
 
 
+def pair_ready_ns(forearm: dict[int, int], upper: dict[int, int]) -> dict[int, int]:
+    """Per forearm source time: when the host had what pairing needs [publish time, ns].
+
+    That is the forearm sample itself and either an upper-arm sample at or after its source time
+    or a forearm sample ``PAIR_WAIT_NS`` or more after it (then the pairer stops waiting).
+    """
+
+    def earliest_from(published: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        src = np.array(sorted(published), dtype=np.int64)
+        pub = np.array([published[k] for k in src.tolist()], dtype=np.int64)
+        # suffix minimum: the earliest publish among samples with source time >= src[i]
+        return src, np.minimum.accumulate(pub[::-1])[::-1] if pub.size else pub
+
+    up_src, up_first = earliest_from(upper)
+    fa_src, fa_first = earliest_from(forearm)
+    never = np.iinfo(np.int64).max
+    out = {}
+    for ts, published in forearm.items():
+        i = int(np.searchsorted(up_src, ts))
+        j = int(np.searchsorted(fa_src, ts + PAIR_WAIT_NS))
+        release = min(int(up_first[i]) if i < up_src.size else never,
+                      int(fa_first[j]) if j < fa_src.size else never)
+        if release != never:
+            out[ts] = max(published, release)
+    return out
+
+
 def tracking_lag_ms(result: TrackingResult, max_lag_ms: float = 400.0) -> float:
     """The delay τ that best aligns T_R(t) with T_H(t − τ), by least squares on a 1 ms grid."""
     t = result.t_s
@@ -167,19 +213,21 @@ def _pct(values_ns: np.ndarray) -> dict[str, float]:
 def session_report(probe: LatencyProbe, result: TrackingResult) -> dict:
     hops = {name: _pct(v) for name, v in probe.hops_ns().items()}
     lag = tracking_lag_ms(result)
-    transport = hops["sensor_to_host"]["p50"] + hops["e2e"]["p50"]
+    transport = hops["sensor_to_host"]["p50"] + hops["e2e_from_forearm"]["p50"]
     return {
         "e2e_ms": {k: hops["e2e"][k] for k in ("p50", "p99", "max")},
+        "e2e_from_forearm_ms": {k: hops["e2e_from_forearm"][k] for k in ("p50", "p99", "max")},
         "filter_delay_ms": float(max(0.0, lag - transport)),
         "tracking_lag_ms": lag,
-        "hops_ms": {k: {"p50": v["p50"], "p99": v["p99"]} for k, v in hops.items() if k != "e2e"},
+        "hops_ms": {k: {"p50": v["p50"], "p99": v["p99"]} for k, v in hops.items()
+                    if not k.startswith("e2e")},
         "loops": {
             "sync": probe.loops("sync", "control"),
             "sync_check": probe.loops("sync", "check"),
             "robot": probe.loops("robot", "robot"),
         },
         "ik_us": probe.timing("robot", "ik"),
-        "tick_us": {"robot": probe.timing("robot", "tick"), "sync": probe.timing("sync", "tick")},
+        "tick_us": {"robot": probe.timing("robot", "control_tick"), "sync": probe.timing("sync", "control_tick")},
     }
 
 
@@ -198,8 +246,10 @@ def latency(
     run = run_stack(opts, console=Console(stderr=True), sessions=sessions, probe=LatencyProbe)
     per_session = {sid: session_report(run.probes[sid], run.results[sid]) for sid in run.results}
     first = next(iter(per_session.values()))
+    services = [v for k, v in run.cpu_percent.items() if k != "router"]
     report = {**first, "cpu_percent": run.cpu_percent,
-              "cpu_percent_per_session": sum(v for k, v in run.cpu_percent.items() if k != "router") / sessions,
+              "cpu_percent_per_session": sum(services) / sessions,
+              "cpu_percent_per_session_with_router": (sum(services) + run.cpu_percent.get("router", 0.0)) / sessions,
               "sessions": sessions}
     if sessions > 1:
         report["per_session"] = per_session
@@ -215,7 +265,8 @@ def _print_tables(report: dict, per_session: dict) -> None:
         t = Table(title=f"latency [ms], session {sid}")
         for col in ("hop", "p50", "p99", "max"):
             t.add_column(col, justify="right" if col != "hop" else "left")
-        t.add_row("e2e (host has sample → robot command)", *(f"{rep['e2e_ms'][k]:.2f}" for k in ("p50", "p99", "max")))
+        t.add_row("e2e (host has the pair → robot command)", *(f"{rep['e2e_ms'][k]:.2f}" for k in ("p50", "p99", "max")))
+        t.add_row("e2e from the forearm sample", *(f"{rep['e2e_from_forearm_ms'][k]:.2f}" for k in ("p50", "p99", "max")))
         for hop, v in rep["hops_ms"].items():
             t.add_row(hop, f"{v['p50']:.2f}", f"{v['p99']:.2f}", "")
         t.add_row("filter delay (deliberate)", f"{rep['filter_delay_ms']:.1f}", "", "")
