@@ -84,8 +84,8 @@ def record(
     from teleop.recording import McapRecorder
 
     stop = _stop_on_signals()
-    with zenoh.open(zconf) as zs:
-        rec = McapRecorder(zs, SessionKeys(session), file)
+    with zenoh.open(zconf) as zs, zenoh.open(zconf) as inputs:  # the robot's inputs on their own link
+        rec = McapRecorder(zs, SessionKeys(session), file, inputs_session=inputs)
         Console(stderr=True).print(f"recording teleop/{session}/** to {file} (Ctrl-C to stop)")
         stop.wait(duration)
         rec.close()
@@ -129,6 +129,8 @@ def replay(
             raise typer.BadParameter(str(exc), param_hint="FILE") from exc
     console.print(f"replayed {result.count} messages from {file} (at most {result.max_late_s * 1e3:.1f} ms late)")
     if check is not None:
+        if check.missing_increments:
+            console.print(f"the recording misses {check.missing_increments} increments (seq gaps)")
         console.print(comparison.summary(), soft_wrap=True)
         if comparison.max_deviation_m > tolerance_mm / 1e3:
             raise typer.Exit(1)

@@ -43,21 +43,33 @@ class McapRecorder:
 
     The samples wait in a native zenoh FIFO channel, not in a Python callback: zenoh's receive
     thread then never waits for the GIL, so a recorder whose process is short of CPU falls
-    behind (log time = when it took the sample) instead of making the router drop samples for it.
+    behind (log time = when it took the sample) instead of holding up its link. The router may
+    still drop samples for a link that carries a whole session (~1.5 kHz, two thirds of it the
+    1 kHz robot targets) when it is itself short of CPU (zenoh drops after 1 ms of a full
+    queue); with ``inputs_session`` (a second session, its own link) the robot host's inputs
+    (increments, grip, commands) come over a link as quiet as the sync's own, so a recording
+    holds them as completely as the sync received them.
     Once subscribed it declares the liveliness token ``alive/recorder``, so that an operator can
     wait for it like for a service (``ingest --wait-for ...,recorder``) and nothing is missed."""
 
-    def __init__(self, session: zenoh.Session, keys: SessionKeys, path: Path):
+    def __init__(self, session: zenoh.Session, keys: SessionKeys, path: Path,
+                 inputs_session: zenoh.Session | None = None):
         self.path = path
         self.count = 0
         self._file = open(path, "wb")
         self._writer = Writer(self._file)
         self._writer.start(profile=PROFILE)
+        self._lock = threading.Lock()  # one MCAP writer, one thread per subscription
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
-        self._sub = session.declare_subscriber(keys.all, zenoh.handlers.FifoChannel(RECORDER_BACKLOG))
-        self._thread = threading.Thread(target=self._write_loop, name="mcap-writer", daemon=True)
-        self._thread.start()
+        inputs = (keys.arm_increment, keys.grip, keys.command) if inputs_session is not None else ()
+        self._subs = [(session.declare_subscriber(keys.all, zenoh.handlers.FifoChannel(RECORDER_BACKLOG)), set(inputs))]
+        self._subs += [(inputs_session.declare_subscriber(key, zenoh.handlers.FifoChannel(RECORDER_BACKLOG)), set())
+                       for key in inputs]
+        self._threads = [threading.Thread(target=self._write_loop, args=sub, name="mcap-writer", daemon=True)
+                         for sub in self._subs]
+        for thread in self._threads:
+            thread.start()
         self._token = session.liveliness().declare_token(keys.alive("recorder"))
 
     def _channel(self, key: str) -> int:
@@ -74,19 +86,25 @@ class McapRecorder:
                                                                 schema_id=schema_id)
         return self._channels[key]
 
-    def _write_loop(self) -> None:
-        for sample in self._sub:  # ends when the subscriber is undeclared and the channel drained
-            if sample.kind != zenoh.SampleKind.PUT:
+    def _write_loop(self, sub: zenoh.Subscriber, skip: set[str]) -> None:
+        """``skip``: keys that another subscription records."""
+        for sample in sub:  # ends when the subscriber is undeclared and the channel drained
+            key = str(sample.key_expr)
+            if sample.kind != zenoh.SampleKind.PUT or key in skip:
                 continue
             log_time, data = time.time_ns(), sample.payload.to_bytes()
-            self._writer.add_message(self._channel(str(sample.key_expr)), log_time=log_time, data=data,
-                                     publish_time=_publish_time(data, log_time), sequence=self.count)
-            self.count += 1
+            publish_time = _publish_time(data, log_time)
+            with self._lock:
+                self._writer.add_message(self._channel(key), log_time=log_time, data=data,
+                                         publish_time=publish_time, sequence=self.count)
+                self.count += 1
 
     def close(self) -> None:
         self._token.undeclare()
-        self._sub.undeclare()
-        self._thread.join()
+        for sub, _ in self._subs:
+            sub.undeclare()
+        for thread in self._threads:
+            thread.join()
         self._writer.finish()
         self._file.close()
 
@@ -258,7 +276,7 @@ class PathComparison:
     max_deviation_m: float
     rms_deviation_m: float
     max_at_s: float  # when the largest deviation was, from the span's start [s]
-    shared_sources: float  # fraction of the recorded engaged states' source instants that replayed states derive from too
+    shared_sources: float  # fraction of the recorded engaged states' source instants (of the replayed increments) that replayed states derive from too
 
     def summary(self) -> str:
         return (f"robot path: {self.compared} recorded states over {self.span_s:.1f} s, TCP travel "
@@ -267,14 +285,17 @@ class PathComparison:
                 f"{self.shared_sources:.0%} of the recorded source instants shared")
 
 
-def compare_paths(recorded: list[RobotState], replayed: list[RobotState], clock: ReplayClock) -> PathComparison:
+def compare_paths(recorded: list[RobotState], replayed: list[RobotState], clock: ReplayClock,
+                  replayed_sources: set[int] | None = None) -> PathComparison:
     """Each recorded robot state against the replayed TCP path at the same recorded instant.
 
     The replayed states' ``measured_ts_ns`` are mapped back onto the recording's time through
     the replay's clock, the same mapping that shifted every replayed timestamp; the replayed
     path is interpolated linearly between its 100 Hz states at each recorded state's instant.
     ``shared_sources`` checks that alignment: the replayed states' ``source_ts_ns`` mapped back
-    are the recorded increments' own source instants when both robots followed the same ones.
+    are the recorded increments' own source instants when both robots followed the same ones;
+    ``replayed_sources`` (the recorded source instants of the increments replayed) leaves out
+    those of increments the recorder missed, which no replay can follow.
     """
     if not recorded or not replayed:
         raise ValueError("no robot states to compare: "
@@ -293,6 +314,8 @@ def compare_paths(recorded: list[RobotState], replayed: list[RobotState], clock:
     at = np.column_stack([np.interp(t, (t_replayed - t0) / 1e9, p_replayed[:, i]) for i in range(3)])
     deviation = np.linalg.norm(at - p_recorded, axis=1)
     sources = {s.source_ts_ns for s, keep in zip(recorded, inside) if keep and s.engaged}
+    if replayed_sources is not None:
+        sources &= replayed_sources
     shared = sources & {clock.to_recorded(s.source_ts_ns) for s in replayed if s.engaged}
     return PathComparison(
         compared=int(inside.sum()), span_s=float(t[-1]),
@@ -325,6 +348,12 @@ class ReplayCheck:
             raise ValueError("a comparison needs the replayed robot's own states: replay its inputs only "
                              f"(e.g. {' '.join('--only ' + k for k in ROBOT_INPUTS)})")
         recorded_session, self.recorded = recorded_robot_states(path)
+        increments = [json.loads(m.data) for m in read_recording(path, include=["arm/increment"])
+                      if _selected("arm/increment", include, exclude) and m.data[:1] == b"{"]
+        self.sources = {i.get("source_ts_ns") for i in increments}
+        seqs = sorted({i.get("seq") for i in increments if isinstance(i.get("seq"), int)})
+        #: increments missing from the recording (seq gaps: lost on the way or by a recorder that fell behind)
+        self.missing_increments = seqs[-1] - seqs[0] + 1 - len(seqs) if seqs else 0
         self.keys = SessionKeys(to_session or recorded_session)
         self.replayed: list[RobotState] = []
         Bus(session, "replay-check").subscribe(self.keys.robot_state, RobotState,
@@ -334,4 +363,4 @@ class ReplayCheck:
         """``clock``: the replay's (None: nothing was replayed, a ValueError)."""
         if clock is None:
             raise ValueError("nothing was replayed: no message matched the selection")
-        return compare_paths(self.recorded, list(self.replayed), clock)
+        return compare_paths(self.recorded, list(self.replayed), clock, self.sources)

@@ -20,7 +20,8 @@ def _grip(seq):
 
 def test_record_then_replay_reproduces_messages_and_timing(router_endpoint, zsession, tmp_path):
     path = tmp_path / "run.mcap"
-    rec = McapRecorder(zsession, KEYS, path)
+    inputs_session = zenoh.open(client_config(router_endpoint))  # grip and cmd on their own link, recorded once
+    rec = McapRecorder(zsession, KEYS, path, inputs_session=inputs_session)
     publisher_session = zenoh.open(client_config(router_endpoint))
     bus = Bus(publisher_session, "tx")
     time.sleep(0.3)
@@ -32,6 +33,7 @@ def test_record_then_replay_reproduces_messages_and_timing(router_endpoint, zses
     publisher_session.put(KEYS.grip, b"not json")  # recorded as is
     time.sleep(0.3)
     rec.close()
+    inputs_session.close()
     messages = list(read_recording(path))
     assert [m.key for m in messages].count(KEYS.grip) == 11
     assert [m.key for m in messages].count(KEYS.command) == 1
