@@ -33,6 +33,8 @@ STALE_COUNTERS = {"imu/upper": ("kinematics", "dropped_stale_upper"),
                   "imu/forearm": ("kinematics", "dropped_stale_forearm"),
                   "arm/increment": ("sync", "increments_out_of_order"),
                   "emg/raw": ("emg", "dropped_stale")}
+#: How long the services' counters may take to show every payload [s].
+COUNT_TIMEOUT_S = 5.0
 #: The robot must stay within this while the garbage flows [m].
 MAX_DRIFT_M = 0.0002
 
@@ -133,21 +135,30 @@ def run(h: FaultHarness, seed: int = 7) -> dict:
         h.stack.session.put(f"{keys.prefix}/{suffix}", payload, congestion_control=zenoh.CongestionControl.BLOCK)
     sent_ns = time.time_ns()
     h.sleep(0.5)
-    window_end_ns = time.time_ns()
-    h.probe.wait_stats_after(window_end_ns, list(PIPELINE), timeout_s=5.0)
+    window_end_ns = time.time_ns()  # the robot's motion is judged up to here (the operator still holds)
 
     expected = Counter(suffix for _, suffix, _ in bad)
-    counted: dict[str, dict[str, int]] = {}
-    missing: list[str] = []
-    for suffix, services in SUBSCRIBERS.items():
-        for service in services:
-            got = _counter(h, service, f"dropped:{keys.prefix}/{suffix}") - before_dropped[(service, suffix)]
-            counted.setdefault(suffix, {})[service] = got
-            if got != expected[suffix]:
-                missing.append(f"{service} counted {got} of {expected[suffix]} on {suffix}")
-    stale_counted = {}
+
+    def dropped() -> dict[str, dict[str, int]]:
+        return {suffix: {s: _counter(h, s, f"dropped:{keys.prefix}/{suffix}") - before_dropped[(s, suffix)]
+                         for s in services} for suffix, services in SUBSCRIBERS.items()}
+
+    def stale_dropped() -> dict[str, int]:
+        return {suffix: _counter(h, s, c) - before_stale[suffix] for suffix, (s, c) in STALE_COUNTERS.items()}
+
+    # Counts as the services' next stats report them; on a loaded host a big payload may take a
+    # while to reach a subscriber, so wait (a little) for the counters rather than the clock.
+    deadline = time.monotonic() + COUNT_TIMEOUT_S
+    while True:
+        h.probe.wait_stats_after(time.time_ns(), list(PIPELINE), timeout_s=5.0)
+        counted, stale_counted = dropped(), stale_dropped()
+        done = (all(n >= expected[k] for k, per in counted.items() for n in per.values())
+                and all(n >= 1 for n in stale_counted.values()))
+        if done or time.monotonic() > deadline:
+            break
+    missing: list[str] = [f"{service} counted {got} of {expected[suffix]} on {suffix}"
+                          for suffix, per in counted.items() for service, got in per.items() if got != expected[suffix]]
     for suffix, (service, counter) in STALE_COUNTERS.items():
-        stale_counted[suffix] = _counter(h, service, counter) - before_stale[suffix]
         if stale_counted[suffix] < 1:
             missing.append(f"{service} did not count the stale message on {suffix} ({counter})")
     unlogged = [f"{service}: {suffix}" for suffix, services in SUBSCRIBERS.items() for service in services
