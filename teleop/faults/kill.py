@@ -57,10 +57,7 @@ def kill(h: FaultHarness, service: str) -> dict:
     back_ns = back.epoch_ns
 
     h.wait_settled()
-    j = h.reengage_hold()
-    h.wait_path(path.move_end(j) + 0.3)
-    reengage_cmd_ns = time.time_ns()
-    engaged_ns = h.reengage()
+    reengage_cmd_ns, engaged_ns, j = h.reengage_in_hold()
     rest_ns = clock.epoch_ns(path.hold_end(j + 1) - 0.1)  # operator time
     h.wait_path(path.hold_end(j + 1))
     end_ns = h.wait_robot_source(rest_ns)  # epoch time: the robot has had the operator's data up to rest_ns

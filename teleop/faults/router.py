@@ -62,9 +62,7 @@ def run(h: FaultHarness) -> dict:
     braking_m = _braking_distance_m(last_before)
 
     h.wait_settled()  # the robot catches up with the operator's motion during the outage first
-    j = h.reengage_hold()
-    h.wait_path(path.move_end(j) + 0.3)
-    engaged_ns = h.reengage()
+    _, engaged_ns, j = h.reengage_in_hold()
     rest_ns = clock.epoch_ns(path.hold_end(j + 1) - 0.1)  # operator time
     h.wait_path(path.hold_end(j + 1))
     end_ns = h.wait_robot_source(rest_ns)
