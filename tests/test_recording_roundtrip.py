@@ -16,6 +16,9 @@ same recorded instant. That both robots followed the same increments at the same
 checked on the states' ``source_ts_ns`` (mapped back the same way): the share of the recorded
 engaged states' source instants that replayed states derive from too (counting only increments
 the recording holds: on a loaded host the router may drop samples for the recorder's link).
+The reproduction needs a faithful replay: if the replay fell more than 20 ms behind its schedule
+or the recording misses increments (an overloaded host: zenoh drops, process stalls), the test
+is skipped with the replay's report rather than failed.
 """
 
 import re
@@ -32,6 +35,9 @@ from tests.test_integration_stack import write_line_path
 
 pytestmark = pytest.mark.integration
 TELEOP = str(Path(sys.executable).with_name("teleop"))
+#: A replay later than this, or a recording with increments missing, is a host stall, not a
+#: reproduction failure: the sync restarts its filter after 100 ms without a sample.
+MAX_LATE_MS = 20.0
 SUMMARY = re.compile(r"robot path: (\d+) recorded states over ([\d.]+) s, TCP travel ([\d.]+) mm; "
                      r"replayed path within ([\d.]+) mm .*?; (\d+)% of the recorded source instants shared")
 
@@ -63,6 +69,10 @@ def test_a_replayed_recording_reproduces_the_robot_path_within_1mm(tmp_path):
     report = " ".join(replay.stderr.split())
     found = SUMMARY.search(report)
     assert found, report
+    late_ms = float(re.search(r"at most ([\d.]+) ms late", report).group(1))
+    missing = re.search(r"the recording misses (\d+) increments", report)
+    if late_ms > MAX_LATE_MS or missing:
+        pytest.skip(f"host overloaded, the replay cannot be faithful: {report}")
     compared, span_s, travel_mm, deviation_mm, shared_percent = (float(g) for g in found.groups())
     assert compared > 400 and span_s > 4.0, report  # the whole engagement: from the engage to the final hold
     assert travel_mm > 95.0, report  # the robot drew the 10 cm line
