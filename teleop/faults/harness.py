@@ -147,7 +147,9 @@ class FaultHarness:
         in these scenarios); the measured time of that state."""
         deadline = time.monotonic() + timeout_s
         while True:
-            self.probe.command(kind)
+            # pressed at the operator's time: on a loaded host its samples arrive late, and sync
+            # would wait for one sampled after a wall-clock stamp
+            self.probe.command(kind, self.probe.newest_truth_ns)
             try:
                 return self.wait_engaged(after_ns, min(CLUTCH_RETRY_S, max(0.0, deadline - time.monotonic())), engaged)
             except TimeoutError:

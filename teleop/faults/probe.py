@@ -118,9 +118,11 @@ class FaultProbe:
             self._events.notify_all()
 
     # -- the bench's own messages --------------------------------------------------------------
-    def command(self, kind: CommandKind) -> None:
-        """Send a clutch command as the operator would (issuer ``bench-faults``)."""
-        self._cmd_pub.put(Command(session=self.keys.session, seq=self._cmd_seq, source_ts_ns=time.time_ns(),
+    def command(self, kind: CommandKind, source_ts_ns: int = 0) -> None:
+        """Send a clutch command as the operator would (issuer ``bench-faults``), stamped with the
+        operator's time ``source_ts_ns`` (default: now): sync engages from the first increment
+        sampled at or after a command's source time."""
+        self._cmd_pub.put(Command(session=self.keys.session, seq=self._cmd_seq, source_ts_ns=source_ts_ns or time.time_ns(),
                                   kind=kind, issuer="bench-faults"))
         self._cmd_seq += 1
 
