@@ -34,6 +34,11 @@ from services.robot.tasks.report import TaskReporter
 CONTROL_LOOP = "robot"
 #: How long the state thread waits for the control loop to hand over a snapshot [s].
 SNAPSHOT_WAIT_S = 0.1
+#: Targets the polled subscription holds between two ticks. The ring overwrites the oldest when
+#: full, uncounted: a link that stalls (a big payload ahead of them) then delivers a burst of
+#: 1 kHz targets at once, and 16 would lose some, with any bad or out-of-order ones among them
+#: that must be counted (issue 7). 256 = a quarter second of targets.
+TARGET_QUEUE = 256
 
 
 class RobotNode:
@@ -63,7 +68,7 @@ class RobotNode:
         ctx.log.info("start pose: q = %s rad, tcp = %s m (base frame)",
                      [round(float(v), 3) for v in start.joint_positions_rad],
                      [round(float(v), 4) for v in start.tcp_position_m])
-        self._targets = ctx.bus.polled(ctx.keys.robot_target, RobotTarget)
+        self._targets = ctx.bus.polled(ctx.keys.robot_target, RobotTarget, capacity=TARGET_QUEUE)
         ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
         ctx.add_counters(lambda: {**self._counts, **self._stream.counters()})
         ctx.add_timings(lambda: {"ik": self._ik_us.summary(), "control_tick": self._tick_us.summary()})
