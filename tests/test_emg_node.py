@@ -25,18 +25,13 @@ from services.emg.features import FeatureConfig
 from services.emg.configs import CONFIGS
 from services.emg.model import dumps, save, train
 from tests.emg_data import session_dir
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.integration
 
 START, COUNT, FRAME = 468, 1800, 2  # samples of 7.txt replayed, samples per frame
 
 
-def wait_for(condition, timeout_s, what):
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out waiting for {what}")
-        time.sleep(0.05)
 
 
 def start_service(endpoint, session, args, log_path):

@@ -12,17 +12,12 @@ import pytest
 from common.bus import Bus
 from schemas.keys import SessionKeys
 from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget, ServiceStats
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.integration
 SESSION = "robot_node_test"
 
 
-def wait_for(predicate, timeout_s, what):
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
 
 
 @pytest.fixture

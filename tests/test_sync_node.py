@@ -13,6 +13,7 @@ from common.bus import Bus
 from schemas.keys import SessionKeys
 from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget, ServiceStats
 from services.sync.benchmark import make_increments
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.integration
 
@@ -20,15 +21,6 @@ ROBOT_P = np.array([0.45, 0.05, 0.35])
 ROBOT_Q = (0.0, 1.0, 0.0, 0.0)
 
 
-def wait_for(condition, timeout_s, what, every=None):
-    """Poll ``condition`` (calling ``every`` meanwhile) until true; fail after timeout_s."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out waiting for {what}")
-        if every is not None:
-            every()
-        time.sleep(0.05)
 
 
 @pytest.mark.parametrize("filter_name,scale", [("paper", 1.0), ("best", 2.0)])
