@@ -166,10 +166,23 @@ def test_bus_impairs_matching_publishers_only(router_endpoint, zsession):
     try:
         rx = Bus(zsession, "rx")
         got = {KEYS.imu_upper: [], KEYS.stats("tx"): []}
-        rx.subscribe(KEYS.imu_upper, ImuSample, lambda m, k: got[k].append(m.seq))
-        rx.subscribe(KEYS.stats("tx"), ImuSample, lambda m, k: got[k].append(m.seq))
+        started = False
+        probe_seq = 10_000  # never one of the test's seqs: a late probe is not counted
+        rx.subscribe(KEYS.imu_upper, ImuSample, lambda m, k: got[k].append(m.seq) if m.seq != probe_seq or not started else None)
+        rx.subscribe(KEYS.stats("tx"), ImuSample, lambda m, k: got[k].append(m.seq) if m.seq != probe_seq or not started else None)
         tx = Bus(other, "tx", impairment=Impairment.parse("loss=0.3,dup=0.1,seed=3"))
-        time.sleep(0.3)
+        # Subscriptions in place: probes from an unimpaired bus on the same session arrive on both keys.
+        probe = Bus(other, "probe")
+        probes = [probe.publisher(KEYS.imu_upper), probe.publisher(KEYS.stats("tx"))]
+        deadline = time.monotonic() + 10
+        while not all(got.values()) and time.monotonic() < deadline:
+            for p in probes:
+                p.put(_imu(probe_seq))
+            time.sleep(0.05)
+        assert all(got.values()), "the subscriptions never saw a probe"
+        started = True
+        for seqs in got.values():
+            seqs.clear()
         imu, stats = tx.publisher(KEYS.imu_upper), tx.publisher(KEYS.stats("tx"))
         n = 200
         for seq in range(n):
