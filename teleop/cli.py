@@ -18,23 +18,21 @@ from common.cli import DEFAULT, SessionOpt, ImpairOpt, parse_impair
 from common.zenoh_args import zenoh_command
 from schemas.keys import SessionKeys
 from teleop import router as router_module
-from teleop.bench.faults import faults as faults_bench
-from teleop.bench.latency import latency as latency_bench
-from teleop.bench.tracking import tracking as tracking_bench
+from teleop.lazy_group import lazy_group
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None,
-                  help="Armband teleoperation: two IMU + sEMG armbands drive a robot arm over Zenoh.")
-bench_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Benchmarks: print a table, or JSON with --json.")
+                  help="Armband teleoperation: two IMU + sEMG armbands drive a robot arm over Zenoh.",
+                  cls=lazy_group({"emg": "services.emg.cli:emg_app",
+                                  "calibrate": "teleop.calibrate:calibrate",
+                                  "rezero": "teleop.calibrate:rezero",
+                                  "lsl-outlet": "teleop.lsl_outlet:lsl_outlet"}))
+bench_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Benchmarks: print a table, or JSON with --json.",
+                        cls=lazy_group({"tracking": "teleop.bench.tracking:tracking",
+                                        "latency": "teleop.bench.latency:latency",
+                                        "tasks": "teleop.bench.tasks:tasks",
+                                        "faults": "teleop.bench.faults:faults",
+                                        "calibration": "services.kinematics.bench:calibration"}))
 app.add_typer(bench_app, name="bench")
-bench_app.command("tracking")(tracking_bench)
-bench_app.command("latency")(latency_bench)
-bench_app.command("tasks")(importlib.import_module("teleop.bench.tasks").tasks)
-bench_app.command("faults")(faults_bench)
-app.add_typer(importlib.import_module("services.emg.cli").emg_app, name="emg")
-bench_app.command("calibration")(importlib.import_module("services.kinematics.bench").calibration)
-app.command("calibrate")(importlib.import_module("teleop.calibrate").calibrate)
-app.command("rezero")(importlib.import_module("teleop.calibrate").rezero)
-app.command("lsl-outlet")(importlib.import_module("teleop.lsl_outlet").lsl_outlet)
 
 #: Every service, by name: ``teleop service <name>`` runs ``services.<name>.node:main``.
 SERVICES = ("ingest", "emg", "kinematics", "sync", "robot", "viewer")
