@@ -16,6 +16,12 @@ log = logging.getLogger(__name__)
 
 #: SCHED_FIFO priority of real-time loops (1-99; below the kernel's own threads at 50+ on PREEMPT_RT).
 REALTIME_PRIORITY = 40
+#: SCHED_FIFO priority of the other Python threads of a process with a real-time loop (its state,
+#: check and stats threads). A thread that holds the GIL while an ordinary process preempts it
+#: keeps the loop waiting for the GIL as long (priority inversion): measured here, 1-3 ms loop
+#: periods several times a second with those threads at normal priority. Below the loops, so a
+#: loop still preempts them.
+REALTIME_HELPER_PRIORITY = 20
 #: Set TELEOP_REALTIME=0 to keep every loop at normal priority.
 REALTIME_ENV = "TELEOP_REALTIME"
 #: GIL switch interval for processes with real-time loops [s]: the default 5 ms would let any other

@@ -9,6 +9,7 @@ Usage, in a service's thin Zenoh adapter::
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import signal
@@ -21,7 +22,7 @@ import zenoh
 
 from common.bus import Bus
 from common.impair import Impairment, control_key
-from common.rate import RateLoop
+from common.rate import REALTIME_HELPER_PRIORITY, RateLoop, request_realtime
 from schemas.keys import SessionKeys
 from schemas.messages import ServiceStats
 
@@ -54,6 +55,7 @@ class ServiceContext:
         self._timings: list[Callable[[], dict[str, dict[str, float]]]] = []
         self._zconf = zconf
         self._threads: list[threading.Thread] = []
+        self._realtime = False  # a real-time loop runs here: the other threads run as its helpers
 
     def __enter__(self) -> "ServiceContext":
         setup_logging(self.name)
@@ -103,7 +105,13 @@ class ServiceContext:
             self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
 
     def run_until_stopped(self, poll_s: float = 0.1) -> None:
-        """Declare readiness, then block until SIGINT/SIGTERM or ``stop()``."""
+        """Declare readiness, then block until SIGINT/SIGTERM or ``stop()``.
+
+        The objects made while setting up (modules, models) are frozen out of the garbage
+        collector's reach: a full collection then walks only what the service makes while it
+        runs, so it cannot stall a loop for milliseconds.
+        """
+        gc.freeze()
         self.ready()
         while not self.stop_event.wait(poll_s):
             pass
@@ -147,6 +155,8 @@ class ServiceContext:
 
         def guarded() -> None:
             try:
+                if self._realtime:
+                    request_realtime(REALTIME_HELPER_PRIORITY)
                 target()
             except Exception:
                 self.log.exception("thread %s failed; stopping", name)
@@ -160,8 +170,12 @@ class ServiceContext:
     def rate_loop(self, name: str, rate_hz: float, realtime: bool = False) -> RateLoop:
         """A RateLoop whose statistics are published in this service's ServiceStats.
 
-        ``realtime``: run the loop's thread under SCHED_FIFO where permitted (1 kHz loops).
+        ``realtime``: run the loop's thread under SCHED_FIFO where permitted (1 kHz loops); the
+        threads spawned from then on, and the stats thread, run under SCHED_FIFO below it
+        (``REALTIME_HELPER_PRIORITY``), so none of them is preempted by other processes while it
+        holds the GIL the loop needs.
         """
+        self._realtime = self._realtime or realtime
         loop = RateLoop(rate_hz, realtime=realtime)
         self._loops[name] = loop
         return loop
@@ -174,7 +188,11 @@ class ServiceContext:
 
     # -- internal -----------------------------------------------------------------------------
     def _publish_stats(self) -> None:
+        helper = False  # started before the node declared its loops
         while not self.stop_event.wait(STATS_PERIOD_S):
+            if self._realtime and not helper:
+                helper = True
+                request_realtime(REALTIME_HELPER_PRIORITY)
             self.bus.flush_log()
             counters = self.bus.counters()
             for fn in self._counters:

@@ -144,21 +144,24 @@ def run_stack(opts: StackOptions, console: Console | None = None, sessions: int 
 class CpuMeter:
     """CPU use of every process of a stack between construction and ``read()`` [% of one core].
 
-    ``sample()`` (called while the stack runs) keeps each process's latest CPU time, so a process
-    that exits before ``read()`` (the operator, at the end of its script) is still counted, over
-    the time it ran.
+    A service is measured from when it is ready (its liveliness token), so the seconds a just
+    started process spends importing its libraries (the operator's scipy: ~3 s of CPU) do not
+    count as running cost; the router from construction. ``sample()`` (called while the stack
+    runs) keeps each process's latest CPU time, so a process that exits before ``read()`` (the
+    operator, at the end of its script) is still counted, over the time it ran.
     """
 
     def __init__(self, stack: Stack):
+        self._stack = stack
         self._procs: dict[str, psutil.Process] = {}
         self._start: dict[str, tuple[float, float]] = {}  # CPU time [s], monotonic time [s]
         self._last: dict[str, tuple[float, float]] = {}
         for name, popen in stack.procs.items():
             try:
                 self._procs[name] = psutil.Process(popen.pid)
-                self._start[name] = self._last[name] = (self._cpu_s(self._procs[name]), time.monotonic())
             except psutil.Error:
                 pass
+        self.sample()
 
     @staticmethod
     def _cpu_s(proc: psutil.Process) -> float:
@@ -167,10 +170,14 @@ class CpuMeter:
 
     def sample(self) -> None:
         for name, proc in self._procs.items():
+            if name not in self._start and name != "router" and not self._stack.is_alive(name):
+                continue  # still starting
             try:
-                self._last[name] = (self._cpu_s(proc), time.monotonic())
+                now = (self._cpu_s(proc), time.monotonic())
             except psutil.Error:  # exited: its last sample stands
-                pass
+                continue
+            self._start.setdefault(name, now)
+            self._last[name] = now
 
     def read(self) -> dict[str, float]:
         self.sample()

@@ -19,6 +19,9 @@ from services.sync.synchroniser import Synchroniser
 
 CHECK_RATE_HZ = 250.0  # Algorithm 1, Host 2, Thread_Receive
 CONTROL_RATE_HZ = 1000.0  # Algorithm 1, Host 2, Thread_Control
+#: Messages per input key a polled subscription holds between two control ticks: a burst after
+#: a link stall must not overwrite (uncounted) increments the stream bookkeeping has to see.
+INPUT_QUEUE = 256
 
 
 class SyncNode:
@@ -33,14 +36,17 @@ class SyncNode:
         self._control_us = PercentileWindow()
         self._check_us = PercentileWindow()
         bus, keys, sync = ctx.bus, ctx.keys, synchroniser
-        # Callbacks enqueue or store (Algorithm 1: the check takes the data). An increment or a
-        # command is also checked at once, on its zenoh thread: waiting for the 250 Hz check loop
-        # would add 2 ms on average (4 ms at worst) to every increment's way to the robot. The
-        # loop still checks every 4 ms (commands latching on a later RobotState, faults).
-        bus.subscribe(keys.arm_increment, ArmIncrement, lambda m, _k: self._checked(sync.push_increment, m))
-        bus.subscribe(keys.command, Command, lambda m, _k: self._checked(sync.push_command, m))
-        bus.subscribe(keys.robot_state, RobotState, lambda m, _k: sync.set_robot_state(m))
-        bus.subscribe(keys.grip, GripState, lambda m, _k: sync.set_grip(m, time.time_ns()))
+        # The inputs wait in polled subscriptions that the control loop drains at the start of
+        # each tick (Algorithm 1: the check takes the data); an increment or a command is then
+        # checked at once: waiting for the 250 Hz check loop would add 2 ms on average (4 ms at
+        # worst) to every increment's way to the robot. The check loop still checks every 4 ms
+        # (commands latching on a later RobotState, faults). No Python runs per arrival on a
+        # zenoh thread, which (at normal priority, holding the GIL and the synchroniser's lock)
+        # would keep the 1 kHz loop waiting whenever another process preempted it.
+        self._increments = bus.polled(keys.arm_increment, ArmIncrement, capacity=INPUT_QUEUE)
+        self._commands = bus.polled(keys.command, Command, capacity=INPUT_QUEUE)
+        self._states = bus.polled(keys.robot_state, RobotState, capacity=INPUT_QUEUE)
+        self._grips = bus.polled(keys.grip, GripState, capacity=INPUT_QUEUE)
         # Liveliness sees the robot process die at once (the seq check in set_robot_state only
         # when a new one publishes): the clutch opens before a restarted robot can follow.
         self._robot_token = ctx.session.liveliness().declare_subscriber(keys.alive("robot"), self._on_robot_token)
@@ -51,9 +57,23 @@ class SyncNode:
         ctx.spawn("check", lambda: self._run_check(check))
         ctx.spawn("control", lambda: self._run_control(control))
 
-    def _checked(self, push, msg) -> None:
-        push(msg, time.time_ns())
-        self.sync.check()
+    def _take_inputs(self) -> None:
+        """Hand what arrived since the last tick to the synchroniser; check at once if it was an
+        increment or a command."""
+        sync, now = self.sync, time.time_ns()
+        for state in self._states.drain():
+            sync.set_robot_state(state)
+        for grip in self._grips.drain():
+            sync.set_grip(grip, now)
+        pushed = False
+        for command in self._commands.drain():
+            sync.push_command(command, now)
+            pushed = True
+        for increment in self._increments.drain():
+            sync.push_increment(increment, now)
+            pushed = True
+        if pushed:
+            sync.check()
 
     def _on_robot_token(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
@@ -82,6 +102,7 @@ class SyncNode:
         while self._ctx.running:
             loop.sleep()
             t0 = time.perf_counter_ns()
+            self._take_inputs()
             target = sync.control(time.time_ns())
             if target is not None:
                 msg.seq = self._seq
