@@ -47,8 +47,8 @@ class RobotCore:
         self.q_cmd = self.sim.q_arm.copy()
         self._dq_cmd = np.zeros(7)  # commanded joint velocity of the last tick [rad/s]
         start = self.ik.tcp_pose(self.q_cmd)
-        self.achieved = AchievedPose(start.translation, start.rotation)
         self.governor = TargetGovernor(self.params, start.translation, start.rotation)
+        self._limited = False  # the last IK step was cut short
         self.last_output: GovernorOutput | None = None
         self.last_ik: IkStep | None = None
         self.status = RobotStatus.NOT_ENGAGED
@@ -68,21 +68,27 @@ class RobotCore:
 
     def tick(self, now_s: float) -> RobotStatus:
         """One control period; ``now_s`` is the caller's monotonic time [s]."""
+        # The kinematics of the joint command, once per tick: the TCP pose the last step reached
+        # (for the governor) and the Jacobian this tick's IK step starts from.
+        start = time.perf_counter_ns()
+        J = self.ik.jacobian(self.q_cmd)
+        tcp = self.ik.data.oMf[self.ik.tcp]
+        self.achieved = AchievedPose(tcp.translation.copy(), tcp.rotation.copy(), self._limited)
+        fk_ns = time.perf_counter_ns() - start
         out = self.governor.update(now_s, self.achieved)
         if out.status is RobotStatus.ESTOP:  # every joint holds its command, not only the TCP
             dq_cmd = np.zeros(7)
             self.ik.stop()
             self.ik_ns = 0
-            self.achieved.limited = False
+            self._limited = False
         else:
             start = time.perf_counter_ns()
-            ik = self.ik.step(self.q_cmd, out.position, out.rotation, out.twist)
-            self.ik_ns = time.perf_counter_ns() - start
+            ik = self.ik.step(self.q_cmd, out.position, out.rotation, out.twist, jacobian=J)
+            self.ik_ns = time.perf_counter_ns() - start + fk_ns
             self.last_ik = ik
             dq_cmd = (ik.q - self.q_cmd) / CONTROL_PERIOD_S
             self.q_cmd = ik.q
-            pose = self.ik.tcp_pose(self.q_cmd)
-            self.achieved = AchievedPose(pose.translation, pose.rotation, ik.limited)
+            self._limited = ik.limited
         # an e-stop stops the command at once: the PD brakes, no feedforward of that step
         ddq_cmd = np.zeros(7) if out.status is RobotStatus.ESTOP else (dq_cmd - self._dq_cmd) / CONTROL_PERIOD_S
         self._dq_cmd = dq_cmd

@@ -102,15 +102,16 @@ class DlsIk:
 
     # -- one iteration ------------------------------------------------------------------------
     def step(self, q: np.ndarray, target_position: np.ndarray, target_rotation: np.ndarray,
-             target_twist: np.ndarray | None = None) -> IkStep:
+             target_twist: np.ndarray | None = None, jacobian: np.ndarray | None = None) -> IkStep:
         """One iteration from joint command ``q`` towards the target TCP pose (Σ_MB, m / 3×3).
 
         ``target_twist`` (linear [m/s], angular [rad/s], base frame) is the target's own motion,
         fed forward so that a moving target is tracked without lag; the pose error is corrected
         at ``ik_gain_per_s``. ``q`` is the command of the previous step (the IK remembers that
-        step to limit joint accelerations).
+        step to limit joint accelerations). ``jacobian``: ``self.jacobian(q)``, if the caller has
+        just computed it (the kinematics of ``q`` are then not computed again).
         """
-        J = self.jacobian(q)
+        J = self.jacobian(q) if jacobian is None else jacobian
         tcp = self.data.oMf[self.tcp]
         e = self._error
         e[:3] = target_position - tcp.translation
