@@ -104,7 +104,8 @@ def replay(
     tolerance_mm: Annotated[float, typer.Option(help="With --compare: largest TCP deviation allowed [mm].")] = 1.0,
 ) -> None:
     """Publish a recording again with its original timing."""
-    from teleop.recording import ROBOT_INPUTS, ReplayCheck, read_recording, replay as replay_messages
+    from teleop.recording import (ROBOT_INPUTS, ReplayCheck, as_the_robot_host_took_them, read_recording,
+                                  replay as replay_messages)
 
     if not file.is_file():
         raise typer.BadParameter(f"{file} does not exist", param_hint="FILE")
@@ -118,17 +119,25 @@ def replay(
         try:
             check = ReplayCheck(zs, file, to_session, only, exclude) if compare else None
             time.sleep(0.5)  # let subscribers' interest reach us before the first put
-            result = replay_messages(zs, read_recording(file, only, exclude), speed=speed, to_session=to_session,
-                                     stop=stop, live_timestamps=not recorded_timestamps)
+            messages = read_recording(file, only, exclude)
+            if compare:  # paced as the recorded sync took them; read before the clock starts (a chunk
+                # parsed mid-replay made it 40-100 ms late)
+                messages = iter(as_the_robot_host_took_them(file, list(messages)))
+            result = replay_messages(zs, messages, speed=speed, to_session=to_session,
+                                     stop=stop, live_timestamps=not recorded_timestamps, realtime=True)
             if check is not None:
                 time.sleep(1.0)  # the last states of the replayed robot
                 comparison = check.compare(result.clock)
+                takes = check.takes_summary(result.clock)
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="FILE") from exc
     console.print(f"replayed {result.count} messages from {file} (at most {result.max_late_s * 1e3:.1f} ms late)")
     if check is not None:
         if check.missing_increments:
-            console.print(f"the recording misses {check.missing_increments} increments (seq gaps)")
+            console.print(f"the recording misses {check.missing_increments} increments (seq gaps), "
+                          f"{check.missing_taken} of them taken by the recorded sync")
+        if takes:
+            console.print(takes, soft_wrap=True)
         console.print(comparison.summary(), soft_wrap=True)
         if comparison.max_deviation_m > tolerance_mm / 1e3:
             raise typer.Exit(1)

@@ -12,10 +12,11 @@ from __future__ import annotations
 import fnmatch
 import json
 import logging
+import os
 import struct
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -27,6 +28,7 @@ from mcap.writer import Writer
 from pydantic import ValidationError
 
 from common.bus import Bus
+from common.rate import request_realtime
 from schemas.keys import ROOT, SessionKeys, model_of, split_key
 from schemas.messages import RobotState
 
@@ -124,6 +126,11 @@ class RecordedMessage:
     log_time_ns: int  # when the recorder received it
     publish_time_ns: int  # when the sender sent it (its publish_ts_ns), else the log time
     data: bytes
+    replay_ns: int = 0  # the recorded instant to replay it at, if not its publish time
+
+    @property
+    def due_ns(self) -> int:
+        return self.replay_ns or self.publish_time_ns
 
 
 def _selected(suffix: str, include: list[str] | None, exclude: list[str] | None) -> bool:
@@ -227,7 +234,7 @@ class ReplayResult:
 
 def replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: float = 1.0,
            to_session: str | None = None, stop: threading.Event | None = None,
-           live_timestamps: bool = True) -> ReplayResult:
+           live_timestamps: bool = True, realtime: bool = False) -> ReplayResult:
     """Publish recorded messages with their original spacing divided by ``speed``.
 
     The spacing is the senders' (publish times): a recorder that fell behind and received a burst
@@ -235,20 +242,35 @@ def replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: f
     starts with the first message, however long finding it in the file took.
 
     With ``live_timestamps`` (default) every timestamp is mapped through the replay's clock
-    (:class:`ReplayClock`): each message is as old, when it is due, as it was when it was sent."""
+    (:class:`ReplayClock`): each message is as old, when it is due, as it was when it was sent.
+
+    ``realtime``: pace from a SCHED_FIFO thread where permitted, like the services' 1 kHz loops
+    (at normal priority, on a loaded host, messages went out up to ~40 ms late), then back to
+    normal priority. Give the messages as a list if they must go out on time: reading the next
+    chunk of a file takes a few tens of milliseconds."""
     if speed <= 0:
         raise ValueError(f"speed must be positive, got {speed}")
+    realtime = realtime and request_realtime()
+    try:
+        return _replay(session, messages, speed, to_session, stop, live_timestamps)
+    finally:
+        if realtime:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+def _replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: float,
+            to_session: str | None, stop: threading.Event | None, live_timestamps: bool) -> ReplayResult:
     publishers: dict[str, zenoh.Publisher] = {}
     result = ReplayResult()
     for msg in messages:
         if stop is not None and stop.is_set():
             break
         if result.clock is None:
-            result.clock = ReplayClock.starting_now(msg.publish_time_ns, speed)
+            result.clock = ReplayClock.starting_now(msg.due_ns, speed)
         key = retarget(msg.key, to_session)
         if key not in publishers:
             publishers[key] = session.declare_publisher(key, express=True)
-        due = result.clock.due_perf_ns(msg.publish_time_ns)
+        due = result.clock.due_perf_ns(msg.due_ns)
         delay = due - time.perf_counter_ns()
         if delay > 0:
             time.sleep(delay / 1e9)
@@ -264,6 +286,72 @@ def replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: f
 #: What the robot host receives from the operator host. Replayed into a fresh sync + robot, they
 #: drive it as in the recorded run (``teleop replay --compare``).
 ROBOT_INPUTS = ("arm/increment", "grip", "cmd")
+
+
+def sync_takes(targets: Iterator[bytes], seen: list[tuple[int, bool]] | None = None) -> dict[int, int]:
+    """When a sync took each increment, from its RobotTarget payloads: source_ts_ns -> the
+    publish time of the first engaged target that shows it (its ``source_ts_ns``: the newest
+    increment that influenced it). ``seen`` collects (publish time, engaged) of every target."""
+    first: dict[int, int] = {}
+    for data in targets:
+        try:
+            target = json.loads(data)
+            source, published, engaged = target["source_ts_ns"], target["publish_ts_ns"], target["engaged"] is True
+        except (ValueError, KeyError, TypeError):
+            continue
+        if seen is not None:
+            seen.append((published, engaged))
+        if engaged and source and published < first.get(source, published + 1):
+            first[source] = published
+    return first
+
+
+def as_the_robot_host_took_them(path: Path, messages: list[RecordedMessage]) -> list[RecordedMessage]:
+    """``messages`` (of the recording at ``path``), each increment due when the recorded sync
+    took it rather than when it was sent; in the order they are due.
+
+    The sync's target depends on when the increments arrive, not only on their timestamps: it
+    carries its newest estimate forward (at most ``max_prediction_s`` past its sample) until the
+    next increment arrives and blends onto that one from the tick it arrived. So an increment
+    held up on the way (a loaded host: 20-60 ms, a few times a run) bends the recorded path, and
+    a replay sent on time would not. The recording shows when the sync took each increment: the
+    first engaged robot target whose ``source_ts_ns`` (the newest increment that influenced it)
+    is that increment's. An increment is due then, less the run's typical delivery time (the
+    median of those delays), and never before it was published: a regular delivery is replayed
+    as it was sent, a held-up one as held up. One the sync took together with a later one (in
+    the same tick) is due with it. Increments while the sync was not engaged (its targets then
+    derive from no increment) and the other keys keep their publish times.
+    """
+    targets: list[tuple[int, bool]] = []  # (publish time, engaged)
+    first_use = sync_takes((msg.data for msg in read_recording(path, include=["robot/target"])), targets)
+    targets.sort()
+    target_times = np.array([t for t, _ in targets], dtype=np.int64)
+
+    def in_engagement(t_ns: int) -> bool:  # the newest target before t_ns was engaged
+        i = int(np.searchsorted(target_times, t_ns)) - 1
+        return i >= 0 and targets[i][1]
+
+    increments: list[tuple[int, int]] = []  # (source time, index in messages)
+    for i, msg in enumerate(messages):
+        if split_key(msg.key)[1] == "arm/increment":
+            try:
+                increments.append((int(json.loads(msg.data)["source_ts_ns"]), i))
+            except (ValueError, KeyError, TypeError):
+                continue
+    delays = [first_use[s] - messages[i].publish_time_ns for s, i in increments if s in first_use]
+    delivery_ns = int(np.median(delays)) if delays else 0
+    due = {}
+    later = None  # when the next increment (in source order) is due, if the sync was engaged
+    for source, i in sorted(increments, reverse=True):
+        published = messages[i].publish_time_ns
+        if source in first_use:
+            due[i] = later = max(published, first_use[source] - delivery_ns)
+        elif in_engagement(published):
+            due[i] = later = published if later is None else max(published, later)
+        else:
+            later = None
+    paced = [replace(msg, replay_ns=due[i]) if i in due else msg for i, msg in enumerate(messages)]
+    return sorted(paced, key=lambda m: m.due_ns)
 
 
 @dataclass(frozen=True)
@@ -354,10 +442,31 @@ class ReplayCheck:
         seqs = sorted({i.get("seq") for i in increments if isinstance(i.get("seq"), int)})
         #: increments missing from the recording (seq gaps: lost on the way or by a recorder that fell behind)
         self.missing_increments = seqs[-1] - seqs[0] + 1 - len(seqs) if seqs else 0
+        self._recorded_takes = sync_takes(m.data for m in read_recording(path, include=["robot/target"]))
+        #: of those, the ones the recorded sync took (the others it lost too: a replay without them is faithful)
+        self.missing_taken = len(set(self._recorded_takes) - self.sources)
         self.keys = SessionKeys(to_session or recorded_session)
         self.replayed: list[RobotState] = []
         Bus(session, "replay-check").subscribe(self.keys.robot_state, RobotState,
                                                lambda m, _k: self.replayed.append(m))
+        self._targets: list[bytes] = []  # the replayed sync's, parsed afterwards (1 kHz)
+        self._target_sub = session.declare_subscriber(self.keys.robot_target,
+                                                      lambda sample: self._targets.append(sample.payload.to_bytes()))
+
+    def take_offsets_ms(self, clock: ReplayClock) -> np.ndarray:
+        """For each increment both syncs took: when the replayed one took it minus when the
+        recorded one did, on the recording's time [ms] (see :func:`sync_takes`). The replay
+        reproduces the path only if these stay within a few milliseconds."""
+        replayed = {clock.to_recorded(s): clock.to_recorded(t) for s, t in sync_takes(iter(self._targets)).items()}
+        return np.array([(replayed[s] - t) / 1e6 for s, t in self._recorded_takes.items() if s in replayed])
+
+    def takes_summary(self, clock: ReplayClock | None) -> str | None:
+        """One line on :meth:`take_offsets_ms`; None if no increment was taken by both."""
+        offsets = abs(self.take_offsets_ms(clock)) if clock is not None else np.array([])
+        if not offsets.size:
+            return None
+        return (f"the replayed sync took {offsets.size} increments within {offsets.max():.1f} ms "
+                f"(p95 {np.percentile(offsets, 95):.1f} ms) of when the recorded one did")
 
     def compare(self, clock: ReplayClock | None) -> PathComparison:
         """``clock``: the replay's (None: nothing was replayed, a ValueError)."""

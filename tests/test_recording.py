@@ -8,8 +8,9 @@ import zenoh
 from common.bus import Bus
 from common.zenoh_args import client_config
 from schemas.keys import SessionKeys
-from schemas.messages import Command, GripState, RobotState, RobotStatus
-from teleop.recording import McapRecorder, ReplayClock, compare_paths, read_recording, replay, retime
+from schemas.messages import ArmIncrement, Command, GripState, RobotState, RobotStatus, RobotTarget
+from teleop.recording import (McapRecorder, ReplayClock, as_the_robot_host_took_them, compare_paths, read_recording,
+                              replay, retime, sync_takes)
 
 KEYS = SessionKeys("rec")
 
@@ -109,3 +110,47 @@ def test_a_truncated_recording_is_a_clear_error(tmp_path, zsession):
     not_mcap.write_bytes(b"hello")
     with pytest.raises(ValueError):
         list(read_recording(not_mcap))
+
+
+def _write(path, messages):
+    """An MCAP file of (key, model) pairs, as `teleop record` writes them (log time = publish time)."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start()
+        channels = {}
+        for key, msg in messages:
+            if key not in channels:
+                channels[key] = writer.register_channel(topic=key, message_encoding="json", schema_id=0)
+            writer.add_message(channels[key], log_time=msg.publish_ts_ns, publish_time=msg.publish_ts_ns,
+                               data=msg.model_dump_json().encode())
+        writer.finish()
+
+
+def test_increments_are_replayed_when_the_recorded_sync_took_them(tmp_path):
+    """Increments every 20 ms, taken 1 ms after they were sent, except #3 and #4, held up and
+    taken together 11 ms after #4 was sent (the targets show #4 only); #0 came before the engage.
+    Paced as the sync took them: each when it was taken less the typical 1 ms delivery (so the
+    regular ones at their publish times), #3 with #4; #0 at its publish time."""
+    ms = 1_000_000
+    t0 = 10**18
+    increments = [ArmIncrement(session="rec", seq=k, prev_seq=k - 1, source_ts_ns=t0 + 20 * k * ms,
+                               publish_ts_ns=t0 + 20 * k * ms + ms, wrist_position_m=(0.0, 0.0, 0.0),
+                               delta_p_m=(0.0, 0.0, 0.0), forearm_quaternion=(1.0, 0.0, 0.0, 0.0),
+                               delta_q=(1.0, 0.0, 0.0, 0.0)) for k in range(6)]
+    took = {1: 22, 2: 42, 4: 92, 5: 102}  # [ms] after t0: the tick whose target first showed it
+    targets = []
+    for t in range(10, 110):  # 1 kHz, engaged from 10 ms on, showing the newest increment taken
+        newest = max((k for k, at in took.items() if at <= t), default=None)
+        targets.append(RobotTarget(session="rec", seq=t, publish_ts_ns=t0 + t * ms, position_m=(0.3, 0.0, 0.5),
+                                   quaternion=(1.0, 0.0, 0.0, 0.0), gripper_closed=False, engaged=True,
+                                   source_ts_ns=increments[newest].source_ts_ns if newest is not None else 0))
+    path = tmp_path / "run.mcap"
+    _write(path, sorted([(KEYS.arm_increment, i) for i in increments] + [(KEYS.robot_target, t) for t in targets],
+                        key=lambda m: m[1].publish_ts_ns))
+    assert sync_takes(m.data for m in read_recording(path, include=["robot/target"])) == {
+        increments[k].source_ts_ns: t0 + at * ms for k, at in took.items()}
+    paced = as_the_robot_host_took_them(path, list(read_recording(path, include=["arm/increment"])))
+    assert [(m.due_ns - t0) / ms for m in paced] == [1, 21, 41, 91, 91, 101]
+    assert [m.data for m in paced] == [i.model_dump_json().encode() for i in increments]  # unchanged, in order
