@@ -27,7 +27,6 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from pydantic import ValidationError
 
-from common.bus import Bus
 from common.rate import request_realtime
 from schemas.keys import ROOT, SessionKeys, model_of, split_key
 from schemas.messages import RobotState
@@ -427,8 +426,12 @@ def recorded_robot_states(path: Path) -> tuple[str, list[RobotState]]:
 
 
 class ReplayCheck:
-    """``teleop replay --compare``: collects the robot states of the session a replay drives
-    (create it before replaying), then compares their path with the recorded one."""
+    """``teleop replay --compare``: collects the robot states and targets of the session a replay
+    drives (create it before replaying), then compares their path with the recorded one.
+
+    They wait in native zenoh FIFO channels until the replay has ended: no Python runs on a zenoh
+    thread meanwhile, so none holds the GIL the replay's real-time pacing thread needs (with a
+    Python callback per 1 kHz target, the replay went out up to ~45 ms late on a loaded host)."""
 
     def __init__(self, session: zenoh.Session, path: Path, to_session: str | None,
                  include: list[str] | None = None, exclude: list[str] | None = None):
@@ -447,16 +450,28 @@ class ReplayCheck:
         self.missing_taken = len(set(self._recorded_takes) - self.sources)
         self.keys = SessionKeys(to_session or recorded_session)
         self.replayed: list[RobotState] = []
-        Bus(session, "replay-check").subscribe(self.keys.robot_state, RobotState,
-                                               lambda m, _k: self.replayed.append(m))
-        self._targets: list[bytes] = []  # the replayed sync's, parsed afterwards (1 kHz)
-        self._target_sub = session.declare_subscriber(self.keys.robot_target,
-                                                      lambda sample: self._targets.append(sample.payload.to_bytes()))
+        self._targets: list[bytes] = []  # the replayed sync's RobotTarget payloads
+        times = [s.measured_ts_ns for s in self.recorded]
+        backlog = int((max(times) - min(times)) / 1e9 * 1500) + 10_000  # the whole replay's 1 kHz targets
+        self._state_sub, self._target_sub = (
+            session.declare_subscriber(key, zenoh.handlers.FifoChannel(backlog))
+            for key in (self.keys.robot_state, self.keys.robot_target))
+
+    def _collect(self) -> None:
+        """Take what the subscriptions hold (invalid states are left out)."""
+        while (sample := self._state_sub.try_recv()) is not None:
+            try:
+                self.replayed.append(RobotState.model_validate_json(sample.payload.to_bytes()))
+            except ValidationError:
+                continue
+        while (sample := self._target_sub.try_recv()) is not None:
+            self._targets.append(sample.payload.to_bytes())
 
     def take_offsets_ms(self, clock: ReplayClock) -> np.ndarray:
         """For each increment both syncs took: when the replayed one took it minus when the
         recorded one did, on the recording's time [ms] (see :func:`sync_takes`). The replay
         reproduces the path only if these stay within a few milliseconds."""
+        self._collect()
         replayed = {clock.to_recorded(s): clock.to_recorded(t) for s, t in sync_takes(iter(self._targets)).items()}
         return np.array([(replayed[s] - t) / 1e6 for s, t in self._recorded_takes.items() if s in replayed])
 
@@ -472,4 +487,5 @@ class ReplayCheck:
         """``clock``: the replay's (None: nothing was replayed, a ValueError)."""
         if clock is None:
             raise ValueError("nothing was replayed: no message matched the selection")
+        self._collect()
         return compare_paths(self.recorded, list(self.replayed), clock, self.sources)
