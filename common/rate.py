@@ -22,6 +22,12 @@ REALTIME_PRIORITY = 40
 #: periods several times a second with those threads at normal priority. Below the loops, so a
 #: loop still preempts them.
 REALTIME_HELPER_PRIORITY = 20
+#: SCHED_FIFO priority that a process on the path from the bands to the robot (router, ingest,
+#: kinematics, emg, sync, robot) takes before it opens its zenoh session: zenoh's threads
+#: (network I/O, subscriber callbacks) and the service's own threads inherit it, so a sample on
+#: its way to the robot does not wait behind ordinary processes (on a loaded host the operator's
+#: samples came seconds late at normal priority).
+REALTIME_IO_PRIORITY = 10
 #: Set TELEOP_REALTIME=0 to keep every loop at normal priority.
 REALTIME_ENV = "TELEOP_REALTIME"
 #: GIL switch interval for processes with real-time loops [s]: the default 5 ms would let any other
@@ -44,6 +50,17 @@ def request_realtime(priority: int = REALTIME_PRIORITY) -> bool:
         log.warning("real-time scheduling not permitted (%s): the loop runs at normal priority", exc)
         return False
     return True
+
+
+def request_realtime_io() -> bool:
+    """Run the calling thread, and the threads it starts from now on (zenoh's too: they inherit
+    it), under SCHED_FIFO at ``REALTIME_IO_PRIORITY``; not in a process started with a positive
+    nice value (a background run that asked to yield, e.g. tests under ``nice -n 19``), whose
+    messages then compete like any other process's. False if not done.
+    """
+    if os.nice(0) > 0:
+        return False
+    return request_realtime(REALTIME_IO_PRIORITY)
 
 
 class RateLoop:

@@ -22,7 +22,7 @@ import zenoh
 
 from common.bus import Bus
 from common.impair import Impairment, control_key
-from common.rate import REALTIME_HELPER_PRIORITY, RateLoop, request_realtime
+from common.rate import REALTIME_HELPER_PRIORITY, RateLoop, request_realtime, request_realtime_io
 from schemas.keys import SessionKeys
 from schemas.messages import ServiceStats
 
@@ -44,8 +44,12 @@ def setup_logging(service: str, level: str | None = None) -> None:
 class ServiceContext:
     """Everything a service needs around its pure logic."""
 
-    def __init__(self, name: str, zconf: zenoh.Config, session: str, install_signals: bool = True):
+    def __init__(self, name: str, zconf: zenoh.Config, session: str, install_signals: bool = True,
+                 realtime_io: bool = False):
+        """``realtime_io``: a service on the real-time path, whose zenoh threads run under
+        SCHED_FIFO (``common.rate.request_realtime_io``, from the thread that opens the session)."""
         self.name = name
+        self._realtime_io = realtime_io
         self.keys = SessionKeys(session)
         self.log = logging.getLogger(name)
         self.stop_event = threading.Event()
@@ -63,6 +67,8 @@ class ServiceContext:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: self.stop())
         impairment = Impairment.from_env()  # TELEOP_IMPAIR; a bad spec fails before connecting
+        if self._realtime_io:
+            request_realtime_io()
         self.session = zenoh.open(self._zconf)
         self.bus = Bus(self.session, self.name, impairment=impairment)
         if impairment is not None and impairment.control:  # benchmarks change it while we run

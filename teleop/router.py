@@ -9,6 +9,7 @@ import threading
 import typer
 import zenoh
 
+from common.rate import request_realtime_io
 from common.service import setup_logging
 from common.zenoh_args import zenoh_command
 
@@ -24,6 +25,7 @@ def router(zconf: zenoh.Config) -> None:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    request_realtime_io()  # its threads inherit it: it routes the 1 kHz targets
     with zenoh.open(zconf) as session:
         log.info("router %s listening on %s", session.zid(), zconf.get_json("listen/endpoints"))
         stop.wait()

@@ -37,3 +37,25 @@ def test_realtime_applies_to_the_loop_thread_only():
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the test's own thread is untouched
     if result["rt"]:
         assert result["policy"] == os.SCHED_FIFO
+
+
+def test_realtime_io_is_inherited_by_new_threads_and_not_taken_by_a_niced_process():
+    import os
+    import subprocess
+    import sys
+
+    probe = ("import os, threading; from common.rate import request_realtime_io\n"
+             "ok = request_realtime_io(); seen = []\n"
+             "t = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0))); t.start(); t.join()\n"
+             "print(int(ok), os.sched_getscheduler(0), seen[0])")
+
+    def run(nice: int) -> list[int]:
+        out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                             preexec_fn=lambda: os.nice(nice), cwd=os.path.dirname(os.path.dirname(__file__)))
+        return [int(v) for v in out.stdout.split()]
+
+    assert run(5) == [0, os.SCHED_OTHER, os.SCHED_OTHER]  # a niced process yields
+    if os.nice(0) == 0:  # only an un-niced runner can start an un-niced process
+        ok, policy, thread_policy = run(0)
+        if ok:  # permitted here (root or CAP_SYS_NICE)
+            assert policy == thread_policy == os.SCHED_FIFO

@@ -215,6 +215,6 @@ def main(
                              lsl_prefix=lsl_prefix, task=task, interface=interface, scale=scale)
     except (ValueError, CsvFormatError) as exc:
         raise typer.BadParameter(str(exc)) from exc
-    with ServiceContext("ingest", zconf, session) as ctx:
+    with ServiceContext("ingest", zconf, session, realtime_io=True) as ctx:  # the bands: on time
         IngestNode(ctx, device, duration, wait_for=[n for n in (wait_for or "").split(",") if n])
         ctx.run_until_stopped()

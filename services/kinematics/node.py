@@ -140,6 +140,6 @@ def main(
                                       pair_wait_s=pair_wait_s, alignment=alignment, rezero_s=rezero_s)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc
-    with ServiceContext("kinematics", zconf, session) as ctx:
+    with ServiceContext("kinematics", zconf, session, realtime_io=True) as ctx:
         KinematicsNode(ctx, pipeline)
         ctx.run_until_stopped()

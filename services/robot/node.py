@@ -193,6 +193,6 @@ def main(
         raise typer.BadParameter(f"unknown scene {scene!r}; choose from {', '.join(SCENES)}", param_hint="--scene")
     if scene_seed < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--scene-seed")
-    with ServiceContext("robot", zconf, session) as ctx:
+    with ServiceContext("robot", zconf, session, realtime_io=True) as ctx:
         RobotNode(ctx, robot_params, scene, scene_seed)
         ctx.run_until_stopped()

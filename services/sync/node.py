@@ -130,7 +130,7 @@ def main(
         raise typer.BadParameter("must be > 0", param_hint="--scale")
     if window < 1:
         raise typer.BadParameter("must be >= 1", param_hint="--window")
-    with ServiceContext("sync", zconf, session) as ctx:
+    with ServiceContext("sync", zconf, session, realtime_io=True) as ctx:
         SyncNode(ctx, Synchroniser(make_smoother(filter, scale, window)))
         ctx.log.info("filter %s, scale %g, window %d: publishing %s at %.0f Hz",
                      filter, scale, window, ctx.keys.robot_target, CONTROL_RATE_HZ)

@@ -189,6 +189,26 @@ def pair_ready_ns(forearm: dict[int, int], upper: dict[int, int]) -> dict[int, i
     return out
 
 
+def host_cpu_ticks() -> list[int] | None:
+    """The machine's CPU time counters (/proc/stat: user nice system idle iowait irq softirq
+    steal ...), or None where there is no /proc."""
+    try:
+        with open("/proc/stat") as f:
+            return [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+
+
+def host_usage(before: list[int], after: list[int]) -> dict[str, float]:
+    """How busy the whole machine was between two :func:`host_cpu_ticks` [% of all cores]:
+    every process (other users' too), and the time the hypervisor gave to other guests
+    (steal), which no scheduling inside this machine can win back."""
+    d = [b - a for a, b in zip(before, after)]
+    total = sum(d[:8]) or 1
+    return {"busy_percent": 100.0 * (d[0] + d[1] + d[2] + d[5] + d[6]) / total,
+            "steal_percent": 100.0 * d[7] / total}
+
+
 def tracking_lag_ms(result: TrackingResult, max_lag_ms: float = 400.0) -> float:
     """The delay τ that best aligns T_R(t) with T_H(t − τ), by least squares on a 1 ms grid."""
     t = result.t_s
@@ -243,7 +263,9 @@ def latency(
     """End-to-end and per-hop latency, 1 kHz loop jitter, IK time and CPU per service."""
     opts = StackOptions(session="lat", shape=shape, filter=filter, duration_s=duration, log_dir=log_dir,
                         impair=parse_impair(impair))
+    before = host_cpu_ticks()
     run = run_stack(opts, console=Console(stderr=True), sessions=sessions, probe=LatencyProbe)
+    after = host_cpu_ticks()
     per_session = {sid: session_report(run.probes[sid], run.results[sid]) for sid in run.results}
     first = next(iter(per_session.values()))
     services = [v for k, v in run.cpu_percent.items() if k != "router"]
@@ -251,6 +273,8 @@ def latency(
               "cpu_percent_per_session": sum(services) / sessions,
               "cpu_percent_per_session_with_router": (sum(services) + run.cpu_percent.get("router", 0.0)) / sessions,
               "sessions": sessions}
+    if before is not None and after is not None:
+        report["host"] = host_usage(before, after)
     if sessions > 1:
         report["per_session"] = per_session
     if json_out:
@@ -287,4 +311,7 @@ def _print_tables(report: dict, per_session: dict) -> None:
     for name, v in sorted(report["cpu_percent"].items()):
         ct.add_row(name, f"{v:.1f}")
     ct.add_row("per session (all but the router)", f"{report['cpu_percent_per_session']:.1f}")
+    if "host" in report:
+        ct.add_row("machine busy, all processes [% of all cores]", f"{report['host']['busy_percent']:.1f}")
+        ct.add_row("hypervisor steal [% of all cores]", f"{report['host']['steal_percent']:.1f}")
     console.print(ct)
