@@ -1,8 +1,9 @@
 """Host 2 of Algorithm 1 without the network: inputs in, one robot target per control tick out.
 
-Threads: zenoh callbacks call ``push_*``/``set_*`` (they only enqueue or store the latest value);
-the 250 Hz check loop calls ``check`` (drains the queue into the clutch and the smoother); the
-1 kHz control loop calls ``control``. One lock serialises ``check`` and ``control``.
+Threads: the inputs' receiver (the node's control loop, or any thread) calls ``push_*``/``set_*``
+(they only enqueue or store the latest value); the 250 Hz check loop calls ``check`` (drains the
+queue into the clutch and the smoother); the 1 kHz control loop calls ``control``. One lock
+serialises ``check`` and ``control``.
 
 Target while disengaged: before the first ENGAGE it is the robot's latest measured pose; after a
 DISENGAGE/ESTOP it holds where it was. Losing the robot (its liveliness token gone, or its
