@@ -8,7 +8,7 @@ from common.quaternion import angle_between, conjugate, from_rotation, multiply,
 from services.sync.benchmark import make_increments
 from services.sync.filters import tangent
 from services.sync.filters.best import BestFilter, BestParams
-from services.sync.filters.cv_kalman import ConstantVelocityGain
+from services.sync.filters.kalman import KinematicGain
 from services.sync.filters.paper import PaperFilter
 from services.sync.smoother import make_smoother
 
@@ -120,8 +120,8 @@ def test_bunched_increments_each_make_their_step():
 @pytest.mark.parametrize("name", ["paper", "best"])
 def test_total_displacement_is_applied_exactly_once(name):
     scale = 1.5
-    # 4 s of rest: at rest best averages over about a second, so it settles to < 1 µm in ~3 s.
-    p, q, stamps = at_rest(*random_walk(np.random.default_rng(4), 40, step_deg=1.0), n_rest=200)
+    # 5 s of rest: at rest best averages over about a second, so it settles to < 1 µm in ~4 s.
+    p, q, stamps = at_rest(*random_walk(np.random.default_rng(4), 40, step_deg=1.0), n_rest=250)
     _, out_p, out_q = drive(make_smoother(name, scale=scale), make_increments(p, q, stamps))
     p_end, q_end = expected_pose(p, q, scale)
     np.testing.assert_allclose(out_p[-1], p_end, atol=1e-12 if name == "paper" else 1e-6)
@@ -165,12 +165,12 @@ def constant_velocity(v_m_s, n):
 @pytest.mark.parametrize("lead_s", [0.0, 0.015])
 def test_best_compensates_the_transport_delay_and_moves_continuously(lead_s):
     v = np.array([0.0, 0.2, 0.0])  # m/s
-    p, q, stamps = constant_velocity(v, 60)
+    p, q, stamps = constant_velocity(v, 80)
     increments = make_increments(p, q, stamps)
     best = BestFilter(params=BestParams(robot_lead_s=lead_s))
     ticks, best_p, _ = drive(best, increments, latency_ns=30_000_000, tail_ns=0)
     truth = P_R0 + np.outer((ticks - T0) / 1e9 + lead_s, v)  # where the wrist is lead_s from now
-    settled = (ticks - T0) > 500_000_000
+    settled = (ticks - T0) > 800_000_000
     # A filter without prediction would lag v·30 ms = 6 mm; the Kalman's velocity is exact here.
     assert np.abs(best_p[settled] - truth[settled]).max() < 1e-6
     best_step = np.linalg.norm(np.diff(best_p[settled], axis=0), axis=1).max()
@@ -183,9 +183,9 @@ def test_best_compensates_the_transport_delay_and_moves_continuously(lead_s):
 
 def test_best_spreads_a_sudden_jump_over_the_blend_time():
     jump = np.array([0.0, 0.0, 0.01])  # the wrist estimate jumps 1 cm between two samples
-    p = np.array([0.3, -0.2, 0.1]) + np.outer(np.arange(130) >= 30, jump)  # 2 s after it to settle
-    q = np.tile([1.0, 0.0, 0.0, 0.0], (130, 1))
-    _, out_p, _ = drive(BestFilter(), make_increments(p, q, T0 + PERIOD * np.arange(130)))
+    p = np.array([0.3, -0.2, 0.1]) + np.outer(np.arange(230) >= 30, jump)  # 4 s after it to settle
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (230, 1))
+    _, out_p, _ = drive(BestFilter(), make_increments(p, q, T0 + PERIOD * np.arange(230)))
     steps = np.linalg.norm(np.diff(out_p, axis=0), axis=1)
     assert np.linalg.norm(out_p[-1] - out_p[0] - jump) < 1e-6
     assert steps.max() < 0.25 * np.linalg.norm(jump), "no single tick takes a large part of the jump"
@@ -232,28 +232,61 @@ def test_tangent_maps_match_scipy():
         np.testing.assert_allclose(multiply(q, tangent.inverse(q)), [1, 0, 0, 0], atol=1e-15)
 
 
-def test_constant_velocity_gain_matches_the_matrix_kalman_filter():
-    """State (x, v, x_ref): the reference is latched after three steps (a copy of x, fully
+def kinematic_model(dt, q, order):
+    """F and Q of the constant-velocity (order 2) or constant-acceleration (order 3) model with
+    a reference state appended, written out."""
+    if order == 2:
+        F = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+        Q = q * np.array([[dt**3 / 3, dt**2 / 2, 0.0], [dt**2 / 2, dt, 0.0], [0.0, 0.0, 0.0]])
+    else:
+        F = np.array([[1.0, dt, dt**2 / 2, 0.0], [0.0, 1.0, dt, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        Q = q * np.array([[dt**5 / 20, dt**4 / 8, dt**3 / 6, 0.0], [dt**4 / 8, dt**3 / 3, dt**2 / 2, 0.0],
+                          [dt**3 / 6, dt**2 / 2, dt, 0.0], [0.0, 0.0, 0.0, 0.0]])
+    return F, Q
+
+
+@pytest.mark.parametrize("initial_variances", [(0.25,), (0.25, 1.0)])
+def test_kinematic_gain_matches_the_matrix_kalman_filter(initial_variances):
+    """State (x, v[, a], x_ref): the reference is latched after three steps (a copy of x, fully
     correlated with it), then refined, then fixed; process noise changes from step to step."""
-    r, v0 = 0.0015**2, 0.25
-    gain = ConstantVelocityGain(r, v0)
-    P = np.diag([0.0, v0, 0.0])
-    H = np.array([[1.0, 0.0, 0.0]])
+    r = 0.0015**2
+    order = len(initial_variances) + 1
+    gain = KinematicGain(r, initial_variances)
+    P = np.diag([0.0, *initial_variances, 0.0])
+    H = np.zeros((1, order + 1))
+    H[0, 0] = 1.0
     steps = [(0.02, 0.3), (0.02, 1e-4), (0.001, 0.3), (0.06, 3e-3), (0.02, 1e-5), (0.5, 0.3), (0.02, 0.01)]
     for k, (dt, q) in enumerate(steps):
         if k == 3:
             gain.latch()
-            P[2, :], P[:, 2] = P[0, :], P[:, 0]
+            P[-1, :], P[:, -1] = P[0, :], P[:, 0]
         if k == 6:
             gain.fix_reference()
-            P[2, :2], P[:2, 2] = 0.0, 0.0
-        F = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-        Q = q * np.array([[dt**3 / 3, dt**2 / 2, 0.0], [dt**2 / 2, dt, 0.0], [0.0, 0.0, 0.0]])
+            P[-1, :-1], P[:-1, -1] = 0.0, 0.0
+        F, Q = kinematic_model(dt, q, order)
         P = F @ P @ F.T + Q
         K = P @ H.T / (H @ P @ H.T + r)
-        P = (np.eye(3) - K @ H) @ P
-        np.testing.assert_allclose(gain.step(dt, q), K.ravel(), rtol=1e-12, atol=1e-300)
-        assert (K[2, 0] == 0.0) == (k < 3 or k == 6)
+        P = (np.eye(order + 1) - K @ H) @ P
+        np.testing.assert_allclose(gain.step(dt, q), K.ravel(), rtol=1e-10, atol=1e-300)
+        assert (K[-1, 0] == 0.0) == (k < 3 or k == 6)
+
+
+def test_best_follows_a_constant_acceleration_without_lag():
+    """The position model is constant acceleration: a uniformly accelerating wrist (a min-jerk
+    stroke's start) is predicted without the lag a constant-velocity filter has there (about
+    a·(τ_v·h + h²/2) for its velocity lag τ_v and prediction horizon h: mm at 0.5 m/s²)."""
+    a = np.array([0.0, 0.5, -0.3])  # m/s²
+    n = 100
+    t = PERIOD * np.arange(n) / 1e9
+    p = np.array([0.3, -0.2, 0.1]) + 0.5 * np.outer(t**2, a)
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    params = BestParams(robot_lead_s=0.015)
+    ticks, out_p, _ = drive(BestFilter(params=params), make_increments(p, q, T0 + PERIOD * np.arange(n)),
+                            latency_ns=30_000_000, tail_ns=0)
+    ahead_s = (ticks - T0) / 1e9 + params.robot_lead_s
+    truth = P_R0 + 0.5 * np.outer(ahead_s**2, a)  # where the wrist is lead_s from now
+    settled = (ticks - T0) > 1_000_000_000
+    assert np.abs(out_p[settled] - truth[settled]).max() < 2e-5
 
 
 def noisy_rest_then_stroke(rng, noise_m, n_before, n_after, stroke_m=np.array([0.0, 0.1, 0.05])):

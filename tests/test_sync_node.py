@@ -62,9 +62,9 @@ def test_sync_process_turns_increments_into_targets(router_endpoint, zsession, t
         assert not first.engaged
         assert np.allclose(first.position_m, ROBOT_P) and np.allclose(first.quaternion, ROBOT_Q)
 
-        # The operator's wrist: 40 samples of motion, then 150 at rest (the IMU keeps streaming;
-        # best averages over about a second at rest, so it settles to < 1 µm in ~3 s).
-        n_move, n_rest = 40, 150
+        # The operator's wrist: 40 samples of motion, then 250 at rest (the IMU keeps streaming;
+        # best's acceleration state rings out after this abrupt stop: < 1 µm in 3-5 s).
+        n_move, n_rest = 40, 250
         t = np.minimum(np.arange(n_move + n_rest), n_move - 1) * 0.02
         p_sw = np.column_stack([0.3 + 0.05 * t, -0.2 + 0.1 * np.sin(2 * t), 0.1 + 0.02 * t])
         q_f = np.column_stack([np.cos(0.2 * t), np.sin(0.2 * t), np.zeros_like(t), np.zeros_like(t)])

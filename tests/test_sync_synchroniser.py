@@ -93,7 +93,9 @@ def test_engage_before_any_increment_uses_the_first_one_as_reference(sync):
     sync.set_robot_state(robot_state())
     sync.push_command(command(CommandKind.ENGAGE), clock.now)
     assert clock.run(10).position_m == ROBOT_P
-    clock.deliver(line(20, n_rest=100))  # best averages over ~1 s at rest: 2 s to settle
+    # best averages over ~1 s at rest, and its constant-acceleration model takes ~4-5 s to settle
+    # after a stop as abrupt as this one (a hand brakes over ~0.1 s)
+    clock.deliver(line(20, n_rest=250))
     moved = np.array(clock.run(300).position_m) - ROBOT_P
     np.testing.assert_allclose(moved, [0.0, 19 * 0.002, 0.0], atol=1e-6)
 
@@ -119,8 +121,8 @@ def test_motion_sampled_before_the_engage_instant_does_not_move_the_robot(sync):
     clock.deliver(after)
     moved = np.array(clock.run(300).position_m) - ROBOT_P
     # Not the 56 mm of moving in; best's reference is an estimate over the samples around the
-    # engage, which this abrupt stop biases by a fraction of a millimetre.
-    np.testing.assert_allclose(moved, [0.0, 19 * 0.002, 0.0], atol=1e-3)
+    # engage, which this abrupt stop (0.2 m/s to 0 in one sample) biases by about a millimetre.
+    np.testing.assert_allclose(moved, [0.0, 19 * 0.002, 0.0], atol=2e-3)
 
 
 def test_an_engage_from_a_clock_far_ahead_waits_at_most_engage_wait_s(sync):

@@ -9,15 +9,26 @@ the same Synchroniser, with ``python -m services.sync.benchmark``):
 
    which is eq. (16)-(17) summed in closed form (hats: filtered). A lost or late increment leaves
    no offset: the next one carries the whole pose.
-2. A constant-velocity Kalman filter on that pose, stepped with the true sample spacing from the
-   source timestamps (so bunched, late and missing samples are weighted correctly). Position lives
-   in R³; orientation in the tangent space of the current estimate (innovation log(z ⊗ r̂⁻¹), a
-   rotation vector). Its process noise follows the motion: ``rest_*`` while the arm is still,
-   rising with the square of the estimated speed to ``moving_*`` at ``moving_speed_*``. At rest it
-   averages over about a second (the wrist position scatters ~1.5 mm per sample from 0.3° of band
-   noise), so the target neither jitters nor spikes when the prediction of step 4 multiplies a
-   noisy velocity; in motion it follows with a few hundredths of a second of effective memory.
-   (A fixed noise has to choose: the old default, 0.3 m²/s³, passed the sensor noise nearly
+2. A Kalman filter on that pose, stepped with the true sample spacing from the source timestamps
+   (so bunched, late and missing samples are weighted correctly). Position lives in R³ with a
+   constant-acceleration model (x, v, a; white jerk); orientation in the tangent space of the
+   current estimate (innovation log(z ⊗ r̂⁻¹), a rotation vector) with a constant-velocity model.
+   The process noise follows the motion: ``rest_*`` while the arm is still, rising with the
+   square of the estimated speed to ``moving_*`` at ``moving_speed_*``. At rest it averages over
+   about a second (the wrist position scatters ~1.5 mm per sample from 0.3° of band noise), so
+   the target neither jitters nor spikes when the prediction of step 4 multiplies a noisy
+   velocity; in motion it follows with about 0.15 s of effective memory. (The rest noise is the
+   highest that costs the shapes nothing: a movement starting from rest is picked up no later
+   than by the old constant-velocity filter.)
+   Why constant acceleration for the position: the wrist's strokes are minimum-jerk, so it is
+   accelerating or braking nearly all the time (0.3 m/s² peaks at the pentagram's corners). A
+   constant-velocity filter lags an acceleration by a·(τ_v·h + h²/2) (its velocity lags by τ_v,
+   and step 4 predicts over h ≈ 40 ms): on the tracking bench its target error was ≈ 0.01 s²
+   times the wrist's acceleration, most of its error, the "overshoot at the corners" and the lag
+   out of them. Modelling a removes that term (the error left is the sensor noise passed), and
+   keeps a larger margin when the robot gets its targets late and bunched (a loaded host). The
+   orientation is not scored by the bench and keeps the simpler model.
+   (A fixed noise has to choose: a low one lags, a high one passes the sensor noise nearly
    unfiltered; a One Euro filter, Casiez 2012, lags more for the same smoothing, because the
    velocity it predicts with is a low-passed derivative.)
 3. A filtered reference. The filter also runs while disengaged (``track``), and the reference
@@ -26,8 +37,8 @@ the same Synchroniser, with ``python -m services.sync.benchmark``):
    (~2 mm) would otherwise stay as an offset for the whole engagement. The refinement fades as the
    arm moves away (the correlation decays with the process noise) and stops ``reference_s`` after
    the engage; from then on the reference is fixed.
-4. Delay compensation: the estimate at the sample time is predicted forward by v·h to *now* plus
-   ``robot_lead_s``, h = now + lead − source_ts, bounded by ``max_prediction_s`` (with a skewed
+4. Delay compensation: the estimate at the sample time is predicted forward by v·h + a·h²/2 to
+   *now* plus ``robot_lead_s``, h = now + lead − source_ts, bounded by ``max_prediction_s`` (with a skewed
    clock, h is clipped into [0, max_prediction_s]). This removes most of the transport delay and
    the 20 ms sample hold, and the lead the robot's own following needs: its governor trails a
    moving target by v²/(2·a) (4 mm at 0.2 m/s with the default 5 m/s²), which the tracking bench
@@ -41,7 +52,9 @@ the same Synchroniser, with ``python -m services.sync.benchmark``):
 
 Exactly-once: the filter's fixed point is the measured pose, so while the arm rests (the IMU
 keeps streaming) the target converges to p_R0 + scale·(p_SW − p̂_SW,ref) with the reference fixed
-after ``reference_s``; the tests check it to < 1 µm.
+after ``reference_s``; the tests check it to < 1 µm. After a stop the acceleration state rings
+out: within ~0.1 mm a second after it, < 1 µm after 3-5 s (the constant-velocity model settled
+about twice as fast).
 """
 
 from __future__ import annotations
@@ -55,7 +68,7 @@ import numpy as np
 from common.quaternion import conjugate, hamilton, multiply, normalize
 from schemas.messages import ArmIncrement
 from services.sync.filters import tangent
-from services.sync.filters.cv_kalman import ConstantVelocityGain
+from services.sync.filters.kalman import KinematicGain
 from services.sync.smoother import Pose, Smoother
 
 
@@ -65,14 +78,15 @@ class BestParams:
 
     #: Standard deviation of p_SW samples [m] (0.3° of band noise × arm segment lengths).
     position_noise_m: float = 0.0015
-    #: White-acceleration noise density of the wrist position at rest and in motion [m²/s³]
-    #: (higher: follows faster motion with less lag, passes more jitter).
-    rest_position_process_noise: float = 3e-5
-    moving_position_process_noise: float = 3e-3
+    #: White-jerk noise density of the wrist position at rest and in motion [m²/s⁵] (higher:
+    #: follows faster changes of acceleration with less lag, passes more jitter).
+    rest_position_process_noise: float = 3e-3
+    moving_position_process_noise: float = 0.15
     #: Wrist speed from which the motion noise applies [m/s] (below: interpolated by speed²).
-    moving_speed_m_s: float = 0.03
-    #: Prior standard deviation of the wrist speed at a (re)start [m/s].
+    moving_speed_m_s: float = 0.06
+    #: Prior standard deviations of the wrist speed [m/s] and acceleration [m/s²] at a (re)start.
     initial_speed_m_s: float = 0.5
+    initial_acceleration_m_s2: float = 1.0
     #: Standard deviation of Q_F samples, as a rotation angle per axis [rad] (0.3°).
     orientation_noise_rad: float = 0.0052
     #: White angular-acceleration noise density of the forearm, at rest and in motion [rad²/s³].
@@ -104,14 +118,16 @@ def _adapted(rest: float, moving: float, speed: float, moving_speed: float) -> f
 
 
 class BestFilter(Smoother):
-    """Absolute pose + adaptive constant-velocity Kalman with a fixed-point reference + bounded
-    prediction + continuous blending (see the module doc)."""
+    """Absolute pose + adaptive Kalman (constant acceleration for the position, constant
+    velocity for the orientation) with a fixed-point reference + bounded prediction + continuous
+    blending (see the module doc)."""
 
     def __init__(self, scale: float = 1.0, params: BestParams = BestParams()):
         self.scale = float(scale)
         self.params = params
-        self._pos_gain = ConstantVelocityGain(params.position_noise_m**2, params.initial_speed_m_s**2)
-        self._rot_gain = ConstantVelocityGain(params.orientation_noise_rad**2, params.initial_angular_speed_rad_s**2)
+        self._pos_gain = KinematicGain(params.position_noise_m**2,
+                                       (params.initial_speed_m_s**2, params.initial_acceleration_m_s2**2))
+        self._rot_gain = KinematicGain(params.orientation_noise_rad**2, (params.initial_angular_speed_rad_s**2,))
         self._max_prediction_ns = int(params.max_prediction_s * 1e9)
         self._lead_ns = int(params.robot_lead_s * 1e9)
         self._blend_ns = int(params.blend_s * 1e9)
@@ -125,7 +141,8 @@ class BestFilter(Smoother):
     def _restart(self, increment: ArmIncrement, t_ns: int) -> None:
         """Estimate = this measurement, velocities unknown (first sample, new chain, stale gap)."""
         self._t_ns = t_ns
-        self._x, self._v = np.array(increment.wrist_position_m, dtype=float), np.zeros(3)  # p̂_SW [m], [m/s]
+        self._x = np.array(increment.wrist_position_m, dtype=float)  # p̂_SW [m], Σ_S
+        self._v, self._a = np.zeros(3), np.zeros(3)  # its velocity [m/s] and acceleration [m/s²]
         self._r, self._w = normalize(increment.forearm_quaternion), np.zeros(3)  # Q̂_F, [rad/s] Σ_S
         self._pos_gain.restart()
         self._rot_gain.restart()
@@ -153,12 +170,13 @@ class BestFilter(Smoother):
     def _step(self, dt: float, increment: ArmIncrement) -> None:
         p = self.params
         speed = float(np.linalg.norm(self._v))
-        kx, kv, kr = self._pos_gain.step(dt, _adapted(
+        kx, kv, ka, kr = self._pos_gain.step(dt, _adapted(
             p.rest_position_process_noise, p.moving_position_process_noise, speed, p.moving_speed_m_s))
-        x_pred = self._x + self._v * dt
+        x_pred = self._x + (self._v + 0.5 * dt * self._a) * dt
         innovation = np.asarray(increment.wrist_position_m) - x_pred
         self._x = x_pred + kx * innovation
-        self._v = self._v + kv * innovation
+        self._v = self._v + dt * self._a + kv * innovation
+        self._a = self._a + ka * innovation
         if kr:
             self._x_ref = self._x_ref + kr * innovation
         angular_speed = float(np.linalg.norm(self._w))
@@ -212,7 +230,7 @@ class BestFilter(Smoother):
         self._next = _Estimate(
             self._t_ns, tuple((self._p_r0 + s * (self._x - self._x_ref)).tolist()),
             tuple(normalize(multiply(multiply(self._r, conjugate(self._r_ref)), self._q_r0)).tolist()),
-            tuple((s * self._v).tolist()), tuple(self._w.tolist()))
+            tuple((s * self._v).tolist()), tuple((s * self._a).tolist()), tuple(self._w.tolist()))
 
     # The ticks use plain floats: numpy's per-call overhead dominates on 3- and 4-vectors.
     def _render(self, now_ns: int) -> Pose:
@@ -220,8 +238,9 @@ class BestFilter(Smoother):
         its sample), plus the blend."""
         e = self._shown
         h = min(max(now_ns + self._lead_ns - e.t_ns, 0), self._max_prediction_ns) / 1e9
-        (px, py, pz), (vx, vy, vz), (wx, wy, wz) = e.p, e.v, e.w
-        p = (px + vx * h, py + vy * h, pz + vz * h)
+        (px, py, pz), (vx, vy, vz), (ax, ay, az), (wx, wy, wz) = e.p, e.v, e.a, e.w
+        c = 0.5 * h * h
+        p = (px + vx * h + ax * c, py + vy * h + ay * c, pz + vz * h + az * c)
         q = hamilton(tangent.exp((wx * h, wy * h, wz * h)), e.q)
         since = now_ns - self._arrival_ns
         if since < self._blend_ns:
@@ -259,4 +278,5 @@ class _Estimate(NamedTuple):
     p: tuple[float, float, float]  # [m], Σ_MB
     q: tuple[float, float, float, float]
     v: tuple[float, float, float]  # [m/s]
+    a: tuple[float, float, float]  # [m/s²]
     w: tuple[float, float, float]  # [rad/s], Σ_MB
