@@ -475,13 +475,28 @@ class ReplayCheck:
         replayed = {clock.to_recorded(s): clock.to_recorded(t) for s, t in sync_takes(iter(self._targets)).items()}
         return np.array([(replayed[s] - t) / 1e6 for s, t in self._recorded_takes.items() if s in replayed])
 
+    def apply_offsets_ms(self, clock: ReplayClock) -> np.ndarray:
+        """The same for the robots: when the replayed robot first used a target derived from an
+        increment minus when the recorded one did (the states' ``source_applied_ts_ns``) [ms]."""
+        self._collect()
+        recorded = {s.source_ts_ns: s.source_applied_ts_ns for s in self.recorded if s.engaged and s.source_applied_ts_ns}
+        replayed = {clock.to_recorded(s.source_ts_ns): clock.to_recorded(s.source_applied_ts_ns)
+                    for s in self.replayed if s.engaged and s.source_applied_ts_ns}
+        return np.array([(replayed[s] - t) / 1e6 for s, t in recorded.items() if s in replayed])
+
     def takes_summary(self, clock: ReplayClock | None) -> str | None:
-        """One line on :meth:`take_offsets_ms`; None if no increment was taken by both."""
+        """One line on :meth:`take_offsets_ms` and :meth:`apply_offsets_ms`; None if no increment
+        was taken by both syncs."""
         offsets = abs(self.take_offsets_ms(clock)) if clock is not None else np.array([])
         if not offsets.size:
             return None
-        return (f"the replayed sync took {offsets.size} increments within {offsets.max():.1f} ms "
+        line = (f"the replayed sync took {offsets.size} increments within {offsets.max():.1f} ms "
                 f"(p95 {np.percentile(offsets, 95):.1f} ms) of when the recorded one did")
+        applied = abs(self.apply_offsets_ms(clock))
+        if applied.size:
+            line += (f", the replayed robot applied {applied.size} of them within {applied.max():.1f} ms "
+                     f"(p95 {np.percentile(applied, 95):.1f} ms)")
+        return line
 
     def compare(self, clock: ReplayClock | None) -> PathComparison:
         """``clock``: the replay's (None: nothing was replayed, a ValueError)."""

@@ -1,12 +1,28 @@
 """`teleop record` a live run, `teleop replay --compare` it into a fresh sync + robot: the same
 robot path within 1 mm.
 
-One router, two sessions, the real processes (real MuJoCo): in ``live`` a robot, a sync (filter
-best), the kinematics and the virtual operator (profile ideal, a 10 cm minimum-jerk line); in
-``again`` a second robot and sync, started together with the first ones so that the start-ups
-overlap. `teleop record` records ``live``; the operator waits for it (``--wait-for ...,recorder``).
-When the operator's script has ended, `teleop replay --to-session again --compare` publishes what
-the robot host received (increments, grip, commands, with their recorded spacing) into ``again``.
+One router, two sessions, the real processes (real MuJoCo). First ``live``: a robot, a sync
+(filter best), the kinematics and the virtual operator (profile ideal, a 10 cm minimum-jerk
+line), recorded by `teleop record` (the operator waits for it: ``--wait-for ...,recorder``).
+When the operator's script has ended, the recorder and the live services stop, a second robot
+and sync start in ``again``, and `teleop replay --to-session again --compare` publishes what the
+robot host received (increments, grip, commands, with their recorded spacing) into ``again``.
+
+Why the replay is paced as the robot host took its inputs, and one session after the other: the
+robot host's output depends, causally, on when its inputs arrive, not only on their timestamps.
+The sync's target carries its newest estimate forward (at most 75 ms past its sample) until the
+next increment arrives and blends onto that one from the tick it arrived; the robot follows the
+targets as they reach it. Measured on this 2-core host: the live sync took some increments
+20-100 ms after they were sent (a loaded host: process and GIL scheduling), which bends the live
+path by millimetres; a replay sent at the recorded publish times did not bend it alike, so the
+paths were 2-13 mm apart (the old known failure). So `teleop replay --compare` sends each
+increment when the recorded sync took it (the first recorded target showing it, less the run's
+typical delivery time; see ``as_the_robot_host_took_them``), from a real-time thread with the
+file read beforehand (reading a chunk mid-replay had made it 40-100 ms late), and reports when
+the replayed sync took them against the recorded instants. Both stacks at once (two 1 kHz
+robots and syncs next to the operator) overloaded the host during the live run; one at a time,
+the replayed sync takes its increments within ~1.5 ms (p95) of the recorded instants and the
+paths agree to a few hundredths of a millimetre (RMS).
 
 How the paths are aligned: the replay maps every timestamp of the recording through one clock
 (recorded instant + a constant offset), so the replayed increments carry the recorded source
@@ -16,9 +32,11 @@ same recorded instant. That both robots followed the same increments at the same
 checked on the states' ``source_ts_ns`` (mapped back the same way): the share of the recorded
 engaged states' source instants that replayed states derive from too (counting only increments
 the recording holds: on a loaded host the router may drop samples for the recorder's link).
-The reproduction needs a faithful replay: if the replay fell more than 20 ms behind its schedule
-or the recording misses increments (an overloaded host: zenoh drops, process stalls), the test
-is skipped with the replay's report rather than failed.
+The reproduction needs a faithful replay: if the replay fell more than 20 ms behind its schedule,
+the replayed sync took an increment (or the replayed robot first applied a target derived from
+it) more than 10 ms off the recorded instant, or the recording
+misses increments the recorded sync took (an overloaded host: zenoh drops, process stalls), the
+test is skipped with the replay's report rather than failed.
 """
 
 import re
@@ -35,15 +53,24 @@ from tests.test_integration_stack import write_line_path
 
 pytestmark = [
     pytest.mark.integration,
-    # Known failure, not hidden: on this 2-core host the replayed path has deviated by 2.3-11.3 mm
-    # (max) from the recorded one in every run so far, with the cause not yet found (issue 8).
-    pytest.mark.skip(reason="known failure (issue 8): the replayed robot path deviates by up to ~10 mm "
-                            "from the recorded one; remove this mark to run it"),
+    # Not yet reliable on this shared 2-core host (issue 8). The cause of the old 2-13 mm is fixed
+    # (see the module doc), but other processes' 1 kHz loops still delay deliveries by 5-10 ms now
+    # and then. 14 runs with the replay paced as the sync took its inputs: 3 passed at 0.21-0.41 mm
+    # max (RMS 0.016-0.038 mm), 3 failed at 1.0-1.5 mm (RMS 0.05-0.13 mm; one with the takes within
+    # 4 ms and the robot's within 6 ms), 8 were skipped as host stalls by the rule below (the
+    # replay or its takes 10-140 ms off). Remove this mark to run it.
+    pytest.mark.skip(reason="not yet reliable on a shared host (issue 8): 0.2-0.4 mm when quiet, "
+                            "1.0-1.5 mm in 3 of 14 runs under other processes' real-time load"),
 ]
 TELEOP = str(Path(sys.executable).with_name("teleop"))
-#: A replay later than this, or a recording with increments missing, is a host stall, not a
-#: reproduction failure: the sync restarts its filter after 100 ms without a sample.
+#: A replay later than this, or a recording without increments the recorded sync took, is a host
+#: stall, not a reproduction failure (a local delivery takes 1-2 ms; see the module doc).
 MAX_LATE_MS = 20.0
+#: Nor is a replayed sync that took an increment (or a robot that first applied a target derived
+#: from it) this far off the recorded instant: until it does, its target moves on the previous
+#: estimate, up to v·δ away at the line's peak speed of 94 mm/s, so beyond ~10 ms the 1 mm cannot
+#: be expected. On a quiet host they agree within 1-4 ms.
+MAX_TAKE_OFFSET_MS = 10.0
 SUMMARY = re.compile(r"robot path: (\d+) recorded states over ([\d.]+) s, TCP travel ([\d.]+) mm; "
                      r"replayed path within ([\d.]+) mm .*?; (\d+)% of the recorded source instants shared")
 
@@ -57,27 +84,36 @@ def test_a_replayed_recording_reproduces_the_robot_path_within_1mm(tmp_path):
     mcap = tmp_path / "run.mcap"
     with Stack("live", log_dir=tmp_path / "logs") as stack:
         flags = ["-m", "client", "-e", stack.endpoint, "--no-multicast-scouting"]
-        started = [stack.start(specs[name]) for name in ("robot", "sync", "kinematics")]
-        started += [stack.start(ServiceSpec("robot", session="again")),
-                    stack.start(ServiceSpec("sync", ["--filter", opts.filter], session="again"))]
+        live = [stack.start(specs[name]) for name in ("robot", "sync", "kinematics")]
         with open(tmp_path / "logs" / "record.log", "wb") as record_log:
             recorder = subprocess.Popen([TELEOP, "record", str(mcap), *flags, "--session", "live"],
                                         stdout=record_log, stderr=subprocess.STDOUT)
             try:
+                stack.wait_alive(live)
                 stack.start(ingest)
-                stack.wait_alive(started)
                 assert stack.wait_exit("ingest", timeout_s=180) == 0
             finally:
                 recorder.send_signal(signal.SIGINT)
                 assert recorder.wait(timeout=30) == 0
+        for name in live:  # one stack at a time (see the module doc)
+            stack.procs[name].send_signal(signal.SIGTERM)
+        for name in live:
+            assert stack.procs[name].wait(timeout=30) == 0
+        stack.wait_alive([stack.start(ServiceSpec("robot", session="again")),
+                          stack.start(ServiceSpec("sync", ["--filter", opts.filter], session="again"))])
         replay = subprocess.run([TELEOP, "replay", str(mcap), *flags, "--to-session", "again", "--compare"],
                                 capture_output=True, text=True, timeout=120)
     report = " ".join(replay.stderr.split())
+    print(report)
     found = SUMMARY.search(report)
     assert found, report
     late_ms = float(re.search(r"at most ([\d.]+) ms late", report).group(1))
-    missing = re.search(r"the recording misses (\d+) increments", report)
-    if late_ms > MAX_LATE_MS or missing:
+    takes = re.search(r"took \d+ increments within ([\d.]+) ms.*?, the replayed robot applied \d+ of them within "
+                      r"([\d.]+) ms", report)
+    assert takes, report  # the replayed sync and robot followed the replayed increments
+    takes_ms = max(float(g) for g in takes.groups())
+    missing = re.search(r"the recording misses \d+ increments \(seq gaps\), (\d+) of them taken", report)
+    if late_ms > MAX_LATE_MS or takes_ms > MAX_TAKE_OFFSET_MS or (missing and int(missing.group(1))):
         pytest.skip(f"host overloaded, the replay cannot be faithful: {report}")
     compared, span_s, travel_mm, deviation_mm, shared_percent = (float(g) for g in found.groups())
     assert compared > 400 and span_s > 4.0, report  # the whole engagement: from the engage to the final hold
