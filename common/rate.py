@@ -23,10 +23,12 @@ REALTIME_PRIORITY = 40
 #: loop still preempts them.
 REALTIME_HELPER_PRIORITY = 20
 #: SCHED_FIFO priority that a process on the path from the bands to the robot (router, ingest,
-#: kinematics, emg, sync, robot) takes before it opens its zenoh session: zenoh's threads
-#: (network I/O, subscriber callbacks) and the service's own threads inherit it, so a sample on
-#: its way to the robot does not wait behind ordinary processes (on a loaded host the operator's
-#: samples came seconds late at normal priority).
+#: kinematics, sync, robot) takes before it opens its zenoh session: zenoh's threads (network
+#: I/O, subscriber callbacks) and the service's own threads inherit it, so a sample on its way to
+#: the robot does not wait behind ordinary processes (on a loaded host the operator's samples
+#: came seconds late at normal priority). Only for steady, light work: FIFO threads of one
+#: priority take no turns, so seconds of CPU (the emg service training a model) would hold up
+#: the others on that core.
 REALTIME_IO_PRIORITY = 10
 #: Set TELEOP_REALTIME=0 to keep every loop at normal priority.
 REALTIME_ENV = "TELEOP_REALTIME"

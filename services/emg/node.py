@@ -220,6 +220,6 @@ def main(
         loaded = load(model, expect=spec) if model else None
     except (ValueError, ModelError) as exc:
         raise typer.BadParameter(str(exc)) from exc
-    with ServiceContext("emg", zconf, session, realtime_io=True) as ctx:
+    with ServiceContext("emg", zconf, session) as ctx:  # not real-time: training a model takes seconds
         EmgNode(ctx, spec, loaded, decision.value if decision else None, plan, detector.value)
         ctx.run_until_stopped()
