@@ -58,6 +58,7 @@ class RobotNode:
         self._snapshot_wanted = threading.Event()
         self._snapshot_ready = threading.Event()
         self._snapshot: RobotSnapshot | None = None
+        self._snapshot_applied: tuple[int, int] = (-1, 0)  # self._applied at the snapshot's tick
         self._ik_us = PercentileWindow()
         self._tick_us = PercentileWindow()
         self._counts = {"targets_used": 0, "targets_rejected": 0, "commands": 0, "status_changes": 0, "ticks": 0}
@@ -115,6 +116,7 @@ class RobotNode:
             if self._snapshot_wanted.is_set():
                 self._snapshot_wanted.clear()
                 self._snapshot = core.snapshot()
+                self._snapshot_applied = self._applied  # read with it: the loop moves on meanwhile
                 if task is not None:
                     task.judge(core.sim.data, self._snapshot.engaged)
                 self._snapshot_ready.set()
@@ -138,7 +140,7 @@ class RobotNode:
             if not self._snapshot_ready.wait(SNAPSHOT_WAIT_S):
                 continue  # the control loop is stalled or stopping
             snap = self._snapshot
-            self._publish(snap, self._applied)
+            self._publish(snap, self._snapshot_applied)
             if self.task is not None:
                 self.task.publish()
             if snap.status != status:
