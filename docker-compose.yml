@@ -10,6 +10,7 @@ x-service: &service
   image: armband-teleop:latest
   depends_on: [router]
   restart: unless-stopped
+  cap_add: [SYS_NICE]  # the 1 kHz loops and the band-to-robot path run under SCHED_FIFO (README)
   environment:
     TELEOP_LOG_LEVEL: INFO
 
