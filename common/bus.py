@@ -26,6 +26,8 @@ M = TypeVar("M", bound=Message)
 MAX_PAYLOAD_BYTES = 8_500_000
 
 log = logging.getLogger(__name__)
+#: A dropped payload, logged: service, count on the key, key, reason.
+DROP_WARNING = "%s: dropped message #%d on %s: %s"
 
 
 class Publisher(Generic[M]):
@@ -97,7 +99,7 @@ class Bus:
         self.dropped: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._subscribers: list[zenoh.Subscriber | Polled] = []
-        self._deferred: list[tuple[str, int, str]] = []  # drops to log later: key, count, reason
+        self._deferred: list[tuple[str, tuple]] = []  # warnings to log later: format, args
 
     @property
     def impaired_link(self) -> ImpairedLink | None:
@@ -168,16 +170,22 @@ class Bus:
             if not (n <= 5 or n % 100 == 0):
                 return
             if not log_now:
-                self._deferred.append((key, n, reason))
+                self._deferred.append((DROP_WARNING, (self.service, n, key, reason)))
                 return
-        log.warning("%s: dropped message #%d on %s: %s", self.service, n, key, reason)
+        log.warning(DROP_WARNING, self.service, n, key, reason)
+
+    def warn_later(self, fmt: str, *args) -> None:
+        """A warning for the next :meth:`flush_log` (the stats thread logs it): a real-time loop
+        must not log."""
+        with self._lock:
+            self._deferred.append((fmt, args))
 
     def flush_log(self) -> None:
-        """Log the drops that were counted with ``log_now`` False."""
+        """Log the warnings deferred by :meth:`warn_later` and by drops counted with ``log_now`` False."""
         with self._lock:
             deferred, self._deferred = self._deferred, []
-        for key, n, reason in deferred:
-            log.warning("%s: dropped message #%d on %s: %s", self.service, n, key, reason)
+        for fmt, args in deferred:
+            log.warning(fmt, *args)
 
     def counters(self) -> dict[str, int]:
         """Received and dropped counts per key, flat, for ServiceStats."""

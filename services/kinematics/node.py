@@ -20,6 +20,7 @@ from schemas.messages import ArmIncrement, Band, Command, CommandKind, ImuSample
 from services.kinematics.calibration import CalibrationResult
 from services.kinematics import calibration_file
 from services.kinematics.increments import ArmIncrementValue
+from services.kinematics.pairing import DEFAULT_PAIR_WAIT_S
 from services.kinematics.pipeline import KinematicsPipeline
 
 #: State file of the band offsets (see ServiceContext.save_state).
@@ -129,7 +130,7 @@ def main(
     upper_arm_m: Annotated[float, typer.Option(help="Upper arm length l_U [m].")] = DEFAULT_UPPER_ARM_M,
     forearm_m: Annotated[float, typer.Option(help="Forearm length l_F [m].")] = DEFAULT_FOREARM_M,
     calibration_s: Annotated[float, typer.Option(help="Reference-pose samples averaged for the band offsets [s].")] = 1.0,
-    pair_wait_s: Annotated[float, typer.Option(help="Longest wait for the upper-arm sample of a forearm sample, in source time [s]; 0: never wait.")] = 0.02,
+    pair_wait_s: Annotated[float, typer.Option(help="Longest wait for the upper-arm sample of a forearm sample, in source time [s]; 0: never wait.")] = DEFAULT_PAIR_WAIT_S,
     calibration: Annotated[Optional[Path], typer.Option(help="Band calibration of `teleop calibrate` (mount and heading of each band); then no start-up calibration window.")] = None,
     rezero_s: Annotated[float, typer.Option(help="Reference-pose samples averaged by a re-zero (Command REZERO) [s].")] = 0.5,
 ) -> None:

@@ -61,10 +61,14 @@ class ImuPair:
     q_forearm: np.ndarray
 
 
+#: Default longest wait for a forearm sample's upper-arm sample, in source time [s].
+DEFAULT_PAIR_WAIT_S = 0.02
+
+
 class ImuPairer:
     """Pairs each forearm sample with the upper-arm orientation at its source time."""
 
-    def __init__(self, max_wait_s: float = 0.02, max_gap_s: float = 0.1):
+    def __init__(self, max_wait_s: float = DEFAULT_PAIR_WAIT_S, max_gap_s: float = 0.1):
         if max_wait_s < 0 or max_gap_s <= 0:
             raise ValueError("max_wait_s must be >= 0 and max_gap_s > 0")
         self.max_wait_ns = int(max_wait_s * 1e9)

@@ -30,7 +30,7 @@ from services.kinematics.calibration import (
     ReferencePoseCalibration,
 )
 from services.kinematics.increments import ArmIncrementValue, IncrementTracker
-from services.kinematics.pairing import ImuPair, ImuPairer
+from services.kinematics.pairing import DEFAULT_PAIR_WAIT_S, ImuPair, ImuPairer
 from services.kinematics.rezero import RezeroResult, RezeroWindow
 
 log = logging.getLogger(__name__)
@@ -41,7 +41,7 @@ class KinematicsPipeline:
         self,
         arm: ArmModel | None = None,
         calibration_s: float = 1.0,
-        pair_wait_s: float = 0.02,
+        pair_wait_s: float = DEFAULT_PAIR_WAIT_S,
         max_gap_s: float = 0.1,
         alignment: ArmAlignment | None = None,
         rezero_s: float = 0.5,

@@ -73,9 +73,9 @@ class RobotCore:
         start = time.perf_counter_ns()
         J = self.ik.jacobian(self.q_cmd)
         tcp = self.ik.data.oMf[self.ik.tcp]
-        self.achieved = AchievedPose(tcp.translation.copy(), tcp.rotation.copy(), self._limited)
+        achieved = AchievedPose(tcp.translation.copy(), tcp.rotation.copy(), self._limited)
         fk_ns = time.perf_counter_ns() - start
-        out = self.governor.update(now_s, self.achieved)
+        out = self.governor.update(now_s, achieved)
         if out.status is RobotStatus.ESTOP:  # every joint holds its command, not only the TCP
             dq_cmd = np.zeros(7)
             self.ik.stop()

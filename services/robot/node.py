@@ -5,8 +5,8 @@ Threads: the 1 kHz control thread takes the targets that arrived from a polled s
 for the GIL at 1 kHz), checks and converts each, and runs
 :class:`~services.robot.core.RobotCore` (governor -> IK -> PD -> MuJoCo step) in real time; it
 never logs or publishes. A zenoh callback queues commands; a state thread asks the loop for a
-snapshot at ``state_publish_hz``, publishes the RobotState and logs status changes and dropped
-targets.
+snapshot at ``state_publish_hz``, publishes the RobotState and logs status changes; dropped
+targets are logged by the stats thread (``Bus.warn_later``).
 """
 
 from __future__ import annotations
@@ -53,7 +53,6 @@ class RobotNode:
         self._stream = TargetStream(params)
         # the task's success detector, if the scene poses one (TaskState on teleop/<s>/task)
         self.task = TaskReporter(ctx, self.core.sim.model, layout, scene_seed) if layout else None
-        self._dropped_targets: deque[tuple[int, str, int]] = deque()  # seq, reason, count: to log
         self._commands: deque[CommandKind] = deque()
         self._snapshot_wanted = threading.Event()
         self._snapshot_ready = threading.Event()
@@ -91,8 +90,9 @@ class RobotNode:
             dropped = self._stream.check(msg, time.time_ns())
             if dropped is not None:
                 n = self._stream.counts[dropped]
-                if n <= 5 or n % 1000 == 0:  # a bad stream must not flood the log (the state thread logs)
-                    self._dropped_targets.append((msg.seq, dropped, n))
+                if n <= 5 or n % 1000 == 0:  # a bad stream must not flood the log
+                    self.ctx.bus.warn_later("dropped target seq %d on %s: %s (#%d)", msg.seq, self._targets.key,
+                                            dropped, n)
                 continue
             goal = goal_from_target(msg, time.monotonic(), self.params.max_target_distance_m)
             counts["targets_used"] += 1
@@ -132,9 +132,6 @@ class RobotNode:
         status: RobotStatus | None = None
         while not self.ctx.stop_event.wait(max(0.0, deadline - time.monotonic())):
             deadline = max(deadline + period, time.monotonic() - period)
-            while self._dropped_targets:
-                seq, reason, n = self._dropped_targets.popleft()
-                self.ctx.log.warning("dropped target seq %d on %s: %s (#%d)", seq, self._targets.key, reason, n)
             self._snapshot_ready.clear()
             self._snapshot_wanted.set()
             if not self._snapshot_ready.wait(SNAPSHOT_WAIT_S):

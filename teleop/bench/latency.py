@@ -30,20 +30,20 @@ from typing import Annotated
 import numpy as np
 import typer
 from rich.console import Console
-
-from common.cli import ImpairOpt, parse_impair
 from rich.table import Table
 
 from common.bus import Bus
+from common.cli import ImpairOpt, parse_impair
 from schemas.keys import SessionKeys
 from schemas.messages import ArmIncrement, GripState, ImuSample, RobotState, RobotTarget, ServiceStats
+from services.kinematics.pairing import DEFAULT_PAIR_WAIT_S
 from teleop.tracking import TrackingResult
 from teleop.up import StackOptions, run_stack
 
 OVERRUN_FACTOR = 2  # a period longer than 2x nominal is an overrun (RateLoop)
 #: The kinematics' default --pair-wait-s [ns]: how far the forearm stream may run ahead of a
 #: forearm sample before it is paired without a newer upper-arm sample.
-PAIR_WAIT_NS = 20_000_000
+PAIR_WAIT_NS = int(DEFAULT_PAIR_WAIT_S * 1e9)
 
 
 class LatencyProbe:
