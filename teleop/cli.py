@@ -100,7 +100,7 @@ def replay(
     only: Annotated[Optional[list[str]], typer.Option(help="Replay only keys matching this glob on the part after teleop/<s>/, e.g. 'imu/*' (repeatable).")] = None,
     exclude: Annotated[Optional[list[str]], typer.Option(help="Skip keys matching this glob (repeatable).")] = None,
     recorded_timestamps: Annotated[bool, typer.Option(help="Keep the recorded timestamps instead of shifting them to now.")] = False,
-    compare: Annotated[bool, typer.Option(help="Replay the robot host's inputs (default --only: arm/increment, grip, cmd) into a fresh sync + robot and compare the robot's path with the recorded one; exit code 1 beyond --tolerance-mm.")] = False,
+    compare: Annotated[bool, typer.Option(help="Replay the robot host's inputs (default --only: arm/increment, grip, cmd) into a fresh sync + robot, or with --only robot/target --only cmd the robot bridge's into a fresh robot alone, and compare the robot's path with the recorded one; exit code 1 beyond --tolerance-mm.")] = False,
     tolerance_mm: Annotated[float, typer.Option(help="With --compare: largest TCP deviation allowed [mm].")] = 1.0,
 ) -> None:
     """Publish a recording again with its original timing."""
@@ -120,9 +120,9 @@ def replay(
             check = ReplayCheck(zs, file, to_session, only, exclude) if compare else None
             time.sleep(0.5)  # let subscribers' interest reach us before the first put
             messages = read_recording(file, only, exclude)
-            if compare:  # paced as the recorded sync took them; read before the clock starts (a chunk
-                # parsed mid-replay made it 40-100 ms late)
-                messages = iter(as_the_robot_host_took_them(file, list(messages)))
+            if compare:  # read before the clock starts (a chunk parsed mid-replay made it 40-100 ms
+                # late); increments paced as the recorded sync took them
+                messages = list(messages) if check.robot_alone else as_the_robot_host_took_them(file, list(messages))
             result = replay_messages(zs, messages, speed=speed, to_session=to_session,
                                      stop=stop, live_timestamps=not recorded_timestamps, realtime=True)
             if check is not None:
@@ -133,8 +133,10 @@ def replay(
             raise typer.BadParameter(str(exc), param_hint="FILE") from exc
     console.print(f"replayed {result.count} messages from {file} (at most {result.max_late_s * 1e3:.1f} ms late)")
     if check is not None:
-        if check.missing_increments:
-            console.print(f"the recording misses {check.missing_increments} increments (seq gaps), "
+        if check.missing and check.robot_alone:
+            console.print(f"the recording misses {check.missing} robot targets (seq gaps)")
+        elif check.missing:
+            console.print(f"the recording misses {check.missing} increments (seq gaps), "
                           f"{check.missing_taken} of them taken by the recorded sync")
         if takes:
             console.print(takes, soft_wrap=True)

@@ -18,7 +18,7 @@ import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 import zenoh
@@ -231,7 +231,7 @@ class ReplayResult:
     max_late_s: float = 0.0  # the latest a message went out after it was due (a stalled replay)
 
 
-def replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: float = 1.0,
+def replay(session: zenoh.Session, messages: Iterable[RecordedMessage], speed: float = 1.0,
            to_session: str | None = None, stop: threading.Event | None = None,
            live_timestamps: bool = True, realtime: bool = False) -> ReplayResult:
     """Publish recorded messages with their original spacing divided by ``speed``.
@@ -257,7 +257,7 @@ def replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: f
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
-def _replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: float,
+def _replay(session: zenoh.Session, messages: Iterable[RecordedMessage], speed: float,
             to_session: str | None, stop: threading.Event | None, live_timestamps: bool) -> ReplayResult:
     publishers: dict[str, zenoh.Publisher] = {}
     result = ReplayResult()
@@ -285,6 +285,9 @@ def _replay(session: zenoh.Session, messages: Iterator[RecordedMessage], speed: 
 #: What the robot host receives from the operator host. Replayed into a fresh sync + robot, they
 #: drive it as in the recorded run (``teleop replay --compare``).
 ROBOT_INPUTS = ("arm/increment", "grip", "cmd")
+#: What the robot bridge alone receives: replayed into a fresh robot (no sync), they drive it as
+#: in the recorded run (``teleop replay --compare --only robot/target --only cmd``).
+ROBOT_BRIDGE_INPUTS = ("robot/target", "cmd")
 
 
 def sync_takes(targets: Iterator[bytes], seen: list[tuple[int, bool]] | None = None) -> dict[int, int]:
@@ -426,8 +429,13 @@ def recorded_robot_states(path: Path) -> tuple[str, list[RobotState]]:
 
 
 class ReplayCheck:
-    """``teleop replay --compare``: collects the robot states and targets of the session a replay
-    drives (create it before replaying), then compares their path with the recorded one.
+    """``teleop replay --compare``: collects the robot states (and the sync's targets) of the
+    session a replay drives (create it before replaying), then compares their path with the
+    recorded one.
+
+    What the session runs follows from what is replayed: the recorded robot targets
+    (:data:`ROBOT_BRIDGE_INPUTS`) drive a robot alone; the increments (:data:`ROBOT_INPUTS`) a
+    sync + robot, whose takes of the increments are then compared with the recorded sync's too.
 
     They wait in native zenoh FIFO channels until the replay has ended: no Python runs on a zenoh
     thread meanwhile, so none holds the GIL the replay's real-time pacing thread needs (with a
@@ -438,15 +446,22 @@ class ReplayCheck:
         if _selected("robot/state", include, exclude):
             raise ValueError("a comparison needs the replayed robot's own states: replay its inputs only "
                              f"(e.g. {' '.join('--only ' + k for k in ROBOT_INPUTS)})")
+        #: the recorded targets are replayed: a robot alone follows them, no sync runs
+        self.robot_alone = _selected("robot/target", include, exclude)
+        upstream = "robot/target" if self.robot_alone else "arm/increment"
         recorded_session, self.recorded = recorded_robot_states(path)
-        increments = [json.loads(m.data) for m in read_recording(path, include=["arm/increment"])
-                      if _selected("arm/increment", include, exclude) and m.data[:1] == b"{"]
-        self.sources = {i.get("source_ts_ns") for i in increments}
-        seqs = sorted({i.get("seq") for i in increments if isinstance(i.get("seq"), int)})
-        #: increments missing from the recording (seq gaps: lost on the way or by a recorder that fell behind)
-        self.missing_increments = seqs[-1] - seqs[0] + 1 - len(seqs) if seqs else 0
-        self._recorded_takes = sync_takes(m.data for m in read_recording(path, include=["robot/target"]))
-        #: of those, the ones the recorded sync took (the others it lost too: a replay without them is faithful)
+        messages = [json.loads(m.data) for m in read_recording(path, include=[upstream])
+                    if _selected(upstream, include, exclude) and m.data[:1] == b"{"]
+        #: the source instants the replayed messages derive from (increments: their own)
+        self.sources = {i.get("source_ts_ns") for i in messages}
+        seqs = sorted({i.get("seq") for i in messages if isinstance(i.get("seq"), int)})
+        #: replayed messages missing from the recording (seq gaps: lost on the way or by a recorder
+        #: that fell behind)
+        self.missing = seqs[-1] - seqs[0] + 1 - len(seqs) if seqs else 0
+        self._recorded_takes = {} if self.robot_alone else sync_takes(
+            m.data for m in read_recording(path, include=["robot/target"]))
+        #: of missing increments, the ones the recorded sync took (the others it lost too: a replay
+        #: without them is faithful). A missing 1 kHz target only holds the previous one a tick longer.
         self.missing_taken = len(set(self._recorded_takes) - self.sources)
         self.keys = SessionKeys(to_session or recorded_session)
         self.replayed: list[RobotState] = []
@@ -485,18 +500,23 @@ class ReplayCheck:
         return np.array([(replayed[s] - t) / 1e6 for s, t in recorded.items() if s in replayed])
 
     def takes_summary(self, clock: ReplayClock | None) -> str | None:
-        """One line on :meth:`take_offsets_ms` and :meth:`apply_offsets_ms`; None if no increment
-        was taken by both syncs."""
-        offsets = abs(self.take_offsets_ms(clock)) if clock is not None else np.array([])
-        if not offsets.size:
+        """One line on :meth:`take_offsets_ms` (a sync replayed) and :meth:`apply_offsets_ms`;
+        None if nothing was taken by both."""
+        if clock is None:
             return None
-        line = (f"the replayed sync took {offsets.size} increments within {offsets.max():.1f} ms "
-                f"(p95 {np.percentile(offsets, 95):.1f} ms) of when the recorded one did")
+        parts = []
+        if not self.robot_alone:
+            offsets = abs(self.take_offsets_ms(clock))
+            if not offsets.size:
+                return None
+            parts.append(f"the replayed sync took {offsets.size} increments within {offsets.max():.1f} ms "
+                         f"(p95 {np.percentile(offsets, 95):.1f} ms) of when the recorded one did")
         applied = abs(self.apply_offsets_ms(clock))
         if applied.size:
-            line += (f", the replayed robot applied {applied.size} of them within {applied.max():.1f} ms "
-                     f"(p95 {np.percentile(applied, 95):.1f} ms)")
-        return line
+            what = "of them" if parts else "increments' targets"
+            parts.append(f"the replayed robot applied {applied.size} {what} within {applied.max():.1f} ms "
+                         f"(p95 {np.percentile(applied, 95):.1f} ms)" + ("" if parts else " of when the recorded one did"))
+        return ", ".join(parts) or None
 
     def compare(self, clock: ReplayClock | None) -> PathComparison:
         """``clock``: the replay's (None: nothing was replayed, a ValueError)."""

@@ -1,42 +1,45 @@
-"""`teleop record` a live run, `teleop replay --compare` it into a fresh sync + robot: the same
-robot path within 1 mm.
+"""`teleop record` a live run, `teleop replay --compare` it into a fresh robot: the same robot
+path within 1 mm.
 
 One router, two sessions, the real processes (real MuJoCo). First ``live``: a robot, a sync
 (filter best), the kinematics and the virtual operator (profile ideal, a 10 cm minimum-jerk
 line), recorded by `teleop record` (the operator waits for it: ``--wait-for ...,recorder``).
-When the operator's script has ended, the recorder and the live services stop, a second robot
-and sync start in ``again``, and `teleop replay --to-session again --compare` publishes what the
-robot host received (increments, grip, commands, with their recorded spacing) into ``again``.
+When the operator's script has ended, the recorder and the live services stop, and a fresh
+robot starts in ``again`` (one stack at a time: two 1 kHz robots and syncs next to the operator
+overloaded this 2-core host).
 
-Why the replay is paced as the robot host took its inputs, and one session after the other: the
-robot host's output depends, causally, on when its inputs arrive, not only on their timestamps.
-The sync's target carries its newest estimate forward (at most 75 ms past its sample) until the
-next increment arrives and blends onto that one from the tick it arrived; the robot follows the
-targets as they reach it. Measured on this 2-core host: the live sync took some increments
-20-100 ms after they were sent (a loaded host: process and GIL scheduling), which bends the live
-path by millimetres; a replay sent at the recorded publish times did not bend it alike, so the
-paths were 2-13 mm apart (the old known failure). So `teleop replay --compare` sends each
-increment when the recorded sync took it (the first recorded target showing it, less the run's
-typical delivery time; see ``as_the_robot_host_took_them``), from a real-time thread with the
-file read beforehand (reading a chunk mid-replay had made it 40-100 ms late), and reports when
-the replayed sync took them against the recorded instants. Both stacks at once (two 1 kHz
-robots and syncs next to the operator) overloaded the host during the live run; one at a time,
-the replayed sync takes its increments within ~1.5 ms (p95) of the recorded instants and the
-paths agree to a few hundredths of a millimetre (RMS).
+**Robot alone** (the test that must pass): `teleop replay --to-session again --compare --only
+robot/target --only cmd` publishes the recorded 1 kHz targets and commands at their recorded
+publish times; the robot bridge, run in isolation on recorded input, follows them. Its path is
+a function of the targets and of the tick that first uses each: a target applied a tick late
+moves the commanded pose by at most v·1 ms (0.1 mm at the line's 94 mm/s peak), so 1 mm holds
+unless a process stalls for ~10 ms.
+
+**Sync + robot** (skipped: not yet reliable on this shared host, issue 8): the replay publishes
+the increments, grip and commands into a fresh sync + robot. The robot host's output depends,
+causally, on when its inputs arrive, not only on their timestamps: the sync's target carries its
+newest estimate forward (at most 75 ms past its sample) until the next increment arrives and
+blends onto that one from the tick it arrived. A loaded host held some live increments 20-100 ms,
+which bends the live path by millimetres; a replay sent at the recorded publish times did not bend
+it alike (2-13 mm apart). So the replay sends each increment when the recorded sync took it (the
+first recorded target showing it, less the run's typical delivery time; see
+``as_the_robot_host_took_them``), from a real-time thread with the file read beforehand (reading a
+chunk mid-replay had made it 40-100 ms late), and reports when the replayed sync took them
+against the recorded instants; quiet, the takes agree within ~1.5 ms (p95).
 
 How the paths are aligned: the replay maps every timestamp of the recording through one clock
-(recorded instant + a constant offset), so the replayed increments carry the recorded source
+(recorded instant + a constant offset), so the replayed messages carry the recorded source
 instants, shifted, and the second robot's states map back onto the recording's time with the same
 offset. Each recorded robot state is compared with the replayed TCP path interpolated at the
-same recorded instant. That both robots followed the same increments at the same instants is
+same recorded instant. That both robots followed the same inputs at the same instants is
 checked on the states' ``source_ts_ns`` (mapped back the same way): the share of the recorded
-engaged states' source instants that replayed states derive from too (counting only increments
-the recording holds: on a loaded host the router may drop samples for the recorder's link).
+engaged states' source instants that replayed states derive from too (counting only those the
+recording holds: on a loaded host the router may drop samples for the recorder's link).
 The reproduction needs a faithful replay: if the replay fell more than 20 ms behind its schedule,
 the replayed sync took an increment (or the replayed robot first applied a target derived from
-it) more than 10 ms off the recorded instant, or the recording
-misses increments the recorded sync took (an overloaded host: zenoh drops, process stalls), the
-test is skipped with the replay's report rather than failed.
+it) more than 10 ms off the recorded instant, or the recording misses increments the recorded
+sync took (an overloaded host: zenoh drops, process stalls), the test is skipped with the
+replay's report rather than failed.
 """
 
 import re
@@ -51,17 +54,7 @@ from teleop.stack import ServiceSpec, Stack
 from teleop.up import StackOptions
 from tests.test_integration_stack import write_line_path
 
-pytestmark = [
-    pytest.mark.integration,
-    # Not yet reliable on this shared 2-core host (issue 8). The cause of the old 2-13 mm is fixed
-    # (see the module doc), but other processes' 1 kHz loops still delay deliveries by 5-10 ms now
-    # and then. 14 runs with the replay paced as the sync took its inputs: 3 passed at 0.21-0.41 mm
-    # max (RMS 0.016-0.038 mm), 3 failed at 1.0-1.5 mm (RMS 0.05-0.13 mm; one with the takes within
-    # 4 ms and the robot's within 6 ms), 8 were skipped as host stalls by the rule below (the
-    # replay or its takes 10-140 ms off). Remove this mark to run it.
-    pytest.mark.skip(reason="not yet reliable on a shared host (issue 8): 0.2-0.4 mm when quiet, "
-                            "1.0-1.5 mm in 3 of 14 runs under other processes' real-time load"),
-]
+pytestmark = pytest.mark.integration
 TELEOP = str(Path(sys.executable).with_name("teleop"))
 #: A replay later than this, or a recording without increments the recorded sync took, is a host
 #: stall, not a reproduction failure (a local delivery takes 1-2 ms; see the module doc).
@@ -73,9 +66,13 @@ MAX_LATE_MS = 20.0
 MAX_TAKE_OFFSET_MS = 10.0
 SUMMARY = re.compile(r"robot path: (\d+) recorded states over ([\d.]+) s, TCP travel ([\d.]+) mm; "
                      r"replayed path within ([\d.]+) mm .*?; (\d+)% of the recorded source instants shared")
+ROBOT_ALONE = ["--only", "robot/target", "--only", "cmd"]
 
 
-def test_a_replayed_recording_reproduces_the_robot_path_within_1mm(tmp_path):
+@pytest.fixture(scope="module")
+def live_recording(tmp_path_factory) -> Path:
+    """A live run of the line, recorded; its services stopped."""
+    tmp_path = tmp_path_factory.mktemp("roundtrip")
     opts = StackOptions(session="live", path=write_line_path(tmp_path / "line.csv", hold_s=1.0), profile="ideal",
                         filter="best", duration_s=10.5)
     specs = opts.specs_by_name()
@@ -95,23 +92,31 @@ def test_a_replayed_recording_reproduces_the_robot_path_within_1mm(tmp_path):
             finally:
                 recorder.send_signal(signal.SIGINT)
                 assert recorder.wait(timeout=30) == 0
-        for name in live:  # one stack at a time (see the module doc)
+        for name in live:
             stack.procs[name].send_signal(signal.SIGTERM)
         for name in live:
             assert stack.procs[name].wait(timeout=30) == 0
-        stack.wait_alive([stack.start(ServiceSpec("robot", session="again")),
-                          stack.start(ServiceSpec("sync", ["--filter", opts.filter], session="again"))])
-        replay = subprocess.run([TELEOP, "replay", str(mcap), *flags, "--to-session", "again", "--compare"],
-                                capture_output=True, text=True, timeout=120)
+    return mcap
+
+
+def _replay_into_fresh(mcap: Path, services: list[ServiceSpec], replay_args: list[str]) -> str:
+    """Start ``services`` in session ``again``, replay the recording into it with --compare; the report."""
+    with Stack("again", log_dir=mcap.parent / "logs-again") as stack:
+        flags = ["-m", "client", "-e", stack.endpoint, "--no-multicast-scouting"]
+        stack.wait_alive([stack.start(spec) for spec in services])
+        replay = subprocess.run([TELEOP, "replay", str(mcap), *flags, "--to-session", "again", "--compare",
+                                 *replay_args], capture_output=True, text=True, timeout=120)
     report = " ".join(replay.stderr.split())
     print(report)
     found = SUMMARY.search(report)
     assert found, report
     late_ms = float(re.search(r"at most ([\d.]+) ms late", report).group(1))
-    takes = re.search(r"took \d+ increments within ([\d.]+) ms.*?, the replayed robot applied \d+ of them within "
-                      r"([\d.]+) ms", report)
-    assert takes, report  # the replayed sync and robot followed the replayed increments
-    takes_ms = max(float(g) for g in takes.groups())
+    applied = re.search(r"the replayed robot applied \d+ [a-z' ]+ within ([\d.]+) ms", report)
+    assert applied, report  # the replayed robot followed the replayed inputs
+    takes_ms = float(applied.group(1))
+    took = re.search(r"the replayed sync took \d+ increments within ([\d.]+) ms", report)
+    if took:
+        takes_ms = max(takes_ms, float(took.group(1)))
     missing = re.search(r"the recording misses \d+ increments \(seq gaps\), (\d+) of them taken", report)
     if late_ms > MAX_LATE_MS or takes_ms > MAX_TAKE_OFFSET_MS or (missing and int(missing.group(1))):
         pytest.skip(f"host overloaded, the replay cannot be faithful: {report}")
@@ -119,5 +124,21 @@ def test_a_replayed_recording_reproduces_the_robot_path_within_1mm(tmp_path):
     assert compared > 400 and span_s > 4.0, report  # the whole engagement: from the engage to the final hold
     assert travel_mm > 95.0, report  # the robot drew the 10 cm line
     assert deviation_mm < 1.0, report
-    assert shared_percent >= 90, report  # both robots followed the same increments at the same instants
+    assert shared_percent >= 90, report  # both robots followed the same inputs at the same instants
     assert replay.returncode == 0, report
+    return report
+
+
+def test_a_replayed_recording_drives_a_fresh_robot_along_the_recorded_path_within_1mm(live_recording):
+    report = _replay_into_fresh(live_recording, [ServiceSpec("robot", session="again")], ROBOT_ALONE)
+    assert "the replayed sync" not in report  # no sync ran: the robot alone followed the recorded targets
+
+
+@pytest.mark.skip(reason="not yet reliable on a shared host (issue 8): 0.2-0.4 mm when quiet, "
+                         "1.0-1.5 mm in 3 of 14 runs under other processes' real-time load")
+def test_replayed_increments_drive_a_fresh_sync_and_robot_along_the_recorded_path_within_1mm(live_recording):
+    # 14 runs with the replay paced as the sync took its inputs: 3 passed at 0.21-0.41 mm max (RMS
+    # 0.016-0.038 mm), 3 failed at 1.0-1.5 mm (RMS 0.05-0.13 mm; one with the takes within 4 ms and
+    # the robot's within 6 ms), 8 were skipped as host stalls by the rule above (10-140 ms off).
+    _replay_into_fresh(live_recording, [ServiceSpec("robot", session="again"),
+                                        ServiceSpec("sync", ["--filter", "best"], session="again")], [])
