@@ -1,6 +1,8 @@
-"""teleop bench latency: when the host has a complete band pair (pure bookkeeping, no stack)."""
+"""teleop bench latency: when the host has a complete band pair (pure bookkeeping, no stack), how
+loop reports are summarised, and the reference loop beside the stack."""
 
-from teleop.bench.latency import PAIR_WAIT_NS, pair_ready_ns
+from schemas.messages import LoopStats
+from teleop.bench.latency import PAIR_WAIT_NS, ReferenceLoop, pair_ready_ns, summarise_loop
 
 MS = 1_000_000
 
@@ -21,3 +23,20 @@ def test_pair_ready_stops_waiting_when_the_forearm_runs_a_pair_wait_ahead():
     forearm = {100 * MS: 110 * MS, 100 * MS + PAIR_WAIT_NS: 131 * MS}
     upper = {90 * MS: 95 * MS}  # the upper arm never catches up
     assert pair_ready_ns(forearm, upper) == {100 * MS: 131 * MS}  # the newer forearm sample is never ready
+
+
+def test_a_loop_run_is_summarised_from_its_per_second_reports():
+    reports = [LoopStats(rate_hz=r, period_p50_us=1000.0, jitter_p99_us=j, overruns=o, ticks=t)
+               for r, j, o, t in ((999.0, 30.0, 1, 1000), (1000.0, 400.0, 2, 2000), (1001.0, 20.0, 0, 3000))]
+    summary = summarise_loop(reports)
+    assert summary == {"rate_hz": 1000.0, "jitter_p99_us": 400.0, "overruns": 3, "ticks": 2000,
+                       "overrun_percent": 0.15}
+    assert summarise_loop([]) == {}
+
+
+def test_the_reference_loop_reports_each_second_and_is_summarised_over_the_span_asked():
+    with ReferenceLoop(max_duration_s=2.5) as reference:
+        reference._proc.wait(timeout=60)  # it ends by itself after 2.5 s: two whole seconds reported
+    everything = reference.summary(None)
+    assert everything["ticks"] == 1000 and everything["rate_hz"] > 0
+    assert reference.summary((0, 1)) == {}  # no second ended in that span

@@ -4,7 +4,8 @@
 its parts while the TCP follows a 0.3 m/s circle, with a new target every tick, and the mean
 CPU time of one iteration (conversion + tick + the bench's own bookkeeping), which other
 processes on a busy machine inflate less than wall time. "tick" is the
-whole tick (accepting the target, governor, IK, controller, physics); "convert target" is the
+whole tick (accepting the target, governor, IK, controller, physics); "kinematics" is the TCP pose and
+Jacobian of the joint command, once per tick before "ik" (the node's "ik" timing is their sum); "convert target" is the
 validation the node does on the zenoh thread, outside the tick; the parts include the timer's own
 overhead of about 0.3 µs each.
 """
@@ -29,18 +30,19 @@ def measure(seconds: float = 3.0) -> tuple[dict[str, np.ndarray], float]:
     core = RobotCore()
     start = core.sim.tcp_position
     quaternion = tuple(core.sim.tcp_quaternion)
-    parts = {name: [] for name in ("convert target", "tick", "governor", "ik", "controller", "mj_step")}
+    parts = {name: [] for name in ("convert target", "tick", "kinematics", "governor", "ik", "controller", "mj_step")}
     clock = time.perf_counter_ns
 
     def timed(name, fn):
-        def wrapper(*args):
+        def wrapper(*args, **kwargs):
             t0 = clock()
-            out = fn(*args)
+            out = fn(*args, **kwargs)
             parts[name].append(clock() - t0)
             return out
         return wrapper
 
     core.governor.update = timed("governor", core.governor.update)
+    core.ik.jacobian = timed("kinematics", core.ik.jacobian)
     core.ik.step = timed("ik", core.ik.step)
     core.controller.torque = timed("controller", core.controller.torque)
     core.sim.step = timed("mj_step", core.sim.step)

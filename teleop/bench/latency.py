@@ -18,11 +18,18 @@ A probe on the bus matches them up per source sample:
 
 The deliberate filter delay (the smoothing's lag) is reported apart: it is the lag that best
 aligns the robot's path with the operator's, minus the transport delays above.
+
+Beside the 1 kHz loops of the first session, ``loops.reference`` is a bare loop (the same
+RateLoop, same SCHED_FIFO priority, no work; :mod:`teleop.bench.reference_loop`) over the same
+seconds: the jitter and overruns that the host itself costs a loop, against which ours are judged.
 """
 
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
 import threading
 from pathlib import Path
 from typing import Annotated
@@ -35,11 +42,13 @@ from rich.table import Table
 from common.bus import Bus
 from common.cli import ImpairOpt, parse_impair
 from schemas.keys import SessionKeys
-from schemas.messages import ArmIncrement, GripState, ImuSample, RobotState, RobotTarget, ServiceStats
+from schemas.messages import ArmIncrement, GripState, ImuSample, LoopStats, RobotState, RobotTarget, ServiceStats
 from services.kinematics.pairing import DEFAULT_PAIR_WAIT_S
 from teleop.tracking import TrackingResult
 from teleop.up import StackOptions, run_stack
 
+#: Table labels of loops whose name alone does not say what they are.
+LOOP_LABELS = {"reference": "reference: bare loop beside them, no work"}
 OVERRUN_FACTOR = 2  # a period longer than 2x nominal is an overrun (RateLoop)
 #: The kinematics' default --pair-wait-s [ns]: how far the forearm stream may run ahead of a
 #: forearm sample before it is paired without a newer upper-arm sample.
@@ -140,17 +149,13 @@ class LatencyProbe:
         """Rate, worst p99 jitter and overruns of a loop over the run (from ServiceStats)."""
         with self._lock:
             reports = [s.loops[loop] for s in self.stats.get(service, []) if loop in s.loops]
-        reports = [r for r in reports[1:] if r.ticks]  # the first interval includes start-up
-        if not reports:
-            return {}
-        ticks = reports[-1].ticks - reports[0].ticks
-        return {
-            "rate_hz": float(np.median([r.rate_hz for r in reports])),
-            "jitter_p99_us": float(max(r.jitter_p99_us for r in reports)),
-            "overruns": int(sum(r.overruns for r in reports)),
-            "ticks": int(ticks),
-            "overrun_percent": float(100.0 * sum(r.overruns for r in reports) / max(ticks, 1)),
-        }
+        return summarise_loop(reports[1:])  # the first interval includes start-up
+
+    def loop_span_ns(self, service: str, loop: str) -> tuple[int, int] | None:
+        """Publish times [epoch ns] of the first and last report that :meth:`loops` summarises."""
+        with self._lock:
+            times = [s.publish_ts_ns for s in self.stats.get(service, []) if loop in s.loops][1:]
+        return (times[0], times[-1]) if times else None
 
     def timing(self, service: str, name: str) -> dict[str, float]:
         """Worst p50/p99 of a service's reported timing [µs] over the run."""
@@ -160,6 +165,45 @@ class LatencyProbe:
         if not reports:
             return {}
         return {"p50": float(np.median([r["p50"] for r in reports])), "p99": float(max(r["p99"] for r in reports))}
+
+
+def summarise_loop(reports: list[LoopStats]) -> dict[str, float]:
+    """A loop's run from its ~1 s reports: median rate, the worst second's p99 jitter, overruns."""
+    reports = [r for r in reports if r.ticks]
+    if not reports:
+        return {}
+    ticks = reports[-1].ticks - reports[0].ticks
+    return {
+        "rate_hz": float(np.median([r.rate_hz for r in reports])),
+        "jitter_p99_us": float(max(r.jitter_p99_us for r in reports)),
+        "overruns": int(sum(r.overruns for r in reports)),
+        "ticks": int(ticks),
+        "overrun_percent": float(100.0 * sum(r.overruns for r in reports) / max(ticks, 1)),
+    }
+
+
+class ReferenceLoop:
+    """:mod:`teleop.bench.reference_loop` as a process beside the stack, for the ``with`` block."""
+
+    def __init__(self, max_duration_s: float):
+        self._max_duration_s = max_duration_s
+        self._seconds: list[dict] = []
+
+    def __enter__(self) -> "ReferenceLoop":
+        self._proc = subprocess.Popen([sys.executable, "-m", "teleop.bench.reference_loop", str(self._max_duration_s)],
+                                      stdout=subprocess.PIPE, text=True)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._proc.send_signal(signal.SIGTERM)
+        out, _ = self._proc.communicate(timeout=10)
+        self._seconds = [json.loads(line) for line in out.splitlines() if line.strip()]
+
+    def summary(self, span_ns: tuple[int, int] | None) -> dict[str, float]:
+        """Its loop summarised like the services' over the seconds ending in ``span_ns`` (all if None)."""
+        seconds = [s for s in self._seconds if span_ns is None or span_ns[0] <= s["t_ns"] <= span_ns[1]]
+        return summarise_loop([LoopStats.model_validate({k: v for k, v in s.items() if k != "t_ns"})
+                               for s in seconds])
 
 
 def pair_ready_ns(forearm: dict[int, int], upper: dict[int, int]) -> dict[int, int]:
@@ -264,10 +308,13 @@ def latency(
     opts = StackOptions(session="lat", shape=shape, filter=filter, duration_s=duration, log_dir=log_dir,
                         impair=parse_impair(impair))
     before = host_cpu_ticks()
-    run = run_stack(opts, console=Console(stderr=True), sessions=sessions, probe=LatencyProbe)
+    with ReferenceLoop(max_duration_s=duration + 600.0) as reference:
+        run = run_stack(opts, console=Console(stderr=True), sessions=sessions, probe=LatencyProbe)
     after = host_cpu_ticks()
     per_session = {sid: session_report(run.probes[sid], run.results[sid]) for sid in run.results}
-    first = next(iter(per_session.values()))
+    first_sid = next(iter(per_session))
+    first = per_session[first_sid]
+    first["loops"]["reference"] = reference.summary(run.probes[first_sid].loop_span_ns("robot", "robot"))
     services = [v for k, v in run.cpu_percent.items() if k != "router"]
     report = {**first, "cpu_percent": run.cpu_percent,
               "cpu_percent_per_session": sum(services) / sessions,
@@ -300,7 +347,7 @@ def _print_tables(report: dict, per_session: dict) -> None:
             lt.add_column(col, justify="right" if col != "loop" else "left")
         for name, v in rep["loops"].items():
             if v:
-                lt.add_row(name, f"{v['rate_hz']:.1f}", f"{v['jitter_p99_us']:.0f}", str(v["overruns"]),
+                lt.add_row(LOOP_LABELS.get(name, name), f"{v['rate_hz']:.1f}", f"{v['jitter_p99_us']:.0f}", str(v["overruns"]),
                            f"{v['overrun_percent']:.3f}")
         console.print(lt)
         if rep["ik_us"]:
