@@ -7,10 +7,13 @@ UV_VERSION := 0.13.14
 
 .PHONY: venv demo test lock schemas clean browser
 
+# Dependencies are compiled to bytecode once, here: where PYTHONDONTWRITEBYTECODE is set (as on this
+# machine) every process would otherwise compile scipy, pydantic, ... from source again at each import
+# (measured: 5.3 s of CPU to import the services' modules, 1.8 s compiled).
 $(BIN)/.installed: requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
-	$(BIN)/uv pip sync --quiet --python $(BIN)/python requirements.lock
+	$(BIN)/uv pip sync --quiet --compile-bytecode --python $(BIN)/python requirements.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
 	touch $@
 

@@ -174,11 +174,13 @@ class VirtualOperator(Device):
     def true_pose(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Wrist reached [m], Q_U and Q_F in Σ_S at times ``t_s`` (n,), tremor included."""
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
-        q_u, q_f = arm_orientations(self.script.arm, self.script.wrist_position(t))
+        arm = self.script.arm
+        q_u, q_f = arm_orientations(arm, self.script.wrist_position(t))
         sway = self.tremor.rotation(t)
-        q_u, q_f = from_rotation(sway * to_rotation(q_u)), from_rotation(sway * to_rotation(q_f))
-        wrist = np.array([self.script.arm.wrist_position(a, b) for a, b in zip(q_u, q_f)])
-        return wrist, q_u, q_f
+        r_u, r_f = sway * to_rotation(q_u), sway * to_rotation(q_f)
+        # eq. (2) for all n at once (ArmModel.wrist_position is the one-sample form)
+        wrist = r_u.apply([arm.upper_arm_m, 0.0, 0.0]) + r_f.apply([arm.forearm_m, 0.0, 0.0])
+        return wrist, from_rotation(r_u), from_rotation(r_f)
 
     def _push(self, delivery_ns: int, kind: str, item) -> None:
         heapq.heappush(self._heap, (delivery_ns, next(self._order), kind, item))
@@ -190,13 +192,27 @@ class VirtualOperator(Device):
         self._next[stream] = k1
         return first_ns + np.arange(k0, k1, dtype=np.int64) * period_ns
 
+    def _split_poses(self, stamps: dict) -> dict:
+        """:meth:`true_pose` at each stream's timestamps [ns] (one call for all): stream -> (wrist, q_u, q_f)."""
+        all_ts = np.concatenate(list(stamps.values()))
+        if not len(all_ts):
+            return {}
+        bounds = np.cumsum([len(ts) for ts in stamps.values()])[:-1]
+        wrist, q_u, q_f = (np.split(a, bounds) for a in self.true_pose(self.t_s(all_ts)))
+        return {name: parts for name, parts in zip(stamps, zip(wrist, q_u, q_f))}
+
     def _simulate_block(self, end_ns: int) -> None:
         """Simulate everything sampled in [horizon, end_ns) and queue it by delivery time."""
+        # the arm's pose at every band and truth instant of the block, in one vectorised call
+        stamps = {band: self._take(band, self.t0_ns + self.phase_ns[band], self.profile.imu_period_ns, end_ns)
+                  for band in Band}
+        stamps["truth"] = self._take("truth", self.t0_ns, TRUTH_PERIOD_NS, end_ns)
+        poses = self._split_poses(stamps)
         for band in Band:
-            ts = self._take(band, self.t0_ns + self.phase_ns[band], self.profile.imu_period_ns, end_ns)
+            ts = stamps[band]
             if not len(ts):
                 continue
-            _, q_u, q_f = self.true_pose(self.t_s(ts))
+            _, q_u, q_f = poses[band]
             measured = self.imus[band].measure(self.t_s(ts), q_u if band is Band.UPPER else q_f)
             for stamp, q in zip(ts.tolist(), measured):
                 for delivery, sample in self._links[band].send(stamp, BandSample(band, stamp, q)):
@@ -211,11 +227,10 @@ class VirtualOperator(Device):
             for stamp, frame in zip(frame_ts.tolist(), samples):
                 for delivery, chunk in self._links["emg"].send(stamp, EmgChunk(stamp, frame, EMG_RATE_HZ)):
                     self._push(delivery, "emg", chunk)
-        truth_ts = self._take("truth", self.t0_ns, TRUTH_PERIOD_NS, end_ns)
+        truth_ts = stamps["truth"]
         if len(truth_ts):
-            t = self.t_s(truth_ts)
-            wrist, _, q_f = self.true_pose(t)
-            intent = self.script.grip_intent(t)
+            wrist, _, q_f = poses["truth"]
+            intent = self.script.grip_intent(self.t_s(truth_ts))
             for i, stamp in enumerate(truth_ts.tolist()):
                 self._push(stamp, "truth", TruthSample(stamp, wrist[i], q_f[i], bool(intent[i])))
         while self._next_command < len(ENGAGE_TIMES_S):
