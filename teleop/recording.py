@@ -468,9 +468,9 @@ class ReplayCheck:
         self._targets: list[bytes] = []  # the replayed sync's RobotTarget payloads
         times = [s.measured_ts_ns for s in self.recorded]
         backlog = int((max(times) - min(times)) / 1e9 * 1500) + 10_000  # the whole replay's 1 kHz targets
-        self._state_sub, self._target_sub = (
-            session.declare_subscriber(key, zenoh.handlers.FifoChannel(backlog))
-            for key in (self.keys.robot_state, self.keys.robot_target))
+        self._state_sub = session.declare_subscriber(self.keys.robot_state, zenoh.handlers.FifoChannel(backlog))
+        self._target_sub = None if self.robot_alone else session.declare_subscriber(
+            self.keys.robot_target, zenoh.handlers.FifoChannel(backlog))
 
     def _collect(self) -> None:
         """Take what the subscriptions hold (invalid states are left out)."""
@@ -479,7 +479,7 @@ class ReplayCheck:
                 self.replayed.append(RobotState.model_validate_json(sample.payload.to_bytes()))
             except ValidationError:
                 continue
-        while (sample := self._target_sub.try_recv()) is not None:
+        while self._target_sub is not None and (sample := self._target_sub.try_recv()) is not None:
             self._targets.append(sample.payload.to_bytes())
 
     def take_offsets_ms(self, clock: ReplayClock) -> np.ndarray:

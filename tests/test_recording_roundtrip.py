@@ -50,6 +50,7 @@ from pathlib import Path
 
 import pytest
 
+from teleop.recording import ROBOT_BRIDGE_INPUTS
 from teleop.stack import ServiceSpec, Stack
 from teleop.up import StackOptions
 from tests.test_integration_stack import write_line_path
@@ -66,7 +67,7 @@ MAX_LATE_MS = 20.0
 MAX_TAKE_OFFSET_MS = 10.0
 SUMMARY = re.compile(r"robot path: (\d+) recorded states over ([\d.]+) s, TCP travel ([\d.]+) mm; "
                      r"replayed path within ([\d.]+) mm .*?; (\d+)% of the recorded source instants shared")
-ROBOT_ALONE = ["--only", "robot/target", "--only", "cmd"]
+ROBOT_ALONE = [arg for key in ROBOT_BRIDGE_INPUTS for arg in ("--only", key)]
 
 
 @pytest.fixture(scope="module")
