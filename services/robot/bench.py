@@ -8,6 +8,12 @@ whole tick (accepting the target, governor, IK, controller, physics); "kinematic
 Jacobian of the joint command, once per tick before "ik" (the node's "ik" timing is their sum); "convert target" is the
 validation the node does on the zenoh thread, outside the tick; the parts include the timer's own
 overhead of about 0.3 µs each.
+
+``--paced`` runs the ticks at 1 kHz as the node does (a real-time RateLoop sleeping between them)
+instead of back to back. On this VM the same tick then takes 2-3.5x as long (measured on the idle
+machine: tick p50 107-208 µs back to back, 413-458 µs paced; IK 39-76 µs against 138-144 µs), and
+spinning instead of sleeping for up to 600 µs of each period did not help: the cost of giving the
+CPU up between ticks, which the in-stack IK and tick timings of ``teleop bench latency`` carry too.
 """
 
 from __future__ import annotations
@@ -18,15 +24,16 @@ from typing import Annotated
 import numpy as np
 import typer
 
+from common.rate import RateLoop
 from schemas.messages import RobotTarget
 from services.robot.core import RobotCore
 from services.robot.params import CONTROL_PERIOD_S
 from services.robot.safety import goal_from_target
 
 
-def measure(seconds: float = 3.0) -> tuple[dict[str, np.ndarray], float]:
+def measure(seconds: float = 3.0, paced: bool = False) -> tuple[dict[str, np.ndarray], float]:
     """Per-tick durations [µs] of the tick and its parts, following a circle for ``seconds``, and
-    the mean CPU time of one iteration [µs]."""
+    the mean CPU time of one iteration [µs]; ``paced``: one tick per 1 kHz period."""
     core = RobotCore()
     start = core.sim.tcp_position
     quaternion = tuple(core.sim.tcp_quaternion)
@@ -47,6 +54,7 @@ def measure(seconds: float = 3.0) -> tuple[dict[str, np.ndarray], float]:
     core.controller.torque = timed("controller", core.controller.torque)
     core.sim.step = timed("mj_step", core.sim.step)
     ticks = int(seconds / CONTROL_PERIOD_S)
+    loop = RateLoop(1.0 / CONTROL_PERIOD_S, realtime=True) if paced else None
     cpu_start = time.thread_time_ns()
     for k in range(ticks):
         now = k * CONTROL_PERIOD_S
@@ -60,13 +68,16 @@ def measure(seconds: float = 3.0) -> tuple[dict[str, np.ndarray], float]:
         core.tick(now)
         parts["convert target"].append(t1 - t0)
         parts["tick"].append(clock() - t1)
+        if loop is not None:
+            loop.sleep()
     cpu_us = (time.thread_time_ns() - cpu_start) / ticks / 1e3
     return {name: np.array(v) / 1e3 for name, v in parts.items()}, cpu_us
 
 
-def main(seconds: Annotated[float, typer.Option(help="Simulated seconds to run.")] = 3.0) -> None:
+def main(seconds: Annotated[float, typer.Option(help="Simulated seconds to run.")] = 3.0,
+         paced: Annotated[bool, typer.Option(help="One tick per 1 kHz period, as the node runs them.")] = False) -> None:
     """Print the cost of the control tick and its parts."""
-    parts, cpu_us = measure(seconds)
+    parts, cpu_us = measure(seconds, paced)
     for name, us in parts.items():
         p50, p99 = np.percentile(us, [50, 99])
         print(f"{name:>15}: p50 {p50:7.1f} µs   p99 {p99:7.1f} µs")
