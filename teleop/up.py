@@ -17,6 +17,7 @@ from rich.table import Table
 from common.bus import Bus
 from common.impair import Impairment
 from schemas.keys import SessionKeys
+from services.ingest.paths import shape_path
 from teleop.stack import ServiceSpec, Stack
 from teleop.tracking import AXES, TrackingResult, TrackRecorder
 
@@ -26,6 +27,19 @@ log = logging.getLogger("up")
 PIPELINE = ("robot", "sync", "kinematics", "emg")
 #: The virtual operator's calibration phase that the emg service trains from (see services.ingest).
 DEMO_EMG_CALIBRATION = "rest:2.5,fist:2.0"
+#: Where a shape's box (0.30 m wide and tall, in the y-z plane; services.ingest.paths) has its bottom
+#: centre in the robot's base frame [m]: the whole box then lies where the Panda, TCP pointing down,
+#: is far from singular (Jacobian condition number <= 10.4; from its ready pose the square's top
+#: corner would be at z 0.79 m, beyond the singularity halt at ~0.75 m).
+SHAPE_BOX_BOTTOM_CENTRE_M = (0.307, 0.0, 0.30)
+
+
+def shape_start_tcp(shape: str) -> tuple[float, float, float]:
+    """Where the robot starts for a shape [m, Σ_MB]: the shape's first point, its box placed at
+    :data:`SHAPE_BOX_BOTTOM_CENTRE_M` (the operator engages at the first point, so the TCP draws
+    the shape from there)."""
+    start_offset, _ = shape_path(shape)
+    return tuple(float(c + o) for c, o in zip(SHAPE_BOX_BOTTOM_CENTRE_M, start_offset))
 
 
 @dataclass
@@ -65,9 +79,11 @@ class StackOptions:
             ingest += ["--shape", self.shape]
         emg = (["--model", str(self.emg_model)] if self.emg_model
                else ["--calibrate-stream", DEMO_EMG_CALIBRATION, "--detector", "robust"])
-        scene = ["--scene", self.task, "--scene-seed", str(self.seed)] if self.task else []
+        robot = ["--scene", self.task, "--scene-seed", str(self.seed)] if self.task else []
+        if self.task is None and self.imu is None and self.path is None:
+            robot += ["--start-tcp", ",".join(f"{c:.4f}" for c in shape_start_tcp(self.shape))]
         specs = [
-            ServiceSpec("robot", scene),
+            ServiceSpec("robot", robot),
             ServiceSpec("sync", ["--filter", self.filter, "--scale", f"{self.scale:g}"]),
         ]
         if not (self.task and self.interface == "haptic"):  # the haptic device gives pose and grip itself

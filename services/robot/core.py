@@ -41,8 +41,12 @@ class RobotCore:
     def __init__(self, params: RobotParams | None = None, scene: panda.SceneFn | None = None,
                  q_arm: np.ndarray | None = None):
         self.params = params or RobotParams()
-        self.sim = PandaSim(self.params, scene, q_arm)
         self.ik = DlsIk(panda.load_pinocchio_arm(), self.params)
+        if q_arm is None and self.params.start_tcp_position_m is not None:
+            ready = self.ik.tcp_pose(panda.HOME_Q)
+            q_arm = self.ik.solve(panda.HOME_Q, np.array(self.params.start_tcp_position_m), ready.rotation)
+            self.ik.q_home = q_arm.copy()  # the posture task keeps the start's elbow
+        self.sim = PandaSim(self.params, scene, q_arm)
         self.controller = JointPdController(panda.load_pinocchio(), self.params)
         self.q_cmd = self.sim.q_arm.copy()
         self._dq_cmd = np.zeros(7)  # commanded joint velocity of the last tick [rad/s]

@@ -39,6 +39,10 @@ from services.robot.params import CONTROL_PERIOD_S, RobotParams
 _WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
+class UnreachablePose(ValueError):
+    """:meth:`DlsIk.solve` found no joint positions for the pose asked."""
+
+
 @dataclass(slots=True)
 class IkStep:
     """Result of one IK iteration."""
@@ -163,6 +167,20 @@ class DlsIk:
         self._dq = dq
         ex, ey, ez, rx, ry, rz = e.tolist()
         return IkStep(q + dq, cond, status, limited, math.hypot(ex, ey, ez), math.hypot(rx, ry, rz))
+
+    def solve(self, q: np.ndarray, position: np.ndarray, rotation: np.ndarray,
+              tolerance_m: float = 1e-5, max_steps: int = 5000) -> np.ndarray:
+        """Joint positions [rad] with the TCP at ``position`` / ``rotation`` (Σ_MB), by steps from ``q``
+        (bounded like any other, so the path there respects every limit); UnreachablePose if out of reach."""
+        self.stop()
+        for _ in range(max_steps):
+            result = self.step(q, position, rotation)
+            q = result.q
+            if result.position_error_m < tolerance_m and result.orientation_error_rad < 1e-4:
+                self.stop()
+                return q
+        raise UnreachablePose(f"TCP pose at {np.round(position, 3).tolist()} m not reached from the start "
+                         f"configuration ({result.position_error_m * 1e3:.1f} mm off, status {result.status.name})")
 
     def stop(self) -> None:
         """The joints were stopped (e-stop): the next step starts from rest."""

@@ -26,6 +26,7 @@ from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
 from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget
 from services.robot.core import RobotCore, RobotSnapshot
+from services.robot.ik import UnreachablePose
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
 from services.robot.safety import TargetStream, goal_from_target
 from services.robot.scenes import BUILDERS as SCENES, scene as task_scene
@@ -185,13 +186,24 @@ def main(
     scene: Annotated[Optional[str], typer.Option(
         help=f"Task scene ({', '.join(SCENES)}): table and objects, and TaskState on teleop/<s>/task.")] = None,
     scene_seed: Annotated[int, typer.Option(help="Trial seed of the scene's layout (object positions).")] = 0,
+    start_tcp: Annotated[Optional[str], typer.Option(
+        metavar="X,Y,Z", help="Start with the TCP here [m, base frame] (RobotParams.start_tcp_position_m).")] = None,
 ) -> None:
     """Robot bridge: RobotTarget -> safety governor -> IK -> simulated Panda (MuJoCo, 1 kHz) -> RobotState."""
     robot_params = load_params(params)
+    if start_tcp is not None:
+        try:
+            robot_params = RobotParams.model_validate(
+                {**robot_params.model_dump(), "start_tcp_position_m": [float(v) for v in start_tcp.split(",")]})
+        except ValueError as exc:
+            raise typer.BadParameter(f"want three numbers X,Y,Z in metres: {exc}", param_hint="--start-tcp") from exc
     if scene is not None and scene not in SCENES:
         raise typer.BadParameter(f"unknown scene {scene!r}; choose from {', '.join(SCENES)}", param_hint="--scene")
     if scene_seed < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--scene-seed")
     with ServiceContext("robot", zconf, session, realtime_io=True) as ctx:
-        RobotNode(ctx, robot_params, scene, scene_seed)
+        try:
+            RobotNode(ctx, robot_params, scene, scene_seed)
+        except UnreachablePose as exc:
+            raise typer.BadParameter(str(exc), param_hint="--start-tcp or start_tcp_position_m") from exc
         ctx.run_until_stopped()

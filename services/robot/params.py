@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Optional
 
 import numpy as np
 import yaml
@@ -102,6 +102,14 @@ class RobotParams(BaseModel):
     )
     gripper_closed_width_m: NonNegative = Field(0.0, description="finger width commanded when closed [m]")
     gripper_open_width_m: Positive = Field(panda.GRIPPER_MAX_WIDTH_M, description="width when open [m]")
+
+    # -- start pose ---------------------------------------------------------------------------
+    start_tcp_position_m: Optional[Point3] = Field(
+        None, description="start with the TCP here [m, Σ_MB], pointing down as at the ready pose "
+        "(common.panda.HOME_Q), solved by IK from it; also the posture the IK keeps. None: the ready pose "
+        "(TCP at 0.307, 0, 0.487). Places the operator's workspace in the arm's dexterous region: with the "
+        "TCP pointing down, the Panda nears a singularity above z ~0.7 m"
+    )
 
     # -- node ---------------------------------------------------------------------------------
     state_publish_hz: Positive = Field(100.0, description="RobotState publish rate [Hz]")

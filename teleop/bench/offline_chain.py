@@ -31,6 +31,7 @@ from services.robot.safety import goal_from_target
 from services.sync.smoother import make_smoother
 from services.sync.synchroniser import Synchroniser
 from teleop.tracking import TrackingResult, align
+from teleop.up import shape_start_tcp
 
 TICK_NS = 1_000_000
 CHECK_EVERY_TICKS = 4  # 250 Hz
@@ -57,6 +58,8 @@ def run_offline(opts: OfflineOptions, robot_params: RobotParams | None = None) -
     operator = VirtualOperator(make_script(arm, opts.shape, opts.path), opts.profile, opts.seed, clock=lambda: now[0])
     kinematics = KinematicsPipeline(arm)
     sync = Synchroniser(make_smoother(opts.filter, scale=opts.scale))
+    if robot_params is None and opts.path is None:  # placed as `teleop up` places a shape's robot
+        robot_params = RobotParams(start_tcp_position_m=shape_start_tcp(opts.shape))
     robot = RobotCore(robot_params)
     hop_ns = int(opts.hop_ms * 1e6)
     in_flight: deque[tuple[int, str, object]] = deque()  # (delivery ns, kind, message): one delay, FIFO
