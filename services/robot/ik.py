@@ -180,7 +180,7 @@ class DlsIk:
                 self.stop()
                 return q
         raise UnreachablePose(f"TCP pose at {np.round(position, 3).tolist()} m not reached from the start "
-                         f"configuration ({result.position_error_m * 1e3:.1f} mm off, status {result.status.name})")
+                              f"configuration ({result.position_error_m * 1e3:.1f} mm off, status {result.status.name})")
 
     def stop(self) -> None:
         """The joints were stopped (e-stop): the next step starts from rest."""
