@@ -183,7 +183,9 @@ def test_bus_impairs_matching_publishers_only(router_endpoint, zsession):
         started = True
         for seqs in got.values():
             seqs.clear()
-        imu, stats = tx.publisher(KEYS.imu_upper), tx.publisher(KEYS.stats("tx"))
+        # block: zenoh itself must not drop (a full queue on a loaded host dropped 11 of 200): only
+        # the impairment may
+        imu, stats = tx.publisher(KEYS.imu_upper, block=True), tx.publisher(KEYS.stats("tx"), block=True)
         n = 200
         for seq in range(n):
             imu.put(_imu(seq))
