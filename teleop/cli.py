@@ -133,11 +133,8 @@ def replay(
             raise typer.BadParameter(str(exc), param_hint="FILE") from exc
     console.print(f"replayed {result.count} messages from {file} (at most {result.max_late_s * 1e3:.1f} ms late)")
     if check is not None:
-        if check.missing and check.robot_alone:
-            console.print(f"the recording misses {check.missing} robot targets (seq gaps)")
-        elif check.missing:
-            console.print(f"the recording misses {check.missing} increments (seq gaps), "
-                          f"{check.missing_taken} of them taken by the recorded sync")
+        if missing := check.missing_summary():
+            console.print(missing)
         if takes:
             console.print(takes, soft_wrap=True)
         console.print(comparison.summary(), soft_wrap=True)

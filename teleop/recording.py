@@ -428,6 +428,10 @@ def recorded_robot_states(path: Path) -> tuple[str, list[RobotState]]:
     return session, states
 
 
+def _within(offsets_ms: np.ndarray) -> str:
+    return f"within {offsets_ms.max():.1f} ms (p95 {np.percentile(offsets_ms, 95):.1f} ms)"
+
+
 class ReplayCheck:
     """``teleop replay --compare``: collects the robot states (and the sync's targets) of the
     session a replay drives (create it before replaying), then compares their path with the
@@ -504,19 +508,26 @@ class ReplayCheck:
         None if nothing was taken by both."""
         if clock is None:
             return None
-        parts = []
-        if not self.robot_alone:
-            offsets = abs(self.take_offsets_ms(clock))
-            if not offsets.size:
-                return None
-            parts.append(f"the replayed sync took {offsets.size} increments within {offsets.max():.1f} ms "
-                         f"(p95 {np.percentile(offsets, 95):.1f} ms) of when the recorded one did")
         applied = abs(self.apply_offsets_ms(clock))
+        if self.robot_alone:
+            return (f"the replayed robot applied {applied.size} increments' targets {_within(applied)} "
+                    "of when the recorded one did") if applied.size else None
+        offsets = abs(self.take_offsets_ms(clock))
+        if not offsets.size:
+            return None
+        line = f"the replayed sync took {offsets.size} increments {_within(offsets)} of when the recorded one did"
         if applied.size:
-            what = "of them" if parts else "increments' targets"
-            parts.append(f"the replayed robot applied {applied.size} {what} within {applied.max():.1f} ms "
-                         f"(p95 {np.percentile(applied, 95):.1f} ms)" + ("" if parts else " of when the recorded one did"))
-        return ", ".join(parts) or None
+            line += f", the replayed robot applied {applied.size} of them {_within(applied)}"
+        return line
+
+    def missing_summary(self) -> str | None:
+        """One line on what the replay could not send (:attr:`missing`); None if nothing."""
+        if not self.missing:
+            return None
+        if self.robot_alone:
+            return f"the recording misses {self.missing} robot targets (seq gaps)"
+        return (f"the recording misses {self.missing} increments (seq gaps), "
+                f"{self.missing_taken} of them taken by the recorded sync")
 
     def compare(self, clock: ReplayClock | None) -> PathComparison:
         """``clock``: the replay's (None: nothing was replayed, a ValueError)."""
