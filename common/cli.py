@@ -31,6 +31,14 @@ ImpairOpt = Annotated[
     typer.Option("--impair", help="Network impairment of the sensor and increment paths: loss=P,burst=MS,delay=MS,jitter=MS,dup=P,reorder=P (any subset), e.g. loss=0.05,delay=20."),
 ]
 
+#: ``--poll-idle``: accepted by ``teleop up`` and ``teleop bench latency`` (teleop.idle_poll).
+PollIdleOpt = Annotated[
+    bool,
+    typer.Option("--poll-idle", help="Keep the CPUs from idling while the stack runs (one SCHED_IDLE poller per CPU, "
+                                     "PM QoS latency 0 where permitted): steadier 1 kHz loops, at the cost of the "
+                                     "machine showing 100 % busy."),
+]
+
 
 def single_command_app(fn: Callable, name: str | None = None) -> typer.Typer:
     """A typer app with one command, for ``python -m services.<name>``."""

@@ -14,7 +14,7 @@ import typer
 import zenoh
 from rich.console import Console
 
-from common.cli import DEFAULT, SessionOpt, ImpairOpt, parse_impair
+from common.cli import DEFAULT, SessionOpt, ImpairOpt, PollIdleOpt, parse_impair
 from common.zenoh_args import zenoh_command
 from schemas.keys import SessionKeys
 from teleop import router as router_module
@@ -25,7 +25,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   cls=lazy_group({"emg": "services.emg.cli:emg_app",
                                   "calibrate": "teleop.calibrate:calibrate",
                                   "rezero": "teleop.calibrate:rezero",
-                                  "lsl-outlet": "teleop.lsl_outlet:lsl_outlet"}))
+                                  "lsl-outlet": "teleop.lsl_outlet:lsl_outlet",
+                                  "poll-idle": "teleop.idle_poll:poll_idle"}))
 bench_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Benchmarks: print a table, or JSON with --json.",
                         cls=lazy_group({"tracking": "teleop.bench.tracking:tracking",
                                         "latency": "teleop.bench.latency:latency",
@@ -166,8 +167,12 @@ def up(
     log_dir: Annotated[Path, typer.Option(help="Where each process writes its log.")] = Path("out/logs"),
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     impair: ImpairOpt = None,
+    poll_idle: PollIdleOpt = False,
 ) -> None:
     """Start a router and every service as processes, run the operator's script, print a summary."""
+    from contextlib import nullcontext
+
+    from teleop.idle_poll import IdlePollers
     from teleop.up import StackOptions, run_stack, tracking_table
 
     if shape not in ("square", "triangle", "circle", "pentagram"):
@@ -176,7 +181,8 @@ def up(
                         scale=scale, seed=seed, duration_s=duration, rerun=rerun, emg_model=emg_model,
                         port=port, log_dir=log_dir, impair=parse_impair(impair))
     console = Console()
-    run = run_stack(opts, console=Console(stderr=True))
+    with IdlePollers() if poll_idle else nullcontext():
+        run = run_stack(opts, console=Console(stderr=True))
     result, stack = run.result, run.stack
     metrics = result.metrics()
     if json_out:

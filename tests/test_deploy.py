@@ -40,6 +40,20 @@ def test_container_command_parses_with_the_real_cli(name):
     assert ctx.params["connect"] == ["tcp/router:7447"]
 
 
+def test_opt_in_containers_run_real_teleop_commands():
+    from teleop.cli import app
+
+    group = typer.main.get_command(app)
+    others = {name: svc for name, svc in COMPOSE["services"].items() if name != "router" and name not in _teleop_services()}
+    assert others, "the idle-poll container went missing"
+    for name, svc in others.items():
+        command, *args = svc["command"]
+        cmd = group.get_command(group.make_context("teleop", [command]), command)
+        assert cmd is not None, f"container {name}: no teleop command {command!r}"
+        cmd.make_context(f"teleop {command}", list(args))  # raises on unknown options
+        assert svc.get("profiles"), f"container {name} is not a pipeline service: it must be opt-in (a profile)"
+
+
 def test_dockerfile_copies_only_existing_paths():
     text = (REPO / "deploy" / "Dockerfile").read_text()
     for src in re.findall(r"^COPY\s+(.+?)\s+\S+$", text, flags=re.M):

@@ -27,10 +27,12 @@ seconds: the jitter and overruns that the host itself costs a loop, against whic
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
 import threading
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Annotated
 
@@ -40,10 +42,11 @@ from rich.console import Console
 from rich.table import Table
 
 from common.bus import Bus
-from common.cli import ImpairOpt, parse_impair
+from common.cli import ImpairOpt, PollIdleOpt, parse_impair
 from schemas.keys import SessionKeys
 from schemas.messages import ArmIncrement, GripState, ImuSample, LoopStats, RobotState, RobotTarget, ServiceStats
 from services.kinematics.pairing import DEFAULT_PAIR_WAIT_S
+from teleop.idle_poll import IdlePollers
 from teleop.tracking import TrackingResult
 from teleop.up import StackOptions, run_stack
 
@@ -243,14 +246,20 @@ def host_cpu_ticks() -> list[int] | None:
         return None
 
 
-def host_usage(before: list[int], after: list[int]) -> dict[str, float]:
+def host_usage(before: list[int], after: list[int], idle_poll_cpu_s: float | None = None) -> dict[str, float]:
     """How busy the whole machine was between two :func:`host_cpu_ticks` [% of all cores]:
     every process (other users' too), and the time the hypervisor gave to other guests
-    (steal), which no scheduling inside this machine can win back."""
+    (steal), which no scheduling inside this machine can win back. With ``idle_poll_cpu_s``
+    (the CPU time of :class:`teleop.idle_poll.IdlePollers` meanwhile [s]) also how busy it was
+    without them."""
     d = [b - a for a, b in zip(before, after)]
     total = sum(d[:8]) or 1
-    return {"busy_percent": 100.0 * (d[0] + d[1] + d[2] + d[5] + d[6]) / total,
-            "steal_percent": 100.0 * d[7] / total}
+    usage = {"busy_percent": 100.0 * (d[0] + d[1] + d[2] + d[5] + d[6]) / total,
+             "steal_percent": 100.0 * d[7] / total}
+    if idle_poll_cpu_s is not None:
+        polled = 100.0 * idle_poll_cpu_s * os.sysconf("SC_CLK_TCK") / total
+        usage["busy_percent_without_idle_poll"] = max(0.0, usage["busy_percent"] - polled)
+    return usage
 
 
 def tracking_lag_ms(result: TrackingResult, max_lag_ms: float = 400.0) -> float:
@@ -303,14 +312,19 @@ def latency(
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
     impair: ImpairOpt = None,
     log_dir: Annotated[Path, typer.Option(help="Per-process logs.")] = Path("out/bench-latency"),
+    poll_idle: PollIdleOpt = False,
 ) -> None:
     """End-to-end and per-hop latency, 1 kHz loop jitter, IK time and CPU per service."""
     opts = StackOptions(session="lat", shape=shape, filter=filter, duration_s=duration, log_dir=log_dir,
                         impair=parse_impair(impair))
-    before = host_cpu_ticks()
-    with ReferenceLoop(max_duration_s=duration + 600.0) as reference:
-        run = run_stack(opts, console=Console(stderr=True), sessions=sessions, probe=LatencyProbe)
-    after = host_cpu_ticks()
+    pollers = IdlePollers() if poll_idle else None
+    with pollers or nullcontext():
+        before = host_cpu_ticks()
+        polled_before = pollers.cpu_seconds() if pollers else 0.0
+        with ReferenceLoop(max_duration_s=duration + 600.0) as reference:
+            run = run_stack(opts, console=Console(stderr=True), sessions=sessions, probe=LatencyProbe)
+        after = host_cpu_ticks()
+        polled_s = pollers.cpu_seconds() - polled_before if pollers else None
     per_session = {sid: session_report(run.probes[sid], run.results[sid]) for sid in run.results}
     first_sid = next(iter(per_session))
     first = per_session[first_sid]
@@ -321,7 +335,9 @@ def latency(
               "cpu_percent_per_session_with_router": (sum(services) + run.cpu_percent.get("router", 0.0)) / sessions,
               "sessions": sessions}
     if before is not None and after is not None:
-        report["host"] = host_usage(before, after)
+        report["host"] = host_usage(before, after, polled_s)
+    if pollers is not None:
+        report["idle_poll"] = pollers.summary()
     if sessions > 1:
         report["per_session"] = per_session
     if json_out:
@@ -360,5 +376,7 @@ def _print_tables(report: dict, per_session: dict) -> None:
     ct.add_row("per session (all but the router)", f"{report['cpu_percent_per_session']:.1f}")
     if "host" in report:
         ct.add_row("machine busy, all processes [% of all cores]", f"{report['host']['busy_percent']:.1f}")
+        if "busy_percent_without_idle_poll" in report["host"]:
+            ct.add_row("machine busy without the idle pollers", f"{report['host']['busy_percent_without_idle_poll']:.1f}")
         ct.add_row("hypervisor steal [% of all cores]", f"{report['host']['steal_percent']:.1f}")
     console.print(ct)

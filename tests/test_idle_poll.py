@@ -1,0 +1,87 @@
+"""teleop.idle_poll: pollers that keep the CPUs from idling without taking CPU from anyone."""
+
+from __future__ import annotations
+
+import os
+import struct
+import subprocess
+import sys
+import time
+
+import pytest
+
+from teleop.idle_poll import CPU_DMA_LATENCY, IdlePollers
+
+pytestmark = pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="needs Linux scheduling classes")
+
+
+def wait_for(predicate, timeout_s: float = 10.0) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_one_sched_idle_poller_per_cpu_while_held():
+    with IdlePollers() as pollers:
+        procs = list(pollers.procs)
+        assert len(procs) == len(os.sched_getaffinity(0))
+        assert wait_for(lambda: all(os.sched_getscheduler(p.pid) == os.SCHED_IDLE for p in procs))
+        assert sorted(next(iter(os.sched_getaffinity(p.pid))) for p in procs) == pollers.cpus
+        assert all(len(os.sched_getaffinity(p.pid)) == 1 for p in procs)
+        time.sleep(0.3)
+        assert pollers.cpu_seconds() > 0.0
+    assert all(p.poll() is not None for p in procs)
+    summary = pollers.summary()
+    assert summary["cpus"] == pollers.cpus and summary["cpu_percent"] > 0.0
+
+
+@pytest.mark.skipif(not os.access(CPU_DMA_LATENCY, os.W_OK), reason="PM QoS needs root")
+def test_pm_qos_latency_zero_only_while_held():
+    def current_us() -> int:
+        with open(CPU_DMA_LATENCY, "rb") as f:
+            return struct.unpack("i", f.read(4))[0]
+
+    before = current_us()
+    with IdlePollers() as pollers:
+        assert pollers.pm_qos_held and current_us() == 0
+    assert current_us() == before
+
+
+def test_a_poller_takes_nothing_from_a_busy_process_on_its_cpu():
+    cpu = min(os.sched_getaffinity(0))
+    busy = ("import os, time; os.sched_setaffinity(0, {%d}); end = time.monotonic() + 1.0\n"
+            "while time.monotonic() < end: pass" % cpu)
+    with IdlePollers({cpu}) as pollers:
+        assert wait_for(lambda: os.sched_getscheduler(pollers.procs[0].pid) == os.SCHED_IDLE)
+        before = pollers.cpu_seconds()
+        subprocess.run([sys.executable, "-c", busy], check=True)
+        polled = pollers.cpu_seconds() - before
+    # SCHED_IDLE weighs 3 against 1024 for a nice-0 task (15 at nice 19): over the busy second the
+    # poller gets a few ms (a poller of the busy process's own class would get about half of it)
+    assert polled < 0.3
+
+
+def test_a_poller_stops_when_its_holder_dies():
+    holder = subprocess.Popen(
+        [sys.executable, "-c",
+         "import os, subprocess, sys, time\n"
+         "body = 'from teleop.idle_poll import poll_forever; poll_forever(0, %d)' % os.getpid()\n"
+         "p = subprocess.Popen([sys.executable, '-c', body])\n"
+         "print(p.pid, flush=True); time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True)
+    poller = int(holder.stdout.readline())
+    assert wait_for(lambda: os.sched_getscheduler(poller) == os.SCHED_IDLE)  # polling
+    holder.kill()
+    holder.wait()
+
+    def gone() -> bool:
+        try:
+            with open(f"/proc/{poller}/stat") as f:
+                return f.read().rsplit(")", 1)[1].split()[0] == "Z"  # exited, not yet reaped
+        except OSError:
+            return True
+
+    assert wait_for(gone)
