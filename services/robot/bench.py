@@ -15,7 +15,7 @@ machine: tick p50 107-208 µs back to back, 413-458 µs paced; IK 39-76 µs agai
 spinning instead of sleeping for up to 600 µs of each period did not help: the cost of giving the
 CPU up between ticks, which the in-stack IK and tick timings of ``teleop bench latency`` carry too.
 With ``teleop poll-idle`` running beside it (no CPU halts between ticks, :mod:`teleop.idle_poll`)
-the paced tick cost about a fifth less (one afternoon: tick p50 260-286 against 345-368 µs, IK
+the paced tick cost about a fifth less (2026-12-14, alternating runs: tick p50 260-286 against 345-368 µs, IK
 84-93 against 113-120 µs); the rest of the gap stayed.
 """
 
