@@ -60,7 +60,11 @@ def process_cpu_seconds(pid: int) -> float:
 
 
 class IdlePollers:
-    """One SCHED_IDLE poller per allowed CPU and a zero PM QoS latency request, while held."""
+    """One SCHED_IDLE poller per allowed CPU and a zero PM QoS latency request, while held.
+
+    The pollers die with the thread that entered the context (PR_SET_PDEATHSIG), so a holder
+    killed without cleanup leaves none behind: enter it from a thread that outlives its use.
+    """
 
     def __init__(self, cpus: set[int] | None = None):
         self.cpus = sorted(cpus if cpus is not None else os.sched_getaffinity(0))
