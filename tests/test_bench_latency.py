@@ -2,7 +2,7 @@
 loop reports are summarised, and the reference loop beside the stack."""
 
 from schemas.messages import LoopStats
-from teleop.bench.latency import PAIR_WAIT_NS, ReferenceLoop, pair_ready_ns, summarise_loop
+from teleop.bench.latency import PAIR_WAIT_NS, ReferenceLoop, goal_checks, pair_ready_ns, summarise_loop
 
 MS = 1_000_000
 
@@ -40,3 +40,39 @@ def test_the_reference_loop_reports_each_second_and_is_summarised_over_the_span_
     everything = reference.summary(None)
     assert everything["ticks"] == 1000 and everything["rate_hz"] > 0
     assert reference.summary((0, 1)) == {}  # no second ended in that span
+
+
+def _report(**changes) -> dict:
+    loop = {"rate_hz": 999.5, "jitter_p99_us": 80.0, "overrun_percent": 0.002}
+    report = {"e2e_ms": {"p99": 3.4}, "loops": {"sync": dict(loop), "robot": dict(loop)},
+              "ik_us": {"p99": 55.0}, "cpu_percent_per_session": 74.0}
+    for path, value in changes.items():
+        *keys, last = path.split("__")
+        target = report
+        for key in keys:
+            target = target[key]
+        target[last] = value
+    return report
+
+
+def test_goal_checks_meet_every_goal_within_its_limit():
+    checks = {c["goal"]: c for c in goal_checks(_report())}
+    assert all(c["met"] for c in checks.values())
+    assert checks["loop jitter p99"]["measured"] == [80.0, 80.0]
+    assert abs(checks["loop rate off 1 kHz"]["measured"][0] - 0.05) < 1e-12  # 999.5 Hz is 0.05 % off
+
+
+def test_goal_checks_miss_a_goal_one_loop_misses_or_a_figure_that_is_missing_or_nan():
+    def met(report):
+        return {c["goal"]: c["met"] for c in goal_checks(report)}
+
+    assert met(_report(loops__robot__jitter_p99_us=251.0))["loop jitter p99"] is False
+    assert met(_report(loops__sync__rate_hz=1011.0))["loop rate off 1 kHz"] is False
+    assert met(_report(loops__robot__overrun_percent=0.011))["loop overruns"] is False
+    assert met(_report(e2e_ms__p99=float("nan")))["e2e p99"] is False
+    missing = _report()
+    del missing["loops"]["robot"]
+    missing["ik_us"] = {}
+    result = met(missing)
+    assert result["loop jitter p99"] is False and result["IK p99"] is False and result["e2e p99"] is True
+

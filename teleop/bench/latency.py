@@ -304,6 +304,33 @@ def session_report(probe: LatencyProbe, result: TrackingResult) -> dict:
     }
 
 
+#: The issue's goals on a 2-core machine: (name, what is compared, limit, unit). Loops: each of
+#: the sync control loop and the robot loop.
+GOALS = (
+    ("e2e p99", lambda r: [r["e2e_ms"]["p99"]], 5.0, "ms"),
+    ("loop rate off 1 kHz", lambda r: [abs(r["loops"][n]["rate_hz"] - 1000.0) / 10.0 for n in ("sync", "robot")], 1.0, "%"),
+    ("loop jitter p99", lambda r: [r["loops"][n]["jitter_p99_us"] for n in ("sync", "robot")], 250.0, "µs"),
+    ("loop overruns", lambda r: [r["loops"][n]["overrun_percent"] for n in ("sync", "robot")], 0.01, "%"),
+    ("IK p99", lambda r: [r["ik_us"]["p99"]], 60.0, "µs"),
+    ("CPU per session", lambda r: [r["cpu_percent_per_session"]], 100.0, "% of a core"),
+)
+
+
+def goal_checks(report: dict) -> list[dict]:
+    """Each goal with the measured value(s) of ``report`` (the first session's; sync then robot
+    for the loops) and whether every one is within the limit; a figure the run did not produce
+    (no robot loop stats, no IK timings) is not met."""
+    checks = []
+    for name, measured, limit, unit in GOALS:
+        try:
+            values = [float(v) for v in measured(report)]
+        except (KeyError, TypeError):
+            values = []
+        met = bool(values) and all(v <= limit for v in values)  # NaN compares False: not met
+        checks.append({"goal": name, "limit": limit, "unit": unit, "measured": values, "met": met})
+    return checks
+
+
 def latency(
     duration: Annotated[float, typer.Option(help="Length of the operator's script per run [s].")] = 30.0,
     sessions: Annotated[int, typer.Option(min=1, max=16, help="Independent operator/robot pairs on one router.")] = 1,
@@ -338,6 +365,7 @@ def latency(
         report["host"] = host_usage(before, after, polled_s)
     if pollers is not None:
         report["idle_poll"] = pollers.summary()
+    report["goals"] = goal_checks(report)
     if sessions > 1:
         report["per_session"] = per_session
     if json_out:
@@ -380,3 +408,11 @@ def _print_tables(report: dict, per_session: dict) -> None:
             ct.add_row("machine busy without the idle pollers", f"{report['host']['busy_percent_without_idle_poll']:.1f}")
         ct.add_row("hypervisor steal [% of all cores]", f"{report['host']['steal_percent']:.1f}")
     console.print(ct)
+    gt = Table(title="goals (first session; loops: sync, robot)")
+    for col in ("goal", "limit", "measured", ""):
+        gt.add_column(col, justify="left" if col == "goal" else "right")
+    for check in report["goals"]:
+        measured = " / ".join(f"{v:.3g}" for v in check["measured"]) or "-"
+        gt.add_row(check["goal"], f"<= {check['limit']:g} {check['unit']}", measured,
+                   "[green]met[/green]" if check["met"] else "[red]missed[/red]")
+    console.print(gt)
