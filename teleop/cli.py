@@ -181,7 +181,9 @@ def up(
                         scale=scale, seed=seed, duration_s=duration, rerun=rerun, emg_model=emg_model,
                         port=port, log_dir=log_dir, impair=parse_impair(impair))
     console = Console()
-    with IdlePollers() if poll_idle else nullcontext():
+    with IdlePollers() if poll_idle else nullcontext() as pollers:
+        if pollers is not None:
+            Console(stderr=True).print(pollers.describe())
         run = run_stack(opts, console=Console(stderr=True))
     result, stack = run.result, run.stack
     metrics = result.metrics()

@@ -103,6 +103,11 @@ class IdlePollers:
             self._pm_qos.close()  # closing the file withdraws the request
             self._pm_qos = None
 
+    def describe(self) -> str:
+        """One line for the console: what is held, and that the machine will look fully busy."""
+        return (f"polling CPUs {self.cpus} under SCHED_IDLE (PM QoS latency 0 held: {self.pm_qos_held}); "
+                "the machine shows 100 % busy meanwhile")
+
     def summary(self) -> dict:
         """CPUs polled, whether the PM QoS request was held, and the pollers' CPU while held [% of one core]."""
         seconds = self._elapsed_s if self._elapsed_s is not None else time.monotonic() - self._start
@@ -113,8 +118,7 @@ class IdlePollers:
 def poll_idle() -> None:
     """Keep every CPU from idling until Ctrl-C, for services started by hand or as containers."""
     with IdlePollers() as pollers:
-        print(f"polling CPUs {pollers.cpus} under SCHED_IDLE (PM QoS latency 0 held: {pollers.pm_qos_held}); "
-              "Ctrl-C to stop", flush=True)
+        print(f"{pollers.describe()}; Ctrl-C to stop", flush=True)
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
         try:
             signal.pause()

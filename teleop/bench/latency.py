@@ -346,6 +346,8 @@ def latency(
                         impair=parse_impair(impair))
     pollers = IdlePollers() if poll_idle else None
     with pollers or nullcontext():
+        if pollers is not None:
+            Console(stderr=True).print(pollers.describe())
         before = host_cpu_ticks()
         polled_before = pollers.cpu_seconds() if pollers else 0.0
         with ReferenceLoop(max_duration_s=duration + 600.0) as reference:
