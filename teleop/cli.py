@@ -170,9 +170,7 @@ def up(
     poll_idle: PollIdleOpt = False,
 ) -> None:
     """Start a router and every service as processes, run the operator's script, print a summary."""
-    from contextlib import nullcontext
-
-    from teleop.idle_poll import IdlePollers
+    from teleop.idle_poll import idle_polling
     from teleop.up import StackOptions, run_stack, tracking_table
 
     if shape not in ("square", "triangle", "circle", "pentagram"):
@@ -181,9 +179,7 @@ def up(
                         scale=scale, seed=seed, duration_s=duration, rerun=rerun, emg_model=emg_model,
                         port=port, log_dir=log_dir, impair=parse_impair(impair))
     console = Console()
-    with IdlePollers() if poll_idle else nullcontext() as pollers:
-        if pollers is not None:
-            Console(stderr=True).print(pollers.describe())
+    with idle_polling(poll_idle, Console(stderr=True)):
         run = run_stack(opts, console=Console(stderr=True))
     result, stack = run.result, run.stack
     metrics = result.metrics()

@@ -28,6 +28,13 @@ import struct
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
+from typing import TYPE_CHECKING, Iterator
+
+import psutil
+
+if TYPE_CHECKING:  # the pollers import this module: keep their start light
+    from rich.console import Console
 
 #: PM QoS interface: a process that holds it open with a 32-bit value caps the CPUs' wake-up latency [µs].
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
@@ -52,11 +59,10 @@ def poll_forever(cpu: int, parent: int) -> None:
 def process_cpu_seconds(pid: int) -> float:
     """User + system CPU time of process ``pid`` so far [s] (0.0 once it is gone)."""
     try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-    except OSError:
+        t = psutil.Process(pid).cpu_times()
+    except psutil.Error:
         return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return t.user + t.system
 
 
 class IdlePollers:
@@ -113,6 +119,18 @@ class IdlePollers:
         seconds = self._elapsed_s if self._elapsed_s is not None else time.monotonic() - self._start
         return {"cpus": self.cpus, "pm_qos_held": self.pm_qos_held,
                 "cpu_percent": 100.0 * self.cpu_seconds() / max(seconds, 1e-9)}
+
+
+@contextmanager
+def idle_polling(enabled: bool, console: Console) -> Iterator[IdlePollers | None]:
+    """:class:`IdlePollers` held for the block and said so on ``console`` if ``enabled`` (``--poll-idle``);
+    else nothing (None)."""
+    if not enabled:
+        yield None
+        return
+    with IdlePollers() as pollers:
+        console.print(pollers.describe())
+        yield pollers
 
 
 def poll_idle() -> None:

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import psutil
 import pytest
 
 from teleop.idle_poll import CPU_DMA_LATENCY, IdlePollers
@@ -79,9 +80,8 @@ def test_a_poller_stops_when_its_holder_dies():
 
     def gone() -> bool:
         try:
-            with open(f"/proc/{poller}/stat") as f:
-                return f.read().rsplit(")", 1)[1].split()[0] == "Z"  # exited, not yet reaped
-        except OSError:
+            return psutil.Process(poller).status() == psutil.STATUS_ZOMBIE  # exited, not yet reaped
+        except psutil.NoSuchProcess:
             return True
 
     assert wait_for(gone)

@@ -32,7 +32,6 @@ import signal
 import subprocess
 import sys
 import threading
-from contextlib import nullcontext
 from pathlib import Path
 from typing import Annotated
 
@@ -46,7 +45,7 @@ from common.cli import ImpairOpt, PollIdleOpt, parse_impair
 from schemas.keys import SessionKeys
 from schemas.messages import ArmIncrement, GripState, ImuSample, LoopStats, RobotState, RobotTarget, ServiceStats
 from services.kinematics.pairing import DEFAULT_PAIR_WAIT_S
-from teleop.idle_poll import IdlePollers
+from teleop.idle_poll import idle_polling
 from teleop.tracking import TrackingResult
 from teleop.up import StackOptions, run_stack
 
@@ -344,10 +343,7 @@ def latency(
     """End-to-end and per-hop latency, 1 kHz loop jitter, IK time and CPU per service."""
     opts = StackOptions(session="lat", shape=shape, filter=filter, duration_s=duration, log_dir=log_dir,
                         impair=parse_impair(impair))
-    pollers = IdlePollers() if poll_idle else None
-    with pollers or nullcontext():
-        if pollers is not None:
-            Console(stderr=True).print(pollers.describe())
+    with idle_polling(poll_idle, Console(stderr=True)) as pollers:
         before = host_cpu_ticks()
         polled_before = pollers.cpu_seconds() if pollers else 0.0
         with ReferenceLoop(max_duration_s=duration + 600.0) as reference:
