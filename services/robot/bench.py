@@ -2,7 +2,7 @@
 
 ``python -m services.robot.bench [--seconds 3]`` prints p50 / p99 [µs] of the whole tick and of
 its parts while the TCP follows a 0.3 m/s circle, with a new target every tick, and the mean
-CPU time of one iteration (conversion + tick + the bench's own bookkeeping), which other
+CPU time of one conversion + tick (the parts' timers included), which other
 processes on a busy machine inflate less than wall time. "tick" is the
 whole tick (accepting the target, governor, IK, controller, physics); "kinematics" is the TCP pose and
 Jacobian of the joint command, once per tick before "ik" (the node's "ik" timing is their sum); "convert target" is the
@@ -17,6 +17,16 @@ CPU up between ticks, which the in-stack IK and tick timings of ``teleop bench l
 With ``teleop poll-idle`` running beside it (no CPU halts between ticks, :mod:`teleop.idle_poll`)
 the paced tick cost about a fifth less (2026-12-14, alternating runs: tick p50 260-286 against 345-368 µs, IK
 84-93 against 113-120 µs); the rest of the gap stayed.
+
+``--warm-twin`` shows where much of the rest goes: a second, identical core runs the same tick just
+before each measured one (untimed), so the measured tick finds the code it runs (Python, NumPy,
+Pinocchio, LAPACK, MuJoCo) warm in the CPU's caches and branch predictors. Paced, that takes half
+the gap away (2026-12-14, two alternating pairs: tick p50 241-252 against 367-371 µs, IK 85-87
+against 116-118 µs, mj_step 47-50 against 73-75 µs; back to back the tick is 126 µs). Any other
+millisecond of work does the same harm as a sleep: a scratch loop of the IK step alone, paced by
+1 ms of plain Python arithmetic instead of a sleep, took 88-104 µs p50 against 48-53 back to back.
+So the paced cost is the tick's own code going cold between ticks, a property of running ~100 small
+Python, NumPy and C++ calls once a millisecond on this CPU, not of the sleep or the scheduler.
 """
 
 from __future__ import annotations
@@ -34,10 +44,12 @@ from services.robot.params import CONTROL_PERIOD_S
 from services.robot.safety import goal_from_target
 
 
-def measure(seconds: float = 3.0, paced: bool = False) -> tuple[dict[str, np.ndarray], float]:
+def measure(seconds: float = 3.0, paced: bool = False, warm_twin: bool = False) -> tuple[dict[str, np.ndarray], float]:
     """Per-tick durations [µs] of the tick and its parts, following a circle for ``seconds``, and
-    the mean CPU time of one iteration [µs]; ``paced``: one tick per 1 kHz period."""
+    the mean CPU time of one conversion + tick [µs]; ``paced``: one tick per 1 kHz period; ``warm_twin``: a
+    second core ticks on the same target just before each measured tick (its time not counted)."""
     core = RobotCore()
+    twin = RobotCore() if warm_twin else None
     start = core.sim.tcp_position
     quaternion = tuple(core.sim.tcp_quaternion)
     parts = {name: [] for name in ("convert target", "tick", "kinematics", "governor", "ik", "controller", "mj_step")}
@@ -58,12 +70,16 @@ def measure(seconds: float = 3.0, paced: bool = False) -> tuple[dict[str, np.nda
     core.sim.step = timed("mj_step", core.sim.step)
     ticks = int(seconds / CONTROL_PERIOD_S)
     loop = RateLoop(1.0 / CONTROL_PERIOD_S, realtime=True) if paced else None
-    cpu_start = time.thread_time_ns()
+    cpu_time = 0
     for k in range(ticks):
         now = k * CONTROL_PERIOD_S
         p = start + 0.08 * np.array([np.cos(3.75 * now) - 1.0, np.sin(3.75 * now), 0.0])
         msg = RobotTarget(session="bench", seq=k, source_ts_ns=k, position_m=tuple(p), quaternion=quaternion,
                           gripper_closed=False, engaged=True)
+        if twin is not None:
+            twin.accept(goal_from_target(msg, now, twin.params.max_target_distance_m))
+            twin.tick(now)
+        cpu_start = time.thread_time_ns()
         t0 = clock()
         goal = goal_from_target(msg, now, core.params.max_target_distance_m)
         t1 = clock()
@@ -71,20 +87,24 @@ def measure(seconds: float = 3.0, paced: bool = False) -> tuple[dict[str, np.nda
         core.tick(now)
         parts["convert target"].append(t1 - t0)
         parts["tick"].append(clock() - t1)
+        cpu_time += time.thread_time_ns() - cpu_start
         if loop is not None:
             loop.sleep()
-    cpu_us = (time.thread_time_ns() - cpu_start) / ticks / 1e3
+    cpu_us = cpu_time / ticks / 1e3
     return {name: np.array(v) / 1e3 for name, v in parts.items()}, cpu_us
 
 
 def main(seconds: Annotated[float, typer.Option(help="Simulated seconds to run.")] = 3.0,
-         paced: Annotated[bool, typer.Option(help="One tick per 1 kHz period, as the node runs them.")] = False) -> None:
+         paced: Annotated[bool, typer.Option(help="One tick per 1 kHz period, as the node runs them.")] = False,
+         warm_twin: Annotated[bool, typer.Option(
+             help="Tick an identical second core just before each measured tick (untimed): the measured "
+                  "one then runs with warm caches.")] = False) -> None:
     """Print the cost of the control tick and its parts."""
-    parts, cpu_us = measure(seconds, paced)
+    parts, cpu_us = measure(seconds, paced, warm_twin)
     for name, us in parts.items():
         p50, p99 = np.percentile(us, [50, 99])
         print(f"{name:>15}: p50 {p50:7.1f} µs   p99 {p99:7.1f} µs")
-    print(f"{'CPU':>15}: {cpu_us:.1f} µs per iteration (conversion + tick + bench bookkeeping)")
+    print(f"{'CPU':>15}: {cpu_us:.1f} µs per conversion + tick")
 
 
 if __name__ == "__main__":
