@@ -7,8 +7,8 @@ one after the other on it, each acting in the middle of a move and measuring at 
 - ``impairment``: loss 20 %, 300 ms bursts, 50 ms delay + 50 ms jitter, duplication, reordering
   on the sensor and increment paths, then recovery: offset at rest <= 1 mm, TCP speed within the
   limit; the paper's pure-increment filter on the same increments, for comparison;
-- ``bad_input``: invalid and stale payloads on every key: each counted and dropped, nothing reaches
-  the robot, nobody dies;
+- ``bad_input``: invalid and stale payloads on every key, in a hold once the robot has settled:
+  each counted and dropped, the robot moves less than 0.2 mm, nobody dies;
 - ``kill``: kill -9 of sync, kinematics, robot and emg in turn: liveliness sees it within 200 ms,
   the robot holds, the stack restarts the service, tracking resumes after a re-engage;
 - ``router``: the router killed and restarted: everyone reconnects, the robot holds meanwhile;

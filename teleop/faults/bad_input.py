@@ -37,6 +37,12 @@ STALE_COUNTERS = {"imu/upper": ("kinematics", "dropped_stale_upper"),
 COUNT_TIMEOUT_S = 5.0
 #: The robot must stay within this while the garbage flows [m].
 MAX_DRIFT_M = 0.0002
+#: The garbage flows from this long after the operator stopped [s]: the robot has then settled
+#: (the best filter's acceleration state rings out over about a second after a stop, 0.3 mm
+#: half a second after it), so any motion in the window is the garbage's doing.
+SETTLE_S = 1.0
+#: How long the robot is watched from the first payload on [s] (injection, then this much more).
+WATCH_S = 0.5
 
 
 def _header(session: str, seq: int, ts_ns: int) -> dict:
@@ -122,8 +128,8 @@ def _counter(h: FaultHarness, service: str, name: str) -> int:
 
 def run(h: FaultHarness, seed: int = 7) -> dict:
     path, clock, probe, keys = h.path, h.clock, h.probe, h.keys
-    j = path.next_hold(clock.now_s(), lead_s=0.5, room_s=1.2)
-    h.wait_path(path.move_end(j) + 0.5)
+    j = path.next_hold(clock.now_s(), lead_s=SETTLE_S, room_s=WATCH_S + 0.25)
+    h.wait_path(path.move_end(j) + SETTLE_S)
     start_ns = time.time_ns()
     h.probe.wait_stats_after(start_ns - 1_100_000_000, list(PIPELINE))
     bad = bad_payloads(keys.session, start_ns, random.Random(seed))
@@ -134,7 +140,7 @@ def run(h: FaultHarness, seed: int = 7) -> dict:
     for _, suffix, payload in bad + stale:
         h.stack.session.put(f"{keys.prefix}/{suffix}", payload, congestion_control=zenoh.CongestionControl.BLOCK)
     sent_ns = time.time_ns()
-    h.sleep(0.5)
+    h.sleep(WATCH_S)
     window_end_ns = time.time_ns()  # the robot's motion is judged up to here (the operator still holds)
 
     expected = Counter(suffix for _, suffix, _ in bad)
@@ -164,6 +170,8 @@ def run(h: FaultHarness, seed: int = 7) -> dict:
     unlogged = [f"{service}: {suffix}" for suffix, services in SUBSCRIBERS.items() for service in services
                 if f"on {keys.prefix}/{suffix}:" not in (h.log_dir / f"{service}.log").read_text(errors="replace")]
     robot = probe.robot().between(start_ns, window_end_ns)
+    # the same span just before the first payload: how still the robot was without garbage
+    before = probe.robot().between(2 * start_ns - window_end_ns, start_ns)
     seen = statuses(robot)
     died = [n for n in PIPELINE if h.stack.procs[n].poll() is not None or not h.stack.is_alive(n)]
     deaths = [e.service for e in probe.liveliness if not e.alive and start_ns <= e.epoch_ns <= window_end_ns]
@@ -180,5 +188,6 @@ def run(h: FaultHarness, seed: int = 7) -> dict:
         "keys_without_log_line": unlogged,
         "services_died": died + deaths,
         "robot_drift_mm": round(1e3 * drift_m(robot), 4),
+        "robot_drift_before_mm": round(1e3 * drift_m(before), 4),
         "robot_statuses": seen,
     }
