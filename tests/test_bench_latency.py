@@ -76,3 +76,19 @@ def test_goal_checks_miss_a_goal_one_loop_misses_or_a_figure_that_is_missing_or_
     result = met(missing)
     assert result["loop jitter p99"] is False and result["IK p99"] is False and result["e2e p99"] is True
 
+
+
+def test_the_latency_picture_is_a_png_of_the_distributions_and_the_loops_seconds(tmp_path):
+    import numpy as np
+    from PIL import Image
+
+    from teleop.bench.plots import plot_latency
+
+    rng = np.random.default_rng(0)
+    hops = {"e2e": rng.gamma(4.0, 0.7, 2000), "sync_to_robot": rng.gamma(2.0, 0.5, 2000),
+            "emg_to_robot": np.array([])}  # a hop without samples is left out, not an error
+    loops = {"sync": (np.arange(20.0), rng.uniform(50, 400, 20), np.zeros(20)),
+             "reference": (np.array([]), np.array([]), np.array([]))}
+    png = plot_latency(hops, loops, "test", tmp_path / "sub" / "latency.png", e2e_goal_ms=5.0, jitter_goal_us=250.0)
+    with Image.open(png) as image:
+        assert image.format == "PNG" and image.size == (1320, 495)  # 12 x 4.5 in at 110 dpi

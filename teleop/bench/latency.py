@@ -33,7 +33,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Optional
 
 import numpy as np
 import typer
@@ -45,6 +45,7 @@ from common.cli import ImpairOpt, PollIdleOpt, parse_impair
 from schemas.keys import SessionKeys
 from schemas.messages import ArmIncrement, GripState, ImuSample, LoopStats, RobotState, RobotTarget, ServiceStats
 from services.kinematics.pairing import DEFAULT_PAIR_WAIT_S
+from teleop.bench.plots import plot_latency
 from teleop.idle_poll import idle_polling
 from teleop.tracking import TrackingResult
 from teleop.up import StackOptions, run_stack
@@ -147,16 +148,19 @@ class LatencyProbe:
             "e2e_from_forearm": pairs(imu, app),
         }
 
+    def loop_seconds(self, service: str, loop: str) -> list[tuple[int, LoopStats]]:
+        """A loop's ~1 s reports over the run with their publish times [epoch ns], start-up excluded."""
+        with self._lock:
+            reports = [(s.publish_ts_ns, s.loops[loop]) for s in self.stats.get(service, []) if loop in s.loops]
+        return reports[1:]  # the first interval includes start-up
+
     def loops(self, service: str, loop: str) -> dict[str, float]:
         """Rate, worst p99 jitter and overruns of a loop over the run (from ServiceStats)."""
-        with self._lock:
-            reports = [s.loops[loop] for s in self.stats.get(service, []) if loop in s.loops]
-        return summarise_loop(reports[1:])  # the first interval includes start-up
+        return summarise_loop([r for _, r in self.loop_seconds(service, loop)])
 
     def loop_span_ns(self, service: str, loop: str) -> tuple[int, int] | None:
         """Publish times [epoch ns] of the first and last report that :meth:`loops` summarises."""
-        with self._lock:
-            times = [s.publish_ts_ns for s in self.stats.get(service, []) if loop in s.loops][1:]
+        times = [t for t, _ in self.loop_seconds(service, loop)]
         return (times[0], times[-1]) if times else None
 
     def timing(self, service: str, name: str) -> dict[str, float]:
@@ -201,11 +205,14 @@ class ReferenceLoop:
         out, _ = self._proc.communicate(timeout=10)
         self._seconds = [json.loads(line) for line in out.splitlines() if line.strip()]
 
+    def seconds(self, span_ns: tuple[int, int] | None) -> list[tuple[int, LoopStats]]:
+        """Its reports of the seconds ending in ``span_ns`` (all if None), with their end times [epoch ns]."""
+        return [(s["t_ns"], LoopStats.model_validate({k: v for k, v in s.items() if k != "t_ns"}))
+                for s in self._seconds if span_ns is None or span_ns[0] <= s["t_ns"] <= span_ns[1]]
+
     def summary(self, span_ns: tuple[int, int] | None) -> dict[str, float]:
         """Its loop summarised like the services' over the seconds ending in ``span_ns`` (all if None)."""
-        seconds = [s for s in self._seconds if span_ns is None or span_ns[0] <= s["t_ns"] <= span_ns[1]]
-        return summarise_loop([LoopStats.model_validate({k: v for k, v in s.items() if k != "t_ns"})
-                               for s in seconds])
+        return summarise_loop([r for _, r in self.seconds(span_ns)])
 
 
 def pair_ready_ns(forearm: dict[int, int], upper: dict[int, int]) -> dict[int, int]:
@@ -330,6 +337,25 @@ def goal_checks(report: dict) -> list[dict]:
     return checks
 
 
+def goal_limit(name: str) -> float:
+    """The limit of the goal called ``name`` in :data:`GOALS`."""
+    return next(limit for goal, _, limit, _ in GOALS if goal == name)
+
+
+def plot_session(probe: LatencyProbe, reference: ReferenceLoop | None, title: str, path: Path) -> Path:
+    """One session's latency distributions and its loops' jitter per second as a PNG, with the
+    reference loop's seconds over the robot loop's span if given (it runs beside the first session)."""
+    hops = {name: ns / 1e6 for name, ns in probe.hops_ns().items()
+            if name in ("e2e", "kinematics", "kinematics_to_sync", "sync_to_robot")}
+    loops = {"sync": probe.loop_seconds("sync", "control"), "robot": probe.loop_seconds("robot", "robot")}
+    if reference is not None:
+        loops["reference"] = reference.seconds(probe.loop_span_ns("robot", "robot"))
+    start = min((s[0][0] for s in loops.values() if s), default=0)
+    per_second = {name: (np.array([(t - start) / 1e9 for t, _ in s]), np.array([r.jitter_p99_us for _, r in s]),
+                         np.array([r.overruns for _, r in s])) for name, s in loops.items()}
+    return plot_latency(hops, per_second, title, path, goal_limit("e2e p99"), goal_limit("loop jitter p99"))
+
+
 def latency(
     duration: Annotated[float, typer.Option(help="Length of the operator's script per run [s].")] = 30.0,
     sessions: Annotated[int, typer.Option(min=1, max=16, help="Independent operator/robot pairs on one router.")] = 1,
@@ -339,6 +365,8 @@ def latency(
     impair: ImpairOpt = None,
     log_dir: Annotated[Path, typer.Option(help="Per-process logs.")] = Path("out/bench-latency"),
     poll_idle: PollIdleOpt = False,
+    plot: Annotated[Optional[Path], typer.Option(
+        help="Write one PNG per session into this folder: latency distributions, loop jitter per second.")] = None,
 ) -> None:
     """End-to-end and per-hop latency, 1 kHz loop jitter, IK time and CPU per service."""
     opts = StackOptions(session="lat", shape=shape, filter=filter, duration_s=duration, log_dir=log_dir,
@@ -364,6 +392,10 @@ def latency(
     if pollers is not None:
         report["idle_poll"] = pollers.summary()
     report["goals"] = goal_checks(report)
+    if plot is not None:
+        report["plots"] = [str(plot_session(run.probes[sid], reference if sid == first_sid else None,
+                                            f"session {sid}{', --poll-idle' if poll_idle else ''}",
+                                            plot / f"latency_{sid}.png")) for sid in per_session]
     if sessions > 1:
         report["per_session"] = per_session
     if json_out:
@@ -414,3 +446,5 @@ def _print_tables(report: dict, per_session: dict) -> None:
         gt.add_row(check["goal"], f"<= {check['limit']:g} {check['unit']}", measured,
                    "[green]met[/green]" if check["met"] else "[red]missed[/red]")
     console.print(gt)
+    for png in report.get("plots", []):
+        console.print(f"plot: {png}")

@@ -1,13 +1,15 @@
-"""Pictures of tracking runs (matplotlib, headless)."""
+"""Pictures of bench runs (matplotlib, headless)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter  # noqa: E402
 
 from teleop.tracking import AXES, TrackingResult  # noqa: E402
 
@@ -35,6 +37,47 @@ def plot_tracking(result: TrackingResult, title: str, path: Path) -> Path:
         a.grid(True, alpha=0.3)
         if i == 2:
             a.set_xlabel("time since engage [s]")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_latency(hops_ms: dict[str, np.ndarray], loop_seconds: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+                 title: str, path: Path, e2e_goal_ms: float, jitter_goal_us: float) -> Path:
+    """Left: the distribution (CDF) of each hop's and the end-to-end latency [ms]. Right: each 1 kHz
+    loop's period jitter p99 second by second [µs] (``loop_seconds``: name -> (seconds since the
+    first report, jitter p99 [µs], overruns) per second), so a host's bad seconds show as the same
+    spikes in every loop, the bare reference loop's too."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for name, ms in hops_ms.items():
+        if ms.size:
+            x = np.sort(ms)
+            left.step(x, np.arange(1, x.size + 1) / x.size, where="post", lw=2.0 if name == "e2e" else 1.0,
+                      label=f"{name} (p99 {np.percentile(ms, 99):.2f} ms)")
+    left.axvline(e2e_goal_ms, color="k", ls=":", lw=1, label=f"e2e goal: p99 <= {e2e_goal_ms:g} ms")
+    left.axhline(0.99, color="grey", ls=":", lw=0.8)
+    left.set_xscale("log")
+    left.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    left.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+    left.xaxis.set_minor_formatter(NullFormatter())
+    left.set_xlabel("latency [ms]")
+    left.set_ylabel("share of samples at or below")
+    left.grid(True, which="both", alpha=0.3)
+    left.legend(fontsize=8, loc="lower right")
+    left.set_title(title, fontsize=10)
+    for name, (t_s, jitter, overruns) in loop_seconds.items():
+        if len(t_s):
+            right.plot(t_s, jitter, marker=".", lw=1.0,
+                       label=f"{name} (worst {max(jitter):.0f} µs, {int(sum(overruns))} overruns)")
+    right.axhline(jitter_goal_us, color="k", ls=":", lw=1, label=f"goal: p99 <= {jitter_goal_us:g} µs")
+    right.set_yscale("log")
+    right.set_xlabel("time [s]")
+    right.set_ylabel("period jitter p99 in that second [µs]")
+    right.grid(True, which="both", alpha=0.3)
+    right.legend(fontsize=8, loc="best")
+    right.set_title("1 kHz loops, second by second", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
