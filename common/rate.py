@@ -72,19 +72,26 @@ class RateLoop:
     after a long stall (more than ``max_catch_up`` periods late) the schedule restarts from now
     instead of bursting to catch up. ``stats()`` summarises the periods since the last call and is
     safe to call from another thread.
+
+    ``phase_s``: the deadlines lie on a grid of the host's monotonic clock (``CLOCK_MONOTONIC``,
+    the same in every process), at times ≡ phase_s modulo the period, before and after a stall.
+    Two loops of one host then keep a fixed offset, e.g. one that consumes what the other
+    publishes ticks just after it has arrived. None: the grid starts wherever the loop started.
     """
 
-    def __init__(self, rate_hz: float, history: int = 4096, max_catch_up: int = 10, realtime: bool = False):
+    def __init__(self, rate_hz: float, history: int = 4096, max_catch_up: int = 10, realtime: bool = False,
+                 phase_s: float | None = None):
         if rate_hz <= 0:
             raise ValueError(f"rate must be positive, got {rate_hz}")
         self.rate_hz = rate_hz
         self.period_ns = int(round(1e9 / rate_hz))
+        self._phase_ns = None if phase_s is None else int(round(phase_s * 1e9)) % self.period_ns
         self._max_late_ns = max_catch_up * self.period_ns
         self._periods = np.zeros(history, dtype=np.int64)
         self._n = 0  # ticks since last stats()
         self._overruns = 0
         self._ticks_total = 0
-        self._next = time.perf_counter_ns() + self.period_ns
+        self._next = self._first_deadline_after(time.perf_counter_ns())
         self._last = None
         self._lock = threading.Lock()
         self._realtime_pending = realtime
@@ -105,8 +112,9 @@ class RateLoop:
             time.sleep(remaining / 1e9)
             now = time.perf_counter_ns()
         if now - self._next > self._max_late_ns:
-            self._next = now
-        self._next += self.period_ns
+            self._next = self._first_deadline_after(now)
+        else:
+            self._next += self.period_ns
         if self._last is not None:
             period = now - self._last
             with self._lock:
@@ -116,6 +124,17 @@ class RateLoop:
                 if period > 2 * self.period_ns:
                     self._overruns += 1
         self._last = now
+
+    @property
+    def next_deadline_ns(self) -> int:
+        """When the next period ends [perf_counter ns, CLOCK_MONOTONIC]."""
+        return self._next
+
+    def _first_deadline_after(self, now_ns: int) -> int:
+        """One period after ``now_ns`` [perf_counter ns, CLOCK_MONOTONIC], or the grid's next point."""
+        if self._phase_ns is None:
+            return now_ns + self.period_ns
+        return now_ns - (now_ns - self._phase_ns) % self.period_ns + self.period_ns
 
     def stats(self) -> LoopStats:
         """Rate, jitter and overruns of the periods since the previous call."""

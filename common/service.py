@@ -173,8 +173,9 @@ class ServiceContext:
         t.start()
         return t
 
-    def rate_loop(self, name: str, rate_hz: float, realtime: bool = False) -> RateLoop:
-        """A RateLoop whose statistics are published in this service's ServiceStats.
+    def rate_loop(self, name: str, rate_hz: float, realtime: bool = False, phase_s: float | None = None) -> RateLoop:
+        """A RateLoop whose statistics are published in this service's ServiceStats (``phase_s``: see
+        :class:`~common.rate.RateLoop`).
 
         ``realtime``: run the loop's thread under SCHED_FIFO where permitted (1 kHz loops); the
         threads spawned from then on, and the stats thread, run under SCHED_FIFO below it
@@ -182,7 +183,7 @@ class ServiceContext:
         holds the GIL the loop needs.
         """
         self._realtime = self._realtime or realtime
-        loop = RateLoop(rate_hz, realtime=realtime)
+        loop = RateLoop(rate_hz, realtime=realtime, phase_s=phase_s)
         self._loops[name] = loop
         return loop
 

@@ -59,3 +59,27 @@ def test_realtime_io_is_inherited_by_new_threads_and_not_taken_by_a_niced_proces
         ok, policy, thread_policy = run(0)
         if ok:  # permitted here (root or CAP_SYS_NICE)
             assert policy == thread_policy == os.SCHED_FIFO
+
+
+def test_a_phased_loop_keeps_its_deadlines_on_the_clocks_grid_also_after_a_stall():
+    import time
+
+    period = 1_000_000
+    loop = RateLoop(1000, phase_s=0.0004)
+    for _ in range(5):
+        assert loop.next_deadline_ns % period == 400_000
+        loop.sleep()
+    time.sleep(0.03)  # a stall of 30 periods: the schedule restarts from now, on the grid
+    loop.sleep()
+    assert loop.next_deadline_ns % period == 400_000
+    assert loop.next_deadline_ns > time.perf_counter_ns()  # no burst of late ticks to catch up
+
+
+def test_two_phased_loops_keep_their_offset_and_an_unphased_one_starts_a_period_from_now():
+    import time
+
+    consumer, producer = RateLoop(1000, phase_s=0.0008), RateLoop(1000, phase_s=0.0)
+    assert (consumer.next_deadline_ns - producer.next_deadline_ns) % 1_000_000 == 800_000
+    before = time.perf_counter_ns()
+    free = RateLoop(1000)
+    assert before + 1_000_000 <= free.next_deadline_ns <= time.perf_counter_ns() + 1_000_000

@@ -102,8 +102,10 @@ def test_params_load_from_json_and_yaml_and_reject_bad_values(tmp_path):
     assert RobotParams.from_file(tmp_path / "p.json").ee_speed_limit_m_s == 0.5
     p = RobotParams.from_file(tmp_path / "p.yaml")
     assert p.stale_timeout_s == 0.2 and p.workspace_min_m == (0.1, -0.3, 0.0) and p.ee_speed_limit_m_s == 1.0
+    (tmp_path / "free.yaml").write_text("control_phase_s: null\n")  # no grid: the loop's own start phase
+    assert RobotParams.from_file(tmp_path / "free.yaml").control_phase_s is None
     for bad in ({"ik_damping": -1}, {"singularity_halt_cond": 10}, {"no_such_param": 1},
-                {"workspace_min_m": [1, 0, 0]}):
+                {"workspace_min_m": [1, 0, 0]}, {"control_phase_s": 0.001}, {"control_phase_s": -0.0001}):
         (tmp_path / "bad.json").write_text(json.dumps(bad))
         with pytest.raises(ValueError):
             RobotParams.from_file(tmp_path / "bad.json")

@@ -73,7 +73,7 @@ class RobotNode:
         ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
         ctx.add_counters(lambda: {**self._counts, **self._stream.counters()})
         ctx.add_timings(lambda: {"ik": self._ik_us.summary(), "control_tick": self._tick_us.summary()})
-        self._loop = ctx.rate_loop(CONTROL_LOOP, 1.0 / CONTROL_PERIOD_S, realtime=True)
+        self._loop = ctx.rate_loop(CONTROL_LOOP, 1.0 / CONTROL_PERIOD_S, realtime=True, phase_s=params.control_phase_s)
         ctx.spawn("control", self._control_loop)
         ctx.spawn("state", self._state_loop)
 

@@ -113,6 +113,14 @@ class RobotParams(BaseModel):
 
     # -- node ---------------------------------------------------------------------------------
     state_publish_hz: Positive = Field(100.0, description="RobotState publish rate [Hz]")
+    control_phase_s: Optional[Annotated[float, Field(ge=0, lt=CONTROL_PERIOD_S)]] = Field(
+        0.0008, description="when in each period of the host's monotonic clock the control tick runs [s]. "
+        "The sync's control loop ticks at phase 0 (services/sync/node.py), so its target is here by the "
+        "robot's next tick: its tick and the hop through the router took 0.2-0.7 ms on a 2-core VM (at "
+        "0.65 ms over 1 % of the targets came a tick late). The hop then costs the same every run, not "
+        "0-1 ms more depending on when the two processes started. Sync on another host: the clocks are "
+        "unrelated and the offset arbitrary. None: the loop keeps the phase it started with"
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> "RobotParams":

@@ -19,6 +19,9 @@ from services.sync.synchroniser import Synchroniser
 
 CHECK_RATE_HZ = 250.0  # Algorithm 1, Host 2, Thread_Receive
 CONTROL_RATE_HZ = 1000.0  # Algorithm 1, Host 2, Thread_Control
+#: The control ticks lie on the host's monotonic millisecond grid at this phase [s]; the robot
+#: ticks RobotParams.control_phase_s later, when the target published here has arrived.
+CONTROL_PHASE_S = 0.0
 #: Messages per input key a polled subscription holds between two control ticks: a burst after
 #: a link stall must not overwrite (uncounted) increments the stream bookkeeping has to see.
 INPUT_QUEUE = 256
@@ -53,7 +56,7 @@ class SyncNode:
         ctx.add_counters(self._counters)
         ctx.add_timings(lambda: {"control_tick": self._control_us.summary(), "check": self._check_us.summary()})
         check = ctx.rate_loop("check", CHECK_RATE_HZ)
-        control = ctx.rate_loop("control", CONTROL_RATE_HZ, realtime=True)
+        control = ctx.rate_loop("control", CONTROL_RATE_HZ, realtime=True, phase_s=CONTROL_PHASE_S)
         ctx.spawn("check", lambda: self._run_check(check))
         ctx.spawn("control", lambda: self._run_control(control))
 
