@@ -87,8 +87,22 @@ def test_the_latency_picture_is_a_png_of_the_distributions_and_the_loops_seconds
     rng = np.random.default_rng(0)
     hops = {"e2e": rng.gamma(4.0, 0.7, 2000), "sync_to_robot": rng.gamma(2.0, 0.5, 2000),
             "emg_to_robot": np.array([])}  # a hop without samples is left out, not an error
-    loops = {"sync": (np.arange(20.0), rng.uniform(50, 400, 20), np.zeros(20)),
-             "reference": (np.array([]), np.array([]), np.array([]))}
-    png = plot_latency(hops, loops, "test", tmp_path / "sub" / "latency.png", e2e_goal_ms=5.0, jitter_goal_us=250.0)
+    loops = {"sync": (np.arange(20.0), rng.uniform(50, 400, 20), np.zeros(20), np.arange(20) >= 4),
+             "robot": (np.arange(20.0), rng.uniform(50, 400, 20), np.zeros(20), np.zeros(20, dtype=bool)),
+             "reference": (np.array([]), np.array([]), np.array([]), np.array([], dtype=bool))}
+    png = plot_latency(hops, loops, "test", tmp_path / "sub" / "latency.png", e2e_goal_ms=5.0, jitter_goal_us=250.0,
+                       judged_s=(3.0, 18.0))
     with Image.open(png) as image:
         assert image.format == "PNG" and image.size == (1320, 495)  # 12 x 4.5 in at 110 dpi
+
+
+def test_only_the_reports_of_seconds_while_the_operator_streamed_count():
+    from schemas.messages import ServiceStats
+    from teleop.bench.latency import reports_within
+
+    s = 1_000_000_000
+    reports = [ServiceStats(session="t", seq=i, source_ts_ns=t, publish_ts_ns=t, service="robot")
+               for i, t in enumerate((10 * s, 11 * s, 12 * s, 13 * s, 14 * s))]
+    # the operator streamed from 10.5 s to 13.5 s: the seconds ending at 12 and 13 s lie wholly within
+    assert [r.publish_ts_ns for r in reports_within(reports, (10 * s + s // 2, 13 * s + s // 2))] == [12 * s, 13 * s]
+    assert reports_within(reports, None) == []  # no operator samples: no figures, not the start-up's

@@ -19,6 +19,11 @@ A probe on the bus matches them up per source sample:
 The deliberate filter delay (the smoothing's lag) is reported apart: it is the lag that best
 aligns the robot's path with the operator's, minus the transport delays above.
 
+The loops' figures and the IK and tick timings come from the services' ~1 s reports of the
+seconds while the robot follows the operator (from the engage to the operator's last sample):
+the start-up before (services and the operator's process importing, the emg model training) and
+the teardown after are no teleoperation. ``--plot`` shows every second, that span shaded.
+
 Beside the 1 kHz loops of the first session, ``loops.reference`` is a bare loop (the same
 RateLoop, same SCHED_FIFO priority, no work; :mod:`teleop.bench.reference_loop`) over the same
 seconds: the jitter and overruns that the host itself costs a loop, against which ours are judged.
@@ -42,6 +47,7 @@ from rich.table import Table
 
 from common.bus import Bus
 from common.cli import ImpairOpt, PollIdleOpt, parse_impair
+from common.service import STATS_PERIOD_S
 from schemas.keys import SessionKeys
 from schemas.messages import ArmIncrement, GripState, ImuSample, LoopStats, RobotState, RobotTarget, ServiceStats
 from services.kinematics.pairing import DEFAULT_PAIR_WAIT_S
@@ -74,6 +80,8 @@ class LatencyProbe:
         self.stats: dict[str, list[ServiceStats]] = {}
         self._last_grip: bool | None = None
         self._last_target_grip: bool | None = None
+        self._first_engaged_ns: int | None = None  # publish times of the first and last engaged target
+        self._last_engaged_ns: int | None = None
         bus.subscribe(keys.imu_forearm, ImuSample, self._on_imu)
         bus.subscribe(keys.imu_upper, ImuSample, self._on_upper)
         bus.subscribe(keys.arm_increment, ArmIncrement, self._on_increment)
@@ -98,6 +106,10 @@ class LatencyProbe:
     def _on_target(self, m: RobotTarget, _k: str) -> None:
         with self._lock:
             self.target_first_publish.setdefault(m.source_ts_ns, m.publish_ts_ns)
+            if m.engaged:
+                if self._first_engaged_ns is None:
+                    self._first_engaged_ns = m.publish_ts_ns
+                self._last_engaged_ns = m.publish_ts_ns
             if m.gripper_closed != self._last_target_grip:
                 self.target_grip.append((m.publish_ts_ns, m.gripper_closed))
                 self._last_target_grip = m.gripper_closed
@@ -148,11 +160,27 @@ class LatencyProbe:
             "e2e_from_forearm": pairs(imu, app),
         }
 
-    def loop_seconds(self, service: str, loop: str) -> list[tuple[int, LoopStats]]:
-        """A loop's ~1 s reports over the run with their publish times [epoch ns], start-up excluded."""
+    def judged_span_ns(self) -> tuple[int, int] | None:
+        """While the robot followed the operator [epoch ns]: from the first engaged target to the
+        last one, or to the operator's last forearm sample if that came earlier (the sync holds
+        the last target after it). None if the robot never followed."""
         with self._lock:
-            reports = [(s.publish_ts_ns, s.loops[loop]) for s in self.stats.get(service, []) if loop in s.loops]
-        return reports[1:]  # the first interval includes start-up
+            first, last = self._first_engaged_ns, self._last_engaged_ns
+            last_sample = max(self.imu_publish.values(), default=None)
+        if first is None or last_sample is None:
+            return None
+        return first, min(last, last_sample)
+
+    def reports(self, service: str, judged: bool = True) -> list[ServiceStats]:
+        """A service's ~1 s reports; ``judged``: only those of seconds wholly within
+        :meth:`judged_span_ns` (:func:`reports_within`)."""
+        with self._lock:
+            reports = list(self.stats.get(service, []))
+        return reports_within(reports, self.judged_span_ns()) if judged else reports
+
+    def loop_seconds(self, service: str, loop: str, judged: bool = True) -> list[tuple[int, LoopStats]]:
+        """A loop's :meth:`reports` with their publish times [epoch ns]."""
+        return [(s.publish_ts_ns, s.loops[loop]) for s in self.reports(service, judged) if loop in s.loops]
 
     def loops(self, service: str, loop: str) -> dict[str, float]:
         """Rate, worst p99 jitter and overruns of a loop over the run (from ServiceStats)."""
@@ -164,13 +192,25 @@ class LatencyProbe:
         return (times[0], times[-1]) if times else None
 
     def timing(self, service: str, name: str) -> dict[str, float]:
-        """Worst p50/p99 of a service's reported timing [µs] over the run."""
-        with self._lock:
-            reports = [s.timings_us[name] for s in self.stats.get(service, []) if name in s.timings_us]
-        reports = [r for r in reports[1:] if r]
+        """Median p50 and worst p99 of a service's reported timing [µs] over its :meth:`reports`."""
+        reports = [s.timings_us[name] for s in self.reports(service) if s.timings_us.get(name)]
         if not reports:
             return {}
         return {"p50": float(np.median([r["p50"] for r in reports])), "p99": float(max(r["p99"] for r in reports))}
+
+
+def reports_within(reports: list[ServiceStats], span_ns: tuple[int, int] | None) -> list[ServiceStats]:
+    """The ~1 s reports whose second lies wholly within ``span_ns`` [epoch ns] (none without a span).
+
+    The loops and timings are judged while the robot follows the operator: the seconds before,
+    with the services and the operator's process starting (imports, model training: seconds of
+    CPU beside the loops), and the teardown after, are no teleoperation."""
+    return [r for r in reports if second_within(r.publish_ts_ns, span_ns)]
+
+
+def second_within(report_ns: int, span_ns: tuple[int, int] | None) -> bool:
+    """Whether the second a report published at ``report_ns`` covers (the one before it) lies in ``span_ns``."""
+    return span_ns is not None and span_ns[0] + int(STATS_PERIOD_S * 1e9) <= report_ns <= span_ns[1]
 
 
 def summarise_loop(reports: list[LoopStats]) -> dict[str, float]:
@@ -343,17 +383,23 @@ def goal_limit(name: str) -> float:
 
 
 def plot_session(probe: LatencyProbe, reference: ReferenceLoop | None, title: str, path: Path) -> Path:
-    """One session's latency distributions and its loops' jitter per second as a PNG, with the
-    reference loop's seconds over the robot loop's span if given (it runs beside the first session)."""
+    """One session's latency distributions and every second of its loops as a PNG, the judged span
+    (:meth:`LatencyProbe.judged_span_ns`) shaded, with the reference loop's seconds over the same
+    run if given (it runs beside the first session)."""
     hops = {name: ns / 1e6 for name, ns in probe.hops_ns().items()
             if name in ("e2e", "kinematics", "kinematics_to_sync", "sync_to_robot")}
-    loops = {"sync": probe.loop_seconds("sync", "control"), "robot": probe.loop_seconds("robot", "robot")}
-    if reference is not None:
-        loops["reference"] = reference.seconds(probe.loop_span_ns("robot", "robot"))
+    loops = {"sync": probe.loop_seconds("sync", "control", judged=False),
+             "robot": probe.loop_seconds("robot", "robot", judged=False)}
+    if reference is not None and loops["robot"]:
+        loops["reference"] = reference.seconds((loops["robot"][0][0], loops["robot"][-1][0]))
+    judged = probe.judged_span_ns()
     start = min((s[0][0] for s in loops.values() if s), default=0)
     per_second = {name: (np.array([(t - start) / 1e9 for t, _ in s]), np.array([r.jitter_p99_us for _, r in s]),
-                         np.array([r.overruns for _, r in s])) for name, s in loops.items()}
-    return plot_latency(hops, per_second, title, path, goal_limit("e2e p99"), goal_limit("loop jitter p99"))
+                         np.array([r.overruns for _, r in s]), np.array([second_within(t, judged) for t, _ in s], dtype=bool))
+                  for name, s in loops.items()}
+    judged_s = None if judged is None else ((judged[0] - start) / 1e9, (judged[1] - start) / 1e9)
+    return plot_latency(hops, per_second, title, path, goal_limit("e2e p99"), goal_limit("loop jitter p99"),
+                        judged_s)
 
 
 def latency(

@@ -44,12 +44,15 @@ def plot_tracking(result: TrackingResult, title: str, path: Path) -> Path:
     return path
 
 
-def plot_latency(hops_ms: dict[str, np.ndarray], loop_seconds: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
-                 title: str, path: Path, e2e_goal_ms: float, jitter_goal_us: float) -> Path:
+def plot_latency(hops_ms: dict[str, np.ndarray],
+                 loop_seconds: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                 title: str, path: Path, e2e_goal_ms: float, jitter_goal_us: float,
+                 judged_s: tuple[float, float] | None = None) -> Path:
     """Left: the distribution (CDF) of each hop's and the end-to-end latency [ms]. Right: each 1 kHz
     loop's period jitter p99 second by second [µs] (``loop_seconds``: name -> (seconds since the
-    first report, jitter p99 [µs], overruns) per second), so a host's bad seconds show as the same
-    spikes in every loop, the bare reference loop's too."""
+    first report, jitter p99 [µs], overruns, judged) per second), so a host's bad seconds show as
+    the same spikes in every loop, the bare reference loop's too. The legend's figures are those of
+    the judged seconds (what the bench reports), ``judged_s`` (same time axis) is shaded."""
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
     for name, ms in hops_ms.items():
         if ms.size:
@@ -67,11 +70,14 @@ def plot_latency(hops_ms: dict[str, np.ndarray], loop_seconds: dict[str, tuple[n
     left.grid(True, which="both", alpha=0.3)
     left.legend(fontsize=8, loc="lower right")
     left.set_title(title, fontsize=10)
-    for name, (t_s, jitter, overruns) in loop_seconds.items():
+    for name, (t_s, jitter, overruns, judged) in loop_seconds.items():
         if len(t_s):
-            right.plot(t_s, jitter, marker=".", lw=1.0,
-                       label=f"{name} (worst {max(jitter):.0f} µs, {int(sum(overruns))} overruns)")
+            figures = (f"worst {jitter[judged].max():.0f} µs, {int(overruns[judged].sum())} overruns"
+                       if judged.any() else "no judged second")
+            right.plot(t_s, jitter, marker=".", lw=1.0, label=f"{name} ({figures})")
     right.axhline(jitter_goal_us, color="k", ls=":", lw=1, label=f"goal: p99 <= {jitter_goal_us:g} µs")
+    if judged_s is not None:
+        right.axvspan(*judged_s, color="0.9", zorder=0, label="judged: the robot follows the operator")
     right.set_yscale("log")
     right.set_xlabel("time [s]")
     right.set_ylabel("period jitter p99 in that second [µs]")
