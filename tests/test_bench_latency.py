@@ -28,17 +28,29 @@ def test_pair_ready_stops_waiting_when_the_forearm_runs_a_pair_wait_ahead():
 def test_a_loop_run_is_summarised_from_its_per_second_reports():
     reports = [LoopStats(rate_hz=r, period_p50_us=1000.0, jitter_p99_us=j, overruns=o, ticks=t)
                for r, j, o, t in ((999.0, 30.0, 1, 1000), (1000.0, 400.0, 2, 2000), (1001.0, 20.0, 0, 3000))]
-    summary = summarise_loop(reports)
-    assert summary == {"rate_hz": 1000.0, "jitter_p99_us": 400.0, "overruns": 3, "ticks": 2000,
-                       "overrun_percent": 0.15}
-    assert summarise_loop([]) == {}
+    summary = summarise_loop(reports)  # the first report is the baseline: two intervals after it
+    assert summary == {"rate_hz": 1000.5, "jitter_p99_us": 400.0, "overruns": 2, "ticks": 2000,
+                       "overrun_percent": 0.1}
+    assert summarise_loop(reports[:1]) == {} and summarise_loop([]) == {}
+
+
+def test_a_span_of_reports_is_summarised_from_the_report_before_it():
+    from teleop.bench.latency import with_baseline
+
+    reports = [(t, LoopStats(rate_hz=1000.0, period_p50_us=1000.0, jitter_p99_us=j, overruns=o, ticks=1000 * t))
+               for t, j, o in ((1, 900.0, 9), (2, 30.0, 1), (3, 40.0, 0), (4, 800.0, 7))]
+    chosen = with_baseline(reports, lambda t: 2 <= t <= 3)
+    assert [r.ticks for r in chosen] == [1000, 2000, 3000]  # baseline, then the span
+    assert summarise_loop(chosen) == {"rate_hz": 1000.0, "jitter_p99_us": 40.0, "overruns": 1, "ticks": 2000,
+                                      "overrun_percent": 0.05}
+    assert with_baseline(reports, lambda t: t > 9) == []
 
 
 def test_the_reference_loop_reports_each_second_and_is_summarised_over_the_span_asked():
     with ReferenceLoop(max_duration_s=2.5) as reference:
         reference._proc.wait(timeout=60)  # it ends by itself after 2.5 s: two whole seconds reported
     everything = reference.summary(None)
-    assert everything["ticks"] == 1000 and everything["rate_hz"] > 0
+    assert everything["ticks"] == 1000 and everything["rate_hz"] > 0  # the second after the first
     assert reference.summary((0, 1)) == {}  # no second ended in that span
 
 

@@ -38,7 +38,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Callable, Optional
 
 import numpy as np
 import typer
@@ -183,11 +183,13 @@ class LatencyProbe:
         return [(s.publish_ts_ns, s.loops[loop]) for s in self.reports(service, judged) if loop in s.loops]
 
     def loops(self, service: str, loop: str) -> dict[str, float]:
-        """Rate, worst p99 jitter and overruns of a loop over the run (from ServiceStats)."""
-        return summarise_loop([r for _, r in self.loop_seconds(service, loop)])
+        """Rate, worst p99 jitter and overruns of a loop over the judged seconds (from ServiceStats)."""
+        span = self.judged_span_ns()
+        return summarise_loop(with_baseline(self.loop_seconds(service, loop, judged=False),
+                                            lambda t: second_within(t, span)))
 
     def loop_span_ns(self, service: str, loop: str) -> tuple[int, int] | None:
-        """Publish times [epoch ns] of the first and last report that :meth:`loops` summarises."""
+        """Publish times [epoch ns] of a loop's first and last judged report (the seconds :meth:`loops` summarises)."""
         times = [t for t, _ in self.loop_seconds(service, loop)]
         return (times[0], times[-1]) if times else None
 
@@ -213,18 +215,30 @@ def second_within(report_ns: int, span_ns: tuple[int, int] | None) -> bool:
     return span_ns is not None and span_ns[0] + int(STATS_PERIOD_S * 1e9) <= report_ns <= span_ns[1]
 
 
+def with_baseline(seconds: list[tuple[int, LoopStats]], selected: Callable[[int], bool]) -> list[LoopStats]:
+    """The reports (time [epoch ns], stats) whose time is ``selected`` (one span of them), preceded
+    by the report before the first of them, the baseline :func:`summarise_loop` counts ticks from."""
+    chosen = [i for i, (t, _) in enumerate(seconds) if selected(t)]
+    if not chosen:
+        return []
+    return [r for _, r in seconds[max(chosen[0] - 1, 0):chosen[-1] + 1]]
+
+
 def summarise_loop(reports: list[LoopStats]) -> dict[str, float]:
-    """A loop's run from its ~1 s reports: median rate, the worst second's p99 jitter, overruns."""
+    """A loop's run from its ~1 s reports, the first one the baseline (``ticks`` counts every tick
+    since the loop started): the median rate, the worst p99 jitter, the overruns and the ticks of
+    the intervals after it, so that overruns and ticks cover the same seconds."""
     reports = [r for r in reports if r.ticks]
-    if not reports:
+    if len(reports) < 2:
         return {}
-    ticks = reports[-1].ticks - reports[0].ticks
+    counted, ticks = reports[1:], reports[-1].ticks - reports[0].ticks
+    overruns = sum(r.overruns for r in counted)
     return {
-        "rate_hz": float(np.median([r.rate_hz for r in reports])),
-        "jitter_p99_us": float(max(r.jitter_p99_us for r in reports)),
-        "overruns": int(sum(r.overruns for r in reports)),
+        "rate_hz": float(np.median([r.rate_hz for r in counted])),
+        "jitter_p99_us": float(max(r.jitter_p99_us for r in counted)),
+        "overruns": int(overruns),
         "ticks": int(ticks),
-        "overrun_percent": float(100.0 * sum(r.overruns for r in reports) / max(ticks, 1)),
+        "overrun_percent": float(100.0 * overruns / max(ticks, 1)),
     }
 
 
@@ -252,7 +266,8 @@ class ReferenceLoop:
 
     def summary(self, span_ns: tuple[int, int] | None) -> dict[str, float]:
         """Its loop summarised like the services' over the seconds ending in ``span_ns`` (all if None)."""
-        return summarise_loop([r for _, r in self.seconds(span_ns)])
+        return summarise_loop(with_baseline(self.seconds(None),
+                                            lambda t: span_ns is None or span_ns[0] <= t <= span_ns[1]))
 
 
 def pair_ready_ns(forearm: dict[int, int], upper: dict[int, int]) -> dict[int, int]:
