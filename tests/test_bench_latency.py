@@ -118,3 +118,39 @@ def test_only_the_reports_of_seconds_while_the_operator_streamed_count():
     # the operator streamed from 10.5 s to 13.5 s: the seconds ending at 12 and 13 s lie wholly within
     assert [r.publish_ts_ns for r in reports_within(reports, (10 * s + s // 2, 13 * s + s // 2))] == [12 * s, 13 * s]
     assert reports_within(reports, None) == []  # no operator samples: no figures, not the start-up's
+
+
+def test_emg_to_robot_pairs_each_real_flip_with_the_first_target_carrying_it(zsession):
+    """Over a real router: the first decision (relaxed, as the targets were all along) is no flip."""
+    import time
+
+    from common.bus import Bus
+    from schemas.keys import SessionKeys
+    from schemas.messages import GripState, RobotTarget
+    from teleop.bench.latency import LatencyProbe
+
+    keys = SessionKeys("grip_probe")
+    bus = Bus(zsession, "bench")
+    probe = LatencyProbe(bus, keys)
+    grips, targets = bus.publisher(keys.grip, block=True), bus.publisher(keys.robot_target, block=True)
+    time.sleep(0.5)  # the subscriptions reach the router
+
+    def target(seq: int, closed: bool) -> None:
+        targets.put(RobotTarget(session=keys.session, seq=seq, source_ts_ns=1, position_m=(0.3, 0.0, 0.5),
+                                quaternion=(0.0, 1.0, 0.0, 0.0), gripper_closed=closed, engaged=True))
+
+    target(0, False)  # the targets carry "open" from the start
+    time.sleep(0.05)
+    for seq, (closed, target_lag_s) in enumerate(((False, None), (True, 0.02), (False, 0.03))):
+        grips.put(GripState(session=keys.session, seq=seq, source_ts_ns=1, probability=0.9 if closed else 0.1,
+                            closed=closed))
+        if target_lag_s is not None:
+            time.sleep(target_lag_s)
+            target(seq + 1, closed)
+        time.sleep(0.2)
+    deadline = time.monotonic() + 5.0
+    while len(probe.hops_ns()["emg_to_robot"]) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    lags_ms = sorted(probe.hops_ns()["emg_to_robot"] / 1e6)
+    assert len(lags_ms) == 2  # the close and the open; not the first "open", which changed nothing
+    assert 15 < lags_ms[0] < 1000 and 25 < lags_ms[1] < 1000, lags_ms  # publish times: at least the sleeps

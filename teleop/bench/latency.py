@@ -121,9 +121,11 @@ class LatencyProbe:
 
     def _on_grip(self, m: GripState, _k: str) -> None:
         with self._lock:
-            if m.closed != self._last_grip:
+            # The first decision is no flip: the targets may have carried that state all along, and
+            # it would pair with their next change to it, a whole squeeze later.
+            if self._last_grip is not None and m.closed != self._last_grip:
                 self.grip_flips.append((m.publish_ts_ns, m.closed))
-                self._last_grip = m.closed
+            self._last_grip = m.closed
 
     def _on_stats(self, m: ServiceStats, _k: str) -> None:
         with self._lock:
