@@ -264,12 +264,15 @@ class ReferenceLoop:
     def seconds(self, span_ns: tuple[int, int] | None) -> list[tuple[int, LoopStats]]:
         """Its reports of the seconds ending in ``span_ns`` (all if None), with their end times [epoch ns]."""
         return [(s["t_ns"], LoopStats.model_validate({k: v for k, v in s.items() if k != "t_ns"}))
-                for s in self._seconds if span_ns is None or span_ns[0] <= s["t_ns"] <= span_ns[1]]
+                for s in self._seconds if _ends_in(s["t_ns"], span_ns)]
 
     def summary(self, span_ns: tuple[int, int] | None) -> dict[str, float]:
         """Its loop summarised like the services' over the seconds ending in ``span_ns`` (all if None)."""
-        return summarise_loop(with_baseline(self.seconds(None),
-                                            lambda t: span_ns is None or span_ns[0] <= t <= span_ns[1]))
+        return summarise_loop(with_baseline(self.seconds(None), lambda t: _ends_in(t, span_ns)))
+
+
+def _ends_in(t_ns: int, span_ns: tuple[int, int] | None) -> bool:
+    return span_ns is None or span_ns[0] <= t_ns <= span_ns[1]
 
 
 def pair_ready_ns(forearm: dict[int, int], upper: dict[int, int]) -> dict[int, int]:

@@ -169,9 +169,10 @@ def run(h: FaultHarness, seed: int = 7) -> dict:
             missing.append(f"{service} did not count the stale message on {suffix} ({counter})")
     unlogged = [f"{service}: {suffix}" for suffix, services in SUBSCRIBERS.items() for service in services
                 if f"on {keys.prefix}/{suffix}:" not in (h.log_dir / f"{service}.log").read_text(errors="replace")]
-    robot = probe.robot().between(start_ns, window_end_ns)
+    states = probe.robot()
+    robot = states.between(start_ns, window_end_ns)
     # the same span just before the first payload: how still the robot was without garbage
-    before = probe.robot().between(2 * start_ns - window_end_ns, start_ns)
+    before = states.between(2 * start_ns - window_end_ns, start_ns)
     seen = statuses(robot)
     died = [n for n in PIPELINE if h.stack.procs[n].poll() is not None or not h.stack.is_alive(n)]
     deaths = [e.service for e in probe.liveliness if not e.alive and start_ns <= e.epoch_ns <= window_end_ns]
