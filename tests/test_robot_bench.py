@@ -8,7 +8,7 @@ from services.robot.bench import measure
 @pytest.mark.parametrize("paced", [False, True])
 def test_the_tick_bench_times_every_part_of_every_tick(paced):
     parts, cpu_us = measure(seconds=0.05, paced=paced)
-    assert set(parts) == {"convert target", "tick", "kinematics", "governor", "ik", "controller", "mj_step"}
+    assert set(parts) == {"convert target", "tick", "governor", "ik", "controller", "mj_step"}
     assert all(len(us) == 50 for us in parts.values())  # one per tick: the IK ran on each
     assert all((us > 0).all() for us in parts.values()) and cpu_us > 0
 

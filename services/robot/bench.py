@@ -4,8 +4,8 @@
 its parts while the TCP follows a 0.3 m/s circle, with a new target every tick, and the mean
 CPU time of one conversion + tick (the parts' timers included), which other
 processes on a busy machine inflate less than wall time. "tick" is the
-whole tick (accepting the target, governor, IK, controller, physics); "kinematics" is the TCP pose and
-Jacobian of the joint command, once per tick before "ik" (the node's "ik" timing is their sum); "convert target" is the
+whole tick (accepting the target, governor, IK, controller, physics); "ik" is the IK step with the
+kinematics of the command it returns (the node's "ik" timing); "convert target" is the
 validation the node does on the zenoh thread, outside the tick; the parts include the timer's own
 overhead of about 0.3 µs each.
 
@@ -52,7 +52,7 @@ def measure(seconds: float = 3.0, paced: bool = False, warm_twin: bool = False) 
     twin = RobotCore() if warm_twin else None
     start = core.sim.tcp_position
     quaternion = tuple(core.sim.tcp_quaternion)
-    parts = {name: [] for name in ("convert target", "tick", "kinematics", "governor", "ik", "controller", "mj_step")}
+    parts = {name: [] for name in ("convert target", "tick", "governor", "ik", "controller", "mj_step")}
     clock = time.perf_counter_ns
 
     def timed(name, fn):
@@ -64,7 +64,6 @@ def measure(seconds: float = 3.0, paced: bool = False, warm_twin: bool = False) 
         return wrapper
 
     core.governor.update = timed("governor", core.governor.update)
-    core.ik.jacobian = timed("kinematics", core.ik.jacobian)
     core.ik.step = timed("ik", core.ik.step)
     core.controller.torque = timed("controller", core.controller.torque)
     core.sim.step = timed("mj_step", core.sim.step)

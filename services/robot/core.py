@@ -49,6 +49,7 @@ class RobotCore:
         self.sim = PandaSim(self.params, scene, q_arm)
         self.controller = JointPdController(panda.load_pinocchio(), self.params)
         self.q_cmd = self.sim.q_arm.copy()
+        self.ik.update_kinematics(self.q_cmd)
         self._dq_cmd = np.zeros(7)  # commanded joint velocity of the last tick [rad/s]
         start = self.ik.tcp_pose(self.q_cmd)
         self.governor = TargetGovernor(self.params, start.translation, start.rotation)
@@ -72,13 +73,9 @@ class RobotCore:
 
     def tick(self, now_s: float) -> RobotStatus:
         """One control period; ``now_s`` is the caller's monotonic time [s]."""
-        # The kinematics of the joint command, once per tick: the TCP pose the last step reached
-        # (for the governor) and the Jacobian this tick's IK step starts from.
-        start = time.perf_counter_ns()
-        J = self.ik.jacobian(self.q_cmd)
-        tcp = self.ik.data.oMf[self.ik.tcp]
-        achieved = AchievedPose(tcp.translation.copy(), tcp.rotation.copy(), self._limited)
-        fk_ns = time.perf_counter_ns() - start
+        # The IK holds the kinematics of the joint command (its last step computed them): the TCP
+        # pose that step reached (for the governor) and the Jacobian this tick's step starts from.
+        achieved = AchievedPose(self.ik.tcp_position.copy(), self.ik.tcp_rotation.copy(), self._limited)
         out = self.governor.update(now_s, achieved)
         if out.status is RobotStatus.ESTOP:  # every joint holds its command, not only the TCP
             dq_cmd = np.zeros(7)
@@ -87,8 +84,8 @@ class RobotCore:
             self._limited = False
         else:
             start = time.perf_counter_ns()
-            ik = self.ik.step(self.q_cmd, out.position, out.rotation, out.twist, jacobian=J)
-            self.ik_ns = time.perf_counter_ns() - start + fk_ns
+            ik = self.ik.step(self.q_cmd, out.position, out.rotation, out.twist, kinematics_of_q=True)
+            self.ik_ns = time.perf_counter_ns() - start
             self.last_ik = ik
             dq_cmd = (ik.q - self.q_cmd) / CONTROL_PERIOD_S
             self.q_cmd = ik.q

@@ -21,6 +21,10 @@ error). The step is bounded, in this order, by
 A posture task pulls towards the home configuration in the exact null space of the Jacobian
 (the 7th right singular vector), which keeps the redundant elbow away from joint limits without
 moving the TCP.
+
+The arithmetic of a step, the TCP kinematics included, runs compiled in
+:mod:`services.robot.dls_kernel` (why: there); the chain it runs on is read from the Pinocchio
+model, which also gives :meth:`DlsIk.tcp_pose` off the hot path.
 """
 
 from __future__ import annotations
@@ -30,13 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg.lapack import dgesdd
 
 from common import panda
 from schemas.messages import RobotStatus
+from services.robot import dls_kernel as kernel
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
-
-_WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class UnreachablePose(ValueError):
@@ -50,54 +52,99 @@ class IkStep:
     q: np.ndarray  # new joint command [rad], (7,)
     condition: float  # κ of the TCP Jacobian at the previous command
     status: RobotStatus  # OK, SINGULARITY_SLOWDOWN, JOINT_LIMIT or SINGULARITY_HALT
-    limited: bool  # the step was cut short (joint limit, step caps, singularity, acceleration)
+    limited: bool  # the step was cut short (joint limit, step caps, singularity)
     position_error_m: float  # |target - TCP| before the step
     orientation_error_rad: float
 
 
+def revolute_chain(model: pin.Model, frame: str) -> tuple[np.ndarray, np.ndarray]:
+    """Joint placements of ``model`` (rotations (n+1, 3, 3), translations (n+1, 3)), each in its
+    parent joint's frame, the last the placement of ``frame`` in the last joint's; ValueError unless
+    the model is a serial chain of revolute-z joints ending in ``frame`` (as the Panda arm)."""
+    tip = model.frames[model.getFrameId(frame)]
+    for j in range(1, model.njoints):
+        if model.joints[j].shortname() != "JointModelRZ" or model.parents[j] != j - 1:
+            raise ValueError(f"the IK kernel needs a serial chain of revolute-z joints; joint {model.names[j]!r} "
+                             f"is {model.joints[j].shortname()} on parent {model.parents[j]}")
+    if tip.parentJoint != model.njoints - 1:
+        raise ValueError(f"frame {frame!r} is not on the last joint of the chain")
+    placements = [model.jointPlacements[j] for j in range(1, model.njoints)] + [tip.placement]
+    return (np.array([m.rotation for m in placements]), np.array([m.translation for m in placements]))
+
+
 class DlsIk:
-    """Damped-least-squares IK iteration on an arm-only Pinocchio model (nq = 7)."""
+    """Damped-least-squares IK iteration on an arm-only Pinocchio model (nq = 7).
+
+    ``J``, ``tcp_position`` and ``tcp_rotation`` hold the kinematics of the joint positions last given
+    to :meth:`update_kinematics` or returned by :meth:`step` (overwritten in place).
+    """
 
     def __init__(self, model: pin.Model, params: RobotParams):
         self.model = model
         self.data = model.createData()
         self.tcp = model.getFrameId(panda.TCP_FRAME)
+        self._rotations, self._translations = revolute_chain(model, panda.TCP_FRAME)
         margin = params.joint_limit_margin_rad
-        self.lower = model.lowerPositionLimit + margin
-        self.upper = model.upperPositionLimit - margin
-        self.step_caps = params.joint_step_caps_rad
-        self.accel_steps = np.array(params.joint_accel_limits_rad_s2) * CONTROL_PERIOD_S**2  # per tick² [rad]
-        self._dq = np.zeros(7)  # last step [rad]
-        self._inv_step_caps = 1.0 / self.step_caps
-        self._inv_accel_steps = 1.0 / self.accel_steps
+        lower = model.lowerPositionLimit + margin
+        upper = model.upperPositionLimit - margin
+        step_caps = params.joint_step_caps_rad
+        accel_steps = np.array(params.joint_accel_limits_rad_s2) * CONTROL_PERIOD_S**2  # per tick² [rad]
         # Beyond the distance a joint needs to stop from its step cap (n = cap / a·dt² braking
         # ticks), the caps are tighter than the joint-limit braking.
-        n = self.step_caps / self.accel_steps
-        braking_distance = self.accel_steps * n * (n + 1) / 2 + self.step_caps
-        self._free_lower = (self.lower + braking_distance).tolist()
-        self._free_upper = (self.upper - braking_distance).tolist()
-        self.max_tcp_step_m = params.ee_speed_limit_m_s * CONTROL_PERIOD_S
-        self.max_tcp_rotation_rad = params.ee_angular_speed_limit_rad_s * CONTROL_PERIOD_S
-        self.damping_sq = params.ik_damping**2
-        self.gain = params.ik_gain_per_s * CONTROL_PERIOD_S  # fraction of the pose error corrected per tick
-        self.posture_gain = params.posture_gain_per_s * CONTROL_PERIOD_S
-        self.slowdown_cond = params.singularity_slowdown_cond
-        self.halt_cond = params.singularity_halt_cond
-        self.q_home = panda.HOME_Q.copy()
-        self._eye6 = np.eye(6)
-        self._error = np.empty(6)
+        n = step_caps / accel_steps
+        braking_distance = accel_steps * n * (n + 1) / 2 + step_caps
+        self._limits = np.empty((8, 7))  # rows: dls_kernel.LOWER ... HOME
+        self._limits[kernel.LOWER], self._limits[kernel.UPPER] = lower, upper
+        self._limits[kernel.FREE_LOWER] = lower + braking_distance
+        self._limits[kernel.FREE_UPPER] = upper - braking_distance
+        self._limits[kernel.ACCEL_STEP], self._limits[kernel.INV_ACCEL_STEP] = accel_steps, 1.0 / accel_steps
+        self._limits[kernel.INV_STEP_CAP] = 1.0 / step_caps
+        self._limits[kernel.HOME] = panda.HOME_Q
+        self._gains = np.empty(8)  # dls_kernel.GAIN ... PERIOD
+        self._gains[kernel.GAIN] = params.ik_gain_per_s * CONTROL_PERIOD_S  # share of the pose error per tick
+        self._gains[kernel.POSTURE_GAIN] = params.posture_gain_per_s * CONTROL_PERIOD_S
+        self._gains[kernel.DAMPING_SQ] = params.ik_damping**2
+        self._gains[kernel.MAX_TCP_STEP] = params.ee_speed_limit_m_s * CONTROL_PERIOD_S
+        self._gains[kernel.MAX_TCP_ROTATION] = params.ee_angular_speed_limit_rad_s * CONTROL_PERIOD_S
+        self._gains[kernel.SLOWDOWN_COND] = params.singularity_slowdown_cond
+        self._gains[kernel.HALT_COND] = params.singularity_halt_cond
+        self._gains[kernel.PERIOD] = CONTROL_PERIOD_S
+        self._dq = np.zeros(7)  # last step [rad]
+        self._eigenvectors = np.eye(7)  # right singular vectors of the last step's J (columns)
+        self._zero_twist = np.zeros(6)
+        self._report = np.empty(3)  # dls_kernel.CONDITION, POSITION_ERROR, ORIENTATION_ERROR
+        self.J = np.empty((6, 7))
+        self.tcp_position = np.empty(3)
+        self.tcp_rotation = np.empty((3, 3))
+        home = self.tcp_pose(panda.HOME_Q)  # compile (or load) the kernel now, not in the first tick
+        self.step(panda.HOME_Q, home.translation, home.rotation)
+        self.stop()
+
+    @property
+    def q_home(self) -> np.ndarray:
+        """Posture the null-space task pulls towards [rad] (a copy)."""
+        return self._limits[kernel.HOME].copy()
+
+    @q_home.setter
+    def q_home(self, q: np.ndarray) -> None:
+        self._limits[kernel.HOME] = q
 
     # -- kinematics ----------------------------------------------------------------------------
     def tcp_pose(self, q: np.ndarray) -> pin.SE3:
-        """TCP pose in Σ_MB for joint positions ``q`` (a copy)."""
+        """TCP pose in Σ_MB for joint positions ``q``, by Pinocchio (a copy)."""
         pin.forwardKinematics(self.model, self.data, q)
         return pin.SE3(pin.updateFramePlacement(self.model, self.data, self.tcp))
 
+    def update_kinematics(self, q: np.ndarray) -> None:
+        """TCP pose and 6×7 TCP Jacobian (linear; angular, base-aligned) of ``q`` into ``tcp_position``,
+        ``tcp_rotation`` and ``J``."""
+        kernel.chain_kinematics(q, self._rotations, self._translations, self.J, self.tcp_position,
+                                self.tcp_rotation)
+
     def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """6×7 TCP Jacobian (linear; angular) in the base-aligned frame; also updates the TCP pose."""
-        pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacement(self.model, self.data, self.tcp)
-        return pin.getFrameJacobian(self.model, self.data, self.tcp, _WORLD)
+        """6×7 TCP Jacobian of ``q`` (a copy; updates the kinematics)."""
+        self.update_kinematics(q)
+        return self.J.copy()
 
     @staticmethod
     def condition_number(singular_values: np.ndarray) -> float:
@@ -106,67 +153,32 @@ class DlsIk:
 
     # -- one iteration ------------------------------------------------------------------------
     def step(self, q: np.ndarray, target_position: np.ndarray, target_rotation: np.ndarray,
-             target_twist: np.ndarray | None = None, jacobian: np.ndarray | None = None) -> IkStep:
+             target_twist: np.ndarray | None = None, kinematics_of_q: bool = False) -> IkStep:
         """One iteration from joint command ``q`` towards the target TCP pose (Σ_MB, m / 3×3).
 
         ``target_twist`` (linear [m/s], angular [rad/s], base frame) is the target's own motion,
         fed forward so that a moving target is tracked without lag; the pose error is corrected
         at ``ik_gain_per_s``. ``q`` is the command of the previous step (the IK remembers that
-        step to limit joint accelerations). ``jacobian``: ``self.jacobian(q)``, if the caller has
-        just computed it (the kinematics of ``q`` are then not computed again).
+        step to limit joint accelerations). ``kinematics_of_q``: ``J`` and ``tcp_*`` already hold the
+        kinematics of ``q`` (they are then not computed again). Afterwards they hold those of the
+        step's result.
         """
-        J = self.jacobian(q) if jacobian is None else jacobian
-        tcp = self.data.oMf[self.tcp]
-        e = self._error
-        e[:3] = target_position - tcp.translation
-        e[3:] = pin.log3(target_rotation @ tcp.rotation.T)  # world-frame rotation error [rad]
-        U, s, Vt = self._svd(J)  # Vt is 7×7: its last row spans the null space of J
-        cond = self.condition_number(s)
-        # damped pseudo-inverse V diag(σ / (σ² + λ²)) Uᵀ
-        J_pinv = (Vt[:6].T * (s / (s * s + self.damping_sq))) @ U.T
-        null = Vt[6]
-        task = self.gain * e if target_twist is None else self.gain * e + CONTROL_PERIOD_S * target_twist
-        dq = J_pinv @ task + null * (self.posture_gain * float(null @ (self.q_home - q)))
-
+        if not kinematics_of_q:
+            self.update_kinematics(q)
+        q_next = np.empty(7)
+        flags = kernel.ik_step(
+            q, self.J, self.tcp_position, self.tcp_rotation, target_position, target_rotation,
+            self._zero_twist if target_twist is None else target_twist, self._limits, self._gains,
+            self._rotations, self._translations, self._dq, self._eigenvectors, q_next, self._report)
         status = RobotStatus.OK
-        scale = self._step_scale(J, dq)
-        limited = scale < 1.0
-        dq *= scale
-        # Joint limits: near a limit a joint may only move as fast as it can still stop before it.
-        # (Far from every limit the step caps are the tighter bound: nothing to check.)
-        near_limit = not all(lo < x < hi for lo, x, hi in zip(self._free_lower, q.tolist(), self._free_upper))
-        if near_limit:
-            up, down = self._braking_steps(self.upper - q), -self._braking_steps(q - self.lower)
-            blocked = (dq > up) | (dq < down)
-            if blocked.any():
-                status = RobotStatus.JOINT_LIMIT
-                limited = True
-                dq = self._resolve_blocked(J, scale * task, np.minimum(np.maximum(dq, down), up), blocked)
-                dq *= self._step_scale(J, dq)
-
-        if cond > self.slowdown_cond:
-            scale = 1.0
-            cond_after = self._condition_after(q + dq)
-            if cond_after >= self.halt_cond and cond_after > cond:
-                scale = 0.0
-            elif cond_after > cond:  # moving towards the singularity: slow down
-                scale = (self.halt_cond - cond) / (self.halt_cond - self.slowdown_cond)
-            if scale == 0.0:
-                status = RobotStatus.SINGULARITY_HALT
-            else:
-                status = max(status, RobotStatus.SINGULARITY_SLOWDOWN)
-            if scale < 1.0:
-                limited = True
-                dq *= scale
-        change = dq - self._dq
-        ratio = max(map(abs, (change * self._inv_accel_steps).tolist()))
-        if ratio > 1.0:  # joint accelerations beyond what the drives can follow
-            dq = self._dq + change / ratio
-        if near_limit:
-            dq = np.minimum(np.maximum(dq, down), up)  # the joint limits win over smoothness
-        self._dq = dq
-        ex, ey, ez, rx, ry, rz = e.tolist()
-        return IkStep(q + dq, cond, status, limited, math.hypot(ex, ey, ez), math.hypot(rx, ry, rz))
+        if flags & kernel.SINGULARITY_HALT:
+            status = RobotStatus.SINGULARITY_HALT
+        elif flags & kernel.JOINT_LIMIT:
+            status = RobotStatus.JOINT_LIMIT
+        elif flags & kernel.SINGULARITY_SLOWDOWN:
+            status = RobotStatus.SINGULARITY_SLOWDOWN
+        cond, position_error, orientation_error = self._report.tolist()
+        return IkStep(q_next, cond, status, bool(flags & kernel.LIMITED), position_error, orientation_error)
 
     def solve(self, q: np.ndarray, position: np.ndarray, rotation: np.ndarray,
               tolerance_m: float = 1e-5, max_steps: int = 5000) -> np.ndarray:
@@ -184,48 +196,4 @@ class DlsIk:
 
     def stop(self) -> None:
         """The joints were stopped (e-stop): the next step starts from rest."""
-        self._dq = np.zeros(7)
-
-    def _braking_steps(self, distance: np.ndarray) -> np.ndarray:
-        """Largest step per tick [rad] from which each joint can still stop within ``distance``.
-
-        Braking from n steps of a·dt² covers a·dt²·n(n+1)/2 (as services.robot.motion); never
-        more than the distance itself.
-        """
-        distance = np.maximum(distance, 0.0)
-        n = (np.sqrt(1.0 + 8.0 * distance / self.accel_steps) - 1.0) / 2.0
-        return np.minimum(n * self.accel_steps, distance)
-
-    def _resolve_blocked(self, J, task, dq_clipped, blocked) -> np.ndarray:
-        """Freeze blocked joints at their bound; the free joints take the rest of the task step."""
-        J_free = J.copy()
-        J_free[:, blocked] = 0.0
-        residual = task - J[:, blocked] @ dq_clipped[blocked]
-        dq_free = J_free.T @ np.linalg.solve(J_free @ J_free.T + self.damping_sq * self._eye6, residual)
-        return np.where(blocked, dq_clipped, dq_free)
-
-    def _step_scale(self, J: np.ndarray, dq: np.ndarray) -> float:
-        """Largest factor <= 1 keeping every joint step and the TCP step within their caps."""
-        scale = 1.0
-        joint_ratio = max(map(abs, (dq * self._inv_step_caps).tolist()))
-        if joint_ratio > 1.0:
-            scale = 1.0 / joint_ratio
-        vx, vy, vz, wx, wy, wz = (J @ dq).tolist()  # plain floats: cheaper than numpy for 6 values
-        linear, angular = math.hypot(vx, vy, vz), math.hypot(wx, wy, wz)
-        if linear > self.max_tcp_step_m:
-            scale = min(scale, self.max_tcp_step_m / linear)
-        if angular > self.max_tcp_rotation_rad:
-            scale = min(scale, self.max_tcp_rotation_rad / angular)
-        return scale
-
-    def _condition_after(self, q: np.ndarray) -> float:
-        """κ at a candidate command (overwrites the Jacobian data of the current one)."""
-        J = self.jacobian(q)
-        s, info = dgesdd(J, compute_uv=0)[1::2]
-        return self.condition_number(s if info == 0 else np.linalg.svd(J, compute_uv=False))
-
-    @staticmethod
-    def _svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Full SVD; LAPACK's dgesdd directly costs 9 µs where numpy's wrapper costs 15."""
-        U, s, Vt, info = dgesdd(J)
-        return (U, s, Vt) if info == 0 else np.linalg.svd(J)
+        self._dq[:] = 0.0
