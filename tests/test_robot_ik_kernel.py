@@ -6,6 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from common import panda
+from schemas.messages import RobotStatus
 from services.robot import dls_kernel as kernel
 from services.robot.ik import DlsIk, revolute_chain
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
@@ -117,6 +118,20 @@ def test_the_step_accepts_row_and_column_major_and_strided_arrays_alike(arm):
         results.append(ik.step(panda.HOME_Q.copy(), position, rotation).q)
     for q in results[1:]:
         np.testing.assert_array_equal(q, results[0])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_target_leaves_the_command_where_it_is(arm, bad):
+    ik = DlsIk(arm, RobotParams())
+    pose = ik.tcp_pose(panda.HOME_Q)
+    position = pose.translation.copy()
+    position[1] = bad
+    step = ik.step(panda.HOME_Q.copy(), position, pose.rotation)
+    np.testing.assert_array_equal(step.q, panda.HOME_Q)
+    assert step.status is RobotStatus.INVALID_TARGET and step.limited
+    assert np.isfinite(ik.J).all()
+    next_step = ik.step(step.q, pose.translation + [0.0, 0.001, 0.0], pose.rotation)  # and it recovers
+    assert next_step.status is RobotStatus.OK and np.isfinite(next_step.q).all()
 
 
 def test_only_a_serial_chain_of_revolute_joints_is_taken():

@@ -33,6 +33,7 @@ JOINT_LIMIT = 1  # a joint was held to its braking step before its position limi
 LIMITED = 2  # the step was cut short (step caps, joint limits, singularity)
 SINGULARITY_SLOWDOWN = 4  # κ above the slow-down threshold
 SINGULARITY_HALT = 8  # the step would have reached κ = halt threshold: not taken
+NOT_FINITE = 16  # the step came out NaN or infinite (a non-finite input): not taken
 
 #: rows of the ``limits`` array (per joint, rad or rad per tick)
 LOWER, UPPER, FREE_LOWER, FREE_UPPER, ACCEL_STEP, INV_ACCEL_STEP, INV_STEP_CAP, HOME = range(8)
@@ -311,6 +312,9 @@ def ik_step(q, J, tcp_position, tcp_rotation, target_position, target_rotation, 
         dq = previous_dq + change / ratio
     if near_limit:
         dq = np.minimum(np.maximum(dq, down), up)  # the joint limits win over smoothness
+    if not np.all(np.isfinite(dq)):  # the governor passes finite targets only; never command this
+        dq[:] = 0.0
+        flags |= NOT_FINITE | LIMITED
     previous_dq[:] = dq
     q_next[:] = q + dq
     chain_kinematics(q_next, rotations, translations, J, tcp_position, tcp_rotation)

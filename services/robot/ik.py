@@ -51,7 +51,7 @@ class IkStep:
 
     q: np.ndarray  # new joint command [rad], (7,)
     condition: float  # κ of the TCP Jacobian at the previous command
-    status: RobotStatus  # OK, SINGULARITY_SLOWDOWN, JOINT_LIMIT or SINGULARITY_HALT
+    status: RobotStatus  # OK, SINGULARITY_SLOWDOWN, JOINT_LIMIT, SINGULARITY_HALT or INVALID_TARGET
     limited: bool  # the step was cut short (joint limit, step caps, singularity)
     position_error_m: float  # |target - TCP| before the step
     orientation_error_rad: float
@@ -171,7 +171,9 @@ class DlsIk:
             self._zero_twist if target_twist is None else target_twist, self._limits, self._gains,
             self._rotations, self._translations, self._dq, self._eigenvectors, q_next, self._report)
         status = RobotStatus.OK
-        if flags & kernel.SINGULARITY_HALT:
+        if flags & kernel.NOT_FINITE:
+            status = RobotStatus.INVALID_TARGET
+        elif flags & kernel.SINGULARITY_HALT:
             status = RobotStatus.SINGULARITY_HALT
         elif flags & kernel.JOINT_LIMIT:
             status = RobotStatus.JOINT_LIMIT
