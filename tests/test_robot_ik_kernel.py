@@ -55,10 +55,18 @@ def test_the_condition_number_is_lapacks_and_infinite_at_a_singularity(arm):
     ik = DlsIk(arm, RobotParams())
     for q in random_configurations(arm, 50):
         J = ik.jacobian(q)
-        assert kernel.condition_number(J) == pytest.approx(np.linalg.cond(J), rel=1e-6)
+        assert kernel.condition_number(J, np.eye(7)) == pytest.approx(np.linalg.cond(J), rel=1e-6)
     J = ik.jacobian(panda.HOME_Q)
     J[:, 1:] = J[:, :1]  # rank 1
-    assert kernel.condition_number(J) == np.inf
+    assert kernel.condition_number(J, np.eye(7)) == np.inf
+
+
+def test_the_cholesky_solve_is_lapacks():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        M = rng.normal(size=(6, 7))
+        A, b = M @ M.T + 0.0025 * np.eye(6), rng.normal(size=6)
+        np.testing.assert_allclose(kernel.solve_spd(A, b), np.linalg.solve(A, b), rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-3, 1.0, 3.0, np.pi - 1e-7, np.pi])

@@ -177,9 +177,33 @@ def condition_from_eigen(sigma_sq, rank):
 
 
 @njit(cache=True, nogil=True)
-def condition_number(J):
-    """κ(J) = σ_max / σ_min of a wide Jacobian (inf at a singularity)."""
-    return condition_from_eigen(symmetric_eigen(matmul(J.T, J), np.eye(J.shape[1])), J.shape[0])
+def condition_number(J, guess):
+    """κ(J) = σ_max / σ_min of a wide Jacobian (inf at a singularity); ``guess``: an orthogonal first
+    guess of JᵀJ's eigenvectors (not changed), e.g. those of a Jacobian near this one."""
+    return condition_from_eigen(symmetric_eigen(matmul(J.T, J), guess.copy()), J.shape[0])
+
+
+@njit(cache=True, nogil=True)
+def solve_spd(A, b):
+    """x with A·x = b for a symmetric positive definite A (Cholesky; LAPACK's set-up outweighs a 6×6)."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            acc = A[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = math.sqrt(acc) if i == j else acc / L[j, j]
+    x = b.copy()
+    for i in range(n):  # L·y = b
+        for k in range(i):
+            x[i] -= L[i, k] * x[k]
+        x[i] /= L[i, i]
+    for i in range(n - 1, -1, -1):  # Lᵀ·x = y
+        for k in range(i + 1, n):
+            x[i] -= L[k, i] * x[k]
+        x[i] /= L[i, i]
+    return x
 
 
 @njit(cache=True, nogil=True)
@@ -242,7 +266,7 @@ def resolve_blocked(J, task, dq_clipped, blocked, damping_sq):
         if blocked[j]:
             J_free[:, j] = 0.0
             residual -= J[:, j] * dq_clipped[j]
-    dq_free = matvec(J_free.T, np.linalg.solve(matmul(J_free, J_free.T) + damping_sq * np.eye(J.shape[0]), residual))
+    dq_free = matvec(J_free.T, solve_spd(matmul(J_free, J_free.T) + damping_sq * np.eye(J.shape[0]), residual))
     return np.where(blocked, dq_clipped, dq_free)
 
 
@@ -295,7 +319,7 @@ def ik_step(q, J, tcp_position, tcp_rotation, target_position, target_rotation, 
         slowdown, halt = gains[SLOWDOWN_COND], gains[HALT_COND]
         J_after = np.empty_like(J)
         chain_kinematics(q + dq, rotations, translations, J_after, np.empty(3), np.empty((3, 3)))
-        cond_after = condition_number(J_after)
+        cond_after = condition_number(J_after, V)
         scale = 1.0
         if cond_after >= halt and cond_after > cond:
             scale = 0.0
