@@ -99,7 +99,7 @@ def test_ik_starting_at_a_singularity_can_leave_it(arm):
     q = panda.HOME_Q.copy()
     q[1], q[3] = 0.3, -0.5  # κ ≈ 400
     run = IkRun(arm, q=q)
-    assert run.ik.condition_number(np.linalg.svd(run.ik.jacobian(q), compute_uv=False)) > 100
+    assert np.linalg.cond(run.ik.jacobian(q)) > 100
     home = pose_at(arm, panda.HOME_Q)
     reached = run.run(home.translation, home.rotation, 3000)
     assert np.linalg.norm(reached.translation - home.translation) < 1e-4

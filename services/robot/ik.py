@@ -29,7 +29,6 @@ model, which also gives :meth:`DlsIk.tcp_pose` off the hot path.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,11 +144,6 @@ class DlsIk:
         """6×7 TCP Jacobian of ``q`` (a copy; updates the kinematics)."""
         self.update_kinematics(q)
         return self.J.copy()
-
-    @staticmethod
-    def condition_number(singular_values: np.ndarray) -> float:
-        """κ(J) = σ_max / σ_min (inf at a singularity)."""
-        return float(singular_values[0] / singular_values[-1]) if singular_values[-1] > 1e-12 else math.inf
 
     # -- one iteration ------------------------------------------------------------------------
     def step(self, q: np.ndarray, target_position: np.ndarray, target_rotation: np.ndarray,
