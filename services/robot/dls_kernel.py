@@ -143,7 +143,10 @@ def symmetric_eigen(A, V):
         for i in range(n):
             for k in range(i + 1, n):
                 off += A[i, k] * A[i, k]
-        if off <= 1e-30 * max(1.0, np.sum(A * A)):
+        scale = 0.0
+        for i in range(n):
+            scale += A[i, i] * A[i, i]
+        if off <= 1e-30 * max(1.0, scale + 2.0 * off):
             break
         for i in range(n - 1):
             for k in range(i + 1, n):
@@ -162,10 +165,19 @@ def symmetric_eigen(A, V):
                 for m in range(n):
                     v_mi, v_mk = V[m, i], V[m, k]
                     V[m, i], V[m, k] = c * v_mi - s * v_mk, s * v_mi + c * v_mk
-    values = np.diag(A).copy()
-    order = np.argsort(-values)
-    V[:] = V[:, order]
-    return values[order]
+    values = np.empty(n)
+    for i in range(n):
+        values[i] = A[i, i]
+    for i in range(n - 1):  # selection sort, descending, V's columns along
+        best = i
+        for k in range(i + 1, n):
+            if values[k] > values[best]:
+                best = k
+        if best != i:
+            values[i], values[best] = values[best], values[i]
+            for m in range(n):
+                V[m, i], V[m, best] = V[m, best], V[m, i]
+    return values
 
 
 @njit(cache=True, nogil=True)
@@ -233,13 +245,20 @@ def rotation_log(R, out):
 @njit(cache=True, nogil=True)
 def step_scale(J, dq, limits, gains):
     """Largest factor <= 1 keeping every joint step and the TCP step (J·dq) within their caps."""
-    scale = 1.0
-    joint_ratio = np.max(np.abs(dq * limits[INV_STEP_CAP]))
-    if joint_ratio > 1.0:
-        scale = 1.0 / joint_ratio
-    twist = matvec(J, dq)
-    linear = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
-    angular = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
+    joint_ratio = 0.0
+    for j in range(dq.shape[0]):
+        joint_ratio = max(joint_ratio, abs(dq[j] * limits[INV_STEP_CAP, j]))
+    scale = 1.0 / joint_ratio if joint_ratio > 1.0 else 1.0
+    linear = angular = 0.0
+    for i in range(6):
+        v = 0.0
+        for j in range(dq.shape[0]):
+            v += J[i, j] * dq[j]
+        if i < 3:
+            linear += v * v
+        else:
+            angular += v * v
+    linear, angular = math.sqrt(linear), math.sqrt(angular)
     if linear > gains[MAX_TCP_STEP]:
         scale = min(scale, gains[MAX_TCP_STEP] / linear)
     if angular > gains[MAX_TCP_ROTATION]:
@@ -248,13 +267,13 @@ def step_scale(J, dq, limits, gains):
 
 
 @njit(cache=True, nogil=True)
-def braking_steps(distance, accel_step):
-    """Largest step per tick from which each joint still stops within ``distance`` braking at
+def braking_step(distance, accel_step):
+    """Largest step per tick from which a joint still stops within ``distance`` braking at
     ``accel_step`` (a·dt²) per tick² (n steps cover a·dt²·n(n+1)/2, as services.robot.motion);
     never more than the distance itself."""
-    distance = np.maximum(distance, 0.0)
-    n = (np.sqrt(1.0 + 8.0 * distance / accel_step) - 1.0) / 2.0
-    return np.minimum(n * accel_step, distance)
+    distance = max(distance, 0.0)
+    n = (math.sqrt(1.0 + 8.0 * distance / accel_step) - 1.0) / 2.0
+    return min(n * accel_step, distance)
 
 
 @njit(cache=True, nogil=True)
@@ -281,35 +300,49 @@ def ik_step(q, J, tcp_position, tcp_rotation, target_position, target_rotation, 
     and the pose error before the step into ``report``, and the kinematics of ``q_next`` into ``J``
     and ``tcp_*`` (the next tick starts from them: one call per tick); returns the status bits.
     """
-    error = np.empty(6)
-    error[:3] = target_position - tcp_position
+    n, rows = q.shape[0], J.shape[0]
+    error = np.empty(rows)
+    for i in range(3):
+        error[i] = target_position[i] - tcp_position[i]
     rotation_log(matmul(target_rotation, tcp_rotation.T), error[3:])  # world-frame rotation error
     report[POSITION_ERROR] = math.sqrt(error[0] ** 2 + error[1] ** 2 + error[2] ** 2)
     report[ORIENTATION_ERROR] = math.sqrt(error[3] ** 2 + error[4] ** 2 + error[5] ** 2)
     # JᵀJ = V diag(σ²) Vᵀ: the damped pseudo-inverse is V diag(1 / (σ² + λ²)) Vᵀ Jᵀ, and V's last
     # column spans the null space of J.
-    sigma_sq = symmetric_eigen(matmul(J.T, J), eigenvectors)
     V = eigenvectors
-    rows = J.shape[0]
+    sigma_sq = symmetric_eigen(matmul(J.T, J), V)
     cond = condition_from_eigen(sigma_sq, rows)
     report[CONDITION] = cond
-    task = gains[GAIN] * error + gains[PERIOD] * target_twist
-    dq = matvec(V, matvec(V.T, matvec(J.T, task)) / (sigma_sq + gains[DAMPING_SQ]))
-    null = np.ascontiguousarray(V[:, rows])
-    dq += null * (gains[POSTURE_GAIN] * np.sum(null * (limits[HOME] - q)))
+    task = np.empty(rows)
+    for i in range(rows):
+        task[i] = gains[GAIN] * error[i] + gains[PERIOD] * target_twist[i]
+    along = matvec(V.T, matvec(J.T, task))  # the task along each right singular vector
+    posture = 0.0  # the pull to the home posture along the null-space vector
+    for j in range(n):
+        posture += V[j, rows] * (limits[HOME, j] - q[j])
+    for k in range(rows):
+        along[k] /= sigma_sq[k] + gains[DAMPING_SQ]
+    along[rows] = gains[POSTURE_GAIN] * posture
+    dq = matvec(V, along)
 
     flags = 0
     scale = step_scale(J, dq, limits, gains)
     if scale < 1.0:
         flags |= LIMITED
-    dq *= scale
+        for j in range(n):
+            dq[j] *= scale
     # Near a limit a joint may only move as fast as it can still stop before it. (Far from every
     # limit the step caps are the tighter bound: nothing to check.)
-    near_limit = np.any((q <= limits[FREE_LOWER]) | (q >= limits[FREE_UPPER]))
-    up = braking_steps(limits[UPPER] - q, limits[ACCEL_STEP])
-    down = -braking_steps(q - limits[LOWER], limits[ACCEL_STEP])
+    near_limit = False
+    for j in range(n):
+        near_limit |= q[j] <= limits[FREE_LOWER, j] or q[j] >= limits[FREE_UPPER, j]
+    up, down = np.empty(n), np.empty(n)
     if near_limit:
-        blocked = (dq > up) | (dq < down)
+        blocked = np.zeros(n, dtype=np.bool_)
+        for j in range(n):
+            up[j] = braking_step(limits[UPPER, j] - q[j], limits[ACCEL_STEP, j])
+            down[j] = -braking_step(q[j] - limits[LOWER, j], limits[ACCEL_STEP, j])
+            blocked[j] = dq[j] > up[j] or dq[j] < down[j]
         if np.any(blocked):
             flags |= JOINT_LIMIT | LIMITED
             dq = resolve_blocked(J, scale * task, np.minimum(np.maximum(dq, down), up), blocked, gains[DAMPING_SQ])
@@ -330,16 +363,21 @@ def ik_step(q, J, tcp_position, tcp_rotation, target_position, target_rotation, 
             flags |= LIMITED
             dq *= scale
 
-    change = dq - previous_dq
-    ratio = np.max(np.abs(change * limits[INV_ACCEL_STEP]))
-    if ratio > 1.0:  # joint accelerations beyond what the drives can follow
-        dq = previous_dq + change / ratio
-    if near_limit:
-        dq = np.minimum(np.maximum(dq, down), up)  # the joint limits win over smoothness
-    if not np.all(np.isfinite(dq)):  # the governor passes finite targets only; never command this
+    ratio = 0.0
+    for j in range(n):
+        ratio = max(ratio, abs((dq[j] - previous_dq[j]) * limits[INV_ACCEL_STEP, j]))
+    finite = True
+    for j in range(n):
+        if ratio > 1.0:  # joint accelerations beyond what the drives can follow
+            dq[j] = previous_dq[j] + (dq[j] - previous_dq[j]) / ratio
+        if near_limit:
+            dq[j] = min(max(dq[j], down[j]), up[j])  # the joint limits win over smoothness
+        finite &= math.isfinite(dq[j])
+    if not finite:  # the governor passes finite targets only; never command this
         dq[:] = 0.0
         flags |= NOT_FINITE | LIMITED
-    previous_dq[:] = dq
-    q_next[:] = q + dq
+    for j in range(n):
+        previous_dq[j] = dq[j]
+        q_next[j] = q[j] + dq[j]
     chain_kinematics(q_next, rotations, translations, J, tcp_position, tcp_rotation)
     return flags
