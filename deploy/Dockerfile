@@ -20,7 +20,7 @@ COPY services ./services
 COPY teleop ./teleop
 COPY deploy ./deploy
 RUN uv pip install --system --no-cache --no-deps .
-# numba compiles the robot's IK kernel into its cache here, not at each container start (~40 s)
+# numba compiles the robot's IK kernel into its cache here, not at each container start (~20 s)
 RUN cd / && python -c 'import services.robot.dls_kernel'
 
 ENTRYPOINT ["teleop"]

@@ -28,7 +28,7 @@ millisecond of work does the same harm as a sleep: a scratch loop of the IK step
 So the paced cost is the tick's own code going cold between ticks, a property of running ~100 small
 Python, NumPy and C++ calls once a millisecond on this CPU, not of the sleep or the scheduler.
 That is why the IK is one compiled call now (:mod:`services.robot.dls_kernel`; same day, paced: IK
-p50 35-43 µs, p99 53-66, against 130-140 / 190-220 for the NumPy step with Pinocchio's kinematics),
+p50 30-32 µs, p99 46-56, against 130-140 / 190-220 for the NumPy step with Pinocchio's kinematics),
 and the governor (78 µs paced, 20 back to back) and ``mj_step`` (66 / 15) are the largest parts left.
 """
 

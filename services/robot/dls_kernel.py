@@ -8,7 +8,7 @@ the interpreter's, NumPy's and boost.python's dispatch, whose misses come one af
 lookup needs the last): 3 Pinocchio calls for the Jacobian cost 1.5 µs back to back, 18 µs paced.
 Here a tick's IK is one call into compact machine code: the step, then the kinematics of its
 result, which the next tick starts from (2026-12-14, ``python -m services.robot.bench --paced``:
-IK p50 37-43 µs, p99 53-66, against 130-140 / 190-220 before). The chain's joint placements are
+IK p50 30-32 µs, p99 46-56, against 130-140 / 190-220 before). The chain's joint placements are
 read from the Pinocchio model (one description), and tests hold the kinematics to Pinocchio's.
 
 The singular values come from a cyclic Jacobi eigen-decomposition of JᵀJ (7×7), not LAPACK: for
@@ -45,7 +45,7 @@ CONDITION, POSITION_ERROR, ORIENTATION_ERROR = range(3)
 _JACOBI_SWEEPS = 30  # cyclic sweeps at most; a 7×7 converges to ε in 5-8
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def matmul(A, B):
     """A·B by plain loops (see the module's docstring)."""
     n, k = A.shape
@@ -60,7 +60,7 @@ def matmul(A, B):
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def matvec(A, x):
     """A·x by plain loops (as :func:`matmul`)."""
     n, k = A.shape
@@ -73,6 +73,8 @@ def matvec(A, x):
     return out
 
 
+# The kernels keep the GIL (numba's default): released for a few µs, it would let the robot's zenoh
+# thread in (converting a target: ~20 µs), and the control tick would wait for it to give it back.
 # The entry points are compiled for the layouts they meet (or loaded from numba's cache) at import,
 # never inside a control tick: row-major arrays, a column-major target rotation (Pinocchio's
 # matrices are), and any layout at all, which is slower to call (numba converts the arguments).
@@ -90,7 +92,7 @@ def _signatures(result: str, *args: str) -> list[str]:
     return list(dict.fromkeys(f"{result}({', '.join(sig)})" for sig in (exact, column, anything)))
 
 
-@njit(_signatures("void", _V, _T, _M, _M, _V, _M), cache=True, nogil=True)
+@njit(_signatures("void", _V, _T, _M, _M, _V, _M), cache=True)
 def chain_kinematics(q, rotations, translations, J, position, rotation):
     """TCP pose and 6×7 Jacobian of a serial chain of revolute-z joints.
 
@@ -128,7 +130,7 @@ def chain_kinematics(q, rotations, translations, J, position, rotation):
         J[2, j] = z0 * r1 - z1 * r0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def symmetric_eigen(A, V):
     """Eigenvalues (descending) of the symmetric matrix ``A`` by cyclic Jacobi rotations.
 
@@ -180,7 +182,7 @@ def symmetric_eigen(A, V):
     return values
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def condition_from_eigen(sigma_sq, rank):
     """κ = σ_max / σ_min from the eigenvalues σ² of JᵀJ (descending) of a full-``rank`` J; inf at a
     singularity (σ_min <= 1e-12)."""
@@ -188,14 +190,14 @@ def condition_from_eigen(sigma_sq, rank):
     return math.sqrt(sigma_sq[0] / smallest) if smallest > 1e-24 else math.inf
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def condition_number(J, guess):
     """κ(J) = σ_max / σ_min of a wide Jacobian (inf at a singularity); ``guess``: an orthogonal first
     guess of JᵀJ's eigenvectors (not changed), e.g. those of a Jacobian near this one."""
     return condition_from_eigen(symmetric_eigen(matmul(J.T, J), guess.copy()), J.shape[0])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def solve_spd(A, b):
     """x with A·x = b for a symmetric positive definite A (Cholesky; LAPACK's set-up outweighs a 6×6)."""
     n = A.shape[0]
@@ -218,7 +220,7 @@ def solve_spd(A, b):
     return x
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def rotation_log(R, out):
     """Rotation vector [rad] of the rotation matrix ``R`` into ``out[0:3]`` (as pin.log3), through its
     quaternion (Shepperd's method), exact near 0 and π alike."""
@@ -242,7 +244,7 @@ def rotation_log(R, out):
     out[0], out[1], out[2] = factor * x, factor * y, factor * z
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def step_scale(J, dq, limits, gains):
     """Largest factor <= 1 keeping every joint step and the TCP step (J·dq) within their caps."""
     joint_ratio = 0.0
@@ -266,7 +268,7 @@ def step_scale(J, dq, limits, gains):
     return scale
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def braking_step(distance, accel_step):
     """Largest step per tick from which a joint still stops within ``distance`` braking at
     ``accel_step`` (a·dt²) per tick² (n steps cover a·dt²·n(n+1)/2, as services.robot.motion);
@@ -276,7 +278,7 @@ def braking_step(distance, accel_step):
     return min(n * accel_step, distance)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def resolve_blocked(J, task, dq_clipped, blocked, damping_sq):
     """Blocked joints frozen at their bound; the free joints take the rest of the task step (DLS)."""
     J_free = J.copy()
@@ -289,7 +291,7 @@ def resolve_blocked(J, task, dq_clipped, blocked, damping_sq):
     return np.where(blocked, dq_clipped, dq_free)
 
 
-@njit(_signatures("int64", _V, _M, _V, _M, _V, "rotation", _V, _M, _V, _T, _M, _V, _M, _V, _V), cache=True, nogil=True)
+@njit(_signatures("int64", _V, _M, _V, _M, _V, "rotation", _V, _M, _V, _T, _M, _V, _M, _V, _V), cache=True)
 def ik_step(q, J, tcp_position, tcp_rotation, target_position, target_rotation, target_twist,
             limits, gains, rotations, translations, previous_dq, eigenvectors, q_next, report):
     """One bounded DLS step from ``q`` (whose kinematics are ``J``, ``tcp_*``) towards the target.
