@@ -142,6 +142,13 @@ def test_a_non_finite_target_leaves_the_command_where_it_is(arm, bad):
     assert next_step.status is RobotStatus.OK and np.isfinite(next_step.q).all()
 
 
-def test_only_a_serial_chain_of_revolute_joints_is_taken():
+def test_only_a_serial_chain_of_seven_revolute_joints_is_taken(arm):
+    with pytest.raises(ValueError, match="7 joints"):
+        revolute_chain(panda.load_pinocchio(), panda.TCP_FRAME)  # 9: the fingers too
+    locked = pin.buildReducedModel(arm, [7], panda.HOME_Q)  # joint 7 locked: 6 joints
+    with pytest.raises(ValueError, match="7 joints"):
+        revolute_chain(locked, panda.TCP_FRAME)
+    full = panda.load_pinocchio()
+    one_finger = pin.buildReducedModel(full, [7, 9], pin.neutral(full))  # 6 revolute + 1 prismatic
     with pytest.raises(ValueError, match="revolute-z"):
-        revolute_chain(panda.load_pinocchio(), panda.TCP_FRAME)  # the fingers are prismatic
+        revolute_chain(one_finger, panda.TCP_FRAME)

@@ -59,8 +59,11 @@ class IkStep:
 def revolute_chain(model: pin.Model, frame: str) -> tuple[np.ndarray, np.ndarray]:
     """Joint placements of ``model`` (rotations (n+1, 3, 3), translations (n+1, 3)), each in its
     parent joint's frame, the last the placement of ``frame`` in the last joint's; ValueError unless
-    the model is a serial chain of revolute-z joints ending in ``frame`` (as the Panda arm)."""
+    the model is a serial chain of seven revolute-z joints ending in ``frame`` (as the Panda arm: the
+    kernel's null-space task needs exactly one redundant joint)."""
     tip = model.frames[model.getFrameId(frame)]
+    if model.njoints - 1 != 7:
+        raise ValueError(f"the IK kernel needs 7 joints (6-D task + 1 redundant); the model has {model.njoints - 1}")
     for j in range(1, model.njoints):
         if model.joints[j].shortname() != "JointModelRZ" or model.parents[j] != j - 1:
             raise ValueError(f"the IK kernel needs a serial chain of revolute-z joints; joint {model.names[j]!r} "
