@@ -89,6 +89,14 @@ def test_goal_checks_miss_a_goal_one_loop_misses_or_a_figure_that_is_missing_or_
     assert result["loop jitter p99"] is False and result["IK p99"] is False and result["e2e p99"] is True
 
 
+def test_goal_checks_hold_every_session_to_the_goals():
+    sessions = {"a": _report(), "b": _report(loops__sync__jitter_p99_us=932.0, e2e_ms__p99=6.2)}
+    checks = {c["goal"]: c for c in goal_checks(sessions["a"], sessions)}
+    assert checks["loop jitter p99"]["measured"] == [80.0, 80.0, 932.0, 80.0] and not checks["loop jitter p99"]["met"]
+    assert checks["e2e p99"]["measured"][1] == 6.2 and not checks["e2e p99"]["met"]
+    assert checks["IK p99"]["met"] and checks["CPU per session"]["measured"] == [74.0]
+
+
 
 def test_the_latency_picture_is_a_png_of_the_distributions_and_the_loops_seconds(tmp_path):
     import numpy as np

@@ -371,7 +371,8 @@ def session_report(probe: LatencyProbe, result: TrackingResult) -> dict:
 
 
 #: The issue's goals on a 2-core machine: (name, what is compared, limit, unit). Loops: each of
-#: the sync control loop and the robot loop.
+#: the sync control loop and the robot loop. Every goal but the CPU's (one figure for the run)
+#: holds for each session.
 GOALS = (
     ("e2e p99", lambda r: [r["e2e_ms"]["p99"]], 5.0, "ms"),
     ("loop rate off 1 kHz", lambda r: [abs(r["loops"][n]["rate_hz"] - 1000.0) / 10.0 for n in ("sync", "robot")], 1.0, "%"),
@@ -382,14 +383,18 @@ GOALS = (
 )
 
 
-def goal_checks(report: dict) -> list[dict]:
-    """Each goal with the measured value(s) of ``report`` (the first session's; sync then robot
-    for the loops) and whether every one is within the limit; a figure the run did not produce
-    (no robot loop stats, no IK timings) is not met."""
+def goal_checks(report: dict, per_session: dict[str, dict] | None = None) -> list[dict]:
+    """Each goal with the measured value(s) of every session (``per_session``'s reports in order,
+    or ``report`` alone; sync then robot for the loops) and whether every one is within the limit;
+    a figure the run did not produce (no robot loop stats, no IK timings) is not met."""
+    sessions = list(per_session.values()) if per_session else [report]
     checks = []
     for name, measured, limit, unit in GOALS:
         try:
-            values = [float(v) for v in measured(report)]
+            if name == "CPU per session":  # already per session, over the whole run
+                values = [float(v) for v in measured(report)]
+            else:
+                values = [float(v) for session in sessions for v in measured(session)]
         except (KeyError, TypeError):
             values = []
         met = bool(values) and all(v <= limit for v in values)  # NaN compares False: not met
@@ -457,7 +462,7 @@ def latency(
         report["host"] = host_usage(before, after, polled_s)
     if pollers is not None:
         report["idle_poll"] = pollers.summary()
-    report["goals"] = goal_checks(report)
+    report["goals"] = goal_checks(report, per_session)
     if plot is not None:
         report["plots"] = [str(plot_session(run.probes[sid], reference if sid == first_sid else None,
                                             f"session {sid}{', --poll-idle' if poll_idle else ''}",
@@ -504,7 +509,7 @@ def _print_tables(report: dict, per_session: dict) -> None:
             ct.add_row("machine busy without the idle pollers", f"{report['host']['busy_percent_without_idle_poll']:.1f}")
         ct.add_row("hypervisor steal [% of all cores]", f"{report['host']['steal_percent']:.1f}")
     console.print(ct)
-    gt = Table(title="goals (first session; loops: sync, robot)")
+    gt = Table(title="goals (every session; loops: sync, robot)")
     for col in ("goal", "limit", "measured", ""):
         gt.add_column(col, justify="left" if col == "goal" else "right")
     for check in report["goals"]:
