@@ -78,21 +78,22 @@ def matvec(A, x):
 # The entry points are compiled for the layouts they meet (or loaded from numba's cache) at import,
 # never inside a control tick: row-major arrays, a column-major target rotation (Pinocchio's
 # matrices are), and any layout at all, which is slower to call (numba converts the arguments).
-_V, _M, _T = "float64[::1]", "float64[:, ::1]", "float64[:, :, ::1]"
-_ANY_V, _ANY_M, _ANY_T = "float64[:]", "float64[:, :]", "float64[:, :, :]"
-_F = "float64[::1, :]"
+#: numba types of row-major float64 vectors, matrices and 3-D arrays (for :func:`signatures`)
+V, M, T = "float64[::1]", "float64[:, ::1]", "float64[:, :, ::1]"
+_ANY = {V: "float64[:]", M: "float64[:, :]", T: "float64[:, :, :]", "rotation": "float64[:, :]"}
+_COLUMN_MAJOR = "float64[::1, :]"
 
 
-def _signatures(result: str, *args: str) -> list[str]:
-    """``result(args)`` with row-major arrays; with the one named ``"rotation"`` row- or column-major
-    too; and with every array of any layout."""
-    exact = [a if a != "rotation" else _M for a in args]
-    column = [a if a != "rotation" else _F for a in args]
-    anything = [{_V: _ANY_V, _M: _ANY_M, _T: _ANY_T}.get(a, _ANY_M) for a in args]
+def signatures(result: str, *args: str) -> list[str]:
+    """numba signatures ``result(args)``: with row-major arrays, the matrices named ``"rotation"``
+    row-major too; with those column-major; and with every array of any layout."""
+    exact = [M if a == "rotation" else a for a in args]
+    column = [_COLUMN_MAJOR if a == "rotation" else a for a in args]
+    anything = [_ANY.get(a, a) for a in args]
     return list(dict.fromkeys(f"{result}({', '.join(sig)})" for sig in (exact, column, anything)))
 
 
-@njit(_signatures("void", _V, _T, _M, _M, _V, _M), cache=True)
+@njit(signatures("void", V, T, M, M, V, M), cache=True)
 def chain_kinematics(q, rotations, translations, J, position, rotation):
     """TCP pose and 6×7 Jacobian of a serial chain of revolute-z joints.
 
@@ -291,7 +292,7 @@ def resolve_blocked(J, task, dq_clipped, blocked, damping_sq):
     return np.where(blocked, dq_clipped, dq_free)
 
 
-@njit(_signatures("int64", _V, _M, _V, _M, _V, "rotation", _V, _M, _V, _T, _M, _V, _M, _V, _V), cache=True)
+@njit(signatures("int64", V, M, V, M, V, "rotation", V, M, V, T, M, V, M, V, V), cache=True)
 def ik_step(q, J, tcp_position, tcp_rotation, target_position, target_rotation, target_twist,
             limits, gains, rotations, translations, previous_dq, eigenvectors, q_next, report):
     """One bounded DLS step from ``q`` (whose kinematics are ``J``, ``tcp_*``) towards the target.

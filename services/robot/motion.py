@@ -8,6 +8,10 @@ jump of the robot. The pose is only ever set to where the robot already is (anti
 e-stop).
 Positions in Σ_MB [m], rotations as 3×3 matrices, angular quantities as world-frame rotation
 vectors [rad].
+
+A tick of following (:func:`approach_step`) is one compiled call, for the reason the IK is
+(services/robot/dls_kernel.py): paced at 1 kHz, the governor's tick took p50 39-45 µs as NumPy and
+Pinocchio calls and takes 23-24 µs so (2026-12-14, ``python -m services.robot.bench --paced``).
 """
 
 from __future__ import annotations
@@ -16,7 +20,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
+from numba import njit
+
+from services.robot.dls_kernel import M, V, matmul, rotation_log, signatures
 
 
 @dataclass(slots=True)
@@ -33,6 +39,7 @@ def _norm3(v: np.ndarray) -> float:
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
+@njit(cache=True)
 def stopping_speed(distance: float, a_max: float, dt: float) -> float:
     """Largest speed from which ticks of decelerating by a_max·dt stop within ``distance``.
 
@@ -43,6 +50,7 @@ def stopping_speed(distance: float, a_max: float, dt: float) -> float:
     return step * (math.sqrt(1.0 + 8.0 * distance / (step * dt)) - 1.0) / 2.0
 
 
+@njit(cache=True)
 def approach_velocity(error: np.ndarray, velocity: np.ndarray, v_max: float, a_max: float,
                       dt: float) -> np.ndarray:
     """Next velocity towards a goal ``error`` away, from ``velocity``, within v_max and a_max.
@@ -50,18 +58,63 @@ def approach_velocity(error: np.ndarray, velocity: np.ndarray, v_max: float, a_m
     The desired speed is the largest that can still stop at the goal, reach it this tick
     (d / dt) and respect v_max; the change from the current velocity is clipped to a_max·dt.
     """
-    ex, ey, ez = error.tolist()  # plain floats: much cheaper than numpy for 3 values
-    vx, vy, vz = velocity.tolist()
-    distance = math.hypot(ex, ey, ez)
+    ex, ey, ez = error[0], error[1], error[2]
+    vx, vy, vz = velocity[0], velocity[1], velocity[2]
+    distance = math.sqrt(ex * ex + ey * ey + ez * ez)
     gain = 0.0  # desired velocity = gain · error
     if distance > 1e-12:
         gain = min(v_max, stopping_speed(distance, a_max, dt), distance / dt) / distance
     cx, cy, cz = gain * ex - vx, gain * ey - vy, gain * ez - vz
-    change = math.hypot(cx, cy, cz)
+    change = math.sqrt(cx * cx + cy * cy + cz * cz)
     if change > a_max * dt:
         shrink = a_max * dt / change
         cx, cy, cz = cx * shrink, cy * shrink, cz * shrink
-    return np.array([vx + cx, vy + cy, vz + cz])
+    out = np.empty(3)
+    out[0], out[1], out[2] = vx + cx, vy + cy, vz + cz
+    return out
+
+
+# Compiled at import (or loaded from numba's cache), never in a control tick: see dls_kernel.
+@njit(signatures("float64[:, ::1]", V), cache=True)
+def rotation_exp(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix of the rotation vector ``w`` [rad] (Rodrigues; as pin.exp3)."""
+    angle = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if angle < 1e-6:  # series: sin(θ)/θ and (1 − cos θ)/θ² to well below ε here
+        a, b = 1.0 - angle * angle / 6.0, 0.5 - angle * angle / 24.0
+    else:
+        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
+    x, y, z = w[0], w[1], w[2]
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = 1.0 - b * (y * y + z * z), b * x * y - a * z, b * x * z + a * y
+    R[1, 0], R[1, 1], R[1, 2] = b * x * y + a * z, 1.0 - b * (x * x + z * z), b * y * z - a * x
+    R[2, 0], R[2, 1], R[2, 2] = b * x * z - a * y, b * y * z + a * x, 1.0 - b * (x * x + y * y)
+    return R
+
+
+@njit(signatures("float64[:, ::1]", V, "rotation", V, V, V, "rotation", *["float64"] * 5), cache=True)
+def approach_step(position, rotation, velocity, angular_velocity, goal_position, goal_rotation,
+                  v_max, a_max, w_max, alpha_max, dt):
+    """One tick of :meth:`LimitedPose.approach`, compiled (the same reason as the IK's,
+    services/robot/dls_kernel.py): a new (7, 3) array, rows position, velocity, angular velocity,
+    the three rows of the rotation, then [distance to the goal position [m], angle to the goal
+    rotation [rad], 0] after the tick."""
+    out = np.empty((7, 3))
+    out[1] = approach_velocity(goal_position - position, velocity, v_max, a_max, dt)
+    error = np.empty(3)
+    rotation_log(matmul(goal_rotation, rotation.T), error)
+    out[2] = approach_velocity(error, angular_velocity, w_max, alpha_max, dt)
+    out[0] = position + out[1] * dt
+    w = out[2]
+    if w[0] != 0.0 or w[1] != 0.0 or w[2] != 0.0:
+        out[3:6] = matmul(rotation_exp(w * dt), rotation)
+    else:
+        out[3:6] = rotation
+    lag = goal_position - out[0]
+    out[6, 0] = math.sqrt(lag[0] ** 2 + lag[1] ** 2 + lag[2] ** 2)
+    cos_angle = (np.sum(goal_rotation * out[3:6]) - 1.0) / 2.0  # from the trace of the relative rotation
+    out[6, 1] = math.acos(max(-1.0, min(1.0, cos_angle)))
+    out[6, 2] = 0.0
+    return out
 
 
 def braking_velocity(velocity: np.ndarray, decel: float, dt: float) -> np.ndarray:
@@ -90,16 +143,13 @@ class LimitedPose:
         self.velocity = np.zeros(3)
         self.angular_velocity = np.zeros(3)
 
-    def approach(self, goal_position: np.ndarray, goal_rotation: np.ndarray) -> None:
-        """One tick towards the goal pose."""
-        self.velocity = approach_velocity(
-            goal_position - self.position, self.velocity, self.v_max, self.a_max, self.dt
-        )
-        rotation_error = pin.log3(goal_rotation @ self.rotation.T)
-        self.angular_velocity = approach_velocity(
-            rotation_error, self.angular_velocity, self.w_max, self.alpha_max, self.dt
-        )
-        self._integrate()
+    def approach(self, goal_position: np.ndarray, goal_rotation: np.ndarray) -> tuple[float, float]:
+        """One tick towards the goal pose; then how far the pose is from it: [m], [rad]."""
+        out = approach_step(self.position, self.rotation, self.velocity, self.angular_velocity, goal_position,
+                            goal_rotation, self.v_max, self.a_max, self.w_max, self.alpha_max, self.dt)
+        self.position, self.velocity, self.angular_velocity, self.rotation = out[0], out[1], out[2], out[3:6]
+        distance, angle, _ = out[6].tolist()
+        return distance, angle
 
     def brake(self, decel: float, angular_decel: float) -> None:
         """One tick of a smooth stop."""
@@ -122,4 +172,4 @@ class LimitedPose:
     def _integrate(self) -> None:
         self.position = self.position + self.velocity * self.dt
         if self.angular_velocity.any():
-            self.rotation = pin.exp3(self.angular_velocity * self.dt) @ self.rotation
+            self.rotation = rotation_exp(self.angular_velocity * self.dt) @ self.rotation

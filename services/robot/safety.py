@@ -173,19 +173,11 @@ class TargetGovernor:
         position = np.minimum(np.maximum(goal.position, self._box_min), self._box_max)
         if (position != goal.position).any():
             status = RobotStatus.WORKSPACE_LIMIT
-        self.pose.approach(position, goal.rotation)
+        lag_m, lag_rad = self.pose.approach(position, goal.rotation)
         self.gripper_closed = goal.gripper_closed
-        if status is RobotStatus.OK and self._lags(position, goal.rotation):
+        if status is RobotStatus.OK and (lag_m > self.params.lag_tolerance_m or lag_rad > self.params.lag_tolerance_rad):
             status = RobotStatus.SPEED_LIMITED
         return status
-
-    def _lags(self, position: np.ndarray, rotation: np.ndarray) -> bool:
-        lag = position - self.pose.position
-        if float(lag @ lag) > self.params.lag_tolerance_m**2:
-            return True
-        # angle between the commanded and target orientations, from the trace of the relative rotation
-        cos_angle = (float(np.vdot(rotation, self.pose.rotation)) - 1.0) / 2.0
-        return math.acos(max(-1.0, min(1.0, cos_angle))) > self.params.lag_tolerance_rad
 
 
 class TargetStream:
