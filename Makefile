@@ -15,7 +15,7 @@ $(BIN)/.installed: requirements.lock pyproject.toml
 	$(BIN)/pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
 	$(BIN)/uv pip sync --quiet --compile-bytecode --python $(BIN)/python requirements.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
-	$(BIN)/python -c 'import services.robot.dls_kernel'  # numba compiles the IK kernel into its cache (~20 s, once)
+	$(BIN)/python -c 'import services.robot.motion'  # numba compiles the robot's kernels (IK, pose limiter) into its cache (~25 s, once)
 	touch $@
 
 venv: $(BIN)/.installed

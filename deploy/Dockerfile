@@ -20,8 +20,8 @@ COPY services ./services
 COPY teleop ./teleop
 COPY deploy ./deploy
 RUN uv pip install --system --no-cache --no-deps .
-# numba compiles the robot's IK kernel into its cache here, not at each container start (~20 s)
-RUN cd / && python -c 'import services.robot.dls_kernel'
+# numba compiles the robot's kernels (IK, pose limiter) into its cache here, not at each container start (~25 s)
+RUN cd / && python -c 'import services.robot.motion'
 
 ENTRYPOINT ["teleop"]
 CMD ["--help"]
