@@ -2,7 +2,8 @@
 loop reports are summarised, and the reference loop beside the stack."""
 
 from schemas.messages import LoopStats
-from teleop.bench.latency import PAIR_WAIT_NS, ReferenceLoop, goal_checks, pair_ready_ns, summarise_loop
+from teleop.bench.latency import (PAIR_WAIT_NS, ReferenceLoop, goal_checks, pair_ready_ns, summarise_loop,
+                                  summarise_timing)
 
 MS = 1_000_000
 
@@ -87,6 +88,16 @@ def test_goal_checks_miss_a_goal_one_loop_misses_or_a_figure_that_is_missing_or_
     missing["ik_us"] = {}
     result = met(missing)
     assert result["loop jitter p99"] is False and result["IK p99"] is False and result["e2e p99"] is True
+
+
+def test_a_timing_is_judged_on_its_worst_second_with_the_median_second_beside_it():
+    from schemas.messages import ServiceStats
+
+    seconds = [{"p50": 20.0, "p99": 40.0}, {"p50": 22.0, "p99": 95.0}, {"p50": 21.0, "p99": 44.0}, {}]
+    reports = [ServiceStats(session="t", seq=i, source_ts_ns=0, publish_ts_ns=i, service="robot",
+                            timings_us={"ik": t} if t else {}) for i, t in enumerate(seconds)]
+    assert summarise_timing(reports, "ik") == {"p50": 21.0, "p99": 95.0, "p99_median_second": 44.0}
+    assert summarise_timing(reports, "control_tick") == {}
 
 
 def test_goal_checks_hold_every_session_to_the_goals():

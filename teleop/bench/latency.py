@@ -196,11 +196,20 @@ class LatencyProbe:
         return (times[0], times[-1]) if times else None
 
     def timing(self, service: str, name: str) -> dict[str, float]:
-        """Median p50 and worst p99 of a service's reported timing [µs] over its :meth:`reports`."""
-        reports = [s.timings_us[name] for s in self.reports(service) if s.timings_us.get(name)]
-        if not reports:
-            return {}
-        return {"p50": float(np.median([r["p50"] for r in reports])), "p99": float(max(r["p99"] for r in reports))}
+        """:func:`summarise_timing` of a service's timing ``name`` over its :meth:`reports`."""
+        return summarise_timing(self.reports(service), name)
+
+
+def summarise_timing(reports: list[ServiceStats], name: str) -> dict[str, float]:
+    """Median p50 and worst p99 [µs] of the timing ``name`` over ~1 s ``reports`` (the goal is
+    judged on the worst second's p99), and the median second's p99 beside it: far apart, one bad
+    second decided the p99. Empty if no report has it."""
+    timings = [s.timings_us[name] for s in reports if s.timings_us.get(name)]
+    if not timings:
+        return {}
+    p99s = [t["p99"] for t in timings]
+    return {"p50": float(np.median([t["p50"] for t in timings])), "p99": float(max(p99s)),
+            "p99_median_second": float(np.median(p99s))}
 
 
 def reports_within(reports: list[ServiceStats], span_ns: tuple[int, int] | None) -> list[ServiceStats]:
@@ -496,7 +505,8 @@ def _print_tables(report: dict, per_session: dict) -> None:
                            f"{v['overrun_percent']:.3f}")
         console.print(lt)
         if rep["ik_us"]:
-            console.print(f"IK per tick: p50 {rep['ik_us']['p50']:.1f} µs, p99 {rep['ik_us']['p99']:.1f} µs")
+            console.print(f"IK per tick: p50 {rep['ik_us']['p50']:.1f} µs, p99 {rep['ik_us']['p99']:.1f} µs "
+                          f"(the worst second's; the median second's {rep['ik_us']['p99_median_second']:.1f})")
     ct = Table(title=f"CPU [% of one core], {report['sessions']} session(s)")
     ct.add_column("process")
     ct.add_column("cpu", justify="right")
