@@ -51,8 +51,7 @@ class RobotCore:
         self.q_cmd = self.sim.q_arm.copy()
         self.ik.update_kinematics(self.q_cmd)
         self._dq_cmd = np.zeros(7)  # commanded joint velocity of the last tick [rad/s]
-        start = self.ik.tcp_pose(self.q_cmd)
-        self.governor = TargetGovernor(self.params, start.translation, start.rotation)
+        self.governor = TargetGovernor(self.params, self.ik.tcp_position, self.ik.tcp_rotation)  # it copies them
         self._limited = False  # the last IK step was cut short
         self.last_output: GovernorOutput | None = None
         self.last_ik: IkStep | None = None

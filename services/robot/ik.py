@@ -118,7 +118,9 @@ class DlsIk:
         self.J = np.empty((6, 7))
         self.tcp_position = np.empty(3)
         self.tcp_rotation = np.empty((3, 3))
-        home = self.tcp_pose(panda.HOME_Q)  # compile (or load) the kernel now, not in the first tick
+        # One step at the home posture seeds Jacobi's first guess with its eigenvectors (every later
+        # step starts from the last one's); the kernels themselves were compiled at import.
+        home = self.tcp_pose(panda.HOME_Q)
         self.step(panda.HOME_Q, home.translation, home.rotation)
         self.stop()
 

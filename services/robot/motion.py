@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from services.robot.dls_kernel import M, V, matmul, rotation_log, signatures
+from services.robot.dls_kernel import V, matmul, rotation_log, signatures
 
 
 @dataclass(slots=True)

@@ -379,16 +379,17 @@ def session_report(probe: LatencyProbe, result: TrackingResult) -> dict:
     }
 
 
-#: The issue's goals on a 2-core machine: (name, what is compared, limit, unit). Loops: each of
-#: the sync control loop and the robot loop. Every goal but the CPU's (one figure for the run)
-#: holds for each session.
+#: The issue's goals on a 2-core machine: (name, what is compared, limit, unit, whether each
+#: session is held to it; else it is one figure of the whole run). Loops: each of the sync control
+#: loop and the robot loop.
 GOALS = (
-    ("e2e p99", lambda r: [r["e2e_ms"]["p99"]], 5.0, "ms"),
-    ("loop rate off 1 kHz", lambda r: [abs(r["loops"][n]["rate_hz"] - 1000.0) / 10.0 for n in ("sync", "robot")], 1.0, "%"),
-    ("loop jitter p99", lambda r: [r["loops"][n]["jitter_p99_us"] for n in ("sync", "robot")], 250.0, "µs"),
-    ("loop overruns", lambda r: [r["loops"][n]["overrun_percent"] for n in ("sync", "robot")], 0.01, "%"),
-    ("IK p99", lambda r: [r["ik_us"]["p99"]], 60.0, "µs"),
-    ("CPU per session", lambda r: [r["cpu_percent_per_session"]], 100.0, "% of a core"),
+    ("e2e p99", lambda r: [r["e2e_ms"]["p99"]], 5.0, "ms", True),
+    ("loop rate off 1 kHz", lambda r: [abs(r["loops"][n]["rate_hz"] - 1000.0) / 10.0 for n in ("sync", "robot")], 1.0,
+     "%", True),
+    ("loop jitter p99", lambda r: [r["loops"][n]["jitter_p99_us"] for n in ("sync", "robot")], 250.0, "µs", True),
+    ("loop overruns", lambda r: [r["loops"][n]["overrun_percent"] for n in ("sync", "robot")], 0.01, "%", True),
+    ("IK p99", lambda r: [r["ik_us"]["p99"]], 60.0, "µs", True),
+    ("CPU per session", lambda r: [r["cpu_percent_per_session"]], 100.0, "% of a core", False),  # the run's mean
 )
 
 
@@ -398,12 +399,9 @@ def goal_checks(report: dict, per_session: dict[str, dict] | None = None) -> lis
     a figure the run did not produce (no robot loop stats, no IK timings) is not met."""
     sessions = list(per_session.values()) if per_session else [report]
     checks = []
-    for name, measured, limit, unit in GOALS:
+    for name, measured, limit, unit, each_session in GOALS:
         try:
-            if name == "CPU per session":  # already per session, over the whole run
-                values = [float(v) for v in measured(report)]
-            else:
-                values = [float(v) for session in sessions for v in measured(session)]
+            values = [float(v) for session in (sessions if each_session else [report]) for v in measured(session)]
         except (KeyError, TypeError):
             values = []
         met = bool(values) and all(v <= limit for v in values)  # NaN compares False: not met
@@ -413,7 +411,7 @@ def goal_checks(report: dict, per_session: dict[str, dict] | None = None) -> lis
 
 def goal_limit(name: str) -> float:
     """The limit of the goal called ``name`` in :data:`GOALS`."""
-    return next(limit for goal, _, limit, _ in GOALS if goal == name)
+    return next(limit for goal, _, limit, *_ in GOALS if goal == name)
 
 
 def plot_session(probe: LatencyProbe, reference: ReferenceLoop | None, title: str, path: Path) -> Path:
