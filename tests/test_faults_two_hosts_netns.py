@@ -118,16 +118,19 @@ def test_the_demo_runs_across_two_hosts_joined_by_a_veth_pair(two_hosts, tmp_pat
         assert procs["ingest"].returncode == 0, (tmp_path / "ingest.log").read_text()[-2000:]
         time.sleep(0.5)  # the last robot states reach the recorder
     finally:
-        for name in ("recorder", "ingest", "emg", "kinematics", "sync", "robot", "router"):
-            proc = procs.get(name)
-            if proc is not None and proc.poll() is None:
+        # The recorder first, and to its end: it writes the file's summary as it closes, and closing
+        # its zenoh subscriptions while the router goes down could outlast the wait (a killed
+        # recorder leaves a file without its summary).
+        for group in (("recorder",), ("ingest", "emg", "kinematics", "sync", "robot", "router")):
+            running = [procs[name] for name in group if name in procs and procs[name].poll() is None]
+            for proc in running:
                 os.killpg(proc.pid, signal.SIGTERM)
-        for proc in procs.values():
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+            for proc in running:
+                try:
+                    proc.wait(timeout=30 if group == ("recorder",) else 10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
 
     truth, states = [], []
     for msg in read_recording(recording, include=["truth/operator", "robot/state"]):
