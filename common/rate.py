@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from common.percentiles import log_histogram
 from schemas.messages import LoopStats
 
 log = logging.getLogger(__name__)
@@ -146,10 +147,12 @@ class RateLoop:
             self._overruns = 0
         if n == 0:
             return LoopStats(rate_hz=0.0, period_p50_us=0.0, jitter_p99_us=0.0, overruns=0, ticks=ticks)
+        jitter_us = np.abs(periods - self.period_ns) / 1e3
         return LoopStats(
             rate_hz=float(1e9 / periods.mean()),
             period_p50_us=float(np.median(periods) / 1e3),
-            jitter_p99_us=float(np.percentile(np.abs(periods - self.period_ns), 99) / 1e3),
+            jitter_p99_us=float(np.percentile(jitter_us, 99)),
             overruns=overruns,
             ticks=ticks,
+            jitter_histogram_us=log_histogram(jitter_us),
         )

@@ -22,9 +22,10 @@ import zenoh
 
 from common.bus import Bus
 from common.impair import Impairment, control_key
+from common.percentiles import PercentileWindow
 from common.rate import REALTIME_HELPER_PRIORITY, RateLoop, request_realtime, request_realtime_io
 from schemas.keys import SessionKeys
-from schemas.messages import ServiceStats
+from schemas.messages import ServiceStats, TimingHistogram
 
 STATS_PERIOD_S = 1.0
 #: Set by the launcher (teleop.stack): a directory that outlives a service's process for one run
@@ -56,7 +57,7 @@ class ServiceContext:
         self._install_signals = install_signals
         self._loops: dict[str, RateLoop] = {}
         self._counters: list[Callable[[], dict[str, int]]] = []
-        self._timings: list[Callable[[], dict[str, dict[str, float]]]] = []
+        self._timings: dict[str, PercentileWindow] = {}
         self._zconf = zconf
         self._threads: list[threading.Thread] = []
         self._realtime = False  # a real-time loop runs here: the other threads run as its helpers
@@ -190,8 +191,10 @@ class ServiceContext:
     def add_counters(self, fn: Callable[[], dict[str, int]]) -> None:
         self._counters.append(fn)
 
-    def add_timings(self, fn: Callable[[], dict[str, dict[str, float]]]) -> None:
-        self._timings.append(fn)
+    def add_timing(self, name: str, window: PercentileWindow) -> None:
+        """Report the values added to ``window`` each second as timing ``name`` [µs] (its
+        percentiles in ``timings_us``, its histogram in ``histograms_us``)."""
+        self._timings[name] = window
 
     # -- internal -----------------------------------------------------------------------------
     def _publish_stats(self) -> None:
@@ -205,8 +208,11 @@ class ServiceContext:
             for fn in self._counters:
                 counters.update(fn())
             timings: dict[str, dict[str, float]] = {}
-            for fn in self._timings:
-                timings.update(fn())
+            histograms: dict[str, TimingHistogram] = {}
+            for name, window in self._timings.items():
+                timings[name], histogram = window.take()
+                if histogram is not None:
+                    histograms[name] = histogram
             now = time.time_ns()
             self._stats_pub.put(
                 ServiceStats(
@@ -217,6 +223,7 @@ class ServiceContext:
                     counters=counters,
                     loops={name: loop.stats() for name, loop in self._loops.items()},
                     timings_us=timings,
+                    histograms_us=histograms,
                 )
             )
             self._stats_seq += 1

@@ -204,6 +204,24 @@ class EmgModel(Message):
     skops_b64: Annotated[str, Field(max_length=8_000_000)]
 
 
+#: Bins of a :class:`TimingHistogram`: bin i holds the values in [r**i, r**(i+1)) µs, r this ratio
+#: (2 % wide: a percentile read from the bins is within 2 % of the values' own).
+HISTOGRAM_BIN_RATIO = 1.02
+#: Bin indices a histogram may carry: 0.01 µs to ~400 s (values outside go to the end bins).
+HISTOGRAM_BINS = (-233, 1000)
+HistogramBin = Annotated[int, Field(ge=HISTOGRAM_BINS[0], le=HISTOGRAM_BINS[1])]
+
+
+class TimingHistogram(BaseModel):
+    """Counts of durations [µs] in log-spaced bins (:data:`HISTOGRAM_BIN_RATIO`), only the bins
+    that hold any: reports of many seconds add up to the distribution of all of them, so a
+    percentile over a whole run is that of every value, not of the seconds' percentiles."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    counts: dict[HistogramBin, UInt63] = Field(default_factory=dict, max_length=HISTOGRAM_BINS[1] - HISTOGRAM_BINS[0] + 1)
+
+
 class LoopStats(BaseModel):
     """Timing of one periodic loop over the last reporting interval."""
 
@@ -214,6 +232,8 @@ class LoopStats(BaseModel):
     jitter_p99_us: Finite = Field(description="p99 of |period - nominal| [µs]")
     overruns: UInt63 = Field(description="periods longer than 2x nominal")
     ticks: UInt63
+    jitter_histogram_us: TimingHistogram = Field(default_factory=TimingHistogram,
+                                                 description="|period - nominal| [µs] of the interval's periods")
 
 
 class ServiceStats(Message):
@@ -223,6 +243,8 @@ class ServiceStats(Message):
     counters: dict[str, int] = Field(default_factory=dict)
     loops: dict[str, LoopStats] = Field(default_factory=dict)
     timings_us: dict[str, dict[str, Finite]] = Field(default_factory=dict)
+    histograms_us: dict[str, TimingHistogram] = Field(default_factory=dict,
+                                                      description="the values of timings_us, by the same names")
 
 
 #: Every model that travels on the bus, by name (JSON Schema export, fuzz tests).

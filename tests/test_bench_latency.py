@@ -1,7 +1,10 @@
 """teleop bench latency: when the host has a complete band pair (pure bookkeeping, no stack), how
 loop reports are summarised, and the reference loop beside the stack."""
 
-from schemas.messages import LoopStats
+import numpy as np
+
+from common.percentiles import PercentileWindow, log_histogram
+from schemas.messages import HISTOGRAM_BIN_RATIO, LoopStats
 from teleop.bench.latency import (PAIR_WAIT_NS, ReferenceLoop, goal_checks, pair_ready_ns, summarise_loop,
                                   summarise_timing)
 
@@ -26,11 +29,19 @@ def test_pair_ready_stops_waiting_when_the_forearm_runs_a_pair_wait_ahead():
     assert pair_ready_ns(forearm, upper) == {100 * MS: 131 * MS}  # the newer forearm sample is never ready
 
 
+def _loop_second(rate: float, jitter_us: list[float], overruns: int, ticks: int) -> LoopStats:
+    return LoopStats(rate_hz=rate, period_p50_us=1000.0, jitter_p99_us=float(np.percentile(jitter_us, 99)),
+                     overruns=overruns, ticks=ticks, jitter_histogram_us=log_histogram(np.array(jitter_us)))
+
+
 def test_a_loop_run_is_summarised_from_its_per_second_reports():
-    reports = [LoopStats(rate_hz=r, period_p50_us=1000.0, jitter_p99_us=j, overruns=o, ticks=t)
-               for r, j, o, t in ((999.0, 30.0, 1, 1000), (1000.0, 400.0, 2, 2000), (1001.0, 20.0, 0, 3000))]
+    calm, bad = [10.0] * 990 + [30.0] * 10, [10.0] * 980 + [400.0] * 20
+    reports = [_loop_second(999.0, calm, 1, 1000), _loop_second(1000.0, bad, 2, 2000),
+               _loop_second(1001.0, calm, 0, 3000)]
     summary = summarise_loop(reports)  # the first report is the baseline: two intervals after it
-    assert summary == {"rate_hz": 1000.5, "jitter_p99_us": 400.0, "overruns": 2, "ticks": 2000,
+    # p99 of the 2000 periods after it: 30 of them above 10 µs (20 at 400, 10 at 30), so the 1980th is 30 µs
+    assert 30.0 <= summary.pop("jitter_p99_us") <= 30.0 * HISTOGRAM_BIN_RATIO
+    assert summary == {"rate_hz": 1000.5, "jitter_p99_worst_second_us": 400.0, "overruns": 2, "ticks": 2000,
                        "overrun_percent": 0.1}
     assert summarise_loop(reports[:1]) == {} and summarise_loop([]) == {}
 
@@ -38,12 +49,14 @@ def test_a_loop_run_is_summarised_from_its_per_second_reports():
 def test_a_span_of_reports_is_summarised_from_the_report_before_it():
     from teleop.bench.latency import with_baseline
 
-    reports = [(t, LoopStats(rate_hz=1000.0, period_p50_us=1000.0, jitter_p99_us=j, overruns=o, ticks=1000 * t))
+    reports = [(t, _loop_second(1000.0, [j] * 1000, o, 1000 * t))
                for t, j, o in ((1, 900.0, 9), (2, 30.0, 1), (3, 40.0, 0), (4, 800.0, 7))]
     chosen = with_baseline(reports, lambda t: 2 <= t <= 3)
     assert [r.ticks for r in chosen] == [1000, 2000, 3000]  # baseline, then the span
-    assert summarise_loop(chosen) == {"rate_hz": 1000.0, "jitter_p99_us": 40.0, "overruns": 1, "ticks": 2000,
-                                      "overrun_percent": 0.05}
+    summary = summarise_loop(chosen)
+    assert 40.0 <= summary.pop("jitter_p99_us") <= 40.0 * HISTOGRAM_BIN_RATIO
+    assert summary == {"rate_hz": 1000.0, "jitter_p99_worst_second_us": 40.0, "overruns": 1, "ticks": 2000,
+                       "overrun_percent": 0.05}
     assert with_baseline(reports, lambda t: t > 9) == []
 
 
@@ -90,13 +103,28 @@ def test_goal_checks_miss_a_goal_one_loop_misses_or_a_figure_that_is_missing_or_
     assert result["loop jitter p99"] is False and result["IK p99"] is False and result["e2e p99"] is True
 
 
-def test_a_timing_is_judged_on_its_worst_second_with_the_median_second_beside_it():
+def test_a_timing_is_judged_on_all_its_values_with_the_worst_and_median_second_beside_it():
     from schemas.messages import ServiceStats
 
-    seconds = [{"p50": 20.0, "p99": 40.0}, {"p50": 22.0, "p99": 95.0}, {"p50": 21.0, "p99": 44.0}, {}]
-    reports = [ServiceStats(session="t", seq=i, source_ts_ns=0, publish_ts_ns=i, service="robot",
-                            timings_us={"ik": t} if t else {}) for i, t in enumerate(seconds)]
-    assert summarise_timing(reports, "ik") == {"p50": 21.0, "p99": 95.0, "p99_median_second": 44.0}
+    rng = np.random.default_rng(3)
+    seconds = [rng.normal(20.0, 3.0, 1000), rng.normal(22.0, 3.0, 1000), rng.normal(21.0, 3.0, 1000), []]
+    seconds[1][:30] = 95.0  # one bad second: 3 % of its ticks, 1 % of all
+    reports = []
+    for i, values in enumerate(seconds):
+        window = PercentileWindow()
+        for v in values:
+            window.add(float(v))
+        summary, histogram = window.take()
+        reports.append(ServiceStats(session="t", seq=i, source_ts_ns=0, publish_ts_ns=i, service="robot",
+                                    timings_us={"ik": summary} if summary else {},
+                                    histograms_us={"ik": histogram} if histogram else {}))
+    timing = summarise_timing(reports, "ik")
+    every = np.concatenate(seconds[:3])
+    for q in (50, 99):
+        exact = np.percentile(every, q, method="inverted_cdf")
+        assert exact <= timing[f"p{q}"] <= exact * HISTOGRAM_BIN_RATIO
+    assert timing["p99"] < 60.0 < timing["p99_worst_second"] == 95.0
+    assert timing["p99_median_second"] == max(np.percentile(seconds[0], 99), np.percentile(seconds[2], 99))
     assert summarise_timing(reports, "control_tick") == {}
 
 

@@ -124,7 +124,7 @@ def test_stream_matches_offline_decisions_and_switches_models():
     stream.set_model(paper)
     after = stream.push(seg.emg[:25].astype(np.float64), np.arange(25))
     assert len(after) == 2 and stream.model is paper  # decides on the buffered window at once
-    assert max(stream.decide_ns) > 0
+    assert max(d.decide_ns for d in decisions) > 0
 
 
 def test_ring_buffer_keeps_newest_samples_in_order():

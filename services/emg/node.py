@@ -21,6 +21,7 @@ import typer
 import zenoh
 
 from common.cli import DEFAULT, SessionOpt
+from common.percentiles import PercentileWindow
 from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
 from schemas.messages import EmgFrame, EmgModel, GripState
@@ -76,13 +77,14 @@ class EmgNode:
         self._last_seq: int | None = None
         self._newest_ts_ns: int | None = None  # source time of the newest frame used
         self._seq = 0
+        self._decide_us = PercentileWindow()  # features + inference per decision [µs]
         if model is not None:
             self._switch(model, "this run's previous process" if restored is not None else "file")
         self._grip_pub = ctx.bus.publisher(ctx.keys.grip)
         ctx.bus.subscribe(ctx.keys.emg_raw, EmgFrame, self._on_frame)
         ctx.bus.subscribe(ctx.keys.emg_model, EmgModel, self._on_model)
         ctx.add_counters(self.counters)
-        ctx.add_timings(self.timings)
+        ctx.add_timing("decide", self._decide_us)
         if self.stream.model is None:
             waiting = f"calibrating from the stream ({calibrate_plan})" if calibrate_plan else f"waiting for a model on {ctx.keys.emg_model}"
             log.info("no model yet: %s; publishing nothing until then", waiting)
@@ -118,6 +120,7 @@ class EmgNode:
                 self.ctx.spawn("calibrate", self._train_from_stream)
         times = sample_times_ns(frame.source_ts_ns, len(samples), frame.sample_rate_hz)
         for d in self.stream.push(samples, times):
+            self._decide_us.add(d.decide_ns / 1e3)
             self._grip_pub.put(GripState(
                 session=self.ctx.keys.session, seq=self._seq, source_ts_ns=d.source_ts_ns,
                 probability=min(1.0, max(0.0, d.probability)), closed=d.closed,
@@ -182,13 +185,6 @@ class EmgNode:
     def counters(self) -> dict[str, int]:
         with self._lock:
             return dict(self._counts)
-
-    def timings(self) -> dict[str, dict[str, float]]:
-        durations = np.array(self.stream.decide_ns[-500:], dtype=np.float64) / 1e3
-        if not len(durations):
-            return {}
-        return {"decide": {"p50": float(np.percentile(durations, 50)), "p99": float(np.percentile(durations, 99)),
-                           "max": float(durations.max())}}
 
 
 DecisionName = Enum("DecisionName", {d: d for d in DECISIONS}, type=str)

@@ -56,6 +56,7 @@ class GripDecision:
     source_ts_ns: int  # time of the newest sample of the window
     probability: float  # P(contraction | X), eq. (9)
     closed: bool
+    decide_ns: int  # how long features and inference took [ns]
 
 
 class _Active:
@@ -81,7 +82,6 @@ class GraspStream:
         self._active: _Active | None = None
         self._lock = threading.Lock()
         self._since_decision = 0
-        self.decide_ns: list[int] = []  # duration of recent decisions (features + inference) [ns]
 
     @property
     def model(self) -> GraspModel | None:
@@ -123,10 +123,7 @@ class GraspStream:
         features = window_features(self.buffer.latest(model.features.window), model.features)[0]
         probability = model.probability(features)
         closed = active.decision.step(probability)
-        self.decide_ns.append(time.perf_counter_ns() - t0)
-        if len(self.decide_ns) > 1000:
-            del self.decide_ns[:500]
-        return GripDecision(ts_ns, probability, closed)
+        return GripDecision(ts_ns, probability, closed, time.perf_counter_ns() - t0)
 
 
 def sample_times_ns(last_ts_ns: int, n: int, sample_rate_hz: float) -> np.ndarray:

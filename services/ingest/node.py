@@ -62,7 +62,7 @@ class IngestNode:
         self._seq = {name: 0 for name in (Band.UPPER, Band.FOREARM, "emg", "truth", "cmd", "increment", "grip")}
         self._lateness_us = PercentileWindow()
         ctx.add_counters(self.counters)
-        ctx.add_timings(lambda: {"publish_lateness": self._lateness_us.summary()})
+        ctx.add_timing("publish_lateness", self._lateness_us)
         ctx.spawn("stream", self._stream)
 
     def counters(self) -> dict[str, int]:

@@ -53,7 +53,7 @@ class KinematicsNode:
         ctx.bus.subscribe(ctx.keys.imu_forearm, ImuSample, lambda m, _k: self._on_imu(Band.FOREARM, m))
         ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
         ctx.add_counters(self.counters)
-        ctx.add_timings(lambda: {"process_sample": self._process_us.summary()})
+        ctx.add_timing("process_sample", self._process_us)
 
     def _restore_calibration(self) -> CalibrationResult | None:
         """A restarted process keeps the run's calibration: the operator is no longer in the

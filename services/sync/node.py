@@ -54,7 +54,8 @@ class SyncNode:
         # when a new one publishes): the clutch opens before a restarted robot can follow.
         self._robot_token = ctx.session.liveliness().declare_subscriber(keys.alive("robot"), self._on_robot_token)
         ctx.add_counters(self._counters)
-        ctx.add_timings(lambda: {"control_tick": self._control_us.summary(), "check": self._check_us.summary()})
+        ctx.add_timing("control_tick", self._control_us)
+        ctx.add_timing("check", self._check_us)
         check = ctx.rate_loop("check", CHECK_RATE_HZ)
         control = ctx.rate_loop("control", CONTROL_RATE_HZ, realtime=True, phase_s=CONTROL_PHASE_S)
         ctx.spawn("check", lambda: self._run_check(check))

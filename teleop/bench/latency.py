@@ -20,7 +20,8 @@ The deliberate filter delay (the smoothing's lag) is reported apart: it is the l
 aligns the robot's path with the operator's, minus the transport delays above.
 
 The loops' figures and the IK and tick timings come from the services' ~1 s reports of the
-seconds while the robot follows the operator (from the engage to the operator's last sample):
+seconds while the robot follows the operator (p99s of all ticks of those seconds, from the
+reports' histograms, beside the worst second's p99) (from the engage to the operator's last sample):
 the start-up before (services and the operator's process importing, the emg model training) and
 the teardown after are no teleoperation. ``--plot`` shows every second, that span shaded.
 
@@ -36,6 +37,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 from pathlib import Path
 from typing import Annotated, Callable, Optional
@@ -47,6 +49,7 @@ from rich.table import Table
 
 from common.bus import Bus
 from common.cli import ImpairOpt, PollIdleOpt, parse_impair
+from common.percentiles import histogram_percentile, merge_histograms
 from common.service import STATS_PERIOD_S
 from schemas.keys import SessionKeys
 from schemas.messages import ArmIncrement, GripState, ImuSample, LoopStats, RobotState, RobotTarget, ServiceStats
@@ -201,15 +204,16 @@ class LatencyProbe:
 
 
 def summarise_timing(reports: list[ServiceStats], name: str) -> dict[str, float]:
-    """Median p50 and worst p99 [µs] of the timing ``name`` over ~1 s ``reports`` (the goal is
-    judged on the worst second's p99), and the median second's p99 beside it: far apart, one bad
-    second decided the p99. Empty if no report has it."""
+    """p50 and p99 [µs] of every value of the timing ``name`` in the ~1 s ``reports`` (their
+    histograms added up; the goal is judged on this p99), and beside it the worst and the median
+    second's p99: the worst far above the median, one bad second made it. Empty if no report has it."""
     timings = [s.timings_us[name] for s in reports if s.timings_us.get(name)]
     if not timings:
         return {}
+    counts = merge_histograms(s.histograms_us[name] for s in reports if name in s.histograms_us)
     p99s = [t["p99"] for t in timings]
-    return {"p50": float(np.median([t["p50"] for t in timings])), "p99": float(max(p99s)),
-            "p99_median_second": float(np.median(p99s))}
+    return {"p50": histogram_percentile(counts, 50), "p99": histogram_percentile(counts, 99),
+            "p99_worst_second": float(max(p99s)), "p99_median_second": float(np.median(p99s))}
 
 
 def reports_within(reports: list[ServiceStats], span_ns: tuple[int, int] | None) -> list[ServiceStats]:
@@ -237,8 +241,9 @@ def with_baseline(seconds: list[tuple[int, LoopStats]], selected: Callable[[int]
 
 def summarise_loop(reports: list[LoopStats]) -> dict[str, float]:
     """A loop's run from its ~1 s reports, the first one the baseline (``ticks`` counts every tick
-    since the loop started): the median rate, the worst p99 jitter, the overruns and the ticks of
-    the intervals after it, so that overruns and ticks cover the same seconds."""
+    since the loop started): the median rate, the p99 jitter of all their periods (the goal's) and
+    the worst second's, the overruns and the ticks of the intervals after it, so that overruns and
+    ticks cover the same seconds."""
     reports = [r for r in reports if r.ticks]
     if len(reports) < 2:
         return {}
@@ -246,7 +251,8 @@ def summarise_loop(reports: list[LoopStats]) -> dict[str, float]:
     overruns = sum(r.overruns for r in counted)
     return {
         "rate_hz": float(np.median([r.rate_hz for r in counted])),
-        "jitter_p99_us": float(max(r.jitter_p99_us for r in counted)),
+        "jitter_p99_us": histogram_percentile(merge_histograms(r.jitter_histogram_us for r in counted), 99),
+        "jitter_p99_worst_second_us": float(max(r.jitter_p99_us for r in counted)),
         "overruns": int(overruns),
         "ticks": int(ticks),
         "overrun_percent": float(100.0 * overruns / max(ticks, 1)),
@@ -261,14 +267,19 @@ class ReferenceLoop:
         self._seconds: list[dict] = []
 
     def __enter__(self) -> "ReferenceLoop":
+        # A file, not a pipe read at the end: a full pipe (64 KiB, half a minute of lines with
+        # their histograms) would block the loop's writes, its ticks with them.
+        self._out = tempfile.TemporaryFile(mode="w+")
         self._proc = subprocess.Popen([sys.executable, "-m", "teleop.bench.reference_loop", str(self._max_duration_s)],
-                                      stdout=subprocess.PIPE, text=True)
+                                      stdout=self._out, text=True)
         return self
 
     def __exit__(self, *exc) -> None:
         self._proc.send_signal(signal.SIGTERM)
-        out, _ = self._proc.communicate(timeout=10)
-        self._seconds = [json.loads(line) for line in out.splitlines() if line.strip()]
+        self._proc.wait(timeout=10)
+        self._out.seek(0)
+        self._seconds = [json.loads(line) for line in self._out if line.strip()]
+        self._out.close()
 
     def seconds(self, span_ns: tuple[int, int] | None) -> list[tuple[int, LoopStats]]:
         """Its reports of the seconds ending in ``span_ns`` (all if None), with their end times [epoch ns]."""
@@ -495,16 +506,17 @@ def _print_tables(report: dict, per_session: dict) -> None:
         t.add_row("filter delay (deliberate)", f"{rep['filter_delay_ms']:.1f}", "", "")
         console.print(t)
         lt = Table(title=f"loops, session {sid}")
-        for col in ("loop", "rate [Hz]", "jitter p99 [µs]", "overruns", "overruns [%]"):
+        for col in ("loop", "rate [Hz]", "jitter p99 [µs]", "worst second's", "overruns", "overruns [%]"):
             lt.add_column(col, justify="right" if col != "loop" else "left")
         for name, v in rep["loops"].items():
             if v:
-                lt.add_row(LOOP_LABELS.get(name, name), f"{v['rate_hz']:.1f}", f"{v['jitter_p99_us']:.0f}", str(v["overruns"]),
-                           f"{v['overrun_percent']:.3f}")
+                lt.add_row(LOOP_LABELS.get(name, name), f"{v['rate_hz']:.1f}", f"{v['jitter_p99_us']:.0f}",
+                           f"{v['jitter_p99_worst_second_us']:.0f}", str(v["overruns"]), f"{v['overrun_percent']:.3f}")
         console.print(lt)
         if rep["ik_us"]:
-            console.print(f"IK per tick: p50 {rep['ik_us']['p50']:.1f} µs, p99 {rep['ik_us']['p99']:.1f} µs "
-                          f"(the worst second's; the median second's {rep['ik_us']['p99_median_second']:.1f})")
+            ik = rep["ik_us"]
+            console.print(f"IK per tick: p50 {ik['p50']:.1f} µs, p99 {ik['p99']:.1f} µs (of all ticks; the worst "
+                          f"second's {ik['p99_worst_second']:.1f}, the median second's {ik['p99_median_second']:.1f})")
     ct = Table(title=f"CPU [% of one core], {report['sessions']} session(s)")
     ct.add_column("process")
     ct.add_column("cpu", justify="right")
