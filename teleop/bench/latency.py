@@ -25,13 +25,17 @@ reports' histograms, beside the worst second's p99) (from the engage to the oper
 the start-up before (services and the operator's process importing, the emg model training) and
 the teardown after are no teleoperation. ``--plot`` shows every second, that span shaded.
 
-Beside the 1 kHz loops of the first session, ``loops.reference`` is a bare loop (the same
-RateLoop, same SCHED_FIFO priority, no work; :mod:`teleop.bench.reference_loop`) over the same
-seconds: the jitter and overruns that the host itself costs a loop, against which ours are judged.
+Beside the stack, ``loops.reference_cpu<N>`` are bare loops, one pinned to each CPU (the same
+RateLoop, SCHED_FIFO just above the services' loops, no work; :mod:`teleop.bench.reference_loop`)
+over the same seconds: the jitter and overruns that the host itself costs a loop on that CPU.
+Each loop of each session counts its ``bad_seconds`` (judged seconds with jitter p99 above the
+goal) and of those the ``bad_seconds_host``: those in which some CPU's bare loop had a bad second
+too, overlapping it (the reports' seconds are not aligned: a bare loop's second that overlaps).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -60,7 +64,10 @@ from teleop.tracking import TrackingResult
 from teleop.up import StackOptions, run_stack
 
 #: Table labels of loops whose name alone does not say what they are.
-LOOP_LABELS = {"reference": "reference: bare loop beside them, no work"}
+#: ``loops.reference_cpu<N>``: the bare loop pinned to CPU N.
+REFERENCE_PREFIX = "reference_cpu"
+#: Bare reference loops at most (one per CPU the bench may use, the lowest-numbered first).
+MAX_REFERENCE_LOOPS = 8
 OVERRUN_FACTOR = 2  # a period longer than 2x nominal is an overrun (RateLoop)
 #: The kinematics' default --pair-wait-s [ns]: how far the forearm stream may run ahead of a
 #: forearm sample before it is paired without a newer upper-arm sample.
@@ -260,17 +267,18 @@ def summarise_loop(reports: list[LoopStats]) -> dict[str, float]:
 
 
 class ReferenceLoop:
-    """:mod:`teleop.bench.reference_loop` as a process beside the stack, for the ``with`` block."""
+    """:mod:`teleop.bench.reference_loop` as a process beside the stack (pinned to ``cpu`` if
+    given), for the ``with`` block."""
 
-    def __init__(self, max_duration_s: float):
-        self._max_duration_s = max_duration_s
+    def __init__(self, max_duration_s: float, cpu: int | None = None):
+        self._args = [str(max_duration_s)] + ([] if cpu is None else [str(cpu)])
         self._seconds: list[dict] = []
 
     def __enter__(self) -> "ReferenceLoop":
         # A file, not a pipe read at the end: a full pipe (64 KiB, half a minute of lines with
         # their histograms) would block the loop's writes, its ticks with them.
         self._out = tempfile.TemporaryFile(mode="w+")
-        self._proc = subprocess.Popen([sys.executable, "-m", "teleop.bench.reference_loop", str(self._max_duration_s)],
+        self._proc = subprocess.Popen([sys.executable, "-m", "teleop.bench.reference_loop", *self._args],
                                       stdout=self._out, text=True)
         return self
 
@@ -289,6 +297,18 @@ class ReferenceLoop:
     def summary(self, span_ns: tuple[int, int] | None) -> dict[str, float]:
         """Its loop summarised like the services' over the seconds ending in ``span_ns`` (all if None)."""
         return summarise_loop(with_baseline(self.seconds(None), lambda t: _ends_in(t, span_ns)))
+
+
+def count_bad_seconds(seconds: list[tuple[int, LoopStats]], references: list[list[tuple[int, LoopStats]]],
+                      limit_us: float) -> dict[str, int]:
+    """How many of a loop's ``seconds`` (report time [epoch ns], stats of the second before it)
+    had jitter p99 above ``limit_us``, and how many of those overlap a second of some
+    ``references`` loop (same form) above it too: the host's."""
+    host_bad = [t for ref in references for t, r in ref if r.jitter_p99_us > limit_us]
+    second_ns = int(STATS_PERIOD_S * 1e9)
+    bad = [t for t, r in seconds if r.jitter_p99_us > limit_us]
+    host = [t for t in bad if any(t - second_ns < h and h - second_ns < t for h in host_bad)]
+    return {"bad_seconds": len(bad), "bad_seconds_host": len(host)}
 
 
 def _ends_in(t_ns: int, span_ns: tuple[int, int] | None) -> bool:
@@ -425,16 +445,17 @@ def goal_limit(name: str) -> float:
     return next(limit for goal, _, limit, *_ in GOALS if goal == name)
 
 
-def plot_session(probe: LatencyProbe, reference: ReferenceLoop | None, title: str, path: Path) -> Path:
+def plot_session(probe: LatencyProbe, references: dict[int, ReferenceLoop], title: str, path: Path) -> Path:
     """One session's latency distributions and every second of its loops as a PNG, the judged span
-    (:meth:`LatencyProbe.judged_span_ns`) shaded, with the reference loop's seconds over the same
-    run if given (it runs beside the first session)."""
+    (:meth:`LatencyProbe.judged_span_ns`) shaded, with the bare reference loops' seconds (by CPU)
+    over the same run."""
     hops = {name: ns / 1e6 for name, ns in probe.hops_ns().items()
             if name in ("e2e", "kinematics", "kinematics_to_sync", "sync_to_robot")}
     loops = {"sync": probe.loop_seconds("sync", "control", judged=False),
              "robot": probe.loop_seconds("robot", "robot", judged=False)}
-    if reference is not None and loops["robot"]:
-        loops["reference"] = reference.seconds((loops["robot"][0][0], loops["robot"][-1][0]))
+    if loops["robot"]:
+        for cpu, reference in references.items():
+            loops[f"{REFERENCE_PREFIX}{cpu}"] = reference.seconds((loops["robot"][0][0], loops["robot"][-1][0]))
     judged = probe.judged_span_ns()
     start = min((s[0][0] for s in loops.values() if s), default=0)
     per_second = {name: (np.array([(t - start) / 1e9 for t, _ in s]), np.array([r.jitter_p99_us for _, r in s]),
@@ -463,14 +484,26 @@ def latency(
     with idle_polling(poll_idle, Console(stderr=True)) as pollers:
         before = host_cpu_ticks()
         polled_before = pollers.cpu_seconds() if pollers else 0.0
-        with ReferenceLoop(max_duration_s=duration + 600.0) as reference:
+        with contextlib.ExitStack() as stack:
+            references = {cpu: stack.enter_context(ReferenceLoop(duration + 600.0, cpu))
+                          for cpu in sorted(os.sched_getaffinity(0))[:MAX_REFERENCE_LOOPS]}
             run = run_stack(opts, console=Console(stderr=True), sessions=sessions, probe=LatencyProbe)
         after = host_cpu_ticks()
         polled_s = pollers.cpu_seconds() - polled_before if pollers else None
     per_session = {sid: session_report(run.probes[sid], run.results[sid]) for sid in run.results}
     first_sid = next(iter(per_session))
     first = per_session[first_sid]
-    first["loops"]["reference"] = reference.summary(run.probes[first_sid].loop_span_ns("robot", "robot"))
+    span = run.probes[first_sid].loop_span_ns("robot", "robot")
+    for cpu, reference in references.items():
+        first["loops"][f"{REFERENCE_PREFIX}{cpu}"] = reference.summary(span)
+    jitter_limit = goal_limit("loop jitter p99")
+    for sid, rep in per_session.items():
+        probe = run.probes[sid]
+        span = probe.judged_span_ns()
+        host = [r.seconds(span) for r in references.values()]
+        for name, loop in (("sync", "control"), ("robot", "robot")):
+            if rep["loops"][name]:
+                rep["loops"][name].update(count_bad_seconds(probe.loop_seconds(name, loop), host, jitter_limit))
     services = [v for k, v in run.cpu_percent.items() if k != "router"]
     report = {**first, "cpu_percent": run.cpu_percent,
               "cpu_percent_per_session": sum(services) / sessions,
@@ -482,7 +515,7 @@ def latency(
         report["idle_poll"] = pollers.summary()
     report["goals"] = goal_checks(report, per_session)
     if plot is not None:
-        report["plots"] = [str(plot_session(run.probes[sid], reference if sid == first_sid else None,
+        report["plots"] = [str(plot_session(run.probes[sid], references,
                                             f"session {sid}{', --poll-idle' if poll_idle else ''}",
                                             plot / f"latency_{sid}.png")) for sid in per_session]
     if sessions > 1:
@@ -506,12 +539,16 @@ def _print_tables(report: dict, per_session: dict) -> None:
         t.add_row("filter delay (deliberate)", f"{rep['filter_delay_ms']:.1f}", "", "")
         console.print(t)
         lt = Table(title=f"loops, session {sid}")
-        for col in ("loop", "rate [Hz]", "jitter p99 [µs]", "worst second's", "overruns", "overruns [%]"):
+        for col in ("loop", "rate [Hz]", "jitter p99 [µs]", "worst second", "bad s (host's)", "overruns",
+                    "overruns [%]"):
             lt.add_column(col, justify="right" if col != "loop" else "left")
         for name, v in rep["loops"].items():
             if v:
-                lt.add_row(LOOP_LABELS.get(name, name), f"{v['rate_hz']:.1f}", f"{v['jitter_p99_us']:.0f}",
-                           f"{v['jitter_p99_worst_second_us']:.0f}", str(v["overruns"]), f"{v['overrun_percent']:.3f}")
+                label = f"bare, CPU {name.removeprefix(REFERENCE_PREFIX)}" if name.startswith(REFERENCE_PREFIX) else name
+                bad = f"{v['bad_seconds']} ({v['bad_seconds_host']})" if "bad_seconds" in v else ""
+                lt.add_row(label, f"{v['rate_hz']:.1f}", f"{v['jitter_p99_us']:.0f}",
+                           f"{v['jitter_p99_worst_second_us']:.0f}", bad, str(v["overruns"]),
+                           f"{v['overrun_percent']:.3f}")
         console.print(lt)
         if rep["ik_us"]:
             ik = rep["ik_us"]
