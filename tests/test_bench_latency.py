@@ -1,14 +1,13 @@
 """teleop bench latency: when the host has a complete band pair (pure bookkeeping, no stack), how
 loop reports are summarised, and the reference loop beside the stack."""
 
-import time
-
 import numpy as np
 
 from common.percentiles import PercentileWindow, log_histogram
 from schemas.messages import HISTOGRAM_BIN_RATIO, LoopStats
 from teleop.bench.latency import (PAIR_WAIT_NS, ReferenceLoop, count_bad_seconds, goal_checks, pair_ready_ns,
                                   summarise_loop, summarise_timing)
+from tests.waiting import wait_for
 
 MS = 1_000_000
 
@@ -69,8 +68,8 @@ def test_the_reference_loop_reports_each_second_and_is_summarised_over_the_span_
 
     cpu = max(os.sched_getaffinity(0))
     with ReferenceLoop(max_duration_s=2.5, cpu=cpu) as reference:
-        time.sleep(0.5)
-        assert psutil.Process(reference._proc.pid).cpu_affinity() == [cpu]
+        process = psutil.Process(reference._proc.pid)
+        wait_for(lambda: process.cpu_affinity() == [cpu], 30, "the reference loop pinned to its CPU")
         reference._proc.wait(timeout=60)  # it ends by itself after 2.5 s: two whole seconds reported
     everything = reference.summary(None)
     assert everything["ticks"] == 1000 and everything["rate_hz"] > 0  # the second after the first
@@ -79,13 +78,16 @@ def test_the_reference_loop_reports_each_second_and_is_summarised_over_the_span_
 
 def test_a_bad_second_is_the_hosts_when_a_bare_loop_had_one_overlapping_it():
     s = int(1e9)
-    ours = [(t * s, _loop_second(1000.0, [j] * 1000, 0, 1000 * t)) for t, j in ((1, 20.0), (2, 900.0), (3, 600.0))]
+    ours = [(t * s, _loop_second(1000.0, [j] * 1000, o, 1000 * t)) for t, j, o in ((1, 20.0, 2), (2, 900.0, 3),
+                                                                                  (3, 600.0, 1))]
     # the bare loops' seconds end 0.4 s later: CPU 0's bad one, (0.4, 1.4] s, overlaps our second (1, 2] s
-    cpu0 = [(t * s + 4 * s // 10, _loop_second(1000.0, [j] * 1000, 0, 1000 * t)) for t, j in ((1, 700.0), (2, 10.0))]
+    cpu0 = [(t * s + 4 * s // 10, _loop_second(1000.0, [j] * 1000, o, 1000 * t)) for t, j, o in ((1, 700.0, 1),
+                                                                                                (2, 10.0, 0))]
     cpu1 = [(t * s + 4 * s // 10, _loop_second(1000.0, [10.0] * 1000, 0, 1000 * t)) for t in (1, 2, 3)]
-    assert count_bad_seconds(ours, [cpu0, cpu1], 250.0) == {"bad_seconds": 2, "bad_seconds_host": 1}
-    assert count_bad_seconds(ours, [cpu1], 250.0) == {"bad_seconds": 2, "bad_seconds_host": 0}
-    assert count_bad_seconds(ours, [], 1000.0) == {"bad_seconds": 0, "bad_seconds_host": 0}
+    # CPU 0's overrun in (0.4, 1.4] s overlaps our seconds (0, 1] and (1, 2]: 2 + 3 of our overruns
+    assert count_bad_seconds(ours, [cpu0, cpu1], 250.0) == {"bad_seconds": 2, "bad_seconds_host": 1, "overruns_host": 5}
+    assert count_bad_seconds(ours, [cpu1], 250.0) == {"bad_seconds": 2, "bad_seconds_host": 0, "overruns_host": 0}
+    assert count_bad_seconds(ours, [], 1000.0) == {"bad_seconds": 0, "bad_seconds_host": 0, "overruns_host": 0}
 
 
 def _report(**changes) -> dict:

@@ -30,7 +30,8 @@ RateLoop, SCHED_FIFO just above the services' loops, no work; :mod:`teleop.bench
 over the same seconds: the jitter and overruns that the host itself costs a loop on that CPU.
 Each loop of each session counts its ``bad_seconds`` (judged seconds with jitter p99 above the
 goal) and of those the ``bad_seconds_host``: those in which some CPU's bare loop had a bad second
-too, overlapping it (the reports' seconds are not aligned: a bare loop's second that overlaps).
+too, overlapping it (the reports' seconds are not aligned: a bare loop's second that overlaps);
+likewise ``overruns_host``, its overruns in seconds in which a bare loop overran too.
 """
 
 from __future__ import annotations
@@ -303,12 +304,18 @@ def count_bad_seconds(seconds: list[tuple[int, LoopStats]], references: list[lis
                       limit_us: float) -> dict[str, int]:
     """How many of a loop's ``seconds`` (report time [epoch ns], stats of the second before it)
     had jitter p99 above ``limit_us``, and how many of those overlap a second of some
-    ``references`` loop (same form) above it too: the host's."""
-    host_bad = [t for ref in references for t, r in ref if r.jitter_p99_us > limit_us]
+    ``references`` loop (same form) above it too: the host's; the same for its overruns (those in
+    seconds that overlap one in which some reference loop overran too)."""
     second_ns = int(STATS_PERIOD_S * 1e9)
+
+    def overlaps(t: int, others: list[int]) -> bool:
+        return any(t - second_ns < h and h - second_ns < t for h in others)
+
+    host_bad = [t for ref in references for t, r in ref if r.jitter_p99_us > limit_us]
+    host_overran = [t for ref in references for t, r in ref if r.overruns]
     bad = [t for t, r in seconds if r.jitter_p99_us > limit_us]
-    host = [t for t in bad if any(t - second_ns < h and h - second_ns < t for h in host_bad)]
-    return {"bad_seconds": len(bad), "bad_seconds_host": len(host)}
+    return {"bad_seconds": len(bad), "bad_seconds_host": sum(overlaps(t, host_bad) for t in bad),
+            "overruns_host": sum(r.overruns for t, r in seconds if r.overruns and overlaps(t, host_overran))}
 
 
 def _ends_in(t_ns: int, span_ns: tuple[int, int] | None) -> bool:
@@ -539,15 +546,17 @@ def _print_tables(report: dict, per_session: dict) -> None:
         t.add_row("filter delay (deliberate)", f"{rep['filter_delay_ms']:.1f}", "", "")
         console.print(t)
         lt = Table(title=f"loops, session {sid}")
-        for col in ("loop", "rate [Hz]", "jitter p99 [µs]", "worst second", "bad s (host's)", "overruns",
+        for col in ("loop", "rate [Hz]", "jitter p99 [µs]", "worst second", "bad s (host's)", "overruns (host's)",
                     "overruns [%]"):
             lt.add_column(col, justify="right" if col != "loop" else "left")
         for name, v in rep["loops"].items():
             if v:
                 label = f"bare, CPU {name.removeprefix(REFERENCE_PREFIX)}" if name.startswith(REFERENCE_PREFIX) else name
+                host = v.get("overruns_host")
                 bad = f"{v['bad_seconds']} ({v['bad_seconds_host']})" if "bad_seconds" in v else ""
                 lt.add_row(label, f"{v['rate_hz']:.1f}", f"{v['jitter_p99_us']:.0f}",
-                           f"{v['jitter_p99_worst_second_us']:.0f}", bad, str(v["overruns"]),
+                           f"{v['jitter_p99_worst_second_us']:.0f}", bad,
+                           f"{v['overruns']}" + (f" ({host})" if host is not None else ""),
                            f"{v['overrun_percent']:.3f}")
         console.print(lt)
         if rep["ik_us"]:
