@@ -4,7 +4,11 @@
 services' :class:`common.rate.RateLoop` under SCHED_FIFO one step above their 1 kHz loops: none
 of our loops can delay it, so what it loses in a second is what the host took from that CPU then
 (its other processes, the hypervisor's steal, the kernel's timer slack), and a bad second of one
-of our loops is the host's where some CPU's bare loop had one too.
+of our loops is the host's where some CPU's bare loop had one too. It ticks in the gap between
+our loops' ticks on the host's millisecond grid (the sync's at 0, the robot's at 0.8 ms and
+0.1-0.3 ms long), so on time it preempts neither. (Placed inside the robot's IK instead, at
+0.86 ms, three alternating runs each showed no difference the host's noise did not swamp: IK
+p99 33-43 against 22-99 µs.)
 
 ``python -m teleop.bench.reference_loop SECONDS [CPU]`` prints one JSON line per second: the epoch
 time [ns] at the end of that second and its :class:`schemas.messages.LoopStats`. It stops early on
@@ -24,6 +28,8 @@ from common.rate import REALTIME_PRIORITY, RateLoop, request_realtime
 RATE_HZ = 1000.0
 #: SCHED_FIFO priority: above the services' loops, which would otherwise hold it up while they tick
 PRIORITY = REALTIME_PRIORITY + 1
+#: Where in each period of CLOCK_MONOTONIC it ticks [s]: between the sync's and the robot's ticks
+PHASE_S = 0.45e-3
 
 
 def run(duration_s: float, cpu: int | None = None, out=sys.stdout) -> None:
@@ -34,7 +40,7 @@ def run(duration_s: float, cpu: int | None = None, out=sys.stdout) -> None:
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})
     request_realtime(PRIORITY)
-    loop = RateLoop(RATE_HZ)
+    loop = RateLoop(RATE_HZ, phase_s=PHASE_S)
     end = time.monotonic() + duration_s
     ticks = 0
     while time.monotonic() < end and not stop:
