@@ -20,14 +20,16 @@ The deliberate filter delay (the smoothing's lag) is reported apart: it is the l
 aligns the robot's path with the operator's, minus the transport delays above.
 
 The loops' figures and the IK and tick timings come from the services' ~1 s reports of the
-seconds while the robot follows the operator (p99s of all ticks of those seconds, from the
-reports' histograms, beside the worst second's p99) (from the engage to the operator's last sample):
-the start-up before (services and the operator's process importing, the emg model training) and
-the teardown after are no teleoperation. ``--plot`` shows every second, that span shaded.
+seconds while the robot follows the operator, from the engage to the operator's last sample: the
+start-up before (services and the operator's process importing, the emg model training) and the
+teardown after are no teleoperation. Their p99s are of all ticks of those seconds (the reports'
+histograms added up), the worst second's beside them. ``--plot`` shows every second, that span
+shaded.
 
 Beside the stack, ``loops.reference_cpu<N>`` are bare loops, one pinned to each CPU (the same
-RateLoop, SCHED_FIFO just above the services' loops, no work; :mod:`teleop.bench.reference_loop`)
-over the same seconds: the jitter and overruns that the host itself costs a loop on that CPU.
+RateLoop, SCHED_FIFO just above the services' loops, ticking between theirs, no work;
+:mod:`teleop.bench.reference_loop`) over the same seconds: the jitter and overruns that the host
+itself costs a loop on that CPU.
 Each loop of each session counts its ``bad_seconds`` (judged seconds with jitter p99 above the
 goal) and of those the ``bad_seconds_host``: those in which some CPU's bare loop had a bad second
 too, overlapping it (the reports' seconds are not aligned: a bare loop's second that overlaps);
@@ -64,7 +66,6 @@ from teleop.idle_poll import idle_polling
 from teleop.tracking import TrackingResult
 from teleop.up import StackOptions, run_stack
 
-#: Table labels of loops whose name alone does not say what they are.
 #: ``loops.reference_cpu<N>``: the bare loop pinned to CPU N.
 REFERENCE_PREFIX = "reference_cpu"
 #: Bare reference loops at most (one per CPU the bench may use, the lowest-numbered first).
