@@ -29,10 +29,9 @@ class ArmIncrementValue:
     first: bool  # no previous pose (start, or after a calibration): delta is zero
 
     def is_finite(self) -> bool:
-        return all(
-            bool(np.all(np.isfinite(v)))
-            for v in (self.delta_p_m, self.delta_q, self.wrist_position_m, self.forearm_quaternion)
-        )
+        # one numpy call, not one per vector: this runs for every IMU pair
+        return bool(np.isfinite(np.concatenate(
+            (self.delta_p_m, self.delta_q, self.wrist_position_m, self.forearm_quaternion))).all())
 
 
 class IncrementTracker:

@@ -17,6 +17,7 @@ caller serialises calls.
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 
 import numpy as np
@@ -62,10 +63,11 @@ class KinematicsPipeline:
     def add_sample(self, band: Band, source_ts_ns: int, quaternion) -> list[ArmIncrementValue]:
         """Feed one IMU sample; returns the increments it completes (usually 0 or 1)."""
         q = np.asarray(quaternion, dtype=float)
-        if q.shape != (4,) or not np.all(np.isfinite(q)) or not 0.5 < np.linalg.norm(q) < 1.5:
+        norm = math.sqrt(q @ q) if q.shape == (4,) else math.nan
+        if not 0.5 < norm < 1.5:  # also NaN or inf in q
             self.counts["dropped_unusable"] += 1
             return []
-        q = q / np.linalg.norm(q)
+        q = q / norm
         add = self.pairer.add_upper if band is Band.UPPER else self.pairer.add_forearm
         pairs = add(source_ts_ns, q)
         out: list[ArmIncrementValue] = []
@@ -111,7 +113,7 @@ class KinematicsPipeline:
             self._on_rezero(self.rezero.estimate(self.alignment))
         q_u, q_f = self.alignment.correct(pair.q_upper, pair.q_forearm)
         p = self.arm.wrist_position(q_u, q_f)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q_f))):
+        if not np.isfinite(np.concatenate((p, q_f))).all():  # the chain keeps its last pose
             self.counts["dropped_nonfinite"] += 1
             return None
         inc = self.tracker.update(pair.source_ts_ns, p, q_f)
