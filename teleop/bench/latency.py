@@ -415,6 +415,7 @@ def session_report(probe: LatencyProbe, result: TrackingResult) -> dict:
         },
         "ik_us": probe.timing("robot", "ik"),
         "tick_us": {"robot": probe.timing("robot", "control_tick"), "sync": probe.timing("sync", "control_tick")},
+        "kinematics_sample_us": probe.timing("kinematics", "process_sample"),  # part of the kinematics hop
     }
 
 
