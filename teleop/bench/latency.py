@@ -565,6 +565,9 @@ def _print_tables(report: dict, per_session: dict) -> None:
             ik = rep["ik_us"]
             console.print(f"IK per tick: p50 {ik['p50']:.1f} µs, p99 {ik['p99']:.1f} µs (of all ticks; the worst "
                           f"second's {ik['p99_worst_second']:.1f}, the median second's {ik['p99_median_second']:.1f})")
+        if rep["kinematics_sample_us"]:
+            ks = rep["kinematics_sample_us"]
+            console.print(f"kinematics per IMU sample: p50 {ks['p50']:.0f} µs, p99 {ks['p99']:.0f} µs")
     ct = Table(title=f"CPU [% of one core], {report['sessions']} session(s)")
     ct.add_column("process")
     ct.add_column("cpu", justify="right")
