@@ -119,7 +119,8 @@ def test_service_decides_switches_models_and_calibrates_from_the_stream(router_e
         assert counters["models_accepted"] == 2 and counters["models_rejected"] == 2
         assert counters["dropped_rate"] == 3
         assert counters["frames"] + counters["frames_lost"] == COUNT // FRAME
-        assert stats[switching.session][-1].timings_us["decide"]["p50"] > 0
+        # each report covers its second's decisions (the last may have none: the stream had ended)
+        assert any(s.timings_us.get("decide", {}).get("p50", 0) > 0 for s in stats[switching.session])
         assert stats[calibrating.session][-1].counters["models_accepted"] == 1
     finally:
         for p in procs:
