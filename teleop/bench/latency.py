@@ -588,5 +588,11 @@ def _print_tables(report: dict, per_session: dict) -> None:
         gt.add_row(check["goal"], f"<= {check['limit']:g} {check['unit']}", measured,
                    "[green]met[/green]" if check["met"] else "[red]missed[/red]")
     console.print(gt)
+    for sid, rep in per_session.items():  # what the bare loops say of the loop goals' misses
+        loops = [(n, v) for n in ("sync", "robot") if "overruns_host" in (v := rep["loops"].get(n) or {})]
+        shared = [f"{n}: {v['overruns_host']} of {v['overruns']} overruns, {v['bad_seconds_host']} of "
+                  f"{v['bad_seconds']} bad seconds" for n, v in loops if v["overruns"] or v["bad_seconds"]]
+        if shared:
+            console.print(f"shared with a bare loop (the host's), session {sid}: " + "; ".join(shared))
     for png in report.get("plots", []):
         console.print(f"plot: {png}")
