@@ -223,3 +223,34 @@ def test_emg_to_robot_pairs_each_real_flip_with_the_first_target_carrying_it(zse
     lags_ms = sorted(probe.hops_ns()["emg_to_robot"] / 1e6)
     assert len(lags_ms) == 2  # the close and the open; not the first "open", which changed nothing
     assert 15 < lags_ms[0] < 1000 and 25 < lags_ms[1] < 1000, lags_ms  # publish times: at least the sleeps
+
+
+def test_the_tables_show_every_figure_of_a_report(capsys, monkeypatch):
+    from teleop.bench.latency import _print_tables
+
+    monkeypatch.setenv("COLUMNS", "240")  # rich's width: no cell wraps
+
+    def loop(jitter, overruns, **extra):
+        return {"rate_hz": 1000.0, "jitter_p99_us": jitter, "jitter_p99_worst_second_us": 2 * jitter,
+                "overruns": overruns, "ticks": 13000, "overrun_percent": 100 * overruns / 13000, **extra}
+
+    hop = {"p50": 1.0, "p99": 2.0}
+    session = {
+        "e2e_ms": {"p50": 2.1, "p99": 3.2, "max": 4.0}, "e2e_from_forearm_ms": {"p50": 8.0, "p99": 30.0, "max": 40.0},
+        "filter_delay_ms": 0.0, "hops_ms": {"kinematics": hop, "sync_to_robot": hop},
+        "loops": {"sync": loop(30.0, 1, bad_seconds=1, bad_seconds_host=1, overruns_host=1),
+                  "robot": loop(20.0, 3, bad_seconds=0, bad_seconds_host=0, overruns_host=2),
+                  "reference_cpu0": loop(15.0, 1), "reference_cpu1": {}},
+        "ik_us": {"p50": 20.0, "p99": 41.5, "p99_worst_second": 47.0, "p99_median_second": 40.0},
+        "kinematics_sample_us": {"p50": 230.0, "p99": 810.0},
+    }
+    report = {**session, "cpu_percent": {"robot": 30.0, "router": 10.0}, "cpu_percent_per_session": 30.0,
+              "sessions": 1, "host": {"busy_percent": 99.9, "steal_percent": 0.1, "busy_percent_without_idle_poll": 45.0}}
+    report["goals"] = goal_checks(report)
+    _print_tables(report, {"lat": session})
+    out = " ".join(capsys.readouterr().out.split())  # the tables wrap at the terminal's width
+    assert "p99 41.5 µs (of all ticks; the worst second's 47.0, the median second's 40.0)" in out
+    assert "kinematics per IMU sample: p50 230 µs, p99 810 µs" in out
+    assert "bare, CPU 0" in out and "bare, CPU 1" not in out  # a bare loop without reports is left out
+    assert "sync: 1 of 1 overruns, 1 of 1 bad seconds; robot: 2 of 3 overruns, 0 of 0 bad seconds" in out
+    assert "missed" in out  # the overrun goal: 3 of 13 000
