@@ -7,6 +7,8 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -24,12 +26,12 @@ REALTIME_PRIORITY = 40
 #: loop still preempts them.
 REALTIME_HELPER_PRIORITY = 20
 #: SCHED_FIFO priority that a process on the path from the bands to the robot (router, ingest,
-#: kinematics, sync, robot) takes before it opens its zenoh session: zenoh's threads (network
+#: kinematics, emg, sync, robot) takes before it opens its zenoh session: zenoh's threads (network
 #: I/O, subscriber callbacks) and the service's own threads inherit it, so a sample on its way to
 #: the robot does not wait behind ordinary processes (on a loaded host the operator's samples
 #: came seconds late at normal priority). Only for steady, light work: FIFO threads of one
 #: priority take no turns, so seconds of CPU (the emg service training a model) would hold up
-#: the others on that core.
+#: the others on that core; such work runs under :func:`normal_priority`.
 REALTIME_IO_PRIORITY = 10
 #: Set TELEOP_REALTIME=0 to keep every loop at normal priority.
 REALTIME_ENV = "TELEOP_REALTIME"
@@ -64,6 +66,29 @@ def request_realtime_io() -> bool:
     if os.nice(0) > 0:
         return False
     return request_realtime(REALTIME_IO_PRIORITY)
+
+
+@contextmanager
+def normal_priority() -> Iterator[None]:
+    """Run the block on the calling thread under SCHED_OTHER, then restore its policy: for one-off
+    heavy work (seconds of training, a model's loading) in a thread of a process on the real-time
+    path, which at its FIFO priority would hold up every other FIFO thread of that priority on
+    its core meanwhile."""
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    except (AttributeError, OSError):  # no POSIX scheduling here
+        policy = None
+    if policy is None or policy == os.SCHED_OTHER:
+        yield
+        return
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    try:
+        yield
+    finally:
+        try:
+            os.sched_setscheduler(0, policy, param)
+        except (PermissionError, OSError) as exc:
+            log.warning("could not restore this thread's real-time priority (%s): it runs at normal priority", exc)
 
 
 class RateLoop:

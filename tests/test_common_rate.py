@@ -83,3 +83,22 @@ def test_two_phased_loops_keep_their_offset_and_an_unphased_one_starts_a_period_
     before = time.perf_counter_ns()
     free = RateLoop(1000)
     assert before + 1_000_000 <= free.next_deadline_ns <= time.perf_counter_ns() + 1_000_000
+
+
+def test_normal_priority_runs_a_block_under_sched_other_and_restores_the_threads_policy():
+    import os
+    import subprocess
+    import sys
+
+    probe = ("import os; from common.rate import normal_priority, request_realtime_io\n"
+             "ok = request_realtime_io()\n"
+             "with normal_priority():\n"
+             "    inside = os.sched_getscheduler(0)\n"
+             "print(int(ok), inside, os.sched_getscheduler(0))")
+    if os.nice(0) != 0:
+        return  # a niced runner cannot start a process that may take SCHED_FIFO
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                         cwd=os.path.dirname(os.path.dirname(__file__)))
+    ok, inside, after = (int(v) for v in out.stdout.split())
+    assert inside == os.SCHED_OTHER
+    assert after == (os.SCHED_FIFO if ok else os.SCHED_OTHER)

@@ -22,6 +22,7 @@ import zenoh
 
 from common.cli import DEFAULT, SessionOpt
 from common.percentiles import PercentileWindow
+from common.rate import normal_priority
 from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
 from schemas.messages import EmgFrame, EmgModel, GripState
@@ -130,16 +131,17 @@ class EmgNode:
                 self._counts["decisions"] += 1
 
     def _on_model(self, msg: EmgModel, _key: str) -> None:
-        try:
-            data = base64.b64decode(msg.skops_b64, validate=True)
-            model = loads(data, expect=self.spec)
-        except (binascii.Error, ModelError) as exc:
-            with self._lock:
-                self._counts["models_rejected"] += 1
-            log.warning("rejected model from the bus (keeping the %s): %s",
-                        "current one" if self.stream.model else "gripper open", exc)
-            return
-        self._switch(model, "bus")
+        with normal_priority():  # loading a model takes milliseconds: not at the zenoh threads' priority
+            try:
+                data = base64.b64decode(msg.skops_b64, validate=True)
+                model = loads(data, expect=self.spec)
+            except (binascii.Error, ModelError) as exc:
+                with self._lock:
+                    self._counts["models_rejected"] += 1
+                log.warning("rejected model from the bus (keeping the %s): %s",
+                            "current one" if self.stream.model else "gripper open", exc)
+                return
+            self._switch(model, "bus")
 
     # -- internals ---------------------------------------------------------------------------
     def _restore_model(self) -> GraspModel | None:
@@ -154,6 +156,10 @@ class EmgNode:
             return None
 
     def _switch(self, model: GraspModel, source: str) -> None:
+        with normal_priority():  # it saves the model (skops, a file): milliseconds
+            self._switch_to(model, source)
+
+    def _switch_to(self, model: GraspModel, source: str) -> None:
         try:
             self.stream.set_model(model)
         except ValueError as exc:
@@ -167,13 +173,15 @@ class EmgNode:
         log.info("switched to model from %s: %s", source, describe(model))
 
     def _train_from_stream(self) -> None:
-        segment = self._calibrator.segment()
-        try:
-            model = train([segment], detector_config(self._config_name), sources=["stream calibration"])
-        except ModelError as exc:
-            log.error("calibration from the stream failed (%s); waiting for a model on %s", exc, self.ctx.keys.emg_model)
-            return
-        self._switch(model, "stream calibration")
+        with normal_priority():  # seconds of CPU: never ahead of the real-time path's threads
+            segment = self._calibrator.segment()
+            try:
+                model = train([segment], detector_config(self._config_name), sources=["stream calibration"])
+            except ModelError as exc:
+                log.error("calibration from the stream failed (%s); waiting for a model on %s", exc,
+                          self.ctx.keys.emg_model)
+                return
+            self._switch(model, "stream calibration")
 
     def _drop(self, counter: str, reason: str) -> None:
         with self._lock:
@@ -216,6 +224,8 @@ def main(
         loaded = load(model, expect=spec) if model else None
     except (ValueError, ModelError) as exc:
         raise typer.BadParameter(str(exc)) from exc
-    with ServiceContext("emg", zconf, session) as ctx:  # not real-time: training a model takes seconds
+    # its zenoh threads (each frame's decision: ~0.1 ms) at the path's priority; training and model
+    # loading drop to normal priority while they run (common.rate.normal_priority)
+    with ServiceContext("emg", zconf, session, realtime_io=True) as ctx:
         EmgNode(ctx, spec, loaded, decision.value if decision else None, plan, detector.value)
         ctx.run_until_stopped()
