@@ -156,10 +156,8 @@ class EmgNode:
             return None
 
     def _switch(self, model: GraspModel, source: str) -> None:
-        with normal_priority():  # it saves the model (skops, a file): milliseconds
-            self._switch_to(model, source)
-
-    def _switch_to(self, model: GraspModel, source: str) -> None:
+        """Use ``model`` from now on and save it for a restarted process (skops, a file:
+        milliseconds; every caller runs it under normal_priority)."""
         try:
             self.stream.set_model(model)
         except ValueError as exc:
@@ -227,5 +225,6 @@ def main(
     # its zenoh threads (each frame's decision: ~0.1 ms) at the path's priority; training and model
     # loading drop to normal priority while they run (common.rate.normal_priority)
     with ServiceContext("emg", zconf, session, realtime_io=True) as ctx:
-        EmgNode(ctx, spec, loaded, decision.value if decision else None, plan, detector.value)
+        with normal_priority():  # start-up (a saved model's loading and saving): not at the path's priority
+            EmgNode(ctx, spec, loaded, decision.value if decision else None, plan, detector.value)
         ctx.run_until_stopped()

@@ -79,21 +79,21 @@ def matvec(A, x):
 # never inside a control tick: row-major arrays, a column-major target rotation (Pinocchio's
 # matrices are), and any layout at all, which is slower to call (numba converts the arguments).
 #: numba types of row-major float64 vectors, matrices and 3-D arrays (for :func:`signatures`)
-V, M, T = "float64[::1]", "float64[:, ::1]", "float64[:, :, ::1]"
-_ANY = {V: "float64[:]", M: "float64[:, :]", T: "float64[:, :, :]", "rotation": "float64[:, :]"}
+VECTOR, MATRIX, ARRAY3 = "float64[::1]", "float64[:, ::1]", "float64[:, :, ::1]"
+_ANY = {VECTOR: "float64[:]", MATRIX: "float64[:, :]", ARRAY3: "float64[:, :, :]", "rotation": "float64[:, :]"}
 _COLUMN_MAJOR = "float64[::1, :]"
 
 
 def signatures(result: str, *args: str) -> list[str]:
     """numba signatures ``result(args)``: with row-major arrays, the matrices named ``"rotation"``
     row-major too; with those column-major; and with every array of any layout."""
-    exact = [M if a == "rotation" else a for a in args]
+    exact = [MATRIX if a == "rotation" else a for a in args]
     column = [_COLUMN_MAJOR if a == "rotation" else a for a in args]
     anything = [_ANY.get(a, a) for a in args]
     return list(dict.fromkeys(f"{result}({', '.join(sig)})" for sig in (exact, column, anything)))
 
 
-@njit(signatures("void", V, T, M, M, V, M), cache=True)
+@njit(signatures("void", VECTOR, ARRAY3, MATRIX, MATRIX, VECTOR, MATRIX), cache=True)
 def chain_kinematics(q, rotations, translations, J, position, rotation):
     """TCP pose and 6×7 Jacobian of a serial chain of revolute-z joints.
 
@@ -292,7 +292,8 @@ def resolve_blocked(J, task, dq_clipped, blocked, damping_sq):
     return np.where(blocked, dq_clipped, dq_free)
 
 
-@njit(signatures("int64", V, M, V, M, V, "rotation", V, M, V, T, M, V, M, V, V), cache=True)
+@njit(signatures("int64", VECTOR, MATRIX, VECTOR, MATRIX, VECTOR, "rotation", VECTOR, MATRIX, VECTOR, ARRAY3, MATRIX,
+                 VECTOR, MATRIX, VECTOR, VECTOR), cache=True)
 def ik_step(q, J, tcp_position, tcp_rotation, target_position, target_rotation, target_twist,
             limits, gains, rotations, translations, previous_dq, eigenvectors, q_next, report):
     """One bounded DLS step from ``q`` (whose kinematics are ``J``, ``tcp_*``) towards the target.

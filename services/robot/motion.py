@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from services.robot.dls_kernel import V, matmul, rotation_log, signatures
+from services.robot.dls_kernel import MATRIX, VECTOR, matmul, rotation_log, signatures
 
 
 @dataclass(slots=True)
@@ -75,7 +75,7 @@ def approach_velocity(error: np.ndarray, velocity: np.ndarray, v_max: float, a_m
 
 
 # Compiled at import (or loaded from numba's cache), never in a control tick: see dls_kernel.
-@njit(signatures("float64[:, ::1]", V), cache=True)
+@njit(signatures(MATRIX, VECTOR), cache=True)
 def rotation_exp(w: np.ndarray) -> np.ndarray:
     """Rotation matrix of the rotation vector ``w`` [rad] (Rodrigues; as pin.exp3)."""
     angle = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
@@ -91,7 +91,21 @@ def rotation_exp(w: np.ndarray) -> np.ndarray:
     return R
 
 
-@njit(signatures("float64[:, ::1]", V, "rotation", V, V, V, "rotation", *["float64"] * 5), cache=True)
+@njit(signatures(MATRIX, VECTOR, "rotation", VECTOR, VECTOR, "float64"), cache=True)
+def integrate(position, rotation, velocity, angular_velocity, dt):
+    """The pose after one tick ``dt`` [s] at these velocities: a new (4, 3) array, the position,
+    then the three rows of the rotation."""
+    out = np.empty((4, 3))
+    out[0] = position + velocity * dt
+    w = angular_velocity
+    if w[0] != 0.0 or w[1] != 0.0 or w[2] != 0.0:
+        out[1:4] = matmul(rotation_exp(w * dt), rotation)
+    else:
+        out[1:4] = rotation
+    return out
+
+
+@njit(signatures(MATRIX, VECTOR, "rotation", VECTOR, VECTOR, VECTOR, "rotation", *["float64"] * 5), cache=True)
 def approach_step(position, rotation, velocity, angular_velocity, goal_position, goal_rotation,
                   v_max, a_max, w_max, alpha_max, dt):
     """One tick of :meth:`LimitedPose.approach`, compiled (the same reason as the IK's,
@@ -103,12 +117,8 @@ def approach_step(position, rotation, velocity, angular_velocity, goal_position,
     error = np.empty(3)
     rotation_log(matmul(goal_rotation, rotation.T), error)
     out[2] = approach_velocity(error, angular_velocity, w_max, alpha_max, dt)
-    out[0] = position + out[1] * dt
-    w = out[2]
-    if w[0] != 0.0 or w[1] != 0.0 or w[2] != 0.0:
-        out[3:6] = matmul(rotation_exp(w * dt), rotation)
-    else:
-        out[3:6] = rotation
+    pose = integrate(position, rotation, out[1], out[2], dt)
+    out[0], out[3:6] = pose[0], pose[1:4]
     lag = goal_position - out[0]
     out[6, 0] = math.sqrt(lag[0] ** 2 + lag[1] ** 2 + lag[2] ** 2)
     cos_angle = (np.sum(goal_rotation * out[3:6]) - 1.0) / 2.0  # from the trace of the relative rotation
@@ -170,6 +180,5 @@ class LimitedPose:
         self.rotation = np.array(achieved.rotation, dtype=float)
 
     def _integrate(self) -> None:
-        self.position = self.position + self.velocity * self.dt
-        if self.angular_velocity.any():
-            self.rotation = rotation_exp(self.angular_velocity * self.dt) @ self.rotation
+        pose = integrate(self.position, self.rotation, self.velocity, self.angular_velocity, self.dt)
+        self.position, self.rotation = pose[0], pose[1:4]

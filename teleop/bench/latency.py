@@ -274,7 +274,7 @@ class ReferenceLoop:
 
     def __init__(self, max_duration_s: float, cpu: int | None = None):
         self._args = [str(max_duration_s)] + ([] if cpu is None else [str(cpu)])
-        self._seconds: list[dict] = []
+        self._seconds: list[tuple[int, LoopStats]] = []  # (end of the second [epoch ns], its stats)
 
     def __enter__(self) -> "ReferenceLoop":
         # A file, not a pipe read at the end: a full pipe (64 KiB, half a minute of lines with
@@ -288,13 +288,13 @@ class ReferenceLoop:
         self._proc.send_signal(signal.SIGTERM)
         self._proc.wait(timeout=10)
         self._out.seek(0)
-        self._seconds = [json.loads(line) for line in self._out if line.strip()]
+        lines = [json.loads(line) for line in self._out if line.strip()]
         self._out.close()
+        self._seconds = [(s.pop("t_ns"), LoopStats.model_validate(s)) for s in lines]
 
     def seconds(self, span_ns: tuple[int, int] | None) -> list[tuple[int, LoopStats]]:
         """Its reports of the seconds ending in ``span_ns`` (all if None), with their end times [epoch ns]."""
-        return [(s["t_ns"], LoopStats.model_validate({k: v for k, v in s.items() if k != "t_ns"}))
-                for s in self._seconds if _ends_in(s["t_ns"], span_ns)]
+        return [(t, stats) for t, stats in self._seconds if _ends_in(t, span_ns)]
 
     def summary(self, span_ns: tuple[int, int] | None) -> dict[str, float]:
         """Its loop summarised like the services' over the seconds ending in ``span_ns`` (all if None)."""
