@@ -13,6 +13,15 @@ line, or holding ``/dev/cpu_dma_latency`` at 0 through PM QoS, as cyclictest doe
   wants, and a CPU never halts. This is what works where there is no cpuidle driver to ask
   (this Firecracker VM: ``/sys/devices/system/cpu/cpuidle/current_driver`` is ``none``).
 
+``SCHED_IDLE`` ranks a thread only against the threads of its own scheduling group, though: with
+autogroups (one per session, the kernel's default) or one cgroup per container, a poller's group
+competes with every other group as an equal. Measured here before this was handled: on a CPU whose
+poller ran 146 of 200 ms, a runnable normal-priority thread of the emg service ran 0 ms, and its
+decisions stalled for up to 11 s. So the pollers also leave the fair competition at the level of
+groups: they join a cgroup marked ``cpu.idle`` (the group itself scheduled as ``SCHED_IDLE``; root,
+a writable cpu controller), or else each gets its own session and autogroup at nice 19 (weight 15
+against 1024), and :attr:`IdlePollers.isolation` says which.
+
 The cost is the whole machine showing 100 % busy (and its power). ``teleop up --poll-idle`` and
 ``teleop bench latency --poll-idle`` hold it for a run and report the pollers' CPU apart;
 ``teleop poll-idle`` holds it until Ctrl-C, for services started by hand (or the opt-in
@@ -29,6 +38,7 @@ import subprocess
 import sys
 import time
 from contextlib import contextmanager
+from pathlib import Path
 from typing import TYPE_CHECKING, Iterator
 
 import psutil
@@ -39,6 +49,10 @@ if TYPE_CHECKING:  # the pollers import this module: keep their start light
 #: PM QoS interface: a process that holds it open with a 32-bit value caps the CPUs' wake-up latency [µs].
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
+#: Name of the cgroup (under this process's cpu cgroup) that the pollers join, marked ``cpu.idle``.
+IDLE_CGROUP = "teleop-idle-poll"
+#: Nice value of each poller's own autogroup where no idle cgroup can be made (19: the lowest weight).
+AUTOGROUP_NICE = 19
 
 
 def poll_forever(cpu: int, parent: int) -> None:
@@ -65,6 +79,27 @@ def process_cpu_seconds(pid: int) -> float:
     return t.user + t.system
 
 
+def idle_cgroup() -> Path | None:
+    """A child of this process's cpu cgroup marked ``cpu.idle`` (created if needed), or None where
+    that cannot be done (not root, no cpu controller, a cgroup v2 subtree without it)."""
+    for line in Path("/proc/self/cgroup").read_text().splitlines():
+        _, controllers, path = line.split(":", 2)
+        if controllers == "" and Path("/sys/fs/cgroup/cgroup.controllers").exists():  # v2
+            base = Path("/sys/fs/cgroup") / path.lstrip("/")
+        elif "cpu" in controllers.split(","):  # v1: mounted by its controller list, e.g. cpu,cpuacct
+            base = Path("/sys/fs/cgroup") / controllers / path.lstrip("/")
+        else:
+            continue
+        group = base / IDLE_CGROUP
+        try:
+            group.mkdir(exist_ok=True)
+            (group / "cpu.idle").write_text("1")
+        except OSError:
+            continue
+        return group
+    return None
+
+
 class IdlePollers:
     """One SCHED_IDLE poller per allowed CPU and a zero PM QoS latency request, while held.
 
@@ -80,6 +115,10 @@ class IdlePollers:
         self._cpu_s = 0.0
         self._start = 0.0
         self._elapsed_s: float | None = None
+        #: How the pollers are kept from competing with other scheduling groups (module doc):
+        #: "cgroup cpu.idle", "autogroup nice 19" or "none".
+        self.isolation = "none"
+        self._cgroup: Path | None = None
 
     def __enter__(self) -> IdlePollers:
         try:
@@ -89,9 +128,30 @@ class IdlePollers:
         except OSError:  # not root, or no such device: the pollers alone
             self._pm_qos = None
         body = "from teleop.idle_poll import poll_forever; poll_forever({}, {})"
-        self.procs = [subprocess.Popen([sys.executable, "-c", body.format(c, os.getpid())]) for c in self.cpus]
+        # own sessions: the autogroup fallback needs one per poller, and Ctrl-C on the holder's
+        # terminal no longer reaches them (the holder stops them, or PR_SET_PDEATHSIG does)
+        self.procs = [subprocess.Popen([sys.executable, "-c", body.format(c, os.getpid())], start_new_session=True)
+                      for c in self.cpus]
+        self._isolate()
         self._start = time.monotonic()
         return self
+
+    def _isolate(self) -> None:
+        self._cgroup = idle_cgroup()
+        try:
+            if self._cgroup is not None:
+                for p in self.procs:
+                    (self._cgroup / "cgroup.procs").write_text(str(p.pid))
+                self.isolation = "cgroup cpu.idle"
+                return
+        except OSError:
+            self._cgroup = None
+        try:
+            for p in self.procs:
+                Path(f"/proc/{p.pid}/autogroup").write_text(str(AUTOGROUP_NICE))
+            self.isolation = f"autogroup nice {AUTOGROUP_NICE}"
+        except OSError:  # no autogroups (the kernel's or a container's choice): SCHED_IDLE alone
+            self.isolation = "none"
 
     def cpu_seconds(self) -> float:
         """CPU time the pollers have taken since they started [s] (what nobody else wanted)."""
@@ -105,19 +165,25 @@ class IdlePollers:
         for p in self.procs:
             p.wait()
         self.procs = []
+        if self._cgroup is not None:
+            try:
+                self._cgroup.rmdir()
+            except OSError:  # another holder's pollers are still in it
+                pass
+            self._cgroup = None
         if self._pm_qos is not None:
             self._pm_qos.close()  # closing the file withdraws the request
             self._pm_qos = None
 
     def describe(self) -> str:
         """One line for the console: what is held, and that the machine will look fully busy."""
-        return (f"polling CPUs {self.cpus} under SCHED_IDLE (PM QoS latency 0 held: {self.pm_qos_held}); "
-                "the machine shows 100 % busy meanwhile")
+        return (f"polling CPUs {self.cpus} under SCHED_IDLE, isolated by {self.isolation} "
+                f"(PM QoS latency 0 held: {self.pm_qos_held}); the machine shows 100 % busy meanwhile")
 
     def summary(self) -> dict:
         """CPUs polled, whether the PM QoS request was held, and the pollers' CPU while held [% of one core]."""
         seconds = self._elapsed_s if self._elapsed_s is not None else time.monotonic() - self._start
-        return {"cpus": self.cpus, "pm_qos_held": self.pm_qos_held,
+        return {"cpus": self.cpus, "pm_qos_held": self.pm_qos_held, "isolation": self.isolation,
                 "cpu_percent": 100.0 * self.cpu_seconds() / max(seconds, 1e-9)}
 
 

@@ -6,6 +6,7 @@ while it runs (a good one, then bad ones); the other calibrates from the start o
 """
 
 import base64
+import os
 import signal
 import subprocess
 import sys
@@ -129,3 +130,31 @@ def test_service_decides_switches_models_and_calibrates_from_the_stream(router_e
     assert codes == [0, 0]
     log = (tmp_path / "switch.log").read_text()
     assert "switched to model from bus" in log and "trained at 100 Hz" in log and "cannot read model" in log
+
+
+
+def test_every_thread_of_the_service_runs_at_the_paths_priority_after_loading_a_model(tmp_path):
+    # zenoh starts a thread per subscriber callback, which keeps the policy of the thread that
+    # declares the subscriber: declared under normal_priority (start-up's model loading), each
+    # frame's decision ran at normal priority and, under load, waited seconds
+    rng = np.random.default_rng(0)
+    emg = np.concatenate([rng.normal(0, 2, (400, 8)), rng.normal(0, 40, (400, 8))])
+    model = tmp_path / "synthetic.skops"
+    save(train([Segment("synthetic", emg, np.r_[np.zeros(400, bool), np.ones(400, bool)], 200.0)], CONFIGS["paper"]), model)
+    log_path = tmp_path / "emg.log"
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1",  # no BLAS pool: every other thread is the service's or zenoh's
+           "TELEOP_STATE_DIR": str(tmp_path / "state")}
+    proc = subprocess.Popen([sys.executable, "-m", "services.emg", "-m", "peer", "--no-multicast-scouting",
+                             "--session", "emg_threads", "--model", str(model)],
+                            stdout=open(log_path, "w"), stderr=subprocess.STDOUT, env=env)
+    try:
+        wait_for(lambda: "switched to model from file" in log_path.read_text(), 60, "the service to load its model")
+        time.sleep(0.5)  # the subscriptions follow the switch
+        policies = {int(t): os.sched_getscheduler(int(t)) for t in os.listdir(f"/proc/{proc.pid}/task")}
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=10)
+    assert len(policies) > 4  # main, zenoh's runtime, the callback and stats threads
+    assert set(policies.values()) == {policies[proc.pid]}, policies  # all at the main thread's
+    if os.nice(0) == 0 and os.geteuid() == 0:  # where SCHED_FIFO is permitted, that is it
+        assert policies[proc.pid] == os.SCHED_FIFO

@@ -51,18 +51,37 @@ def test_pm_qos_latency_zero_only_while_held():
     assert current_us() == before
 
 
-def test_a_poller_takes_nothing_from_a_busy_process_on_its_cpu():
+@pytest.mark.parametrize("own_session", [False, True], ids=["same-session", "own-session"])
+def test_a_poller_takes_nothing_from_a_busy_process_on_its_cpu(own_session):
+    # own_session: the busy process in a session (autogroup) of its own, as every service of a
+    # stack is; SCHED_IDLE alone ranks the poller only within its own group, and there the poller
+    # took about half of the CPU (0.5-0.7 s of this second) until the pollers left the fair
+    # competition between groups too
     cpu = min(os.sched_getaffinity(0))
     busy = ("import os, time; os.sched_setaffinity(0, {%d}); end = time.monotonic() + 1.0\n"
             "while time.monotonic() < end: pass" % cpu)
     with IdlePollers({cpu}) as pollers:
         assert wait_for(lambda: os.sched_getscheduler(pollers.procs[0].pid) == os.SCHED_IDLE)
         before = pollers.cpu_seconds()
-        subprocess.run([sys.executable, "-c", busy], check=True)
+        subprocess.run([sys.executable, "-c", busy], check=True, start_new_session=own_session)
         polled = pollers.cpu_seconds() - before
     # SCHED_IDLE weighs 3 against 1024 for a nice-0 task (15 at nice 19): over the busy second the
     # poller gets a few ms (a poller of the busy process's own class would get about half of it)
     assert polled < 0.3
+
+
+def test_the_pollers_leave_the_competition_between_scheduling_groups_and_clean_up():
+    with IdlePollers() as pollers:
+        pids = [p.pid for p in pollers.procs]
+        group = pollers._cgroup
+        if pollers.isolation == "cgroup cpu.idle":
+            assert (group / "cpu.idle").read_text().strip() == "1"
+            assert sorted(int(v) for v in (group / "cgroup.procs").read_text().split()) == sorted(pids)
+        elif pollers.isolation.startswith("autogroup"):
+            assert all(open(f"/proc/{pid}/autogroup").read().split()[-1] == "19" for pid in pids)
+        assert pollers.isolation in pollers.describe() and pollers.summary()["isolation"] == pollers.isolation
+    if group is not None:
+        assert not group.exists()  # the cgroup goes with the last of its pollers
 
 
 def test_a_poller_stops_when_its_holder_dies():

@@ -67,10 +67,6 @@ class EmgNode:
         self.spec = spec
         self.stream = GraspStream(spec.channels, decision_override=decision)
         self._config_name = config_name
-        restored = self._restore_model()
-        if restored is not None:  # a restarted process: the operator is no longer calibrating
-            model, calibrate_plan = restored, None
-        self._calibrator = StreamCalibrator(calibrate_plan, spec.sample_rate_hz, spec.channels) if calibrate_plan else None
         self._lock = threading.Lock()
         self._counts = dict.fromkeys(
             ("frames", "samples", "dropped_rate", "dropped_channels", "dropped_nonfinite", "dropped_stale", "frames_lost",
@@ -79,8 +75,16 @@ class EmgNode:
         self._newest_ts_ns: int | None = None  # source time of the newest frame used
         self._seq = 0
         self._decide_us = PercentileWindow()  # features + inference per decision [µs]
-        if model is not None:
-            self._switch(model, "this run's previous process" if restored is not None else "file")
+        # Loading and saving a model (skops, a file: milliseconds) at normal priority, but not the
+        # subscriptions below: zenoh starts a thread per callback there, which keeps the policy of
+        # the thread that declares it (each frame's decision at normal priority waited seconds).
+        with normal_priority():
+            restored = self._restore_model()
+            if restored is not None:  # a restarted process: the operator is no longer calibrating
+                model, calibrate_plan = restored, None
+            if model is not None:
+                self._switch(model, "this run's previous process" if restored is not None else "file")
+        self._calibrator = StreamCalibrator(calibrate_plan, spec.sample_rate_hz, spec.channels) if calibrate_plan else None
         self._grip_pub = ctx.bus.publisher(ctx.keys.grip)
         ctx.bus.subscribe(ctx.keys.emg_raw, EmgFrame, self._on_frame)
         ctx.bus.subscribe(ctx.keys.emg_model, EmgModel, self._on_model)
@@ -225,6 +229,5 @@ def main(
     # its zenoh threads (each frame's decision: ~0.1 ms) at the path's priority; training and model
     # loading drop to normal priority while they run (common.rate.normal_priority)
     with ServiceContext("emg", zconf, session, realtime_io=True) as ctx:
-        with normal_priority():  # start-up (a saved model's loading and saving): not at the path's priority
-            EmgNode(ctx, spec, loaded, decision.value if decision else None, plan, detector.value)
+        EmgNode(ctx, spec, loaded, decision.value if decision else None, plan, detector.value)
         ctx.run_until_stopped()
