@@ -54,3 +54,6 @@ services:
     depends_on: []
     profiles: [realtime]
     command: ["poll-idle"]
+    # SCHED_IDLE ranks the pollers only within this container's cgroup; against the other
+    # containers' cgroups it weighs as its CPU shares: the lowest, so they take nothing from them
+    cpu_shares: 2

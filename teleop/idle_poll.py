@@ -20,7 +20,9 @@ poller ran 146 of 200 ms, a runnable normal-priority thread of the emg service r
 decisions stalled for up to 11 s. So the pollers also leave the fair competition at the level of
 groups: they join a cgroup marked ``cpu.idle`` (the group itself scheduled as ``SCHED_IDLE``; root,
 a writable cpu controller), or else each gets its own session and autogroup at nice 19 (weight 15
-against 1024), and :attr:`IdlePollers.isolation` says which.
+against 1024), and :attr:`IdlePollers.isolation` says which. A container is a cgroup of its own
+that it usually cannot change from inside: there the container's CPU weight does it
+(``cpu_shares: 2`` for the ``idle-poll`` container in docker-compose.yml).
 
 The cost is the whole machine showing 100 % busy (and its power). ``teleop up --poll-idle`` and
 ``teleop bench latency --poll-idle`` hold it for a run and report the pollers' CPU apart;
@@ -79,17 +81,22 @@ def process_cpu_seconds(pid: int) -> float:
     return t.user + t.system
 
 
-def idle_cgroup() -> Path | None:
-    """A child of this process's cpu cgroup marked ``cpu.idle`` (created if needed), or None where
-    that cannot be done (not root, no cpu controller, a cgroup v2 subtree without it)."""
+def cpu_cgroups() -> list[tuple[Path, str]]:
+    """This process's cgroups that hold the cpu controller: (directory, path inside the hierarchy)."""
+    out = []
     for line in Path("/proc/self/cgroup").read_text().splitlines():
         _, controllers, path = line.split(":", 2)
         if controllers == "" and Path("/sys/fs/cgroup/cgroup.controllers").exists():  # v2
-            base = Path("/sys/fs/cgroup") / path.lstrip("/")
+            out.append((Path("/sys/fs/cgroup") / path.lstrip("/"), path))
         elif "cpu" in controllers.split(","):  # v1: mounted by its controller list, e.g. cpu,cpuacct
-            base = Path("/sys/fs/cgroup") / controllers / path.lstrip("/")
-        else:
-            continue
+            out.append((Path("/sys/fs/cgroup") / controllers / path.lstrip("/"), path))
+    return out
+
+
+def idle_cgroup() -> Path | None:
+    """A child of this process's cpu cgroup marked ``cpu.idle`` (created if needed), or None where
+    that cannot be done (not root, no cpu controller, a cgroup v2 subtree without it)."""
+    for base, _ in cpu_cgroups():
         group = base / IDLE_CGROUP
         try:
             group.mkdir(exist_ok=True)
@@ -146,11 +153,16 @@ class IdlePollers:
                 return
         except OSError:
             self._cgroup = None
+        if any(path != "/" for _, path in cpu_cgroups()):
+            # autogroups apply to the root cgroup only: in a container, give the container the
+            # lowest CPU weight instead (docker-compose.yml: cpu_shares)
+            self.isolation = "none"
+            return
         try:
             for p in self.procs:
                 Path(f"/proc/{p.pid}/autogroup").write_text(str(AUTOGROUP_NICE))
             self.isolation = f"autogroup nice {AUTOGROUP_NICE}"
-        except OSError:  # no autogroups (the kernel's or a container's choice): SCHED_IDLE alone
+        except OSError:  # a kernel without autogroups: SCHED_IDLE alone
             self.isolation = "none"
 
     def cpu_seconds(self) -> float:

@@ -52,6 +52,8 @@ def test_opt_in_containers_run_real_teleop_commands():
         assert cmd is not None, f"container {name}: no teleop command {command!r}"
         cmd.make_context(f"teleop {command}", list(args))  # raises on unknown options
         assert svc.get("profiles"), f"container {name} is not a pipeline service: it must be opt-in (a profile)"
+    # the pollers' SCHED_IDLE counts only inside their own cgroup (teleop/idle_poll.py)
+    assert COMPOSE["services"]["idle-poll"]["cpu_shares"] == 2
 
 
 def test_dockerfile_copies_only_existing_paths():

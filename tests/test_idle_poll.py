@@ -104,3 +104,22 @@ def test_a_poller_stops_when_its_holder_dies():
             return True
 
     assert wait_for(gone)
+
+
+def test_without_an_idle_cgroup_the_pollers_own_autogroups_weigh_least(monkeypatch):
+    import teleop.idle_poll as idle_poll
+
+    monkeypatch.setattr(idle_poll, "idle_cgroup", lambda: None)  # e.g. not root
+    cpu = min(os.sched_getaffinity(0))
+    busy = ("import os, time; os.sched_setaffinity(0, {%d}); end = time.monotonic() + 1.0\n"
+            "while time.monotonic() < end: pass" % cpu)
+    with IdlePollers({cpu}) as pollers:
+        if pollers.isolation == "none":
+            pytest.skip("no autogroups here (a non-root cgroup or a kernel without them)")
+        assert pollers.isolation == "autogroup nice 19"
+        assert open(f"/proc/{pollers.procs[0].pid}/autogroup").read().split()[-1] == "19"
+        assert wait_for(lambda: os.sched_getscheduler(pollers.procs[0].pid) == os.SCHED_IDLE)
+        before = pollers.cpu_seconds()
+        subprocess.run([sys.executable, "-c", busy], check=True, start_new_session=True)
+        polled = pollers.cpu_seconds() - before
+    assert polled < 0.3  # weight 15 against the busy process's group's 1024
