@@ -225,6 +225,30 @@ def test_emg_to_robot_pairs_each_real_flip_with_the_first_target_carrying_it(zse
     assert 15 < lags_ms[0] < 1000 and 25 < lags_ms[1] < 1000, lags_ms  # publish times: at least the sleeps
 
 
+def test_ingest_to_emg_pairs_a_frame_with_the_decision_at_its_newest_sample(zsession):
+    import time
+
+    from common.bus import Bus
+    from schemas.keys import SessionKeys
+    from schemas.messages import EmgFrame, GripState
+    from teleop.bench.latency import LatencyProbe
+
+    keys = SessionKeys("emg_probe")
+    bus = Bus(zsession, "bench")
+    probe = LatencyProbe(bus, keys)
+    frames, grips = bus.publisher(keys.emg_raw, block=True), bus.publisher(keys.grip, block=True)
+    time.sleep(0.5)  # the subscriptions reach the router
+    for seq, newest_ns in enumerate((1_000_000, 11_000_000)):  # the second ends mid-hop: no decision at it
+        frames.put(EmgFrame(session=keys.session, seq=seq, source_ts_ns=newest_ns, samples=[[0] * 8, [1] * 8]))
+    time.sleep(0.03)
+    grips.put(GripState(session=keys.session, seq=0, source_ts_ns=1_000_000, probability=0.1, closed=False))
+    deadline = time.monotonic() + 5.0
+    while len(probe.hops_ns()["ingest_to_emg"]) < 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    lags_ms = probe.hops_ns()["ingest_to_emg"] / 1e6
+    assert len(lags_ms) == 1 and 25 < lags_ms[0] < 1000, lags_ms  # publish to publish: at least the sleep
+
+
 def test_the_tables_show_every_figure_of_a_report(capsys, monkeypatch):
     from teleop.bench.latency import _print_tables
 
@@ -234,7 +258,7 @@ def test_the_tables_show_every_figure_of_a_report(capsys, monkeypatch):
         return {"rate_hz": 1000.0, "jitter_p99_us": jitter, "jitter_p99_worst_second_us": 2 * jitter,
                 "overruns": overruns, "ticks": 13000, "overrun_percent": 100 * overruns / 13000, **extra}
 
-    hop = {"p50": 1.0, "p99": 2.0}
+    hop = {"p50": 1.0, "p99": 2.0, "max": 3.5}
     session = {
         "e2e_ms": {"p50": 2.1, "p99": 3.2, "max": 4.0}, "e2e_from_forearm_ms": {"p50": 8.0, "p99": 30.0, "max": 40.0},
         "filter_delay_ms": 0.0, "hops_ms": {"kinematics": hop, "sync_to_robot": hop},
@@ -251,6 +275,7 @@ def test_the_tables_show_every_figure_of_a_report(capsys, monkeypatch):
     out = " ".join(capsys.readouterr().out.split())  # the tables wrap at the terminal's width
     assert "p99 41.5 µs (of all ticks; the worst second's 47.0, the median second's 40.0)" in out
     assert "kinematics per IMU sample: p50 230 µs, p99 810 µs" in out
+    assert "sync_to_robot │ 1.00 │ 2.00 │ 3.50" in out
     assert "bare, CPU 0" in out and "bare, CPU 1" not in out  # a bare loop without reports is left out
     assert "sync: 1 of 1 overruns, 1 of 1 bad seconds; robot: 2 of 3 overruns, 0 of 0 bad seconds" in out
     assert "missed" in out  # the overrun goal: 3 of 13 000

@@ -12,6 +12,8 @@ A probe on the bus matches them up per source sample:
   - ``kinematics``: the pair complete → ArmIncrement published;
 - ``kinematics_to_sync``: ArmIncrement published → first RobotTarget of that source published;
 - ``sync_to_robot``: that RobotTarget published → robot loop first commanded it;
+- ``ingest_to_emg``: an EmgFrame published → the GripState decided at its newest sample published
+  (the frames that end a hop of the emg service's window);
 - ``emg_to_robot``: a GripState that flips the decision published → the first target carrying it;
 - ``e2e``: the host has the pair (as ``pairing_wait``) → robot loop first commanded it: our
   software path; ``e2e_from_forearm_ms`` starts at the forearm sample's publish time instead.
@@ -59,7 +61,7 @@ from common.cli import ImpairOpt, PollIdleOpt, parse_impair
 from common.percentiles import histogram_percentile, merge_histograms
 from common.service import STATS_PERIOD_S
 from schemas.keys import SessionKeys
-from schemas.messages import ArmIncrement, GripState, ImuSample, LoopStats, RobotState, RobotTarget, ServiceStats
+from schemas.messages import ArmIncrement, EmgFrame, GripState, ImuSample, LoopStats, RobotState, RobotTarget, ServiceStats
 from services.kinematics.pairing import DEFAULT_PAIR_WAIT_S
 from teleop.bench.plots import plot_latency
 from teleop.idle_poll import idle_polling
@@ -87,6 +89,8 @@ class LatencyProbe:
         self.increment_publish: dict[int, int] = {}
         self.target_first_publish: dict[int, int] = {}
         self.applied: dict[int, int] = {}
+        self.emg_publish: dict[int, int] = {}  # EmgFrame source time (its newest sample) → publish time
+        self.grip_publish: dict[int, int] = {}
         self.grip_flips: list[tuple[int, bool]] = []
         self.target_grip: list[tuple[int, bool]] = []
         self.stats: dict[str, list[ServiceStats]] = {}
@@ -100,6 +104,7 @@ class LatencyProbe:
         bus.subscribe(keys.robot_target, RobotTarget, self._on_target)
         bus.subscribe(keys.robot_state, RobotState, self._on_state)
         bus.subscribe(keys.grip, GripState, self._on_grip)
+        bus.subscribe(keys.emg_raw, EmgFrame, self._on_emg)
         bus.subscribe(keys.stats_all, ServiceStats, self._on_stats)
 
     def _on_imu(self, m: ImuSample, _k: str) -> None:
@@ -131,8 +136,13 @@ class LatencyProbe:
             with self._lock:
                 self.applied.setdefault(m.source_ts_ns, m.source_applied_ts_ns)
 
+    def _on_emg(self, m: EmgFrame, _k: str) -> None:
+        with self._lock:
+            self.emg_publish.setdefault(m.source_ts_ns, m.publish_ts_ns)
+
     def _on_grip(self, m: GripState, _k: str) -> None:
         with self._lock:
+            self.grip_publish.setdefault(m.source_ts_ns, m.publish_ts_ns)
             # The first decision is no flip: the targets may have carried that state all along, and
             # it would pair with their next change to it, a whole squeeze later.
             if self._last_grip is not None and m.closed != self._last_grip:
@@ -150,6 +160,7 @@ class LatencyProbe:
                                          dict(self.increment_publish), dict(self.target_first_publish),
                                          dict(self.applied))
             flips, tgrip = list(self.grip_flips), list(self.target_grip)
+            emg_frames, grips = dict(self.emg_publish), dict(self.grip_publish)
             s2h = np.array(self.imu_source_to_host, dtype=float)
 
         def pairs(a: dict[int, int], b: dict[int, int]) -> np.ndarray:
@@ -169,6 +180,7 @@ class LatencyProbe:
             "kinematics": pairs(ready, inc),
             "kinematics_to_sync": pairs(inc, tgt),
             "sync_to_robot": pairs(tgt, app),
+            "ingest_to_emg": pairs(emg_frames, grips),
             "emg_to_robot": np.array(emg, dtype=float),
             "e2e": pairs(ready, app),
             "e2e_from_forearm": pairs(imu, app),
@@ -406,7 +418,7 @@ def session_report(probe: LatencyProbe, result: TrackingResult) -> dict:
         "e2e_from_forearm_ms": {k: hops["e2e_from_forearm"][k] for k in ("p50", "p99", "max")},
         "filter_delay_ms": float(max(0.0, lag - transport)),
         "tracking_lag_ms": lag,
-        "hops_ms": {k: {"p50": v["p50"], "p99": v["p99"]} for k, v in hops.items()
+        "hops_ms": {k: {"p50": v["p50"], "p99": v["p99"], "max": v["max"]} for k, v in hops.items()
                     if not k.startswith("e2e")},
         "loops": {
             "sync": probe.loops("sync", "control"),
@@ -544,7 +556,7 @@ def _print_tables(report: dict, per_session: dict) -> None:
         t.add_row("e2e (host has the pair → robot command)", *(f"{rep['e2e_ms'][k]:.2f}" for k in ("p50", "p99", "max")))
         t.add_row("e2e from the forearm sample", *(f"{rep['e2e_from_forearm_ms'][k]:.2f}" for k in ("p50", "p99", "max")))
         for hop, v in rep["hops_ms"].items():
-            t.add_row(hop, f"{v['p50']:.2f}", f"{v['p99']:.2f}", "")
+            t.add_row(hop, f"{v['p50']:.2f}", f"{v['p99']:.2f}", f"{v['max']:.2f}")
         t.add_row("filter delay (deliberate)", f"{rep['filter_delay_ms']:.1f}", "", "")
         console.print(t)
         lt = Table(title=f"loops, session {sid}")
