@@ -267,6 +267,7 @@ def test_the_tables_show_every_figure_of_a_report(capsys, monkeypatch):
                   "reference_cpu0": loop(15.0, 1), "reference_cpu1": {}},
         "ik_us": {"p50": 20.0, "p99": 41.5, "p99_worst_second": 47.0, "p99_median_second": 40.0},
         "kinematics_sample_us": {"p50": 230.0, "p99": 810.0},
+        "emg_decide_us": {"p50": 180.0, "p99": 520.0},
     }
     report = {**session, "cpu_percent": {"robot": 30.0, "router": 10.0}, "cpu_percent_per_session": 30.0,
               "sessions": 1, "host": {"busy_percent": 99.9, "steal_percent": 0.1, "busy_percent_without_idle_poll": 45.0}}
@@ -275,6 +276,7 @@ def test_the_tables_show_every_figure_of_a_report(capsys, monkeypatch):
     out = " ".join(capsys.readouterr().out.split())  # the tables wrap at the terminal's width
     assert "p99 41.5 µs (of all ticks; the worst second's 47.0, the median second's 40.0)" in out
     assert "kinematics per IMU sample: p50 230 µs, p99 810 µs" in out
+    assert "emg per decision: p50 180 µs, p99 520 µs" in out
     assert "sync_to_robot │ 1.00 │ 2.00 │ 3.50" in out
     assert "bare, CPU 0" in out and "bare, CPU 1" not in out  # a bare loop without reports is left out
     assert "sync: 1 of 1 overruns, 1 of 1 bad seconds; robot: 2 of 3 overruns, 0 of 0 bad seconds" in out

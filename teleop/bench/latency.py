@@ -428,6 +428,7 @@ def session_report(probe: LatencyProbe, result: TrackingResult) -> dict:
         "ik_us": probe.timing("robot", "ik"),
         "tick_us": {"robot": probe.timing("robot", "control_tick"), "sync": probe.timing("sync", "control_tick")},
         "kinematics_sample_us": probe.timing("kinematics", "process_sample"),  # part of the kinematics hop
+        "emg_decide_us": probe.timing("emg", "decide"),  # features + inference: part of ingest_to_emg
     }
 
 
@@ -580,6 +581,9 @@ def _print_tables(report: dict, per_session: dict) -> None:
         if rep["kinematics_sample_us"]:
             ks = rep["kinematics_sample_us"]
             console.print(f"kinematics per IMU sample: p50 {ks['p50']:.0f} µs, p99 {ks['p99']:.0f} µs")
+        if rep.get("emg_decide_us"):
+            ed = rep["emg_decide_us"]
+            console.print(f"emg per decision: p50 {ed['p50']:.0f} µs, p99 {ed['p99']:.0f} µs")
     ct = Table(title=f"CPU [% of one core], {report['sessions']} session(s)")
     ct.add_column("process")
     ct.add_column("cpu", justify="right")
