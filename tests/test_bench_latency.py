@@ -189,20 +189,39 @@ def test_only_the_reports_of_seconds_while_the_operator_streamed_count():
     assert reports_within(reports, None) == []  # no operator samples: no figures, not the start-up's
 
 
-def test_emg_to_robot_pairs_each_real_flip_with_the_first_target_carrying_it(zsession):
-    """Over a real router: the first decision (relaxed, as the targets were all along) is no flip."""
+def _probe_and_publishers(zsession, session: str, *key_names: str):
+    """A LatencyProbe of ``session`` over a real router, and a publisher on each of its keys named."""
     import time
 
     from common.bus import Bus
     from schemas.keys import SessionKeys
-    from schemas.messages import GripState, RobotTarget
     from teleop.bench.latency import LatencyProbe
 
-    keys = SessionKeys("grip_probe")
+    keys = SessionKeys(session)
     bus = Bus(zsession, "bench")
     probe = LatencyProbe(bus, keys)
-    grips, targets = bus.publisher(keys.grip, block=True), bus.publisher(keys.robot_target, block=True)
+    publishers = [bus.publisher(getattr(keys, name), block=True) for name in key_names]
     time.sleep(0.5)  # the subscriptions reach the router
+    return keys, probe, publishers
+
+
+def _hop_ms(probe, hop: str, count: int) -> list[float]:
+    """The probe's ``hop`` [ms], sorted, once it has ``count`` of them (or after 5 s)."""
+    import time
+
+    deadline = time.monotonic() + 5.0
+    while len(probe.hops_ns()[hop]) < count and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return sorted(probe.hops_ns()[hop] / 1e6)
+
+
+def test_emg_to_robot_pairs_each_real_flip_with_the_first_target_carrying_it(zsession):
+    """Over a real router: the first decision (relaxed, as the targets were all along) is no flip."""
+    import time
+
+    from schemas.messages import GripState, RobotTarget
+
+    keys, probe, (grips, targets) = _probe_and_publishers(zsession, "grip_probe", "grip", "robot_target")
 
     def target(seq: int, closed: bool) -> None:
         targets.put(RobotTarget(session=keys.session, seq=seq, source_ts_ns=1, position_m=(0.3, 0.0, 0.5),
@@ -217,10 +236,7 @@ def test_emg_to_robot_pairs_each_real_flip_with_the_first_target_carrying_it(zse
             time.sleep(target_lag_s)
             target(seq + 1, closed)
         time.sleep(0.2)
-    deadline = time.monotonic() + 5.0
-    while len(probe.hops_ns()["emg_to_robot"]) < 2 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    lags_ms = sorted(probe.hops_ns()["emg_to_robot"] / 1e6)
+    lags_ms = _hop_ms(probe, "emg_to_robot", 2)
     assert len(lags_ms) == 2  # the close and the open; not the first "open", which changed nothing
     assert 15 < lags_ms[0] < 1000 and 25 < lags_ms[1] < 1000, lags_ms  # publish times: at least the sleeps
 
@@ -228,24 +244,14 @@ def test_emg_to_robot_pairs_each_real_flip_with_the_first_target_carrying_it(zse
 def test_ingest_to_emg_pairs_a_frame_with_the_decision_at_its_newest_sample(zsession):
     import time
 
-    from common.bus import Bus
-    from schemas.keys import SessionKeys
     from schemas.messages import EmgFrame, GripState
-    from teleop.bench.latency import LatencyProbe
 
-    keys = SessionKeys("emg_probe")
-    bus = Bus(zsession, "bench")
-    probe = LatencyProbe(bus, keys)
-    frames, grips = bus.publisher(keys.emg_raw, block=True), bus.publisher(keys.grip, block=True)
-    time.sleep(0.5)  # the subscriptions reach the router
+    keys, probe, (frames, grips) = _probe_and_publishers(zsession, "emg_probe", "emg_raw", "grip")
     for seq, newest_ns in enumerate((1_000_000, 11_000_000)):  # the second ends mid-hop: no decision at it
         frames.put(EmgFrame(session=keys.session, seq=seq, source_ts_ns=newest_ns, samples=[[0] * 8, [1] * 8]))
     time.sleep(0.03)
     grips.put(GripState(session=keys.session, seq=0, source_ts_ns=1_000_000, probability=0.1, closed=False))
-    deadline = time.monotonic() + 5.0
-    while len(probe.hops_ns()["ingest_to_emg"]) < 1 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    lags_ms = probe.hops_ns()["ingest_to_emg"] / 1e6
+    lags_ms = _hop_ms(probe, "ingest_to_emg", 1)
     assert len(lags_ms) == 1 and 25 < lags_ms[0] < 1000, lags_ms  # publish to publish: at least the sleep
 
 
