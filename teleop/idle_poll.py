@@ -60,7 +60,7 @@ AUTOGROUP_NICE = 19
 def poll_forever(cpu: int, parent: int) -> None:
     """Busy-poll on ``cpu`` under SCHED_IDLE until killed or process ``parent`` is gone (the poller
     process's body: a poller whose holder died must not poll on for ever)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C on the group: end quietly
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # a Ctrl-C that reaches it (run by hand): end quietly
     # the kernel kills us with the parent (a poll of getppid() would need CPU time that a busy
     # machine never gives a SCHED_IDLE process)
     ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
@@ -100,8 +100,15 @@ def idle_cgroup() -> Path | None:
         group = base / IDLE_CGROUP
         try:
             group.mkdir(exist_ok=True)
-            (group / "cpu.idle").write_text("1")
         except OSError:
+            continue
+        try:
+            (group / "cpu.idle").write_text("1")
+        except OSError:  # e.g. cgroup v2 without the cpu controller in this subtree
+            try:
+                group.rmdir()
+            except OSError:
+                pass
             continue
         return group
     return None
