@@ -21,7 +21,8 @@ decisions stalled for up to 11 s. So the pollers also leave the fair competition
 groups: they join a cgroup marked ``cpu.idle`` (the group itself scheduled as ``SCHED_IDLE``; root,
 a writable cpu controller), or else each gets its own session and autogroup at nice 19 (weight 15
 against 1024), and :attr:`IdlePollers.isolation` says which. A container is a cgroup of its own
-that it usually cannot change from inside: there the container's CPU weight does it
+that it usually cannot change from inside (and an autogroup's nice counts only in the host's root
+cgroup, which a container's namespace can look like): there the container's CPU weight does it
 (``cpu_shares: 2`` for the ``idle-poll`` container in docker-compose.yml).
 
 The cost is the whole machine showing 100 % busy (and its power). ``teleop up --poll-idle`` and
