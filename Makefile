@@ -24,7 +24,7 @@ demo: venv
 	$(BIN)/teleop up --duration 20 --shape square --rerun save:demo.rrd
 
 test: venv browser
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -rs  # -rs: each skipped test with its reason
 
 # Headless Chromium for the web viewer test, from Debian's packages (root only; the test is
 # reported as skipped where it cannot be installed).
