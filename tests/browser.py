@@ -67,7 +67,11 @@ def open_page(url: str) -> Iterator[Page]:
                 yield page
         finally:
             proc.terminate()
-            proc.wait(timeout=10)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:  # seen once: a headless Chromium that ignored SIGTERM for 10 s
+                proc.kill()
+                proc.wait()
 
 
 def _page_websocket(port: int, timeout_s: float = 30.0) -> str:
