@@ -43,7 +43,9 @@ def test_sync_process_turns_increments_into_targets(router_endpoint, zsession, t
 
         bus.subscribe(keys.robot_target, RobotTarget, on_target)
         bus.subscribe(keys.stats("sync"), ServiceStats, lambda m, _k: stats.append(m))
-        state_pub, cmd_pub, inc_pub = (bus.publisher(k)
+        # block: the test counts every increment at the sync, so its own sends must not be dropped
+        # when a loaded host leaves zenoh's queue full (CongestionControl.DROP, the services' choice)
+        state_pub, cmd_pub, inc_pub = (bus.publisher(k, block=True)
                                        for k in (keys.robot_state, keys.command, keys.arm_increment))
 
         def publish_state():
@@ -97,7 +99,8 @@ def test_sync_process_turns_increments_into_targets(router_endpoint, zsession, t
         assert np.ptp(np.array([m.position_m for m in seen[edge:]]), axis=0).max() > 0.05, "the target moved"
 
         wait_for(lambda: stats and stats[-1].counters.get("increments_received", 0) == len(increments), 5,
-                 "the stats to count every increment")
+                 lambda: f"the stats to count every increment (of {len(increments)}; the last report's "
+                         f"counters: {stats[-1].counters if stats else None})")
         counters = stats[-1].counters
         assert counters["increments_applied"] == len(increments) - 1  # increment 0 is the reference
         assert counters["engages"] == 1 and counters["targets_published"] > 0
