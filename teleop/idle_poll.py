@@ -152,15 +152,15 @@ class IdlePollers:
         return self
 
     def _isolate(self) -> None:
-        self._cgroup = idle_cgroup()
-        try:
-            if self._cgroup is not None:
+        self._cgroup = idle_cgroup()  # removed in __exit__ whatever happens here
+        if self._cgroup is not None:
+            try:
                 for p in self.procs:
                     (self._cgroup / "cgroup.procs").write_text(str(p.pid))
                 self.isolation = "cgroup cpu.idle"
                 return
-        except OSError:
-            self._cgroup = None
+            except OSError:
+                pass
         if any(path != "/" for _, path in cpu_cgroups()):
             # autogroups apply to the root cgroup only: in a container, give the container the
             # lowest CPU weight instead (docker-compose.yml: cpu_shares)

@@ -33,8 +33,6 @@ pytestmark = pytest.mark.integration
 START, COUNT, FRAME = 468, 1800, 2  # samples of 7.txt replayed, samples per frame
 
 
-
-
 def start_service(endpoint, session, args, log_path):
     return subprocess.Popen(
         [sys.executable, "-m", "services.emg", "-m", "client", "-e", endpoint, "--no-multicast-scouting",
@@ -130,7 +128,6 @@ def test_service_decides_switches_models_and_calibrates_from_the_stream(router_e
     assert codes == [0, 0]
     log = (tmp_path / "switch.log").read_text()
     assert "switched to model from bus" in log and "trained at 100 Hz" in log and "cannot read model" in log
-
 
 
 def test_every_thread_of_the_service_runs_at_the_paths_priority_after_loading_a_model(tmp_path):

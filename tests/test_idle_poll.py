@@ -25,6 +25,17 @@ def wait_for(predicate, timeout_s: float = 10.0) -> bool:
     return False
 
 
+def polled_beside_a_busy_second(pollers: IdlePollers, cpu: int, own_session: bool) -> float:
+    """CPU time [s] the (polling) ``pollers`` take while a process busy on ``cpu`` runs for 1 s
+    (``own_session``: in a session, an autogroup, of its own)."""
+    busy = ("import os, time; os.sched_setaffinity(0, {%d}); end = time.monotonic() + 1.0\n"
+            "while time.monotonic() < end: pass" % cpu)
+    assert wait_for(lambda: os.sched_getscheduler(pollers.procs[0].pid) == os.SCHED_IDLE)
+    before = pollers.cpu_seconds()
+    subprocess.run([sys.executable, "-c", busy], check=True, start_new_session=own_session)
+    return pollers.cpu_seconds() - before
+
+
 def test_one_sched_idle_poller_per_cpu_while_held():
     with IdlePollers() as pollers:
         procs = list(pollers.procs)
@@ -58,13 +69,8 @@ def test_a_poller_takes_nothing_from_a_busy_process_on_its_cpu(own_session):
     # took about half of the CPU (0.5-0.7 s of this second) until the pollers left the fair
     # competition between groups too
     cpu = min(os.sched_getaffinity(0))
-    busy = ("import os, time; os.sched_setaffinity(0, {%d}); end = time.monotonic() + 1.0\n"
-            "while time.monotonic() < end: pass" % cpu)
     with IdlePollers({cpu}) as pollers:
-        assert wait_for(lambda: os.sched_getscheduler(pollers.procs[0].pid) == os.SCHED_IDLE)
-        before = pollers.cpu_seconds()
-        subprocess.run([sys.executable, "-c", busy], check=True, start_new_session=own_session)
-        polled = pollers.cpu_seconds() - before
+        polled = polled_beside_a_busy_second(pollers, cpu, own_session)
     # SCHED_IDLE weighs 3 against 1024 for a nice-0 task (15 at nice 19): over the busy second the
     # poller gets a few ms (a poller of the busy process's own class would get about half of it)
     assert polled < 0.3
@@ -111,15 +117,10 @@ def test_without_an_idle_cgroup_the_pollers_own_autogroups_weigh_least(monkeypat
 
     monkeypatch.setattr(idle_poll, "idle_cgroup", lambda: None)  # e.g. not root
     cpu = min(os.sched_getaffinity(0))
-    busy = ("import os, time; os.sched_setaffinity(0, {%d}); end = time.monotonic() + 1.0\n"
-            "while time.monotonic() < end: pass" % cpu)
     with IdlePollers({cpu}) as pollers:
         if pollers.isolation == "none":
             pytest.skip("no autogroups here (a non-root cgroup or a kernel without them)")
         assert pollers.isolation == "autogroup nice 19"
         assert open(f"/proc/{pollers.procs[0].pid}/autogroup").read().split()[-1] == "19"
-        assert wait_for(lambda: os.sched_getscheduler(pollers.procs[0].pid) == os.SCHED_IDLE)
-        before = pollers.cpu_seconds()
-        subprocess.run([sys.executable, "-c", busy], check=True, start_new_session=True)
-        polled = pollers.cpu_seconds() - before
+        polled = polled_beside_a_busy_second(pollers, cpu, own_session=True)
     assert polled < 0.3  # weight 15 against the busy process's group's 1024
