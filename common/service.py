@@ -12,6 +12,7 @@ from __future__ import annotations
 import gc
 import logging
 import os
+import queue
 import signal
 import threading
 import time
@@ -64,12 +65,11 @@ class ServiceContext:
 
     def __enter__(self) -> "ServiceContext":
         setup_logging(self.name)
-        if self._install_signals and threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(sig, lambda *_: self.stop())
         impairment = Impairment.from_env()  # TELEOP_IMPAIR; a bad spec fails before connecting
         if self._realtime_io:
             request_realtime_io()
+        if self._install_signals and threading.current_thread() is threading.main_thread():
+            self._stop_on_signals()
         self.session = zenoh.open(self._zconf)
         self.bus = Bus(self.session, self.name, impairment=impairment)
         if impairment is not None and impairment.control:  # benchmarks change it while we run
@@ -93,6 +93,20 @@ class ServiceContext:
         except Exception:  # closing a session whose router vanished must not mask the real error
             self.log.debug("error while closing the zenoh session", exc_info=True)
         self.log.info("stopped")
+
+    def _stop_on_signals(self) -> None:
+        # A handler runs on the main thread between two bytecodes, possibly while that thread holds
+        # stop_event's lock inside wait(): setting the event from the handler can deadlock (seen: an
+        # emg service that SIGTERM never stopped). SimpleQueue.put is reentrant; a thread sets it.
+        signalled: queue.SimpleQueue = queue.SimpleQueue()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: signalled.put(None))
+
+        def stop_when_signalled() -> None:
+            signalled.get()
+            self.stop()
+
+        threading.Thread(target=stop_when_signalled, name=f"{self.name}-signals", daemon=True).start()
 
     # -- for the service ---------------------------------------------------------------------
     def stop(self) -> None:
