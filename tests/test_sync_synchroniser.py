@@ -1,5 +1,7 @@
 """The synchroniser without the network: clutch, latching, holds, gripper, stream bookkeeping."""
 
+import logging
+
 import numpy as np
 import pytest
 
@@ -167,15 +169,21 @@ def test_estop_refuses_engage_until_reset(sync):
     assert sync.counts["commands"] == 5
 
 
-def test_gripper_follows_the_latest_grip_state_until_it_is_stale(sync):
+def test_gripper_follows_the_grip_state_and_holds_when_it_stops(sync, caplog):
     clock = Clock(sync)
     sync.set_robot_state(robot_state())
-    assert not clock.run(1).gripper_closed
+    assert not clock.run(1).gripper_closed, "open before any grasp decision"
     sync.set_grip(GripState(session="t", seq=0, source_ts_ns=T0, probability=0.9, closed=True), clock.now)
     assert clock.run(400).gripper_closed
-    assert not clock.run(200).gripper_closed, "stale after 500 ms"
+    assert sync.counters()["grip_stale_episodes"] == 0
+    with caplog.at_level(logging.WARNING, logger="sync"):
+        assert clock.run(2000).gripper_closed, "a stopped decision stream must not release the load"
+    assert sync.counters()["grip_stale_episodes"] == 1
+    assert "grasp decisions stopped" in caplog.text
     sync.set_grip(GripState(session="t", seq=1, source_ts_ns=T0, probability=0.1, closed=False), clock.now)
     assert not clock.run(1).gripper_closed
+    assert not clock.run(2000).gripper_closed, "held open as well"
+    assert sync.counters()["grip_stale_episodes"] == 2
 
 
 def test_stream_bookkeeping_drops_duplicates_and_counts_gaps_and_lateness():

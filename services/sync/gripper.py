@@ -1,17 +1,25 @@
-"""The gripper command: the latest grasp decision, open when it is missing or stale."""
+"""The gripper command: the latest grasp decision; open before the first, held when they stop.
+
+A grasp decision stream that stops (the emg service died, the forearm band's link dropped) holds
+the gripper as it was, like the robot's own watchdog does for a stale target: releasing would drop
+whatever the gripper carries, wherever the arm is (grippers are built the same way: losing power
+must not release the load). The hold is counted and reported, so it is not silent.
+"""
 
 from __future__ import annotations
 
-#: A GripState older than this (local receive time) no longer holds the gripper closed [s].
+#: No GripState for this long (local receive time) makes the decision stream stale [s].
 GRIP_TIMEOUT_S = 0.5
 
 
 class GripperLatch:
-    """Latest GripState.closed, by local receive time; False before any and once stale."""
+    """Latest GripState.closed by local receive time: False before any, the last one once stale."""
 
     def __init__(self, timeout_s: float = GRIP_TIMEOUT_S):
         self._timeout_ns = int(timeout_s * 1e9)
         self._state: tuple[bool, int] | None = None  # (closed, receive time [ns])
+        self._stale_recv_ns: int | None = None  # receive time of the state that last went stale
+        self.stale_episodes = 0  # times the stream went stale (each held the gripper as it was)
 
     def update(self, closed: bool, recv_ns: int) -> None:
         # One tuple assignment: the zenoh thread writes, the control loop reads, no lock needed.
@@ -19,4 +27,9 @@ class GripperLatch:
 
     def closed(self, now_ns: int) -> bool:
         state = self._state
-        return state is not None and state[0] and now_ns - state[1] <= self._timeout_ns
+        if state is None:
+            return False
+        if now_ns - state[1] > self._timeout_ns and self._stale_recv_ns != state[1]:
+            self._stale_recv_ns = state[1]
+            self.stale_episodes += 1
+        return state[0]

@@ -80,6 +80,7 @@ class Synchroniser:
         self._hold: TargetPose | None = None  # the target held after disengaging
         self._last: TargetPose | None = None  # the last valid target
         self._faulted = False  # set by control (which must not log), reported by check
+        self._grip_stale_reported = 0  # stale grip episodes already logged (control counts them)
 
     # -- inputs, any thread ----------------------------------------------------------------------
     def push_increment(self, increment: ArmIncrement, recv_ns: int) -> None:
@@ -120,6 +121,11 @@ class Synchroniser:
             if self._faulted:
                 self._faulted = False
                 log.error("non-finite target: clutch opened, holding the last valid target")
+            if self.grip.stale_episodes != self._grip_stale_reported:
+                self._grip_stale_reported = self.grip.stale_episodes
+                if _log_sparsely(self._grip_stale_reported):
+                    log.warning("grasp decisions stopped: the gripper holds its last state (stale episode %d)",
+                                self._grip_stale_reported)
             while self._queue:
                 item, recv_ns = self._queue.popleft()
                 if isinstance(item, Command):
@@ -232,4 +238,5 @@ class Synchroniser:
             out["increments_applied"] = self.counts["applied"]
             out.update({k: v for k, v in self.counts.items() if k != "applied"})
             out["engaged"] = int(self.clutch.engaged)
+            out["grip_stale_episodes"] = self.grip.stale_episodes
         return out
