@@ -26,7 +26,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                                   "calibrate": "teleop.calibrate:calibrate",
                                   "rezero": "teleop.calibrate:rezero",
                                   "lsl-outlet": "teleop.lsl_outlet:lsl_outlet",
-                                  "poll-idle": "teleop.idle_poll:poll_idle"}))
+                                  "poll-idle": "teleop.idle_poll:poll_idle",
+                                  "status": "teleop.status:status"}))
 bench_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Benchmarks: print a table, or JSON with --json.",
                         cls=lazy_group({"tracking": "teleop.bench.tracking:tracking",
                                         "latency": "teleop.bench.latency:latency",
