@@ -172,6 +172,7 @@ def up(
 ) -> None:
     """Start a router and every service as processes, run the operator's script, print a summary."""
     from teleop.idle_poll import idle_polling
+    from teleop.status import attach_board, fault_counters
     from teleop.up import StackOptions, run_stack, tracking_table
 
     if shape not in ("square", "triangle", "circle", "pentagram"):
@@ -181,16 +182,19 @@ def up(
                         port=port, log_dir=log_dir, impair=parse_impair(impair))
     console = Console()
     with idle_polling(poll_idle, Console(stderr=True)):
-        run = run_stack(opts, console=Console(stderr=True))
+        run = run_stack(opts, console=Console(stderr=True), probe=attach_board)
     result, stack = run.result, run.stack
     metrics = result.metrics()
+    faults = fault_counters(run.probes[session].report(time.time_ns()))
     if json_out:
         print(json.dumps({"shape": shape, "filter": filter, "profile": profile, "tracking": metrics,
-                          "restarts": stack.restarts}, indent=2))
+                          "restarts": stack.restarts, "faults": faults}, indent=2))
         return
     console.print(tracking_table(f"Tracking: operator wrist vs robot TCP ({filter} filter, {profile} profile)",
                                  {str(path or imu or shape): result}))
     console.print(f"{len(result.t_s)} robot samples over {result.t_s[-1]:.1f} s; logs in {log_dir}/")
+    console.print("faults counted by the services: " + (", ".join(f"{k} = {v}" for k, v in faults.items()) or "none"),
+                  style="yellow" if faults else None)
     if rerun.startswith("save:"):
         rrd = Path(rerun.split(":", 1)[1])
         size = rrd.stat().st_size if rrd.exists() else 0

@@ -171,24 +171,18 @@ def render(report: dict) -> Group:
     return Group(*lines, table, problems)
 
 
-class _Listener:
-    """Feeds a StatusBoard from a zenoh session."""
+def attach_board(bus: Bus, keys: SessionKeys) -> StatusBoard:
+    """A board fed from ``bus`` with the session's stats, robot state and grasp decisions."""
+    board = StatusBoard(keys.session)
+    bus.subscribe(keys.stats_all, ServiceStats, lambda m, _k: board.on_stats(m, time.time_ns()))
+    bus.subscribe(keys.robot_state, RobotState, lambda m, _k: board.on_robot_state(m, time.time_ns()))
+    bus.subscribe(keys.grip, GripState, lambda m, _k: board.on_grip(m, time.time_ns()))
+    return board
 
-    def __init__(self, zs: zenoh.Session, board: StatusBoard):
-        keys = SessionKeys(board.session)
-        self.bus = Bus(zs, "status")
-        self.bus.subscribe(keys.stats_all, ServiceStats, lambda m, _k: board.on_stats(m, time.time_ns()))
-        self.bus.subscribe(keys.robot_state, RobotState, lambda m, _k: board.on_robot_state(m, time.time_ns()))
-        self.bus.subscribe(keys.grip, GripState, lambda m, _k: board.on_grip(m, time.time_ns()))
-        self._tokens = zs.liveliness().declare_subscriber(
-            keys.alive_all,
-            lambda s: board.on_alive(str(s.key_expr).rsplit("/", 1)[-1], s.kind == zenoh.SampleKind.PUT),
-            history=True,
-        )
 
-    def close(self) -> None:
-        self._tokens.undeclare()
-        self.bus.close()
+def fault_counters(report: dict) -> dict[str, int]:
+    """Every nonzero fault counter of a report, as ``{"<service>: <counter>": count}``."""
+    return {f"{name}: {k}": v for name, s in report["services"].items() for k, v in s["problem_counters"].items()}
 
 
 @zenoh_command
@@ -204,9 +198,15 @@ def status(
         raise typer.BadParameter("--json needs --once SECONDS", param_hint="--json")
     if once is not None and once <= 0:
         raise typer.BadParameter("must be positive", param_hint="--once")
-    board = StatusBoard(session)
+    keys = SessionKeys(session)
     with zenoh.open(zconf) as zs:
-        listener = _Listener(zs, board)
+        bus = Bus(zs, "status")
+        board = attach_board(bus, keys)
+        tokens = zs.liveliness().declare_subscriber(
+            keys.alive_all,
+            lambda s: board.on_alive(str(s.key_expr).rsplit("/", 1)[-1], s.kind == zenoh.SampleKind.PUT),
+            history=True,
+        )
         try:
             if once is not None:
                 time.sleep(once)
@@ -218,7 +218,8 @@ def status(
         except KeyboardInterrupt:
             return
         finally:
-            listener.close()
+            tokens.undeclare()
+            bus.close()
     report = board.report(time.time_ns())
     if json_out:
         print(json.dumps(report, indent=2))

@@ -9,6 +9,7 @@ from common.bus import Bus
 from schemas.keys import SessionKeys
 from schemas.messages import ServiceStats
 from teleop.stack import Stack
+from teleop.status import attach_board, fault_counters
 from teleop.up import PIPELINE, StackOptions, run_stack
 
 pytestmark = pytest.mark.integration
@@ -30,12 +31,13 @@ def write_line_path(path, dy_m=0.10, move_s=2.0, hold_s=2.5):
 def test_robot_follows_a_10cm_wrist_displacement(tmp_path, filter_name):
     opts = StackOptions(session=f"it_{filter_name}", path=write_line_path(tmp_path / "line.csv"),
                         profile="ideal", filter=filter_name, duration_s=13.0, log_dir=tmp_path / "logs")
-    run = run_stack(opts)
+    run = run_stack(opts, probe=attach_board)
     result, stack = run.result, run.stack
     final_human, final_robot = result.human_m[-1], result.robot_m[-1]
     assert abs(final_human[1] - 0.10) < 1e-3, "the operator did not move 10 cm"
     assert np.linalg.norm(final_robot - final_human) < 0.005, (final_human, final_robot)
     assert stack.restarts == {}
+    assert fault_counters(run.probes[opts.session].report(time.time_ns())) == {}, "a clean run counts no faults"
 
 
 def test_malformed_messages_on_every_key_are_dropped_and_services_live_on(tmp_path):
@@ -45,7 +47,9 @@ def test_malformed_messages_on_every_key_are_dropped_and_services_live_on(tmp_pa
             stack.start(StackOptions().specs_by_name()[name])
         stack.wait_alive(list(PIPELINE))
         stats: dict[str, ServiceStats] = {}
-        Bus(stack.session, "test").subscribe(keys.stats_all, ServiceStats, lambda m, k: stats.__setitem__(m.service, m))
+        bus = Bus(stack.session, "test")
+        bus.subscribe(keys.stats_all, ServiceStats, lambda m, k: stats.__setitem__(m.service, m))
+        board = attach_board(bus, keys)
         targets = [keys.imu_upper, keys.imu_forearm, keys.emg_raw, keys.emg_model, keys.grip, keys.arm_increment,
                    keys.robot_target, keys.robot_state, keys.command]
         payloads = [b"", b"\x00\xff" * 50, b"{}", b'{"schema_version": 99}', b"[1,2,3]", b'{"seq": NaN}']
@@ -60,3 +64,5 @@ def test_malformed_messages_on_every_key_are_dropped_and_services_live_on(tmp_pa
         # Every service counted the garbage on the keys it subscribes to.
         for name in PIPELINE:
             assert dropped.get(name, 0) >= len(payloads), (name, dropped)
+        faults = fault_counters(board.report(time.time_ns()))  # what `teleop status` shows in yellow
+        assert {k.split(":")[0] for k in faults} >= set(PIPELINE), faults
