@@ -13,7 +13,6 @@ subscribes and renders.
 from __future__ import annotations
 
 import json
-import re
 import threading
 import time
 from dataclasses import dataclass, field
@@ -28,26 +27,15 @@ from rich.text import Text
 
 from common.bus import Bus
 from common.cli import DEFAULT, SessionOpt
+from common.health import ROBOT_FAULTS, is_fault
 from common.zenoh_args import zenoh_command
 from schemas.keys import SessionKeys
-from schemas.messages import GripState, RobotState, RobotStatus, ServiceStats
+from schemas.messages import GripState, RobotState, ServiceStats
 
-#: A counter whose name has one of these words counts something that went wrong (a fault to look
-#: at). Link quality (lost, late, bunched Bluetooth samples) is shown but is not a fault: a healthy
-#: wireless link has some, and a problem list that is never empty teaches people to ignore it.
-PROBLEM_WORDS = frozenset({"dropped", "rejected", "refused", "invalid", "malformed", "nonfinite", "stale",
-                           "overruns", "faults", "errors", "restarts"})
 #: Stats older than this (a service publishes them every second) mean the service is not reporting [s].
 STATS_STALE_S = 3.0
 #: Robot state older than this: the robot is not reporting (it publishes at 100 Hz) [s].
 ROBOT_STALE_S = 0.5
-#: Robot status codes shown as a fault rather than a limit.
-ROBOT_FAULTS = (RobotStatus.STALE_TARGET, RobotStatus.INVALID_TARGET, RobotStatus.ESTOP)
-
-
-def is_problem(counter: str) -> bool:
-    """Whether a counter counts faults, by the words of its name (``dropped:teleop/s/emg/raw``, ``grip_stale_episodes``)."""
-    return not PROBLEM_WORDS.isdisjoint(re.split(r"[^a-z0-9]+", counter.lower().replace("non_finite", "nonfinite")))
 
 
 @dataclass
@@ -124,7 +112,7 @@ class StatusBoard:
                              "overruns": loop.overruns}
                       for name, loop in (stats.loops.items() if stats else ())},
             "counters": counters,
-            "problem_counters": {k: v for k, v in counters.items() if v and is_problem(k)},
+            "problem_counters": {k: v for k, v in counters.items() if v and is_fault(k)},
         }
 
     def _robot_report(self, now_ns: int) -> dict | None:
@@ -165,7 +153,7 @@ def render(report: dict) -> Group:
         for k, v in s["counters"].items():
             # Traffic totals (received:<key>) stay in the JSON; per-key drops lose the session prefix.
             if v and not k.startswith("received:"):
-                counters.append(f"{k.replace(prefix, '')}={v} ", style="bold yellow" if is_problem(k) else "")
+                counters.append(f"{k.replace(prefix, '')}={v} ", style="bold yellow" if is_fault(k) else "")
         table.add_row(name, alive, stats, loops, counters)
     problems = Text("\n".join(report["problems"]) or "no problems seen", style="yellow" if report["problems"] else "green")
     return Group(*lines, table, problems)

@@ -10,7 +10,8 @@ from rich.console import Console
 
 from schemas.keys import SessionKeys
 from schemas.messages import GripState, LoopStats, RobotState, RobotStatus, ServiceStats
-from teleop.status import STATS_STALE_S, StatusBoard, is_problem, render
+from common.health import is_fault
+from teleop.status import STATS_STALE_S, StatusBoard, render
 from tests.waiting import wait_for
 
 TELEOP = str(Path(sys.executable).with_name("teleop"))
@@ -112,8 +113,8 @@ def test_faults_are_told_from_link_quality_by_the_words_of_a_counter():
               "malformed_imu", "rezeros_refused", "targets_rejected"]
     not_faults = ["paired_interpolated", "increments_late", "bt_lost_upper", "frames_lost", "received:teleop/s/grip",
                   "translated", "decisions"]
-    assert [c for c in faults if not is_problem(c)] == []
-    assert [c for c in not_faults if is_problem(c)] == []
+    assert [c for c in faults if not is_fault(c)] == []
+    assert [c for c in not_faults if is_fault(c)] == []
 
 
 def test_an_empty_board_says_where_to_look():

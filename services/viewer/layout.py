@@ -16,11 +16,12 @@ EMG = "emg"
 GRIP = "grip"
 LATENCY = "latency_ms"
 STATUS = "robot_status"
+HEALTH = "health"  # faults the services count, robot fault statuses (text log)
 TIMELINE = "time"
 
 
 def blueprint() -> rrb.Blueprint:
-    """3D view of both trails and the robot; EMG, grip, latency and status over time."""
+    """3D view of both trails and the robot; EMG, grip, latency and status over time; task and health logs."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin=f"/{WORLD}", name="robot base frame"),
@@ -30,6 +31,7 @@ def blueprint() -> rrb.Blueprint:
                 rrb.TimeSeriesView(origin=f"/{LATENCY}", name="latency per hop (ms)"),
                 rrb.TimeSeriesView(origin=f"/{STATUS}", name="robot status code"),
                 rrb.TextLogView(origin=f"/{TASK_LOG}", name="task"),
+                rrb.TextLogView(origin=f"/{HEALTH}", name="health: faults, robot halts"),
             ),
             column_shares=[3, 2],
         ),

@@ -12,7 +12,8 @@ import zenoh
 from common.cli import DEFAULT, SessionOpt
 from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
-from schemas.messages import ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotTarget, TaskState
+from schemas.messages import (ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotTarget, ServiceStats,
+                             TaskState)
 from services.viewer.layout import blueprint
 from services.viewer.recorder import ViewerRecorder
 from services.viewer.robot_model import RobotModel
@@ -76,6 +77,7 @@ def main(
         bus.subscribe(keys.operator_truth, OperatorTruth, rec.on_truth)
         bus.subscribe(keys.robot_state, RobotState, rec.on_state)
         bus.subscribe(keys.task, TaskState, rec.on_task)
+        bus.subscribe(keys.stats_all, ServiceStats, rec.on_stats)
         robot = RobotModel()
         ctx.ready()
         while not ctx.stop_event.wait(1.0 / FLUSH_HZ):

@@ -13,7 +13,10 @@ from collections import defaultdict
 import numpy as np
 import rerun as rr
 
-from schemas.messages import ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotTarget, TaskState
+from common.health import ROBOT_FAULTS, is_fault
+from schemas.keys import SessionKeys
+from schemas.messages import (ArmIncrement, EmgFrame, GripState, OperatorTruth, RobotState, RobotStatus, RobotTarget,
+                             ServiceStats, TaskState)
 from services.viewer import layout, task_scene
 from services.viewer.robot_model import RobotModel
 
@@ -41,6 +44,9 @@ class ViewerRecorder:
         self._dirty = False
         self._task: TaskState | None = None  # newest, not yet logged
         self._task_logged: tuple | None = None  # (task, seed, outcome, steps) of the last verdict logged
+        self._health: list[tuple[int, str, str]] = []  # (time [ns], text, rerun level), not yet logged
+        self._fault_totals: dict[tuple[str, str], int] = {}  # (service, counter) -> last total seen
+        self._status: RobotStatus | None = None
 
     # -- message handlers (zenoh threads) -------------------------------------------------------
     def _scalar(self, path: str, t_ns: int, value: float) -> None:
@@ -97,9 +103,33 @@ class ViewerRecorder:
             self._robot_trail.append(msg.ee_position_m)
             del self._robot_trail[:-TRAIL_POINTS]
             self._scalar(f"{layout.STATUS}/code", msg.measured_ts_ns, float(int(msg.status)))
+            if msg.status != self._status:
+                self._log_status_change(msg)
             self._latency("sensor_to_robot_state", msg)
             self._last_state = msg
             self._dirty = True
+
+    def _log_status_change(self, msg: RobotState) -> None:
+        """Entering or leaving a fault status is logged; limits (speed, workspace, ...) are plotted only."""
+        before, self._status = self._status, msg.status
+        if msg.status in ROBOT_FAULTS:
+            self._health.append((msg.measured_ts_ns, f"robot: {msg.status.name}", rr.TextLogLevel.WARN))
+        elif before in ROBOT_FAULTS:
+            self._health.append((msg.measured_ts_ns, f"robot: {before.name} over, now {msg.status.name}",
+                                 rr.TextLogLevel.INFO))
+
+    def on_stats(self, msg: ServiceStats, _key: str = "") -> None:
+        """A line for every fault counter that grew since the service's last report."""
+        prefix = SessionKeys(msg.session).prefix + "/"  # per-key bus counters name whole keys
+        with self._lock:
+            for name, total in msg.counters.items():
+                if not is_fault(name):
+                    continue
+                before = self._fault_totals.get((msg.service, name), 0)
+                self._fault_totals[(msg.service, name)] = total  # lower: the service restarted, counts anew
+                if total > before:
+                    self._health.append((msg.source_ts_ns, f"{msg.service}: {name.replace(prefix, '')} "
+                                         f"+{total - before} (total {total})", rr.TextLogLevel.WARN))
 
     def on_task(self, msg: TaskState, _key: str = "") -> None:
         with self._lock:
@@ -116,8 +146,12 @@ class ViewerRecorder:
             wrist_trail = list(self._wrist_trail) if dirty else []
             state = self._last_state
             task, self._task = self._task, None
+            health, self._health = self._health, []
         if task is not None:
             self._flush_task(task)
+        for t_ns, text, level in health:
+            rr.set_time(layout.TIMELINE, timestamp=t_ns / 1e9)
+            rr.log(layout.HEALTH, rr.TextLog(text, level=level))
         for path, (ts, vs) in series.items():
             rr.send_columns(path, indexes=[rr.TimeColumn(layout.TIMELINE, timestamp=np.asarray(ts) / 1e9)],
                             columns=rr.Scalars.columns(scalars=vs))
