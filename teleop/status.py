@@ -4,7 +4,8 @@ Listens to a session's liveliness tokens, every service's ServiceStats (1 Hz), t
 and the grasp decisions, and shows one table: which services are alive, how their loops keep
 time, which counters say something went wrong (drops, rejects, stale streams, overruns), what the
 robot is doing (its status code) and what the gripper was told. Live in a terminal, or one report
-after ``--once`` seconds (``--json`` for scripts; exit code 1 when no service answered).
+after ``--once`` seconds (``--json`` for scripts; exit code 1 when no service answered, or when a
+service named by ``--expect`` is not alive and reporting).
 
 :class:`StatusBoard` is the pure part (messages in, a report out); the command around it only
 subscribes and renders.
@@ -168,6 +169,13 @@ def attach_board(bus: Bus, keys: SessionKeys) -> StatusBoard:
     return board
 
 
+def reporting(report: dict, service: str) -> bool:
+    """Whether ``service`` is alive (or has no token event yet) and its stats are fresh."""
+    s = report["services"].get(service)
+    return (s is not None and s["alive"] is not False and s["stats_age_s"] is not None
+            and s["stats_age_s"] <= STATS_STALE_S)
+
+
 def fault_counters(report: dict) -> dict[str, int]:
     """Every nonzero fault counter of a report, as ``{"<service>: <counter>": count}``."""
     return {f"{name}: {k}": v for name, s in report["services"].items() for k, v in s["problem_counters"].items()}
@@ -180,10 +188,14 @@ def status(
     once: Annotated[Optional[float], typer.Option(
         help="Listen this many seconds, print one report and exit (code 1 when no service answered).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="With --once: the report as JSON.")] = False,
+    expect: Annotated[Optional[list[str]], typer.Option(
+        help="With --once: exit code 1 unless this service is alive and reporting (repeatable; a container "
+             "health check).")] = None,
 ) -> None:
     """Health of a running session: services alive, loop timing, problem counters, robot status, gripper."""
-    if json_out and once is None:
-        raise typer.BadParameter("--json needs --once SECONDS", param_hint="--json")
+    for flag, given in (("--json", json_out), ("--expect", expect)):
+        if given and once is None:
+            raise typer.BadParameter(f"{flag} needs --once SECONDS", param_hint=flag)
     if once is not None and once <= 0:
         raise typer.BadParameter("must be positive", param_hint="--once")
     keys = SessionKeys(session)
@@ -215,4 +227,7 @@ def status(
         Console().print(render(report))
     if not report["services"]:
         Console(stderr=True).print(f"no service of session {session!r} answered within {once:g} s")
+        raise typer.Exit(1)
+    if unhealthy := [name for name in expect or () if not reporting(report, name)]:
+        Console(stderr=True).print(f"not alive and reporting within {once:g} s: {', '.join(unhealthy)}")
         raise typer.Exit(1)

@@ -95,6 +95,9 @@ def test_status_of_a_real_service_shows_its_dropped_garbage_and_then_its_absence
         assert emg_report["alive"] is True and emg_report["stats_age_s"] < STATS_STALE_S
         assert emg_report["problem_counters"] == {f"dropped:{keys.emg_raw}": 3}
         assert f"emg: dropped:{keys.emg_raw} = 3" in report["problems"]
+        expected = subprocess.run([TELEOP, "status", *flags, "--once", "1.5", "--expect", "emg", "--expect", "robot"],
+                                  capture_output=True, text=True, timeout=60)
+        assert expected.returncode == 1 and "not alive and reporting within 1.5 s: robot" in expected.stderr
     finally:
         emg.terminate()
         emg.wait(timeout=20)
@@ -103,9 +106,10 @@ def test_status_of_a_real_service_shows_its_dropped_garbage_and_then_its_absence
     assert "no service of session 'st' answered within 1 s" in result.stderr
 
 
-def test_json_without_once_is_refused():
-    result = subprocess.run([TELEOP, "status", "--json"], capture_output=True, text=True, timeout=60)
-    assert result.returncode == 2 and "--json needs --once" in result.stderr
+def test_json_or_expect_without_once_is_refused():
+    for flags in (["--json"], ["--expect", "emg"]):
+        result = subprocess.run([TELEOP, "status", *flags], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and f"{flags[0]} needs --once" in result.stderr
 
 
 def test_faults_are_told_from_link_quality_by_the_words_of_a_counter():
