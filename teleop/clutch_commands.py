@@ -1,0 +1,115 @@
+"""``teleop estop``, ``reset``, ``engage``, ``disengage``: the clutch commands from a terminal.
+
+Each publishes one :class:`Command` on the session's ``cmd`` key (blocking under congestion, so it
+is never dropped), sends it again every ``RESEND_S`` until the robot's state shows it took effect,
+and says so, or exits with code 1 after ``--timeout`` naming what did not happen. Sending again is
+safe: every one of these commands is idempotent in the sync's clutch and the robot's governor.
+
+- estop: both the sync (clutch latched, ENGAGE refused) and the robot (holds where it is) stop
+  until ``reset``; confirmed by the robot's status ESTOP.
+- reset: clears a latched e-stop; the robot stays disengaged. Confirmed by a status other than ESTOP.
+- engage / disengage: close or open the clutch, as the operator's button does. Engage is confirmed
+  when the robot follows (``engaged``), which needs the sync and a stream of increments.
+
+A software e-stop over a network is not a safety function: keep the arm's hardware e-stop in reach.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from typing import Annotated
+
+import typer
+import zenoh
+from rich.console import Console
+
+from common.bus import Bus
+from common.cli import DEFAULT, SessionOpt
+from common.zenoh_args import zenoh_command
+from schemas.keys import SessionKeys
+from schemas.messages import Command, CommandKind, RobotState, RobotStatus
+
+#: How often an unconfirmed command is sent again [s].
+RESEND_S = 0.25
+
+TimeoutOpt = Annotated[float, typer.Option(help="Give up (exit code 1) if the robot's state does not confirm "
+                                                "the command within this many seconds.")]
+
+#: What the robot's state shows once each command took effect, and how to say it.
+CONFIRMS = {
+    CommandKind.ESTOP: (lambda s: s.status is RobotStatus.ESTOP, "the robot's status is ESTOP"),
+    CommandKind.RESET: (lambda s: s.status is not RobotStatus.ESTOP, "the robot's status is no longer ESTOP"),
+    CommandKind.ENGAGE: (lambda s: s.engaged, "the robot follows the operator (engaged)"),
+    CommandKind.DISENGAGE: (lambda s: not s.engaged, "the robot holds (disengaged)"),
+}
+
+
+def confirmed(kind: CommandKind, state: RobotState) -> bool:
+    """Whether ``state`` shows that ``kind`` took effect."""
+    return CONFIRMS[kind][0](state)
+
+
+def send_until_confirmed(zconf: zenoh.Config, session: str, kind: CommandKind, timeout_s: float) -> float | None:
+    """Send ``kind`` until the robot's state confirms it; the seconds that took (from the start,
+    with the session's opening), or None at the timeout."""
+    keys = SessionKeys(session)
+    done = threading.Event()
+    start = time.monotonic()
+
+    def on_state(state: RobotState, _key: str) -> None:
+        if confirmed(kind, state):
+            done.set()
+
+    with zenoh.open(zconf) as zs:
+        bus = Bus(zs, f"teleop-{kind.value}")
+        commands = bus.publisher(keys.command, block=True)
+        issuer = f"teleop {kind.value} ({socket.gethostname()})"
+        bus.subscribe(keys.robot_state, RobotState, on_state)
+        time.sleep(0.3)  # let the subscribers' interest reach this session before the first put
+        seq = 0
+        while not done.is_set() and time.monotonic() - start < timeout_s:
+            commands.put(Command(session=session, seq=seq, source_ts_ns=time.time_ns(), kind=kind, issuer=issuer))
+            seq += 1
+            done.wait(RESEND_S)
+        bus.close()
+    return time.monotonic() - start if done.is_set() else None
+
+
+def _run(zconf: zenoh.Config, session: str, kind: CommandKind, timeout: float) -> None:
+    if timeout <= 0:
+        raise typer.BadParameter("must be positive", param_hint="--timeout")
+    took = send_until_confirmed(zconf, session, kind, timeout)
+    err = Console(stderr=True)
+    what = CONFIRMS[kind][1]
+    if took is None:
+        hint = " Use the arm's hardware e-stop." if kind is CommandKind.ESTOP else ""
+        err.print(f"[red]{kind.value} not confirmed[/red] within {timeout:g} s: no robot state on session "
+                  f"{session!r} showed that {what} (is the robot service running, on this session?).{hint}")
+        raise typer.Exit(1)
+    err.print(f"{kind.value}: {what} (confirmed after {took:.2f} s)")
+
+
+@zenoh_command
+def estop(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = 2.0) -> None:
+    """Emergency stop: the robot holds and ignores ENGAGE until `teleop reset` (not a safety function)."""
+    _run(zconf, session, CommandKind.ESTOP, timeout)
+
+
+@zenoh_command
+def reset(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = 2.0) -> None:
+    """Clear a latched e-stop; the robot stays disengaged until the next engage."""
+    _run(zconf, session, CommandKind.RESET, timeout)
+
+
+@zenoh_command
+def engage(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = 3.0) -> None:
+    """Close the clutch: the robot follows the operator's arm from where both are now."""
+    _run(zconf, session, CommandKind.ENGAGE, timeout)
+
+
+@zenoh_command
+def disengage(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = 2.0) -> None:
+    """Open the clutch: the robot holds, the operator moves freely."""
+    _run(zconf, session, CommandKind.DISENGAGE, timeout)

@@ -1,0 +1,69 @@
+"""`teleop estop / reset / engage / disengage` against a real robot service over a real router."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from common.bus import Bus
+from schemas.keys import SessionKeys
+from schemas.messages import CommandKind, RobotState, RobotStatus
+from teleop.clutch_commands import confirmed
+from tests.waiting import wait_for
+
+pytestmark = pytest.mark.integration
+TELEOP = str(Path(sys.executable).with_name("teleop"))
+KEYS = SessionKeys("clutch_cli")
+
+
+def state(status: RobotStatus, engaged: bool) -> RobotState:
+    return RobotState(session="s", seq=0, source_ts_ns=1, measured_ts_ns=1, joint_positions_rad=[0.0] * 7,
+                      ee_position_m=(0.4, 0.0, 0.4), ee_quaternion=(0.0, 1.0, 0.0, 0.0), gripper_width_m=0.08,
+                      status=status, engaged=engaged)
+
+
+def test_what_confirms_each_command():
+    estopped, holding, following = (state(RobotStatus.ESTOP, False), state(RobotStatus.NOT_ENGAGED, False),
+                                    state(RobotStatus.OK, True))
+    assert [confirmed(CommandKind.ESTOP, s) for s in (estopped, holding, following)] == [True, False, False]
+    assert [confirmed(CommandKind.RESET, s) for s in (estopped, holding, following)] == [False, True, True]
+    assert [confirmed(CommandKind.ENGAGE, s) for s in (estopped, holding, following)] == [False, False, True]
+    assert [confirmed(CommandKind.DISENGAGE, s) for s in (estopped, holding, following)] == [True, True, False]
+
+
+def teleop(command: str, endpoint: str, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([TELEOP, command, "-m", "client", "-e", endpoint, "--no-multicast-scouting",
+                           "--session", KEYS.session, *extra], capture_output=True, text=True, timeout=60)
+
+
+def test_estop_reset_and_the_clutch_on_a_real_robot(router_endpoint, zsession, tmp_path):
+    statuses: list[RobotStatus] = []  # list.append is atomic: the zenoh thread appends, the test reads
+    Bus(zsession, "test").subscribe(KEYS.robot_state, RobotState, lambda m, _k: statuses.append(m.status))
+    with open(tmp_path / "robot.log", "w") as log:
+        robot = subprocess.Popen([sys.executable, "-m", "services.robot", "-m", "client", "-e", router_endpoint,
+                                  "--no-multicast-scouting", "--session", KEYS.session], stdout=log,
+                                 stderr=subprocess.STDOUT)
+        try:
+            wait_for(lambda: statuses, 120, "the robot's first state")
+            result = teleop("estop", router_endpoint)
+            assert result.returncode == 0 and "estop: the robot's status is ESTOP" in result.stderr, result.stderr
+            # seen independently of the command's own check (this session's states may lag a few ms)
+            wait_for(lambda: statuses[-1] is RobotStatus.ESTOP, 1, lambda: f"ESTOP in our states ({statuses[-1]})")
+            refused = teleop("engage", router_endpoint, "--timeout", "1")  # e-stopped, and no sync to follow
+            assert refused.returncode == 1 and "engage not confirmed within 1 s" in refused.stderr, refused.stderr
+            result = teleop("reset", router_endpoint)
+            assert result.returncode == 0 and "no longer ESTOP" in result.stderr, result.stderr
+            wait_for(lambda: statuses[-1] is RobotStatus.NOT_ENGAGED, 1,  # reset leaves the robot disengaged
+                     lambda: f"NOT_ENGAGED in our states ({statuses[-1]})")
+            assert teleop("disengage", router_endpoint).returncode == 0
+        finally:
+            robot.terminate()
+            robot.wait(timeout=20)
+    lost = teleop("estop", router_endpoint, "--timeout", "1")
+    assert lost.returncode == 1 and "hardware e-stop" in lost.stderr, lost.stderr
+
+
+def test_a_nonpositive_timeout_is_refused():
+    result = subprocess.run([TELEOP, "estop", "--timeout", "0"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "must be positive" in result.stderr
