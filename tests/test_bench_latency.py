@@ -158,7 +158,6 @@ def test_goal_checks_hold_every_session_to_the_goals():
     assert checks["IK p99"]["met"] and checks["CPU per session"]["measured"] == [74.0]
 
 
-
 def test_the_latency_picture_is_a_png_of_the_distributions_and_the_loops_seconds(tmp_path):
     import numpy as np
     from PIL import Image

@@ -28,8 +28,6 @@ SESSION = "robot_guard_test"
 KEYS = SessionKeys(SESSION)
 
 
-
-
 @pytest.fixture
 def robot(router_endpoint, tmp_path):
     log_path = tmp_path / "robot.log"

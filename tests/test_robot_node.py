@@ -18,8 +18,6 @@ pytestmark = pytest.mark.integration
 SESSION = "robot_node_test"
 
 
-
-
 @pytest.fixture
 def robot_process(router_endpoint, tmp_path):
     log = open(tmp_path / "robot.log", "w+")  # a file, not a pipe: a full pipe would block the node

@@ -21,8 +21,6 @@ ROBOT_P = np.array([0.45, 0.05, 0.35])
 ROBOT_Q = (0.0, 1.0, 0.0, 0.0)
 
 
-
-
 @pytest.mark.parametrize("filter_name,scale", [("paper", 1.0), ("best", 2.0)])
 def test_sync_process_turns_increments_into_targets(router_endpoint, zsession, tmp_path, filter_name, scale):
     keys = SessionKeys(f"sync_{filter_name}")
