@@ -85,7 +85,7 @@ def record(
     duration: Annotated[Optional[float], typer.Option(help="Stop after this many seconds (default: Ctrl-C).")] = None,
 ) -> None:
     """Store every message of a session, with its timestamps, in an MCAP file."""
-    from teleop.recording import McapRecorder
+    from teleop.recording.record import McapRecorder
 
     stop = _stop_on_signals()
     with zenoh.open(zconf) as zs, zenoh.open(zconf) as inputs:  # the robot's inputs on their own link
@@ -110,8 +110,9 @@ def replay(
     tolerance_mm: Annotated[float, typer.Option(help="With --compare: largest TCP deviation allowed [mm].")] = 1.0,
 ) -> None:
     """Publish a recording again with its original timing."""
-    from teleop.recording import (ROBOT_INPUTS, ReplayCheck, as_the_robot_host_took_them, read_recording,
-                                  replay as replay_messages)
+    from teleop.recording.compare import ROBOT_INPUTS, ReplayCheck, as_the_robot_host_took_them
+    from teleop.recording.read import read_recording
+    from teleop.recording.replay import replay as replay_messages
 
     if not file.is_file():
         raise typer.BadParameter(f"{file} does not exist", param_hint="FILE")

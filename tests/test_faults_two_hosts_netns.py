@@ -24,7 +24,7 @@ import pytest
 
 from schemas.messages import OperatorTruth, RobotState
 from teleop.faults.operator import FaultPath
-from teleop.recording import read_recording
+from teleop.recording.read import read_recording
 from teleop.tracking import align
 from teleop.up import DEMO_EMG_CALIBRATION
 

@@ -9,8 +9,10 @@ from common.bus import Bus
 from common.zenoh_args import client_config
 from schemas.keys import SessionKeys
 from schemas.messages import ArmIncrement, Command, GripState, RobotState, RobotStatus, RobotTarget
-from teleop.recording import (McapRecorder, ReplayClock, as_the_robot_host_took_them, compare_paths, read_recording,
-                              replay, retime, sync_takes)
+from teleop.recording.compare import as_the_robot_host_took_them, compare_paths, sync_takes
+from teleop.recording.read import read_recording
+from teleop.recording.record import McapRecorder
+from teleop.recording.replay import ReplayClock, replay, retime
 
 KEYS = SessionKeys("rec")
 

@@ -50,7 +50,7 @@ from pathlib import Path
 
 import pytest
 
-from teleop.recording import ROBOT_BRIDGE_INPUTS
+from teleop.recording.compare import ROBOT_BRIDGE_INPUTS
 from teleop.stack import ServiceSpec, Stack
 from teleop.up import StackOptions
 from tests.test_integration_stack import write_line_path

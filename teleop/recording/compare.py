@@ -1,290 +1,27 @@
-"""Record every message of a session to MCAP, and replay it with the original timing.
-
-The MCAP file holds one channel per key (topic = the key expression, message encoding ``json``,
-schema = the message's JSON Schema), log time = receive time, publish time = the sender's
-``publish_ts_ns``. Payloads are stored as received, so a replay puts exactly the same bytes on
-the bus: any single service can then be run in isolation on recorded input. Foxglove and the
-``mcap`` CLI open these files too.
-"""
+"""Replay a recording into a fresh sync + robot (or robot alone) and compare the robot's path with the recorded one."""
 
 from __future__ import annotations
 
-import fnmatch
 import json
-import logging
-import os
-import struct
-import threading
-import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import Iterator
 
 import numpy as np
 import zenoh
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.writer import Writer
 from pydantic import ValidationError
 
-from common.rate import request_realtime
-from schemas.keys import ROOT, SessionKeys, model_of, split_key
+from schemas.keys import SessionKeys, split_key
 from schemas.messages import RobotState
-
-log = logging.getLogger("recording")
-PROFILE = "armband-teleop"
-
-
-#: Samples the recorder may fall behind by before zenoh waits for it (~45 s of a whole session).
-RECORDER_BACKLOG = 1 << 16
-
-
-class McapRecorder:
-    """Subscribes to ``teleop/<session>/**`` and writes each sample from its own thread.
-
-    The samples wait in a native zenoh FIFO channel, not in a Python callback: zenoh's receive
-    thread then never waits for the GIL, so a recorder whose process is short of CPU falls
-    behind (log time = when it took the sample) instead of holding up its link. The router may
-    still drop samples for a link that carries a whole session (~1.5 kHz, two thirds of it the
-    1 kHz robot targets) when it is itself short of CPU (zenoh drops after 1 ms of a full
-    queue); with ``inputs_session`` (a second session, its own link) the robot host's inputs
-    (increments, grip, commands) come over a link as quiet as the sync's own, so a recording
-    holds them as completely as the sync received them.
-    Once subscribed it declares the liveliness token ``alive/recorder``, so that an operator can
-    wait for it like for a service (``ingest --wait-for ...,recorder``) and nothing is missed."""
-
-    def __init__(self, session: zenoh.Session, keys: SessionKeys, path: Path,
-                 inputs_session: zenoh.Session | None = None):
-        self.path = path
-        self.count = 0
-        self._file = open(path, "wb")
-        self._writer = Writer(self._file)
-        self._writer.start(profile=PROFILE)
-        self._lock = threading.Lock()  # one MCAP writer, one thread per subscription
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[str, int] = {}
-        inputs = (keys.arm_increment, keys.grip, keys.command) if inputs_session is not None else ()
-        self._subs = [(session.declare_subscriber(keys.all, zenoh.handlers.FifoChannel(RECORDER_BACKLOG)), set(inputs))]
-        self._subs += [(inputs_session.declare_subscriber(key, zenoh.handlers.FifoChannel(RECORDER_BACKLOG)), set())
-                       for key in inputs]
-        self._threads = [threading.Thread(target=self._write_loop, args=sub, name="mcap-writer", daemon=True)
-                         for sub in self._subs]
-        for thread in self._threads:
-            thread.start()
-        self._token = session.liveliness().declare_token(keys.alive("recorder"))
-
-    def _channel(self, key: str) -> int:
-        if key not in self._channels:
-            model = model_of(key)
-            schema_id = 0
-            if model is not None:
-                if model.__name__ not in self._schemas:
-                    self._schemas[model.__name__] = self._writer.register_schema(
-                        name=model.__name__, encoding="jsonschema",
-                        data=json.dumps(model.model_json_schema()).encode())
-                schema_id = self._schemas[model.__name__]
-            self._channels[key] = self._writer.register_channel(topic=key, message_encoding="json",
-                                                                schema_id=schema_id)
-        return self._channels[key]
-
-    def _write_loop(self, sub: zenoh.Subscriber, skip: set[str]) -> None:
-        """``skip``: keys that another subscription records."""
-        for sample in sub:  # ends when the subscriber is undeclared and the channel drained
-            key = str(sample.key_expr)
-            if sample.kind != zenoh.SampleKind.PUT or key in skip:
-                continue
-            log_time, data = time.time_ns(), sample.payload.to_bytes()
-            publish_time = _publish_time(data, log_time)
-            with self._lock:
-                self._writer.add_message(self._channel(key), log_time=log_time, data=data,
-                                         publish_time=publish_time, sequence=self.count)
-                self.count += 1
-
-    def close(self) -> None:
-        self._token.undeclare()
-        for sub, _ in self._subs:
-            sub.undeclare()
-        for thread in self._threads:
-            thread.join()
-        self._writer.finish()
-        self._file.close()
-
-
-def _publish_time(data: bytes, default: int) -> int:
-    """The sender's publish_ts_ns, without validating the whole message."""
-    try:
-        value = json.loads(data).get("publish_ts_ns")
-    except (ValueError, AttributeError):
-        return default
-    return value if isinstance(value, int) and value > 0 else default
-
-
-@dataclass(frozen=True)
-class RecordedMessage:
-    key: str
-    log_time_ns: int  # when the recorder received it
-    publish_time_ns: int  # when the sender sent it (its publish_ts_ns), else the log time
-    data: bytes
-    replay_ns: int = 0  # the recorded instant to replay it at, if not its publish time
-
-    @property
-    def due_ns(self) -> int:
-        return self.replay_ns or self.publish_time_ns
-
-
-def _selected(suffix: str, include: list[str] | None, exclude: list[str] | None) -> bool:
-    return ((not include or any(fnmatch.fnmatch(suffix, p) for p in include))
-            and not (exclude and any(fnmatch.fnmatch(suffix, p) for p in exclude)))
-
-
-def read_recording(path: Path, include: list[str] | None = None,
-                   exclude: list[str] | None = None) -> Iterator[RecordedMessage]:
-    """Messages of an MCAP recording in log-time order; ValueError on a file that is not one.
-
-    ``include``/``exclude`` are glob patterns on the key's suffix after ``teleop/<session>/``
-    (e.g. ``imu/*``). The reader skips the other channels' chunks where the file's index allows:
-    a few increments among a minute of 1 kHz robot targets come out at once.
-    """
-    try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            summary = reader.get_summary()
-            topics = None if summary is None else [
-                c.topic for c in summary.channels.values() if _selected(split_key(c.topic)[1], include, exclude)]
-            if topics == []:
-                return
-            for _, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
-                if _selected(split_key(channel.topic)[1], include, exclude):
-                    yield RecordedMessage(channel.topic, message.log_time, message.publish_time, message.data)
-    except (McapError, EOFError, struct.error, ValueError) as exc:  # struct.error: file cut short
-        raise ValueError(f"{path}: not a readable MCAP recording, truncated or corrupt ({exc})") from exc
-
-
-def retarget(key: str, session: str | None) -> str:
-    """The same key under another session id (replay into a fresh session)."""
-    if session is None:
-        return key
-    _, suffix = split_key(key)
-    return f"{ROOT}/{session}/{suffix}"
-
-
-@dataclass(frozen=True)
-class ReplayClock:
-    """The replay's time as a function of the recording's: the first replayed message's publish
-    time becomes ``epoch_start_ns`` and the rest follows ``speed`` times faster.
-
-    One mapping for every timestamp of every message, so the recorded spacing and order of all
-    of them is kept exactly (a sync's Kalman steps and prediction see the recorded sample times,
-    whatever the replay's own scheduling jitter); and a replayed robot's states map back onto
-    the recording's time with ``to_recorded``, to compare them with the recorded ones.
-    """
-
-    recorded_start_ns: int
-    epoch_start_ns: int  # time.time_ns() at the start
-    perf_start_ns: int  # time.perf_counter_ns() at the same moment, for the pacing
-    speed: float = 1.0
-
-    @classmethod
-    def starting_now(cls, recorded_start_ns: int, speed: float = 1.0) -> "ReplayClock":
-        return cls(recorded_start_ns, time.time_ns(), time.perf_counter_ns(), speed)
-
-    def _elapsed_ns(self, recorded_ns: int) -> int:
-        return round((recorded_ns - self.recorded_start_ns) / self.speed)
-
-    def to_replay(self, recorded_ns: int) -> int:
-        """The epoch time [ns] at which a recorded instant is replayed."""
-        return self.epoch_start_ns + self._elapsed_ns(recorded_ns)
-
-    def to_recorded(self, replay_ns: int) -> int:
-        """The recorded instant [epoch ns of the recording] a replay time corresponds to."""
-        return self.recorded_start_ns + round((replay_ns - self.epoch_start_ns) * self.speed)
-
-    def due_perf_ns(self, recorded_ns: int) -> int:
-        """When (perf_counter_ns) a message with this recorded publish time is due."""
-        return self.perf_start_ns + self._elapsed_ns(recorded_ns)
-
-
-def retime(data: bytes, clock: Callable[[int], int] | None, to_session: str | None) -> bytes:
-    """The payload with every timestamp (each top-level ``*_ts_ns``) mapped by ``clock`` (e.g.
-    ``ReplayClock.to_replay``; None keeps them) and its session renamed, so that recorded input
-    looks live to services that compare timestamps with the clock. Payloads that are not JSON
-    objects are returned unchanged (a faithful replay of garbage)."""
-    try:
-        obj = json.loads(data)
-    except ValueError:
-        return data
-    if not isinstance(obj, dict):
-        return data
-    if clock is not None:
-        for field, value in obj.items():
-            if field.endswith("_ts_ns") and isinstance(value, int) and value > 0:
-                obj[field] = clock(value)
-    if to_session is not None and "session" in obj:
-        obj["session"] = to_session
-    return json.dumps(obj, separators=(",", ":")).encode()
-
-
-@dataclass
-class ReplayResult:
-    count: int = 0  # messages published
-    clock: ReplayClock | None = None  # None if there was nothing to replay
-    max_late_s: float = 0.0  # the latest a message went out after it was due (a stalled replay)
-
-
-def replay(session: zenoh.Session, messages: Iterable[RecordedMessage], speed: float = 1.0,
-           to_session: str | None = None, stop: threading.Event | None = None,
-           live_timestamps: bool = True, realtime: bool = False) -> ReplayResult:
-    """Publish recorded messages with their original spacing divided by ``speed``.
-
-    The spacing is the senders' (publish times): a recorder that fell behind and received a burst
-    does not turn it into a burst on replay. Messages go out in the recording's order. The clock
-    starts with the first message, however long finding it in the file took.
-
-    With ``live_timestamps`` (default) every timestamp is mapped through the replay's clock
-    (:class:`ReplayClock`): each message is as old, when it is due, as it was when it was sent.
-
-    ``realtime``: pace from a SCHED_FIFO thread where permitted, like the services' 1 kHz loops
-    (at normal priority, on a loaded host, messages went out up to ~40 ms late), then back to
-    normal priority. Give the messages as a list if they must go out on time: reading the next
-    chunk of a file takes a few tens of milliseconds."""
-    if speed <= 0:
-        raise ValueError(f"speed must be positive, got {speed}")
-    realtime = realtime and request_realtime()
-    try:
-        return _replay(session, messages, speed, to_session, stop, live_timestamps)
-    finally:
-        if realtime:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-
-
-def _replay(session: zenoh.Session, messages: Iterable[RecordedMessage], speed: float,
-            to_session: str | None, stop: threading.Event | None, live_timestamps: bool) -> ReplayResult:
-    publishers: dict[str, zenoh.Publisher] = {}
-    result = ReplayResult()
-    for msg in messages:
-        if stop is not None and stop.is_set():
-            break
-        if result.clock is None:
-            result.clock = ReplayClock.starting_now(msg.due_ns, speed)
-        key = retarget(msg.key, to_session)
-        if key not in publishers:
-            publishers[key] = session.declare_publisher(key, express=True)
-        due = result.clock.due_perf_ns(msg.due_ns)
-        delay = due - time.perf_counter_ns()
-        if delay > 0:
-            time.sleep(delay / 1e9)
-        result.max_late_s = max(result.max_late_s, (time.perf_counter_ns() - due) / 1e9)
-        data = msg.data
-        if live_timestamps or to_session is not None:
-            data = retime(data, result.clock.to_replay if live_timestamps else None, to_session)
-        publishers[key].put(data)
-        result.count += 1
-    return result
+from teleop.recording.read import RecordedMessage, read_recording, selected
+from teleop.recording.replay import ReplayClock
 
 
 #: What the robot host receives from the operator host. Replayed into a fresh sync + robot, they
 #: drive it as in the recorded run (``teleop replay --compare``).
 ROBOT_INPUTS = ("arm/increment", "grip", "cmd")
+
+
 #: What the robot bridge alone receives: replayed into a fresh robot (no sync), they drive it as
 #: in the recorded run (``teleop replay --compare --only robot/target --only cmd``).
 ROBOT_BRIDGE_INPUTS = ("robot/target", "cmd")
@@ -447,15 +184,15 @@ class ReplayCheck:
 
     def __init__(self, session: zenoh.Session, path: Path, to_session: str | None,
                  include: list[str] | None = None, exclude: list[str] | None = None):
-        if _selected("robot/state", include, exclude):
+        if selected("robot/state", include, exclude):
             raise ValueError("a comparison needs the replayed robot's own states: replay its inputs only "
                              f"(e.g. {' '.join('--only ' + k for k in ROBOT_INPUTS)})")
         #: the recorded targets are replayed: a robot alone follows them, no sync runs
-        self.robot_alone = _selected("robot/target", include, exclude)
+        self.robot_alone = selected("robot/target", include, exclude)
         upstream = "robot/target" if self.robot_alone else "arm/increment"
         recorded_session, self.recorded = recorded_robot_states(path)
         messages = [json.loads(m.data) for m in read_recording(path, include=[upstream])
-                    if _selected(upstream, include, exclude) and m.data[:1] == b"{"]
+                    if selected(upstream, include, exclude) and m.data[:1] == b"{"]
         #: the source instants the replayed messages derive from (increments: their own)
         self.sources = {i.get("source_ts_ns") for i in messages}
         seqs = sorted({i.get("seq") for i in messages if isinstance(i.get("seq"), int)})
