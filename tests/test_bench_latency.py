@@ -5,8 +5,9 @@ import numpy as np
 
 from common.percentiles import PercentileWindow, log_histogram
 from schemas.messages import HISTOGRAM_BIN_RATIO, LoopStats
-from teleop.bench.latency import (PAIR_WAIT_NS, ReferenceLoop, count_bad_seconds, goal_checks, pair_ready_ns,
-                                  summarise_loop, summarise_timing)
+from teleop.bench.latency import goal_checks
+from teleop.bench.latency_probe import PAIR_WAIT_NS, pair_ready_ns
+from teleop.bench.loop_reports import ReferenceLoop, count_bad_seconds, summarise_loop, summarise_timing
 from tests.waiting import wait_for
 
 MS = 1_000_000
@@ -48,7 +49,7 @@ def test_a_loop_run_is_summarised_from_its_per_second_reports():
 
 
 def test_a_span_of_reports_is_summarised_from_the_report_before_it():
-    from teleop.bench.latency import with_baseline
+    from teleop.bench.loop_reports import with_baseline
 
     reports = [(t, _loop_second(1000.0, [j] * 1000, o, 1000 * t))
                for t, j, o in ((1, 900.0, 9), (2, 30.0, 1), (3, 40.0, 0), (4, 800.0, 7))]
@@ -178,7 +179,7 @@ def test_the_latency_picture_is_a_png_of_the_distributions_and_the_loops_seconds
 
 def test_only_the_reports_of_seconds_while_the_operator_streamed_count():
     from schemas.messages import ServiceStats
-    from teleop.bench.latency import reports_within
+    from teleop.bench.loop_reports import reports_within
 
     s = 1_000_000_000
     reports = [ServiceStats(session="t", seq=i, source_ts_ns=t, publish_ts_ns=t, service="robot")
@@ -194,7 +195,7 @@ def _probe_and_publishers(zsession, session: str, *key_names: str):
 
     from common.bus import Bus
     from schemas.keys import SessionKeys
-    from teleop.bench.latency import LatencyProbe
+    from teleop.bench.latency_probe import LatencyProbe
 
     keys = SessionKeys(session)
     bus = Bus(zsession, "bench")
