@@ -91,25 +91,19 @@ def _run(zconf: zenoh.Config, session: str, kind: CommandKind, timeout: float) -
     err.print(f"{kind.value}: {what} (confirmed after {took:.2f} s)")
 
 
-@zenoh_command
-def estop(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = 2.0) -> None:
-    """Emergency stop: the robot holds and ignores ENGAGE until `teleop reset` (not a safety function)."""
-    _run(zconf, session, CommandKind.ESTOP, timeout)
+def _command(kind: CommandKind, default_timeout_s: float, doc: str):
+    """The typer command that sends ``kind`` (each of the four differs only in these)."""
+
+    @zenoh_command
+    def command(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = default_timeout_s) -> None:
+        _run(zconf, session, kind, timeout)
+
+    command.__doc__, command.__name__ = doc, kind.value
+    return command
 
 
-@zenoh_command
-def reset(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = 2.0) -> None:
-    """Clear a latched e-stop; the robot stays disengaged until the next engage."""
-    _run(zconf, session, CommandKind.RESET, timeout)
-
-
-@zenoh_command
-def engage(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = 3.0) -> None:
-    """Close the clutch: the robot follows the operator's arm from where both are now."""
-    _run(zconf, session, CommandKind.ENGAGE, timeout)
-
-
-@zenoh_command
-def disengage(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = 2.0) -> None:
-    """Open the clutch: the robot holds, the operator moves freely."""
-    _run(zconf, session, CommandKind.DISENGAGE, timeout)
+estop = _command(CommandKind.ESTOP, 2.0,
+                 "Emergency stop: the robot holds and ignores ENGAGE until `teleop reset` (not a safety function).")
+reset = _command(CommandKind.RESET, 2.0, "Clear a latched e-stop; the robot stays disengaged until the next engage.")
+engage = _command(CommandKind.ENGAGE, 3.0, "Close the clutch: the robot follows the operator's arm from where both are now.")
+disengage = _command(CommandKind.DISENGAGE, 2.0, "Open the clutch: the robot holds, the operator moves freely.")
