@@ -86,6 +86,14 @@ def summarise(scores: list[SessionScore]) -> dict:
     }
 
 
+def within_session_model(session: Session, config: DetectorConfig, fraction: float = DEFAULT_CALIBRATION_FRACTION,
+                         ceiling: bool = False) -> tuple[GraspModel, list[Segment]]:
+    """The within-session protocol's model of ``session`` (fitted on its calibration part, or with
+    ``ceiling`` on its test part) and the test part it is scored on; ModelError if it cannot be fitted."""
+    calibration, test = session.split(fraction)
+    return train(test if ceiling else calibration, config, sources=[session.name], cross_validate=False), test
+
+
 def within_session(
     sessions: list[Session],
     config: DetectorConfig,
@@ -97,12 +105,10 @@ def within_session(
     """Calibrate on the first ``fraction`` of every file, test on the rest (``ceiling``: fit on the test part)."""
     result = BenchResult(CEILING if ceiling else "within-session", config_name)
     for session in sessions:
-        calibration, test = session.split(fraction)
-        fit_on, part = (test, "test") if ceiling else (calibration, "calibration")
         try:
-            model = train(fit_on, config, sources=[session.name], cross_validate=False)
+            model, test = within_session_model(session, config, fraction, ceiling)
         except ModelError as exc:
-            result.skipped.append({"session": session.name, "reason": f"{part} part: {exc}"})
+            result.skipped.append({"session": session.name, "reason": f"{'test' if ceiling else 'calibration'} part: {exc}"})
         else:
             result.sessions.append(evaluate(model, session.name, test))
         if progress:

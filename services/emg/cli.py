@@ -41,6 +41,10 @@ DataOpt = Annotated[list[Path], typer.Option(
     "--data", metavar="SESSION_DIR", help="Session folder(s) with 0.txt and 7.txt (several may follow one --data).")]
 DetectorOpt = Annotated[Detector, typer.Option("--detector", help="Detector configuration (see docs/emg.md).")]
 _EXTRA = {"allow_extra_args": True}  # lets `--data A B C` take several folders, as documented
+PlotOpt = Annotated[Optional[Path], typer.Option(
+    "--plot", metavar="DIR", help="Write pictures here: scores per session, and each session over time.")]
+#: With bench --plot: timelines of this many of the lowest-scoring within-session sessions.
+PLOTTED_SESSIONS = 4
 
 
 def _progress() -> Progress:
@@ -139,6 +143,7 @@ def evaluate(
     data: DataOpt,
     decision: Annotated[Optional[Decision], typer.Option("--decision", help="Override the model's decision rule.")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
+    plot: PlotOpt = None,
 ) -> None:
     """Score a saved model on whole session folders (scoring as in the bench)."""
     from services.emg.bench import evaluate as score, summarise
@@ -156,6 +161,12 @@ def evaluate(
             progress.update(task, item=s.name)
             scores.append(score(model, s.name, list(s.segments), decision.value if decision else None))
             progress.advance(task)
+    if plot:
+        from services.emg.plots import plot_timeline
+
+        plot.mkdir(parents=True, exist_ok=True)
+        for s in sessions:
+            err.print(f"plot: {plot_timeline(f'{model_path.name} on {s.name}', list(s.segments), model, plot / f'emg_{s.name}.png', decision.value if decision else None)}")
     summary = summarise(scores) | {"skipped": []}
     if json_out:
         print(json.dumps(summary | {"model": str(model_path), "sessions": [s.to_dict() for s in scores]}, indent=2))
@@ -175,6 +186,7 @@ def bench(
     calibration_fraction: Annotated[float, typer.Option(
         "--calibration-fraction", min=0.01, max=0.99, help="Within-session: calibrate on the first F of every file.")] = 0.4,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON: one object per run (a list if several).")] = False,
+    plot: PlotOpt = None,
 ) -> None:
     """Benchmark configurations on every participant under ROOT (within- and cross-session)."""
     from services.emg.bench import run_protocol
@@ -194,6 +206,8 @@ def bench(
                 task = progress.add_task(f"{prot} {name}", total=len(sessions), item="")
                 results.append(run_protocol(prot, sessions, detector_config(name), name, calibration_fraction,
                                             progress=lambda item, t=task: progress.update(t, advance=1, item=item)))
+    if plot:
+        _plot_bench(plot, results, sessions, calibration_fraction)
     if json_out:
         dicts = [r.to_dict() for r in results]
         print(json.dumps(dicts[0] if len(dicts) == 1 else dicts, indent=2))
@@ -203,6 +217,24 @@ def bench(
     for r in results:
         for s in r.skipped:
             out.print(f"[yellow]skipped[/] {r.protocol}/{r.config} {s['session']}: {s['reason']}")
+
+
+def _plot_bench(folder: Path, results: list, sessions: list, fraction: float) -> None:
+    """The sorted per-session scores, and the timelines of the lowest within-session sessions."""
+    from services.emg.bench import within_session_model
+    from services.emg.plots import plot_scores, plot_timeline
+
+    folder.mkdir(parents=True, exist_ok=True)
+    err.print(f"plot: {plot_scores(results, folder / 'emg_bench_scores.png')}")
+    within = [r for r in results if r.protocol == "within-session"]
+    if not within:
+        return
+    run = within[-1]  # the last detector asked for: robust by default
+    by_name = {s.name: s for s in sessions}
+    for score in sorted(run.sessions, key=lambda s: s.balanced_accuracy)[:PLOTTED_SESSIONS]:
+        model, test = within_session_model(by_name[score.session], detector_config(run.config), fraction)
+        title = f"within-session, {run.config}: {score.session} test part (BA {score.balanced_accuracy:.3f})"
+        err.print(f"plot: {plot_timeline(title, test, model, folder / f'emg_within_{score.session}.png')}")
 
 
 @emg_app.command()
