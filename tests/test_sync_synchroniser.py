@@ -172,18 +172,21 @@ def test_estop_refuses_engage_until_reset(sync):
 def test_gripper_follows_the_grip_state_and_holds_when_it_stops(sync, caplog):
     clock = Clock(sync)
     sync.set_robot_state(robot_state())
+    increments = line(200)
     assert not clock.run(1).gripper_closed, "open before any grasp decision"
     sync.set_grip(GripState(session="t", seq=0, source_ts_ns=T0, probability=0.9, closed=True), clock.now)
-    assert clock.run(400).gripper_closed
+    clock.deliver(increments[:20])  # 400 ms of arm motion
+    assert clock.targets[-1].gripper_closed
     assert sync.counters()["grip_stale_episodes"] == 0
     with caplog.at_level(logging.WARNING, logger="sync"):
-        assert clock.run(2000).gripper_closed, "a stopped decision stream must not release the load"
-    assert sync.counters()["grip_stale_episodes"] == 1
+        clock.deliver(increments[20:100])  # the grasp decisions stopped, the arm goes on
+        assert all(t.gripper_closed for t in clock.targets[-1600:]), "a stopped decision stream must not release"
+    assert sync.counters()["grip_stale_episodes"] == 1, "counted once, while the arm's increments came"
     assert "grasp decisions stopped" in caplog.text
     sync.set_grip(GripState(session="t", seq=1, source_ts_ns=T0, probability=0.1, closed=False), clock.now)
     assert not clock.run(1).gripper_closed
-    assert not clock.run(2000).gripper_closed, "held open as well"
-    assert sync.counters()["grip_stale_episodes"] == 2
+    assert not clock.run(2000).gripper_closed, "both streams stopped: held open"
+    assert sync.counters()["grip_stale_episodes"] == 1, "the operator gone (no increments either) is no fault"
 
 
 def test_stream_bookkeeping_drops_duplicates_and_counts_gaps_and_lateness():

@@ -40,6 +40,11 @@ class IncrementStream:
         self._recent: deque[int] = deque(maxlen=_RECENT)
         self.counts: Counter[str] = Counter()
 
+    @property
+    def last_recv_ns(self) -> int | None:
+        """Local receive time of the newest accepted increment [ns]."""
+        return self._last_recv_ns
+
     def classify(self, seq: int, prev_seq: int, recv_ns: int) -> Verdict:
         self.counts["received"] += 1
         if seq in self._recent:

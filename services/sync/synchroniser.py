@@ -59,6 +59,9 @@ class Synchroniser:
 
     #: Longest wait for an increment sampled after the engage instant [s] (see the module doc).
     ENGAGE_WAIT_S = 1.0
+    #: The arm's stream counts as alive (the operator operating) with an increment this recent [s]:
+    #: two 50 Hz periods and a Bluetooth bunch.
+    ARM_ALIVE_S = 0.1
 
     def __init__(self, smoother: Smoother, grip: GripperLatch | None = None,
                  stream: IncrementStream | None = None, engage_wait_s: float = ENGAGE_WAIT_S):
@@ -81,6 +84,7 @@ class Synchroniser:
         self._last: TargetPose | None = None  # the last valid target
         self._faulted = False  # set by control (which must not log), reported by check
         self._grip_stale_reported = 0  # stale grip episodes already logged (control counts them)
+        self._arm_alive_ns = int(self.ARM_ALIVE_S * 1e9)
 
     # -- inputs, any thread ----------------------------------------------------------------------
     def push_increment(self, increment: ArmIncrement, recv_ns: int) -> None:
@@ -124,8 +128,8 @@ class Synchroniser:
             if self.grip.stale_episodes != self._grip_stale_reported:
                 self._grip_stale_reported = self.grip.stale_episodes
                 if _log_sparsely(self._grip_stale_reported):
-                    log.warning("grasp decisions stopped: the gripper holds its last state (stale episode %d)",
-                                self._grip_stale_reported)
+                    log.warning("grasp decisions stopped while the arm's increments keep coming: the gripper "
+                                "holds its last state (stale episode %d)", self._grip_stale_reported)
             while self._queue:
                 item, recv_ns = self._queue.popleft()
                 if isinstance(item, Command):
@@ -213,7 +217,7 @@ class Synchroniser:
                     p, q = self.smoother.tick(now_ns)
                     ts = self.smoother.source_ts_ns
             elif self._hold is not None:
-                target = self._hold._replace(gripper_closed=self.grip.closed(now_ns))
+                target = self._hold._replace(gripper_closed=self._gripper(now_ns))
                 self._last = target
                 return target
             elif self._robot_pose is not None:
@@ -227,9 +231,13 @@ class Synchroniser:
                 self.clutch.fault()
                 self._hold_last()
                 return self._hold
-            target = TargetPose(p, q, self.grip.closed(now_ns), self.clutch.engaged, ts)
+            target = TargetPose(p, q, self._gripper(now_ns), self.clutch.engaged, ts)
             self._last = target
             return target
+
+    def _gripper(self, now_ns: int) -> bool:
+        last = self.stream.last_recv_ns
+        return self.grip.closed(now_ns, operating=last is not None and now_ns - last <= self._arm_alive_ns)
 
     def counters(self) -> dict[str, int]:
         """For ServiceStats: increments received/applied/late/…, commands, engages."""
