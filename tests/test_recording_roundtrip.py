@@ -121,9 +121,11 @@ def _replay_into_fresh(mcap: Path, services: list[ServiceSpec], replay_args: lis
     if took:
         takes_ms = max(takes_ms, float(took.group(1)))
     missing = re.search(r"the recording misses \d+ increments \(seq gaps\), (\d+) of them taken", report)
-    if late_ms > MAX_LATE_MS or takes_ms > MAX_TAKE_OFFSET_MS or (missing and int(missing.group(1))):
-        pytest.skip(f"host overloaded, the replay cannot be faithful: {report}")
     compared, span_s, travel_mm, deviation_mm, shared_percent = (float(g) for g in found.groups())
+    overloaded = late_ms > MAX_LATE_MS or takes_ms > MAX_TAKE_OFFSET_MS or (missing and int(missing.group(1)))
+    faithful = deviation_mm < max_deviation_mm and shared_percent >= 90 and replay.returncode == 0
+    if overloaded and not faithful:  # the load excuses an unfaithful replay only, never skips a faithful one
+        pytest.skip(f"host overloaded, the replay cannot be faithful: {report}")
     assert compared > 400 and span_s > 4.0, report  # the whole engagement: from the engage to the final hold
     assert travel_mm > 95.0, report  # the robot drew the 10 cm line
     assert deviation_mm < max_deviation_mm, report
