@@ -155,6 +155,7 @@ class CommandKind(str, Enum):
     RESET = "reset"  # clear a latched e-stop (the robot stays disengaged)
     CALIBRATE = "calibrate"  # operator is in the reference pose: re-estimate band offsets
     REZERO = "rezero"  # remove accumulated yaw drift without moving the robot
+    RELEASE = "release"  # open the gripper now (it holds when grasp decisions stop); the next decision rules
 
 
 class Command(Message):

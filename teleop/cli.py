@@ -28,10 +28,11 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                                   "lsl-outlet": "teleop.lsl_outlet:lsl_outlet",
                                   "poll-idle": "teleop.idle_poll:poll_idle",
                                   "status": "teleop.status:status",
-                                  "estop": "teleop.clutch_commands:estop",
-                                  "reset": "teleop.clutch_commands:reset",
-                                  "engage": "teleop.clutch_commands:engage",
-                                  "disengage": "teleop.clutch_commands:disengage"}))
+                                  "estop": "teleop.operator_commands:estop",
+                                  "reset": "teleop.operator_commands:reset",
+                                  "engage": "teleop.operator_commands:engage",
+                                  "disengage": "teleop.operator_commands:disengage",
+                                  "release": "teleop.operator_commands:release"}))
 bench_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Benchmarks: print a table, or JSON with --json.",
                         cls=lazy_group({"tracking": "teleop.bench.tracking:tracking",
                                         "latency": "teleop.bench.latency:latency",

@@ -26,7 +26,7 @@ def test_help_lists_every_lazy_command_with_its_help():
     assert "S_RMSE" in result.output  # the tracking bench's own docstring, so it was loaded
     top = CliRunner().invoke(app, ["--help"])
     for name in ("emg", "calibrate", "rezero", "lsl-outlet", "up", "replay", "status", "estop", "reset", "engage",
-                 "disengage"):
+                 "disengage", "release"):
         assert name in top.output
 
 

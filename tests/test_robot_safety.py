@@ -253,6 +253,22 @@ def test_engage_command_rearms_after_a_reset():
     assert h.out.status is RobotStatus.OK and np.linalg.norm(h.position - (START + [0.05, 0, 0])) < 1e-9
 
 
+def test_release_opens_the_gripper_while_holding_but_not_under_an_estop():
+    h = Harness()
+    h.run(50, target(START, gripper_closed=True))
+    assert h.out.gripper_closed
+    h.run(50, target(START, engaged=False, gripper_closed=True))  # disengaged: the gripper holds
+    assert h.out.gripper_closed and h.out.status is RobotStatus.NOT_ENGAGED
+    h.gov.command(CommandKind.ESTOP)
+    h.gov.command(CommandKind.RELEASE)
+    h.run(10, target(START, engaged=False, gripper_closed=True))
+    assert h.out.gripper_closed, "an e-stop moves nothing, the fingers included"
+    h.gov.command(CommandKind.RESET)
+    h.gov.command(CommandKind.RELEASE)
+    h.run(10, target(START, engaged=False, gripper_closed=True))
+    assert not h.out.gripper_closed, "the explicit release acts while the robot holds"
+
+
 @pytest.mark.parametrize(
     "bad",
     [

@@ -189,6 +189,18 @@ def test_gripper_follows_the_grip_state_and_holds_when_it_stops(sync, caplog):
     assert sync.counters()["grip_stale_episodes"] == 1, "the operator gone (no increments either) is no fault"
 
 
+def test_release_opens_a_held_gripper_until_the_next_grasp_decision(sync):
+    clock = Clock(sync)
+    sync.set_robot_state(robot_state())
+    sync.set_grip(GripState(session="t", seq=0, source_ts_ns=T0, probability=0.9, closed=True), clock.now)
+    assert clock.run(1000).gripper_closed, "held closed: the decisions stopped"
+    sync.push_command(command(CommandKind.RELEASE), clock.now)
+    assert not clock.run(4).gripper_closed and not clock.run(2000).gripper_closed
+    assert sync.counters()["releases"] == 1 and sync.clutch.state is ClutchState.DISENGAGED  # the clutch untouched
+    sync.set_grip(GripState(session="t", seq=1, source_ts_ns=T0, probability=0.9, closed=True), clock.now)
+    assert clock.run(1).gripper_closed, "the next grasp decision rules again"
+
+
 def test_stream_bookkeeping_drops_duplicates_and_counts_gaps_and_lateness():
     sync = Synchroniser(make_smoother("paper"))
     clock = Clock(sync)

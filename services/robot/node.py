@@ -80,7 +80,8 @@ class RobotNode:
 
     # -- zenoh threads -------------------------------------------------------------------------
     def _on_command(self, msg: Command, _key: str) -> None:
-        if msg.kind in (CommandKind.ESTOP, CommandKind.RESET, CommandKind.ENGAGE, CommandKind.DISENGAGE):
+        if msg.kind in (CommandKind.ESTOP, CommandKind.RESET, CommandKind.ENGAGE, CommandKind.DISENGAGE,
+                        CommandKind.RELEASE):
             self._commands.append(msg.kind)
             self.ctx.log.info("command %s from %s", msg.kind.value, msg.issuer)
 

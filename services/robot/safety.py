@@ -124,6 +124,11 @@ class TargetGovernor:
             self.needs_engage = self._needs_edge
         elif kind is CommandKind.DISENGAGE:
             self.needs_engage = True
+        elif kind is CommandKind.RELEASE and not self.estopped:
+            # Also while holding (the gripper follows targets only while following): the operator's
+            # explicit release of a gripper that held when the grasp decisions stopped. An e-stop
+            # moves nothing, the fingers included.
+            self.gripper_closed = False
 
     def require_fresh_engage(self) -> None:
         """Start-up guard of a robot service: hold until the target stream shows a new engagement.

@@ -91,7 +91,7 @@ class Synchroniser:
         self._queue.append((increment, recv_ns))
 
     def push_command(self, command: Command, recv_ns: int) -> None:
-        if command.kind in Clutch.COMMANDS:
+        if command.kind in Clutch.COMMANDS or command.kind is CommandKind.RELEASE:
             self._queue.append((command, recv_ns))
 
     def set_robot_state(self, state: RobotState) -> None:
@@ -140,6 +140,11 @@ class Synchroniser:
 
     def _on_command(self, command: Command, recv_ns: int) -> None:
         self.counts["commands"] += 1
+        if command.kind is CommandKind.RELEASE:  # the gripper's, not the clutch's
+            self.grip.release(recv_ns)
+            self.counts["releases"] += 1
+            log.info("release from %s: gripper open until the next grasp decision", command.issuer)
+            return
         before = self.clutch.command(command.kind)
         after = self.clutch.state
         if before is not ClutchState.PENDING and after is ClutchState.PENDING:

@@ -1,15 +1,16 @@
-"""`teleop estop / reset / engage / disengage` against a real robot service over a real router."""
+"""`teleop estop / reset / engage / disengage / release` against real robot and sync services over a real router."""
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from common.bus import Bus
 from schemas.keys import SessionKeys
-from schemas.messages import CommandKind, RobotState, RobotStatus
-from teleop.clutch_commands import confirmed
+from schemas.messages import CommandKind, GripState, RobotState, RobotStatus, RobotTarget
+from teleop.operator_commands import confirmed
 from tests.waiting import wait_for
 
 pytestmark = pytest.mark.integration
@@ -30,6 +31,9 @@ def test_what_confirms_each_command():
     assert [confirmed(CommandKind.RESET, s) for s in (estopped, holding, following)] == [False, True, True]
     assert [confirmed(CommandKind.ENGAGE, s) for s in (estopped, holding, following)] == [False, False, True]
     assert [confirmed(CommandKind.DISENGAGE, s) for s in (estopped, holding, following)] == [True, True, False]
+    targets = [RobotTarget(session="s", seq=0, source_ts_ns=1, position_m=(0.4, 0.0, 0.4), quaternion=(0.0, 1.0, 0.0, 0.0),
+                           gripper_closed=closed, engaged=False) for closed in (True, False)]
+    assert [confirmed(CommandKind.RELEASE, t) for t in targets] == [False, True]
 
 
 def teleop(command: str, endpoint: str, *extra: str) -> subprocess.CompletedProcess:
@@ -67,3 +71,32 @@ def test_estop_reset_and_the_clutch_on_a_real_robot(router_endpoint, zsession, t
 def test_a_nonpositive_timeout_is_refused():
     result = subprocess.run([TELEOP, "estop", "--timeout", "0"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "must be positive" in result.stderr
+
+
+def service(name: str, endpoint: str, log_path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", f"services.{name}", "-m", "client", "-e", endpoint,
+                             "--no-multicast-scouting", "--session", KEYS.session],
+                            stdout=open(log_path, "w"), stderr=subprocess.STDOUT)
+
+
+def test_release_opens_the_gripper_the_sync_holds_after_the_grasp_decisions_stopped(router_endpoint, zsession, tmp_path):
+    targets: list[RobotTarget] = []  # the sync publishes once it has the robot's pose
+    bus = Bus(zsession, "test")
+    bus.subscribe(KEYS.robot_target, RobotTarget, lambda m, _k: targets.append(m))
+    procs = [service("robot", router_endpoint, tmp_path / "robot.log"), service("sync", router_endpoint, tmp_path / "sync.log")]
+    try:
+        wait_for(lambda: targets, 120, "the sync's targets")
+        grip = bus.publisher(KEYS.grip, block=True)
+        grip.put(GripState(session=KEYS.session, seq=0, source_ts_ns=1, probability=0.9, closed=True))  # then nothing
+        wait_for(lambda: targets[-1].gripper_closed, 5, "the target's gripper closed")
+        time.sleep(1.0)  # the decisions have been stale for a second: the sync holds the gripper closed
+        assert targets[-1].gripper_closed
+        result = teleop("release", router_endpoint)
+        assert result.returncode == 0 and "the sync commands the gripper open" in result.stderr, result.stderr
+        time.sleep(0.5)
+        assert not targets[-1].gripper_closed, "open until the next grasp decision"
+    finally:
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            proc.wait(timeout=20)
