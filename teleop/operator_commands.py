@@ -40,6 +40,7 @@ RESEND_S = 0.25
 TimeoutOpt = Annotated[float, typer.Option(help="Give up (exit code 1) if the stack does not confirm the "
                                                 "command within this many seconds.")]
 
+
 @dataclass(frozen=True)
 class Confirmation:
     """Which message shows that a command took effect, and how to say it."""
@@ -74,7 +75,6 @@ def send_until_confirmed(zconf: zenoh.Config, session: str, kind: CommandKind, t
     keys = SessionKeys(session)
     done = threading.Event()
     start = time.monotonic()
-
     confirmation = CONFIRMS[kind]
 
     def on_message(msg: Message, _key: str) -> None:
@@ -112,7 +112,7 @@ def _run(zconf: zenoh.Config, session: str, kind: CommandKind, timeout: float) -
 
 
 def _command(kind: CommandKind, default_timeout_s: float, doc: str):
-    """The typer command that sends ``kind`` (each of the four differs only in these)."""
+    """The typer command that sends ``kind`` (the commands differ only in these)."""
 
     @zenoh_command
     def command(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = default_timeout_s) -> None:

@@ -31,12 +31,13 @@ def plot_scores(results: list[BenchResult], path: Path) -> Path:
     protocols = list(dict.fromkeys(r.protocol for r in results))
     fig, axes = plt.subplots(1, len(protocols), figsize=(6.5 * len(protocols), 4.2), squeeze=False)
     for ax, protocol in zip(axes[0], protocols):
-        for r in (r for r in results if r.protocol == protocol):
+        runs = [r for r in results if r.protocol == protocol]
+        for r in runs:
             scores = sorted((s.balanced_accuracy, s.session) for s in r.sessions if np.isfinite(s.balanced_accuracy))
             p10 = r.summary()["p10_balanced_accuracy"]
             ax.plot(range(1, len(scores) + 1), [b for b, _ in scores], marker="o", ms=3, lw=1,
                     label=f"{r.config}: p10 {p10:.3f}")
-            if r is results[-1] or r.config == "robust":
+            if r is runs[-1]:  # the lowest sessions named once, for the last detector asked for (robust by default)
                 for rank, (ba, session) in enumerate(scores[:5], start=1):
                     ax.annotate(session, (rank, ba), xytext=(6, -3), textcoords="offset points", fontsize=7)
         if protocol in P10_GOALS:
