@@ -94,7 +94,7 @@ class StatusBoard:
                 problems.append(f"{name}: alive but no stats yet")
             elif age > STATS_STALE_S:
                 problems.append(f"{name}: no stats for {age:.1f} s")
-            problems += [f"{name}: {k} = {v}" for k, v in s["problem_counters"].items()]
+            problems += [f"{name}: {k} = {v}" for k, v in s["fault_counters"].items()]
         if robot is not None:
             if robot["age_s"] > ROBOT_STALE_S:
                 problems.append(f"robot: no state for {robot['age_s']:.1f} s")
@@ -113,7 +113,7 @@ class StatusBoard:
                              "overruns": loop.overruns}
                       for name, loop in (stats.loops.items() if stats else ())},
             "counters": counters,
-            "problem_counters": {k: v for k, v in counters.items() if v and is_fault(k)},
+            "fault_counters": {k: v for k, v in counters.items() if v and is_fault(k)},
         }
 
     def _robot_report(self, now_ns: int) -> dict | None:
@@ -178,7 +178,7 @@ def reporting(report: dict, service: str) -> bool:
 
 def fault_counters(report: dict) -> dict[str, int]:
     """Every nonzero fault counter of a report, as ``{"<service>: <counter>": count}``."""
-    return {f"{name}: {k}": v for name, s in report["services"].items() for k, v in s["problem_counters"].items()}
+    return {f"{name}: {k}": v for name, s in report["services"].items() for k, v in s["fault_counters"].items()}
 
 
 @zenoh_command
@@ -192,7 +192,7 @@ def status(
         help="With --once: exit code 1 unless this service is alive and reporting (repeatable; a container "
              "health check).")] = None,
 ) -> None:
-    """Health of a running session: services alive, loop timing, problem counters, robot status, gripper."""
+    """Health of a running session: services alive, loop timing, fault counters, robot status, gripper."""
     for flag, given in (("--json", json_out), ("--expect", expect)):
         if given and once is None:
             raise typer.BadParameter(f"{flag} needs --once SECONDS", param_hint=flag)

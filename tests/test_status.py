@@ -93,7 +93,7 @@ def test_status_of_a_real_service_shows_its_dropped_garbage_and_then_its_absence
         report = json.loads(result.stdout)
         emg_report = report["services"]["emg"]
         assert emg_report["alive"] is True and emg_report["stats_age_s"] < STATS_STALE_S
-        assert emg_report["problem_counters"] == {f"dropped:{keys.emg_raw}": 3}
+        assert emg_report["fault_counters"] == {f"dropped:{keys.emg_raw}": 3}
         assert f"emg: dropped:{keys.emg_raw} = 3" in report["problems"]
         expected = subprocess.run([TELEOP, "status", *flags, "--once", "1.5", "--expect", "emg", "--expect", "robot"],
                                   capture_output=True, text=True, timeout=60)
