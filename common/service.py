@@ -43,6 +43,24 @@ def setup_logging(service: str, level: str | None = None) -> None:
     )
 
 
+def set_on_signals(event: threading.Event, name: str) -> None:
+    """Set ``event`` on SIGINT or SIGTERM (call from the main thread).
+
+    A handler runs on the main thread between two bytecodes, possibly while that thread holds the
+    event's lock inside ``wait()``: setting the event from the handler can deadlock (seen: an emg
+    service that SIGTERM never stopped). ``SimpleQueue.put`` is reentrant; a thread sets the event.
+    """
+    signalled: queue.SimpleQueue = queue.SimpleQueue()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: signalled.put(None))
+
+    def set_when_signalled() -> None:
+        signalled.get()
+        event.set()
+
+    threading.Thread(target=set_when_signalled, name=f"{name}-signals", daemon=True).start()
+
+
 class ServiceContext:
     """Everything a service needs around its pure logic."""
 
@@ -69,7 +87,7 @@ class ServiceContext:
         if self._realtime_io:
             request_realtime_io()
         if self._install_signals and threading.current_thread() is threading.main_thread():
-            self._stop_on_signals()
+            set_on_signals(self.stop_event, self.name)
         self.session = zenoh.open(self._zconf)
         self.bus = Bus(self.session, self.name, impairment=impairment)
         if impairment is not None and impairment.control:  # benchmarks change it while we run
@@ -93,20 +111,6 @@ class ServiceContext:
         except Exception:  # closing a session whose router vanished must not mask the real error
             self.log.debug("error while closing the zenoh session", exc_info=True)
         self.log.info("stopped")
-
-    def _stop_on_signals(self) -> None:
-        # A handler runs on the main thread between two bytecodes, possibly while that thread holds
-        # stop_event's lock inside wait(): setting the event from the handler can deadlock (seen: an
-        # emg service that SIGTERM never stopped). SimpleQueue.put is reentrant; a thread sets it.
-        signalled: queue.SimpleQueue = queue.SimpleQueue()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: signalled.put(None))
-
-        def stop_when_signalled() -> None:
-            signalled.get()
-            self.stop()
-
-        threading.Thread(target=stop_when_signalled, name=f"{self.name}-signals", daemon=True).start()
 
     # -- for the service ---------------------------------------------------------------------
     def stop(self) -> None:

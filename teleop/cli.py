@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import signal
 import threading
 import time
 from pathlib import Path
@@ -151,9 +150,10 @@ def replay(
 
 
 def _stop_on_signals() -> threading.Event:
+    from common.service import set_on_signals
+
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    set_on_signals(stop, "teleop")
     return stop
 
 

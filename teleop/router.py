@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 
 import typer
 import zenoh
 
 from common.rate import request_realtime_io
-from common.service import setup_logging
+from common.service import set_on_signals, setup_logging
 from common.zenoh_args import zenoh_command
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -23,8 +22,7 @@ def router(zconf: zenoh.Config) -> None:
     log = logging.getLogger("router")
     zconf.insert_json5("mode", '"router"')
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    set_on_signals(stop, "router")
     request_realtime_io()  # its threads inherit it: it routes the 1 kHz targets
     with zenoh.open(zconf) as session:
         log.info("router %s listening on %s", session.zid(), zconf.get_json("listen/endpoints"))

@@ -35,11 +35,14 @@ DEFAULT_CALIBRATION_FRACTION = 0.4
 Progress = Callable[[str], None]
 
 
+def decisions(model: GraspModel, probabilities: np.ndarray, decision: str | None = None) -> np.ndarray:
+    """Causal decisions of ``model``'s rule (or ``decision``), from reset, over time-ordered probabilities."""
+    return run(make_decision(decision or model.decision, model.decision_period_s), probabilities)
+
+
 def decide(model: GraspModel, segment: Segment, decision: str | None = None) -> np.ndarray:
     """Causal per-window decisions of ``model`` over one segment (decision rule from reset)."""
-    probabilities = model.probabilities(window_features(segment.emg, model.features))
-    rule = make_decision(decision or model.decision, model.decision_period_s)
-    return run(rule, probabilities)
+    return decisions(model, model.probabilities(window_features(segment.emg, model.features)), decision)
 
 
 def evaluate(model: GraspModel, name: str, segments: list[Segment], decision: str | None = None) -> SessionScore:

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import NullFormatter, ScalarFormatter  # noqa: E402
 
-from services.emg.bench import BenchResult, decide  # noqa: E402
+from services.emg.bench import BenchResult, decisions  # noqa: E402
 from services.emg.dataset import Segment  # noqa: E402
 from services.emg.features import window_ends, window_features  # noqa: E402
 from services.emg.model import GraspModel  # noqa: E402
@@ -65,7 +65,7 @@ def plot_timeline(name: str, segments: list[Segment], model: GraspModel, path: P
         ends = window_ends(len(seg), fc)
         t_dec = ends / rate
         probability = model.probabilities(window_features(seg.emg, fc))
-        closed = decide(model, seg, decision)
+        closed = decisions(model, probability, decision)
         targets = window_targets(seg, fc)
         for ax in (top, bottom):  # the prompt: squeeze shaded
             ax.fill_between(t, 0, 1, where=seg.grip, transform=ax.get_xaxis_transform(), color="tab:orange",

@@ -27,10 +27,6 @@ class GripperLatch:
         # One tuple assignment: the zenoh thread writes, the control loop reads, no lock needed.
         self._state = (bool(closed), recv_ns)
 
-    def release(self, recv_ns: int) -> None:
-        """Command RELEASE: open as if a decision 'open' had arrived; the next real one rules again."""
-        self.update(False, recv_ns)
-
     def closed(self, now_ns: int, operating: bool) -> bool:
         """The gripper command at ``now_ns``; ``operating``: the arm's increments still arrive."""
         state = self._state

@@ -141,7 +141,7 @@ class Synchroniser:
     def _on_command(self, command: Command, recv_ns: int) -> None:
         self.counts["commands"] += 1
         if command.kind is CommandKind.RELEASE:  # the gripper's, not the clutch's
-            self.grip.release(recv_ns)
+            self.grip.update(False, recv_ns)  # as if a decision 'open' had come: the next real one rules
             self.counts["releases"] += 1
             log.info("release from %s: gripper open until the next grasp decision", command.issuer)
             return
