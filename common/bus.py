@@ -11,13 +11,14 @@ import logging
 import threading
 import time
 from collections import Counter
-from typing import Callable, Generic, TypeVar
+from collections.abc import Callable
+from typing import Generic, TypeVar
 
 import zenoh
 from pydantic import ValidationError
 
 from common.counters import Counters
-from common.impair import IMPAIR_COUNTERS, Impairment, ImpairedLink
+from common.impair import IMPAIR_COUNTERS, ImpairedLink, Impairment
 from schemas.keys import SessionKeys
 from schemas.messages import Message
 from schemas.topics import subscriptions
@@ -67,7 +68,7 @@ class Polled(Generic[M]):
     not log.
     """
 
-    def __init__(self, bus: "Bus", key: str, model: type[M], capacity: int):
+    def __init__(self, bus: Bus, key: str, model: type[M], capacity: int):
         self.key = key
         self._bus = bus
         self._model = model
@@ -78,7 +79,9 @@ class Polled(Generic[M]):
         out = []
         while (sample := self._sub.try_recv()) is not None:
             if sample.kind == zenoh.SampleKind.PUT:
-                msg = self._bus.decode(self.key, sample.payload.to_bytes(), self._model, log_now=False)
+                msg = self._bus.decode(
+                    self.key, sample.payload.to_bytes(), self._model, log_now=False
+                )
                 if msg is not None:
                     out.append(msg)
         return out
@@ -94,12 +97,16 @@ class Bus:
     duplicate and reorder their puts as it says; without one, puts go straight to zenoh.
     """
 
-    def __init__(self, session: zenoh.Session, service: str = "teleop", impairment: Impairment | None = None):
+    def __init__(
+        self, session: zenoh.Session, service: str = "teleop", impairment: Impairment | None = None
+    ):
         self.session = session
         self.service = service
         self._impaired = ImpairedLink(impairment) if impairment is not None else None
         if impairment is not None:
-            log.warning("%s: network impairment %s on %s", service, impairment, ", ".join(impairment.keys))
+            log.warning(
+                "%s: network impairment %s on %s", service, impairment, ", ".join(impairment.keys)
+            )
         self.received: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
         self._lock = threading.Lock()
@@ -142,14 +149,18 @@ class Bus:
         self._subscribers.append(sub)
         return sub
 
-    def subscribe_registered(self, keys: SessionKeys, name: str, handlers: dict[str, Callable[[Message, str], None]]) -> None:
+    def subscribe_registered(
+        self, keys: SessionKeys, name: str, handlers: dict[str, Callable[[Message, str], None]]
+    ) -> None:
         """Subscribe to every topic the registry (``schemas.topics``) lists ``name`` as a subscriber
         of, each with its model and ``handlers[topic key]``. ValueError when the handlers and the
         registry disagree, so neither can drift from the other."""
         registered = {t.key: t for t in subscriptions(name)}
         if set(handlers) != set(registered):
-            raise ValueError(f"{name}: handlers for {sorted(handlers)}, but schemas/topics.py lists "
-                             f"{sorted(registered)}")
+            raise ValueError(
+                f"{name}: handlers for {sorted(handlers)}, but schemas/topics.py lists "
+                f"{sorted(registered)}"
+            )
         for key, handler in handlers.items():
             self.subscribe(keys.key(key), registered[key].model, handler)
 

@@ -10,8 +10,8 @@ published as a count, and its service logs a warning once.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from fnmatch import fnmatchcase
-from typing import Callable, Iterable
 
 from schemas.messages import CounterKind
 
@@ -19,17 +19,23 @@ from schemas.messages import CounterKind
 class Counters:
     """The kinds of a component's counters, by exact name or ``fnmatch`` pattern."""
 
-    def __init__(self, fault: Iterable[str] = (), link: Iterable[str] = (), count: Iterable[str] = ()):
+    def __init__(
+        self, fault: Iterable[str] = (), link: Iterable[str] = (), count: Iterable[str] = ()
+    ):
         self._exact: dict[str, CounterKind] = {}
         self._patterns: list[tuple[str, CounterKind]] = []
-        for kind, names in ((CounterKind.FAULT, fault), (CounterKind.LINK, link), (CounterKind.COUNT, count)):
+        for kind, names in (
+            (CounterKind.FAULT, fault),
+            (CounterKind.LINK, link),
+            (CounterKind.COUNT, count),
+        ):
             for name in names:
                 if any(c in name for c in "*?["):
                     self._patterns.append((name, kind))
                 else:
                     self._exact[name] = kind
 
-    def __add__(self, other: "Counters") -> "Counters":
+    def __add__(self, other: Counters) -> Counters:
         out = Counters()
         out._exact = {**self._exact, **other._exact}
         out._patterns = self._patterns + other._patterns

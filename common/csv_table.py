@@ -24,17 +24,23 @@ def read_time_table(path: Path, header: list[str]) -> np.ndarray:
     except OSError as exc:
         raise CsvFormatError(f"{path}: cannot read: {exc.strerror}") from exc
     if text and not text.endswith("\n"):
-        raise CsvFormatError(f"{path}: truncated? the last line has no line end (add one if the file is complete)")
+        raise CsvFormatError(
+            f"{path}: truncated? the last line has no line end (add one if the file is complete)"
+        )
     reader = csv.reader(text.splitlines())
     found = next(reader, None)
     if found is None or [h.strip() for h in found] != header:
-        raise CsvFormatError(f"{path}: line 1: header must be {','.join(header)}, got {','.join(found or [])!r}")
+        raise CsvFormatError(
+            f"{path}: line 1: header must be {','.join(header)}, got {','.join(found or [])!r}"
+        )
     rows: list[list[float]] = []
     for line_no, row in enumerate(reader, start=2):
         if not row:
             continue
         if len(row) != len(header):
-            raise CsvFormatError(f"{path}: line {line_no}: expected {len(header)} fields, got {len(row)} (truncated?)")
+            raise CsvFormatError(
+                f"{path}: line {line_no}: expected {len(header)} fields, got {len(row)} (truncated?)"
+            )
         try:
             values = [float(v) for v in row]
         except ValueError as exc:
@@ -42,7 +48,9 @@ def read_time_table(path: Path, header: list[str]) -> np.ndarray:
         if not np.all(np.isfinite(values)):
             raise CsvFormatError(f"{path}: line {line_no}: non-finite value")
         if rows and values[0] <= rows[-1][0]:
-            raise CsvFormatError(f"{path}: line {line_no}: {header[0]} must increase ({values[0]} after {rows[-1][0]})")
+            raise CsvFormatError(
+                f"{path}: line {line_no}: {header[0]} must increase ({values[0]} after {rows[-1][0]})"
+            )
         rows.append(values)
     if not rows:
         raise CsvFormatError(f"{path}: no rows after the header")

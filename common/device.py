@@ -62,7 +62,9 @@ class ScriptCommand:
 
     source_ts_ns: int
     kind: CommandKind
-    issuer: str = "virtual-operator"  # who gave it (Command.issuer): the script, a clutch gesture, ...
+    issuer: str = (
+        "virtual-operator"  # who gave it (Command.issuer): the script, a clutch gesture, ...
+    )
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ not drift however long each iteration takes.
 from __future__ import annotations
 
 import time
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 import zenoh
@@ -36,14 +36,22 @@ COUNTERS = Counters(count=["published_*"])
 class DeviceNode:
     """Streams one device onto the bus until stopped, the duration ends, or the device finishes."""
 
-    def __init__(self, ctx: ServiceContext, device: Device, duration_s: float | None = None,
-                 wait_for: list[str] | None = None):
+    def __init__(
+        self,
+        ctx: ServiceContext,
+        device: Device,
+        duration_s: float | None = None,
+        wait_for: list[str] | None = None,
+    ):
         self.ctx = ctx
         self.device = device
         self.duration_s = duration_s
         self.wait_for = wait_for or []
         keys, bus = ctx.keys, ctx.bus
-        self._imu_pub = {Band.UPPER: bus.publisher(keys.imu_upper), Band.FOREARM: bus.publisher(keys.imu_forearm)}
+        self._imu_pub = {
+            Band.UPPER: bus.publisher(keys.imu_upper),
+            Band.FOREARM: bus.publisher(keys.imu_forearm),
+        }
         self._emg_pub = bus.publisher(keys.emg_raw)
         self._truth_pub = bus.publisher(keys.operator_truth)
         self._cmd_pub = bus.publisher(keys.command)
@@ -51,7 +59,10 @@ class DeviceNode:
         self._increment_pub = bus.publisher(keys.arm_increment)
         self._grip_pub = bus.publisher(keys.grip)
         self._increments = IncrementTracker()
-        self._seq = {name: 0 for name in (Band.UPPER, Band.FOREARM, "emg", "truth", "cmd", "increment", "grip")}
+        self._seq = {
+            name: 0
+            for name in (Band.UPPER, Band.FOREARM, "emg", "truth", "cmd", "increment", "grip")
+        }
         self._lateness_us = PercentileWindow()
         self.status = IngestStatus.WAITING
         ctx.add_counters(self.counters, COUNTERS + device.COUNTERS)
@@ -77,16 +88,23 @@ class DeviceNode:
         self.status = IngestStatus.CONNECTING
         try:
             self.device.connect()
-        except ConnectionError as exc:  # a band or stream that is not there: say so, without a traceback
+        except (
+            ConnectionError
+        ) as exc:  # a band or stream that is not there: say so, without a traceback
             self.status = IngestStatus.FAILED
             self.ctx.log.error("cannot open the %s device: %s", self.device.name, exc)
             self.ctx.stop()
             return
         self.device.calibrate()
-        end = None  # the duration counts from the first data (simulated bands wait for their reader)
+        end = (
+            None  # the duration counts from the first data (simulated bands wait for their reader)
+        )
         self.status = IngestStatus.STREAMING
-        self.ctx.log.info("streaming from the %s device%s", self.device.name,
-                          f" for {self.duration_s:g} s" if self.duration_s else " until stopped")
+        self.ctx.log.info(
+            "streaming from the %s device%s",
+            self.device.name,
+            f" for {self.duration_s:g} s" if self.duration_s else " until stopped",
+        )
         try:
             while self.ctx.running:
                 now = time.time_ns()
@@ -117,39 +135,83 @@ class DeviceNode:
     def _publish(self, reading: Reading) -> None:
         session = self.ctx.keys.session
         for s in reading.imu:
-            self._imu_pub[s.band].put(ImuSample(
-                session=session, seq=self._next_seq(s.band), source_ts_ns=s.source_ts_ns, band=s.band,
-                quaternion=tuple(s.quaternion),
-                gyro_dps=None if s.gyro_dps is None else tuple(s.gyro_dps),
-                accel_g=None if s.accel_g is None else tuple(s.accel_g),
-            ))
+            self._imu_pub[s.band].put(
+                ImuSample(
+                    session=session,
+                    seq=self._next_seq(s.band),
+                    source_ts_ns=s.source_ts_ns,
+                    band=s.band,
+                    quaternion=tuple(s.quaternion),
+                    gyro_dps=None if s.gyro_dps is None else tuple(s.gyro_dps),
+                    accel_g=None if s.accel_g is None else tuple(s.accel_g),
+                )
+            )
         for e in reading.emg:
-            self._emg_pub.put(EmgFrame(session=session, seq=self._next_seq("emg"), source_ts_ns=e.source_ts_ns,
-                                       samples=e.samples.tolist(), sample_rate_hz=e.sample_rate_hz))
+            self._emg_pub.put(
+                EmgFrame(
+                    session=session,
+                    seq=self._next_seq("emg"),
+                    source_ts_ns=e.source_ts_ns,
+                    samples=e.samples.tolist(),
+                    sample_rate_hz=e.sample_rate_hz,
+                )
+            )
         for t in reading.truth:
-            self._truth_pub.put(OperatorTruth(
-                session=session, seq=self._next_seq("truth"), source_ts_ns=t.source_ts_ns,
-                wrist_position_m=tuple(t.wrist_position_m), forearm_quaternion=tuple(t.forearm_quaternion),
-                grip_intent=t.grip_intent,
-            ))
+            self._truth_pub.put(
+                OperatorTruth(
+                    session=session,
+                    seq=self._next_seq("truth"),
+                    source_ts_ns=t.source_ts_ns,
+                    wrist_position_m=tuple(t.wrist_position_m),
+                    forearm_quaternion=tuple(t.forearm_quaternion),
+                    grip_intent=t.grip_intent,
+                )
+            )
         for c in reading.commands:
-            self._cmd_pub.put(Command(session=session, seq=self._next_seq("cmd"), source_ts_ns=c.source_ts_ns,
-                                      kind=c.kind, issuer=c.issuer))
+            self._cmd_pub.put(
+                Command(
+                    session=session,
+                    seq=self._next_seq("cmd"),
+                    source_ts_ns=c.source_ts_ns,
+                    kind=c.kind,
+                    issuer=c.issuer,
+                )
+            )
             self.ctx.log.info("%s: %s", c.issuer, c.kind.value)
         for p in reading.poses:
             inc = self._increments.update(p.source_ts_ns, p.position_m, p.quaternion)
             self._increment_pub.put(inc.message(session, self._next_seq("increment")))
         for g in reading.grips:
-            self._grip_pub.put(GripState(session=session, seq=self._next_seq("grip"), source_ts_ns=g.source_ts_ns,
-                                         probability=float(g.closed), closed=g.closed))
+            self._grip_pub.put(
+                GripState(
+                    session=session,
+                    seq=self._next_seq("grip"),
+                    source_ts_ns=g.source_ts_ns,
+                    probability=float(g.closed),
+                    closed=g.closed,
+                )
+            )
 
 
-DurationOpt = Annotated[Optional[float], typer.Option(help="Stop after this many seconds (default: until stopped).")]
-WaitForOpt = Annotated[Optional[str], typer.Option(help="Comma-separated services to wait for (liveliness) before the script starts, e.g. robot,sync,kinematics,emg.")]
+DurationOpt = Annotated[
+    float | None, typer.Option(help="Stop after this many seconds (default: until stopped).")
+]
+WaitForOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Comma-separated services to wait for (liveliness) before the script starts, e.g. robot,sync,kinematics,emg."
+    ),
+]
 
 
-def run_device(zconf: zenoh.Config, session: str, device: Device, duration_s: float | None, wait_for: str | None,
-               service: str = "ingest") -> None:
+def run_device(
+    zconf: zenoh.Config,
+    session: str,
+    device: Device,
+    duration_s: float | None,
+    wait_for: str | None,
+    service: str = "ingest",
+) -> None:
     """Stream ``device`` as the bus's ``service`` (``ingest``: the bands' publisher) until stopped."""
     if duration_s is not None and not duration_s > 0:
         raise typer.BadParameter("must be positive", param_hint="--duration")

@@ -11,8 +11,13 @@ import sys
 from pathlib import Path
 
 
-def write_or_check(files: dict[Path, str], root: Path, command: str, description: str,
-                   argv: list[str] | None = None) -> int:
+def write_or_check(
+    files: dict[Path, str],
+    root: Path,
+    command: str,
+    description: str,
+    argv: list[str] | None = None,
+) -> int:
     """``files`` by path relative to ``root``; exit code 1 (naming them) when ``--check`` finds one stale."""
     parser = argparse.ArgumentParser(prog=command, description=description)
     parser.add_argument("--check", action="store_true", help="Fail when a committed file differs.")

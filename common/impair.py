@@ -40,8 +40,9 @@ import random
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import zenoh
 
@@ -53,8 +54,10 @@ ENV_VAR = "TELEOP_IMPAIR"
 #: Sensor streams and arm increments: the links that cross the air in the paper's setup.
 DEFAULT_KEYS = ("teleop/*/imu/**", "teleop/*/emg/raw", "teleop/*/arm/increment")
 #: ImpairedLink.counters(), per key: what the impairment did (link quality) and sends that failed.
-IMPAIR_COUNTERS = Counters(fault=["impair_send_errors:*"],
-                           link=["impair_lost:*", "impair_duplicated:*", "impair_reordered:*"])
+IMPAIR_COUNTERS = Counters(
+    fault=["impair_send_errors:*"],
+    link=["impair_lost:*", "impair_duplicated:*", "impair_reordered:*"],
+)
 #: Longest time a reordered put waits for the next put of its key [ms].
 REORDER_MAX_HOLD_MS = 100.0
 
@@ -90,19 +93,25 @@ class Impairment:
         for name, attr in _DURATIONS_MS.items():
             value = getattr(self, attr)
             if not 0.0 <= value < 3_600_000:
-                raise ValueError(f"impairment {name} must be a duration in ms, >= 0 and < 1 h, got {value}")
+                raise ValueError(
+                    f"impairment {name} must be a duration in ms, >= 0 and < 1 h, got {value}"
+                )
         if self.burst_ms > 0 and self.loss == 0:
-            raise ValueError("impairment burst needs loss > 0 (burst is the length of a loss event)")
+            raise ValueError(
+                "impairment burst needs loss > 0 (burst is the length of a loss event)"
+            )
         if not self.keys:
             raise ValueError("impairment keys must name at least one key expression")
         for key in self.keys:
             try:
                 zenoh.KeyExpr(key)
             except Exception as exc:
-                raise ValueError(f"impairment keys: {key!r} is not a key expression ({exc})") from None
+                raise ValueError(
+                    f"impairment keys: {key!r} is not a key expression ({exc})"
+                ) from None
 
     @classmethod
-    def parse(cls, text: str) -> "Impairment":
+    def parse(cls, text: str) -> Impairment:
         """``"loss=0.05,delay=20"`` -> Impairment; ValueError naming the bad item otherwise."""
         values: dict = {}
         for item in (part.strip() for part in text.split(",")):
@@ -111,7 +120,11 @@ class Impairment:
             name, sep, raw = (s.strip() for s in item.partition("="))
             if not sep or not raw:
                 raise ValueError(f"impairment item {item!r}: expected NAME=VALUE")
-            attr = _PROBABILITIES.get(name) or _DURATIONS_MS.get(name) or (name if name in _OTHERS else None)
+            attr = (
+                _PROBABILITIES.get(name)
+                or _DURATIONS_MS.get(name)
+                or (name if name in _OTHERS else None)
+            )
             if attr is None:
                 known = ", ".join([*_PROBABILITIES, *_DURATIONS_MS, *_OTHERS])
                 raise ValueError(f"unknown impairment {name!r} (known: {known})")
@@ -121,20 +134,29 @@ class Impairment:
         return cls(**values)
 
     @classmethod
-    def from_env(cls, environ: dict[str, str] | None = None) -> "Impairment | None":
+    def from_env(cls, environ: dict[str, str] | None = None) -> Impairment | None:
         """The spec in ``TELEOP_IMPAIR``, or None when it is unset or empty."""
         text = (environ if environ is not None else os.environ).get(ENV_VAR, "").strip()
         return cls.parse(text) if text else None
 
     def __str__(self) -> str:
         """The canonical spec (only what differs from the defaults): parse(str(x)) == x."""
-        names = {**{v: k for k, v in _PROBABILITIES.items()}, **{v: k for k, v in _DURATIONS_MS.items()}}
+        names = {
+            **{v: k for k, v in _PROBABILITIES.items()},
+            **{v: k for k, v in _DURATIONS_MS.items()},
+        }
         items = []
         for f in fields(self):
             value = getattr(self, f.name)
             if value == f.default:
                 continue
-            text = "|".join(value) if f.name == "keys" else str(int(value)) if f.name == "control" else repr(value)
+            text = (
+                "|".join(value)
+                if f.name == "keys"
+                else str(int(value))
+                if f.name == "control"
+                else repr(value)
+            )
             items.append(f"{names.get(f.name, f.name)}={text}")
         return ",".join(items)
 
@@ -184,9 +206,15 @@ class _Params(NamedTuple):
     reorder: float
 
     @classmethod
-    def of(cls, spec: Impairment) -> "_Params":
-        return cls(spec.loss, int(spec.burst_ms * 1e6), int(spec.delay_ms * 1e6), spec.jitter_ms * 1e6,
-                   spec.dup, spec.reorder)
+    def of(cls, spec: Impairment) -> _Params:
+        return cls(
+            spec.loss,
+            int(spec.burst_ms * 1e6),
+            int(spec.delay_ms * 1e6),
+            spec.jitter_ms * 1e6,
+            spec.dup,
+            spec.reorder,
+        )
 
 
 _UNIMPAIRED = _Params.of(Impairment())
@@ -228,7 +256,7 @@ class ImpairedLink:
         self.current = replace(spec, seed=self.spec.seed, control=self.spec.control)
         self._params = {key: self._params_for(key) for key in self._params}
 
-    def _params_for(self, key: str) -> "_Params":
+    def _params_for(self, key: str) -> _Params:
         return _Params.of(self.current) if self.current.applies_to(key) else _UNIMPAIRED
 
     def follow(self, session: zenoh.Session, key: str) -> zenoh.Subscriber:
@@ -242,9 +270,13 @@ class ImpairedLink:
                 log.warning("ignored impairment update on %s: %s", key, exc)
                 return
             self.update(spec)
-            log.warning("network impairment now %r on %s", str(self.current), ", ".join(self.current.keys))
+            log.warning(
+                "network impairment now %r on %s", str(self.current), ", ".join(self.current.keys)
+            )
 
-        self._control_sub = session.declare_subscriber(key, on_spec)  # kept: lives as long as the link
+        self._control_sub = session.declare_subscriber(
+            key, on_spec
+        )  # kept: lives as long as the link
         return self._control_sub
 
     def wrap(self, key: str, send: Callable[[bytes], None]) -> Callable[[bytes], None]:
@@ -270,7 +302,9 @@ class ImpairedLink:
         def impaired_send(payload: bytes) -> None:
             with state.lock:
                 now = self._clock()
-                p = self._params[key]  # one read: an update between two puts applies to the whole put
+                p = self._params[
+                    key
+                ]  # one read: an update between two puts applies to the whole put
                 # Always the same four draws per put: the n-th put's fate depends on seed and n only.
                 u_loss, u_dup, u_reorder, u_jitter = (state.rng.random() for _ in range(4))
                 if now < state.burst_until_ns or u_loss < p.loss:
@@ -284,15 +318,19 @@ class ImpairedLink:
                 if state.held is None and u_reorder < p.reorder:
                     state.held = copies
                     self._count("impair_reordered", key)
-                    self._schedule(now + p.delay_ns + int(REORDER_MAX_HOLD_MS * 1e6),
-                                   lambda held=copies: self._release_if_held(state, held, release_held))
+                    self._schedule(
+                        now + p.delay_ns + int(REORDER_MAX_HOLD_MS * 1e6),
+                        lambda held=copies: self._release_if_held(state, held, release_held),
+                    )
                     return
                 emit(copies, now, u_jitter, p)
                 release_held(now)
 
         return impaired_send
 
-    def _release_if_held(self, state: _KeyState, held: list[bytes], release: Callable[[int], None]) -> None:
+    def _release_if_held(
+        self, state: _KeyState, held: list[bytes], release: Callable[[int], None]
+    ) -> None:
         with state.lock:
             if state.held is held:  # no next put came in time
                 release(self._clock())
@@ -301,7 +339,9 @@ class ImpairedLink:
         try:
             for payload in copies:
                 send(payload)
-        except Exception as exc:  # publisher undeclared or session closed while the put was in flight
+        except (
+            Exception
+        ) as exc:  # publisher undeclared or session closed while the put was in flight
             self._count("impair_send_errors", key)
             log.debug("impaired send on %s failed: %s", key, exc)
 
@@ -319,7 +359,9 @@ class ImpairedLink:
             if self._closed:
                 return
             if self._thread is None:
-                self._thread = threading.Thread(target=self._run, name="impair-scheduler", daemon=True)
+                self._thread = threading.Thread(
+                    target=self._run, name="impair-scheduler", daemon=True
+                )
                 self._thread.start()
             self._order += 1
             heapq.heappush(self._heap, (due_ns, self._order, fn))

@@ -33,14 +33,25 @@ class ArmIncrementValue:
         """This increment as the bus carries it: number ``seq`` of a chain numbered one by one
         (``prev_seq`` is the one before, -1 where the chain starts)."""
         return ArmIncrement(
-            session=session, seq=seq, source_ts_ns=self.source_ts_ns, delta_p_m=tuple(self.delta_p_m),
-            delta_q=tuple(self.delta_q), wrist_position_m=tuple(self.wrist_position_m),
-            forearm_quaternion=tuple(self.forearm_quaternion), prev_seq=-1 if self.first else seq - 1)
+            session=session,
+            seq=seq,
+            source_ts_ns=self.source_ts_ns,
+            delta_p_m=tuple(self.delta_p_m),
+            delta_q=tuple(self.delta_q),
+            wrist_position_m=tuple(self.wrist_position_m),
+            forearm_quaternion=tuple(self.forearm_quaternion),
+            prev_seq=-1 if self.first else seq - 1,
+        )
 
     def is_finite(self) -> bool:
         # one numpy call, not one per vector: this runs for every IMU pair
-        return bool(np.isfinite(np.concatenate(
-            (self.delta_p_m, self.delta_q, self.wrist_position_m, self.forearm_quaternion))).all())
+        return bool(
+            np.isfinite(
+                np.concatenate(
+                    (self.delta_p_m, self.delta_q, self.wrist_position_m, self.forearm_quaternion)
+                )
+            ).all()
+        )
 
 
 class IncrementTracker:

@@ -103,7 +103,9 @@ class Vibration(IntEnum):
     LONG = 0x03
 
 
-def set_mode_command(emg: EmgMode, imu: ImuMode, classifier: ClassifierMode = ClassifierMode.DISABLED) -> bytes:
+def set_mode_command(
+    emg: EmgMode, imu: ImuMode, classifier: ClassifierMode = ClassifierMode.DISABLED
+) -> bytes:
     """``[0x01, 0x03, emg, imu, classifier]``: what the band streams."""
     return bytes([COMMAND_SET_MODE, 3, EmgMode(emg), ImuMode(imu), ClassifierMode(classifier)])
 
@@ -122,7 +124,9 @@ def leds_command(logo_rgb: tuple[int, int, int], bar_rgb: tuple[int, int, int]) 
     """``[0x06, 0x06, logo r, g, b, bar r, g, b]``: the logo's and the status bar's colours (0-255)."""
     colours = [*logo_rgb, *bar_rgb]
     if len(colours) != 6 or not all(0 <= c <= 255 for c in colours):
-        raise ValueError(f"LED colours must be two (r, g, b) triples of 0-255, got {logo_rgb}, {bar_rgb}")
+        raise ValueError(
+            f"LED colours must be two (r, g, b) triples of 0-255, got {logo_rgb}, {bar_rgb}"
+        )
     return bytes([COMMAND_SET_LEDS, 6, *colours])
 
 
@@ -137,7 +141,9 @@ class Command:
 def decode_command(data: bytes) -> Command:
     """``[command, payload size, payload...]``; ValueError if the size byte does not match."""
     if len(data) < 2 or data[1] != len(data) - 2:
-        raise ValueError(f"malformed command {data.hex()}: [command, payload size, payload...] expected")
+        raise ValueError(
+            f"malformed command {data.hex()}: [command, payload size, payload...] expected"
+        )
     return Command(data[0], bytes(data[2:]))
 
 
@@ -180,8 +186,13 @@ class ImuData:
 def encode_imu(quaternion, accel_g, gyro_dps) -> bytes:
     """The 20-byte IMU notification of a quaternion (w x y z), accelerometer [g] and gyroscope
     [deg/s], rounded and saturated to int16 as the band does."""
-    values = np.concatenate([np.asarray(quaternion, float) * QUATERNION_SCALE, np.asarray(accel_g, float) * ACCEL_SCALE,
-                             np.asarray(gyro_dps, float) * GYRO_SCALE])
+    values = np.concatenate(
+        [
+            np.asarray(quaternion, float) * QUATERNION_SCALE,
+            np.asarray(accel_g, float) * ACCEL_SCALE,
+            np.asarray(gyro_dps, float) * GYRO_SCALE,
+        ]
+    )
     return _IMU.pack(*np.clip(np.round(values), -32768, 32767).astype(int).tolist())
 
 
@@ -189,7 +200,9 @@ def encode_emg(samples) -> bytes:
     """The 16-byte EMG notification of (2, 8) int8 counts, oldest sample first."""
     counts = np.asarray(samples)
     if counts.shape != (EMG_SAMPLES_PER_NOTIFICATION, EMG_CHANNELS):
-        raise ValueError(f"an EMG notification holds {EMG_SAMPLES_PER_NOTIFICATION} x {EMG_CHANNELS} samples, got {counts.shape}")
+        raise ValueError(
+            f"an EMG notification holds {EMG_SAMPLES_PER_NOTIFICATION} x {EMG_CHANNELS} samples, got {counts.shape}"
+        )
     return _EMG.pack(*np.clip(counts, -128, 127).astype(int).ravel().tolist())
 
 
@@ -205,7 +218,9 @@ def decode_emg(payload: bytes) -> np.ndarray:
     """Decode a 16-byte EMG notification into (2, 8) int8 counts, oldest sample first."""
     if len(payload) != _EMG.size:
         raise ValueError(f"EMG notification has {len(payload)} bytes, expected {_EMG.size}")
-    return np.array(_EMG.unpack(payload), dtype=np.int8).reshape(EMG_SAMPLES_PER_NOTIFICATION, EMG_CHANNELS)
+    return np.array(_EMG.unpack(payload), dtype=np.int8).reshape(
+        EMG_SAMPLES_PER_NOTIFICATION, EMG_CHANNELS
+    )
 
 
 def decode_battery(payload: bytes) -> int:

@@ -92,13 +92,18 @@ class Segment:
     def duration_s(self) -> float:
         return len(self) / self.sample_rate_hz
 
-    def split(self, fraction: float) -> tuple["Segment", "Segment"]:
+    def split(self, fraction: float) -> tuple[Segment, Segment]:
         """The first ``fraction`` of the samples (time order) and the rest."""
         cut = int(round(len(self) * fraction))
 
         def part(rows: slice, tag: str) -> Segment:
-            return Segment(f"{self.name}[{tag}]", self.emg[rows], self.grip[rows],
-                           self.sample_rate_hz, self.since_change[rows])
+            return Segment(
+                f"{self.name}[{tag}]",
+                self.emg[rows],
+                self.grip[rows],
+                self.sample_rate_hz,
+                self.since_change[rows],
+            )
 
         return part(slice(None, cut), f":{cut}"), part(slice(cut, None), f"{cut}:")
 
@@ -163,17 +168,33 @@ def load_file(
             numbers.append(number)
         else:
             bad.append(MalformedLine(path, number, _diagnose(text), text))
-    data = (np.loadtxt(good, delimiter=",", dtype=np.int32, ndmin=2) if good else np.zeros((0, CHANNELS + 1), np.int32))
+    data = (
+        np.loadtxt(good, delimiter=",", dtype=np.int32, ndmin=2)
+        if good
+        else np.zeros((0, CHANNELS + 1), np.int32)
+    )
     in_range = np.all((data[:, :CHANNELS] >= -128) & (data[:, :CHANNELS] <= 127), axis=1)
     known = np.isin(data[:, CHANNELS], allowed_labels)
     for i in np.flatnonzero(~(in_range & known)):
-        reason = "sample outside [-128, 127]" if not in_range[i] else f"unexpected label {data[i, CHANNELS]}"
+        reason = (
+            "sample outside [-128, 127]"
+            if not in_range[i]
+            else f"unexpected label {data[i, CHANNELS]}"
+        )
         bad.append(MalformedLine(path, numbers[i], reason, good[i]))
     data = data[in_range & known]
     bad.sort(key=lambda m: m.line)
     if bad:  # once per file: a file written another way would otherwise print a line per sample
-        log.warning("%s: skipped %d malformed line%s, the first: %s", path, len(bad), "s" * (len(bad) > 1), bad[0])
-    segment = Segment(Path(path).name, data[:, :CHANNELS].astype(np.int16), data[:, CHANNELS] == FIST_LABEL)
+        log.warning(
+            "%s: skipped %d malformed line%s, the first: %s",
+            path,
+            len(bad),
+            "s" * (len(bad) > 1),
+            bad[0],
+        )
+    segment = Segment(
+        Path(path).name, data[:, :CHANNELS].astype(np.int16), data[:, CHANNELS] == FIST_LABEL
+    )
     return segment, bad
 
 
@@ -198,7 +219,11 @@ def load_session(folder: str | Path) -> Session:
         except OSError as exc:
             raise NotASessionError(f"{folder / name}: cannot read: {exc.strerror or exc}") from exc
         if len(segment) == 0:
-            why = f" ({len(bad)} malformed lines, the first: {bad[0].reason}: {bad[0].text[:60]!r})" if bad else " (empty)"
+            why = (
+                f" ({len(bad)} malformed lines, the first: {bad[0].reason}: {bad[0].text[:60]!r})"
+                if bad
+                else " (empty)"
+            )
             raise NotASessionError(f"{folder / name} has no valid samples{why}")
         segments.append(replace(segment, name=f"{folder.name}/{name}"))
         malformed.extend(bad)
@@ -210,8 +235,14 @@ def find_sessions(root: str | Path) -> list[Path]:
     root = Path(root)
     if not root.is_dir():
         raise NotASessionError(f"{root} is not a directory")
-    found = [p.parent for p in root.rglob(SESSION_FILES[0]) if all((p.parent / n).is_file() for n in SESSION_FILES)]
+    found = [
+        p.parent
+        for p in root.rglob(SESSION_FILES[0])
+        if all((p.parent / n).is_file() for n in SESSION_FILES)
+    ]
     if not found:
-        raise NotASessionError(f"no session folders (with {' and '.join(SESSION_FILES)}) under {root}")
+        raise NotASessionError(
+            f"no session folders (with {' and '.join(SESSION_FILES)}) under {root}"
+        )
 
     return sorted(set(found), key=lambda p: (*session_key(p.name), str(p)))

@@ -21,8 +21,8 @@ import importlib.metadata
 import os
 import re
 import tempfile
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Callable, Iterable
 
 import mujoco
 import numpy as np
@@ -124,15 +124,6 @@ def viewer_urdf_path() -> Path:
     (its importer resolves ``package://`` only through ROS environment variables, and reads no DAE)."""
     meshdir = description_dir() / "meshes" / "collision"
     return _cached_urdf("viewer", lambda source: _PACKAGE_MESH.sub(rf"{meshdir}/\1.stl", source))
-    text = _PACKAGE_MESH.sub(r"\1.stl", source)
-    compiler = f'<mujoco><compiler meshdir="{meshdir}" discardvisual="false" fusestatic="false"/></mujoco>'
-    text, n = re.subn(r"(<robot\b[^>]*>)", rf"\1\n    {compiler}", text, count=1)
-    if n != 1:
-        raise ValueError(f"{urdf_path()}: no <robot> element")
-    tmp = out.with_suffix(f".{os.getpid()}.tmp")  # several processes may build it at once
-    tmp.write_text(text)
-    os.replace(tmp, out)
-    return out
 
 
 # -- Pinocchio -------------------------------------------------------------------------------
@@ -142,7 +133,9 @@ def load_pinocchio() -> pin.Model:
     hand = model.getFrameId(HAND_FRAME)
     hand_frame = model.frames[hand]
     placement = hand_frame.placement * pin.SE3(np.eye(3), np.array([0.0, 0.0, TCP_OFFSET_M]))
-    model.addFrame(pin.Frame(TCP_FRAME, hand_frame.parentJoint, hand, placement, pin.FrameType.OP_FRAME))
+    model.addFrame(
+        pin.Frame(TCP_FRAME, hand_frame.parentJoint, hand, placement, pin.FrameType.OP_FRAME)
+    )
     for names, armature in ((ARM_JOINTS, ARM_ARMATURE_KGM2), (FINGER_JOINTS, FINGER_ARMATURE_KG)):
         for name in names:  # as in MuJoCo, so both models have the same dynamics
             model.armature[model.joints[model.getJointId(name)].idx_v] = armature
@@ -184,13 +177,20 @@ def joint_polyline(q_arm) -> np.ndarray:
 def add_floor_and_light(spec: mujoco.MjSpec) -> None:
     """A checkered floor at z = 0 and an overhead light."""
     spec.add_texture(
-        name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-        rgb1=[0.25, 0.27, 0.30], rgb2=[0.35, 0.37, 0.40], width=512, height=512,
+        name="grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.25, 0.27, 0.30],
+        rgb2=[0.35, 0.37, 0.40],
+        width=512,
+        height=512,
     )
     spec.add_material(name="grid", texrepeat=[8, 8], reflectance=0.1).textures[
         mujoco.mjtTextureRole.mjTEXROLE_RGB
     ] = "grid"
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05], material="grid")
+    spec.worldbody.add_geom(
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05], material="grid"
+    )
     spec.worldbody.add_light(name="top", pos=[0, 0, 3], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
 
 
@@ -198,7 +198,9 @@ def _add_arm_actuators(spec: mujoco.MjSpec, effort_limits_nm: Iterable[float]) -
     for name, effort in zip(ARM_JOINTS, effort_limits_nm):
         joint = spec.joint(name)
         joint.armature = ARM_ARMATURE_KGM2
-        act = spec.add_actuator(name=f"{name}_torque", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act = spec.add_actuator(
+            name=f"{name}_torque", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
+        )
         act.set_to_motor()
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.ctrlrange = [-effort, effort]
@@ -211,10 +213,16 @@ def _add_gripper(spec: mujoco.MjSpec) -> None:
         spec.joint(name).armature = FINGER_ARMATURE_KG
         tendon.wrap_joint(name, 1.0)  # tendon length = finger1 + finger2 = gripper width [m]
     spec.add_equality(
-        name="finger_mimic", type=mujoco.mjtEq.mjEQ_JOINT, name1=FINGER_JOINTS[1], name2=FINGER_JOINTS[0],
-        objtype=mujoco.mjtObj.mjOBJ_JOINT, data=[0, 1, 0, 0, 0] + [0] * 7,
+        name="finger_mimic",
+        type=mujoco.mjtEq.mjEQ_JOINT,
+        name1=FINGER_JOINTS[1],
+        name2=FINGER_JOINTS[0],
+        objtype=mujoco.mjtObj.mjOBJ_JOINT,
+        data=[0, 1, 0, 0, 0] + [0] * 7,
     )
-    act = spec.add_actuator(name=GRIPPER_ACTUATOR, target=GRIPPER_TENDON, trntype=mujoco.mjtTrn.mjTRN_TENDON)
+    act = spec.add_actuator(
+        name=GRIPPER_ACTUATOR, target=GRIPPER_TENDON, trntype=mujoco.mjtTrn.mjTRN_TENDON
+    )
     act.set_to_position(kp=GRIPPER_KP_N_PER_M, kv=GRIPPER_KV_NS_PER_M)
     act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
     act.ctrlrange = [0.0, GRIPPER_MAX_WIDTH_M]

@@ -16,8 +16,9 @@ import inspect
 import json
 import re
 import typing
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator, Optional, TypeVar
+from typing import Any, TypeVar
 
 import typer
 import yaml
@@ -27,8 +28,17 @@ P = TypeVar("P", bound="Params")
 _UNIT = re.compile(r"\[([^\]]+)\]")
 #: Units named by a field's suffix (longest first), ahead of the description's first ``[unit]``,
 #: which in a group of fields sharing one comment is the first field's.
-_SUFFIX_UNITS = (("_m_s2", "m/s²"), ("_rad_s2", "rad/s²"), ("_m_s", "m/s"), ("_rad_s", "rad/s"), ("_hz", "Hz"),
-                 ("_rad", "rad"), ("_deg", "°"), ("_m", "m"), ("_s", "s"))
+_SUFFIX_UNITS = (
+    ("_m_s2", "m/s²"),
+    ("_rad_s2", "rad/s²"),
+    ("_m_s", "m/s"),
+    ("_rad_s", "rad/s"),
+    ("_hz", "Hz"),
+    ("_rad", "rad"),
+    ("_deg", "°"),
+    ("_m", "m"),
+    ("_s", "s"),
+)
 
 
 class Params(BaseModel):
@@ -53,8 +63,13 @@ class Params(BaseModel):
         return self.model_validate({**self.model_dump(), **given}) if given else self
 
 
-def load_params(model: type[P], path: Optional[Path], flag_names: dict[str, str] | None = None,
-                base: dict[str, Any] | None = None, **flags: Any) -> P:
+def load_params(
+    model: type[P],
+    path: Path | None,
+    flag_names: dict[str, str] | None = None,
+    base: dict[str, Any] | None = None,
+    **flags: Any,
+) -> P:
     """``model`` from ``--params path`` (None: the defaults), then the given ``flags`` (field: value,
     None when not given on the command line); a clear usage error for anything invalid.
 
@@ -64,7 +79,9 @@ def load_params(model: type[P], path: Optional[Path], flag_names: dict[str, str]
     try:
         params = model.model_validate(base or {}) if path is None else model.from_file(path, base)
     except ValidationError as exc:
-        raise typer.BadParameter(describe_errors(exc, model), param_hint=f"--params {path}") from None
+        raise typer.BadParameter(
+            describe_errors(exc, model), param_hint=f"--params {path}"
+        ) from None
     except (OSError, ValueError, yaml.YAMLError) as exc:  # unreadable, not JSON/YAML
         raise typer.BadParameter(f"cannot read it: {exc}", param_hint=f"--params {path}") from None
     try:
@@ -82,9 +99,17 @@ def describe_errors(exc: ValidationError, model: type[BaseModel]) -> str:
     for error in exc.errors():
         field = ".".join(str(part) for part in error["loc"])
         if error["type"] == "extra_forbidden":
-            close = difflib.get_close_matches(str(error["loc"][-1]), _names(model, error["loc"][:-1]), n=2)
-            lines.append(f"unknown field {field!r}" + (f" (did you mean {' or '.join(close)}?)" if close else
-                                                       f"; {model.__name__} has no such parameter"))
+            close = difflib.get_close_matches(
+                str(error["loc"][-1]), _names(model, error["loc"][:-1]), n=2
+            )
+            lines.append(
+                f"unknown field {field!r}"
+                + (
+                    f" (did you mean {' or '.join(close)}?)"
+                    if close
+                    else f"; {model.__name__} has no such parameter"
+                )
+            )
         elif field:
             lines.append(f"{field}: {error['msg']} (got {error['input']!r})")
         else:  # a rule between fields
@@ -94,7 +119,9 @@ def describe_errors(exc: ValidationError, model: type[BaseModel]) -> str:
 
 def _names(model: type[BaseModel], loc: tuple) -> list[str]:
     for part in loc:
-        annotation = model.model_fields[str(part)].annotation if str(part) in model.model_fields else None
+        annotation = (
+            model.model_fields[str(part)].annotation if str(part) in model.model_fields else None
+        )
         if not (inspect.isclass(annotation) and issubclass(annotation, BaseModel)):
             return []
         model = annotation
@@ -126,7 +153,9 @@ def rows(params: BaseModel, prefix: str = "") -> Iterator[Row]:
             yield from rows(value, f"{prefix}{name}.")
             continue
         description = info.description or ""
-        yield Row(prefix + name, _plain(value), _plain(default), unit_of(name, description), description)
+        yield Row(
+            prefix + name, _plain(value), _plain(default), unit_of(name, description), description
+        )
 
 
 def unit_of(name: str, description: str) -> str:
@@ -138,7 +167,13 @@ def unit_of(name: str, description: str) -> str:
 
 
 def _plain(value: Any) -> Any:
-    return value.value if hasattr(value, "value") else list(value) if isinstance(value, tuple) else value
+    return (
+        value.value
+        if hasattr(value, "value")
+        else list(value)
+        if isinstance(value, tuple)
+        else value
+    )
 
 
 def to_yaml(params: BaseModel, indent: str = "") -> str:
@@ -153,7 +188,9 @@ def to_yaml(params: BaseModel, indent: str = "") -> str:
             out.append(f"{indent}{name}:")
             out.append(to_yaml(value, indent + "  ").rstrip("\n"))
         else:
-            out.append(f"{indent}{name}: {json.dumps(data[name], ensure_ascii=False)}")  # JSON is YAML
+            out.append(
+                f"{indent}{name}: {json.dumps(data[name], ensure_ascii=False)}"
+            )  # JSON is YAML
     return "\n".join(out) + "\n"
 
 
@@ -172,9 +209,17 @@ def model_of_dataclass(cls: type, name: str, **bounds: dict[str, Any]) -> type[P
     """
     docs = _attribute_comments(cls)
     hints = typing.get_type_hints(cls)
-    fields = {f.name: (hints[f.name], Field(f.default, description=docs.get(f.name),
-                                            **bounds.get(f.name, {"ge": 0, "allow_inf_nan": False})))
-              for f in dataclasses.fields(cls)}
+    fields = {
+        f.name: (
+            hints[f.name],
+            Field(
+                f.default,
+                description=docs.get(f.name),
+                **bounds.get(f.name, {"ge": 0, "allow_inf_nan": False}),
+            ),
+        )
+        for f in dataclasses.fields(cls)
+    }
     model = create_model(name, __base__=Params, __doc__=cls.__doc__, **fields)
     model.to = lambda self: cls(**self.model_dump())
     return model
@@ -192,7 +237,9 @@ def _attribute_comments(cls: type) -> dict[str, str]:
             comment.append(stripped[2:].strip())
         elif stripped.startswith("#") and comment:
             comment.append(stripped[1:].strip())
-        elif (match := re.match(r"(\w+)\s*:", stripped)) and not stripped.startswith(("def ", "class ")):
+        elif (match := re.match(r"(\w+)\s*:", stripped)) and not stripped.startswith(
+            ("def ", "class ")
+        ):
             docs[match.group(1)] = " ".join(comment) if comment else docs.get(previous, "")
             previous, comment = match.group(1), []
         else:

@@ -21,7 +21,9 @@ def log_histogram(values_us: np.ndarray) -> TimingHistogram:
     values = np.asarray(values_us, dtype=float)
     with np.errstate(divide="ignore"):
         bins = np.floor(np.log(np.maximum(values, 0.0)) / _LOG_RATIO)
-    bins = np.clip(np.nan_to_num(bins, nan=HISTOGRAM_BINS[1], neginf=HISTOGRAM_BINS[0]), *HISTOGRAM_BINS)
+    bins = np.clip(
+        np.nan_to_num(bins, nan=HISTOGRAM_BINS[1], neginf=HISTOGRAM_BINS[0]), *HISTOGRAM_BINS
+    )
     index, count = np.unique(bins.astype(np.int64), return_counts=True)
     return TimingHistogram(counts=dict(zip(index.tolist(), count.tolist())))
 
@@ -71,5 +73,10 @@ class PercentileWindow:
         if values.size == 0:
             return {}, None
         p50, p99 = np.percentile(values, [50, 99])
-        summary = {"p50": float(p50), "p99": float(p99), "max": float(values.max()), "n": float(values.size)}
+        summary = {
+            "p50": float(p50),
+            "p99": float(p99),
+            "max": float(values.max()),
+            "n": float(values.size),
+        }
         return summary, log_histogram(values)

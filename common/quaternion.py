@@ -37,7 +37,9 @@ def hamilton(a, b) -> tuple[float, float, float, float]:
 
 def multiply(a, b) -> np.ndarray:
     """Hamilton product a ⊗ b of (w, x, y, z) quaternions."""
-    return np.array(hamilton(np.asarray(a, dtype=float).tolist(), np.asarray(b, dtype=float).tolist()))
+    return np.array(
+        hamilton(np.asarray(a, dtype=float).tolist(), np.asarray(b, dtype=float).tolist())
+    )
 
 
 def conjugate(q) -> np.ndarray:

@@ -52,7 +52,9 @@ def request_realtime(priority: int = REALTIME_PRIORITY) -> bool:
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (PermissionError, OSError) as exc:
-        log.warning("real-time scheduling not permitted (%s): the loop runs at normal priority", exc)
+        log.warning(
+            "real-time scheduling not permitted (%s): the loop runs at normal priority", exc
+        )
         return False
     return True
 
@@ -88,7 +90,10 @@ def normal_priority() -> Iterator[None]:
         try:
             os.sched_setscheduler(0, policy, param)
         except (PermissionError, OSError) as exc:
-            log.warning("could not restore this thread's real-time priority (%s): it runs at normal priority", exc)
+            log.warning(
+                "could not restore this thread's real-time priority (%s): it runs at normal priority",
+                exc,
+            )
 
 
 class RateLoop:
@@ -105,8 +110,14 @@ class RateLoop:
     publishes ticks just after it has arrived. None: the grid starts wherever the loop started.
     """
 
-    def __init__(self, rate_hz: float, history: int = 4096, max_catch_up: int = 10, realtime: bool = False,
-                 phase_s: float | None = None):
+    def __init__(
+        self,
+        rate_hz: float,
+        history: int = 4096,
+        max_catch_up: int = 10,
+        realtime: bool = False,
+        phase_s: float | None = None,
+    ):
         if rate_hz <= 0:
             raise ValueError(f"rate must be positive, got {rate_hz}")
         self.rate_hz = rate_hz
@@ -166,12 +177,16 @@ class RateLoop:
         """Rate, jitter and overruns of the periods since the previous call."""
         with self._lock:
             n = min(self._n, len(self._periods))
-            periods = self._periods[:n].copy() if self._n <= len(self._periods) else self._periods.copy()
+            periods = (
+                self._periods[:n].copy() if self._n <= len(self._periods) else self._periods.copy()
+            )
             overruns, ticks = self._overruns, self._ticks_total
             self._n = 0
             self._overruns = 0
         if n == 0:
-            return LoopStats(rate_hz=0.0, period_p50_us=0.0, jitter_p99_us=0.0, overruns=0, ticks=ticks)
+            return LoopStats(
+                rate_hz=0.0, period_p50_us=0.0, jitter_p99_us=0.0, overruns=0, ticks=ticks
+            )
         jitter_us = np.abs(periods - self.period_ns) / 1e3
         return LoopStats(
             rate_hz=float(1e9 / periods.mean()),

@@ -16,9 +16,9 @@ import queue
 import signal
 import threading
 import time
-from pathlib import Path
+from collections.abc import Callable
 from enum import IntEnum
-from typing import Callable
+from pathlib import Path
 
 import zenoh
 
@@ -66,8 +66,14 @@ def set_on_signals(event: threading.Event, name: str) -> None:
 class ServiceContext:
     """Everything a service needs around its pure logic."""
 
-    def __init__(self, name: str, zconf: zenoh.Config, session: str, install_signals: bool = True,
-                 realtime_io: bool = False):
+    def __init__(
+        self,
+        name: str,
+        zconf: zenoh.Config,
+        session: str,
+        install_signals: bool = True,
+        realtime_io: bool = False,
+    ):
         """``realtime_io``: a service on the real-time path, whose zenoh threads run under
         SCHED_FIFO (``common.rate.request_realtime_io``, from the thread that opens the session)."""
         self.name = name
@@ -86,7 +92,7 @@ class ServiceContext:
         self._threads: list[threading.Thread] = []
         self._realtime = False  # a real-time loop runs here: the other threads run as its helpers
 
-    def __enter__(self) -> "ServiceContext":
+    def __enter__(self) -> ServiceContext:
         setup_logging(self.name)
         impairment = Impairment.from_env()  # TELEOP_IMPAIR; a bad spec fails before connecting
         if self._realtime_io:
@@ -197,7 +203,9 @@ class ServiceContext:
         t.start()
         return t
 
-    def rate_loop(self, name: str, rate_hz: float, realtime: bool = False, phase_s: float | None = None) -> RateLoop:
+    def rate_loop(
+        self, name: str, rate_hz: float, realtime: bool = False, phase_s: float | None = None
+    ) -> RateLoop:
         """A RateLoop whose statistics are published in this service's ServiceStats (``phase_s``: see
         :class:`~common.rate.RateLoop`).
 
@@ -231,9 +239,13 @@ class ServiceContext:
         for name in counters.keys() - self._kinds.keys():
             kind = self._declared.kind(name)
             if kind is None:
-                self.log.warning("counter %s is not declared (common.counters): reported as a count", name)
+                self.log.warning(
+                    "counter %s is not declared (common.counters): reported as a count", name
+                )
             self._kinds[name] = kind or CounterKind.COUNT
-        return {name: kind for name in counters if (kind := self._kinds[name]) is not CounterKind.COUNT}
+        return {
+            name: kind for name in counters if (kind := self._kinds[name]) is not CounterKind.COUNT
+        }
 
     def _publish_stats(self) -> None:
         helper = False  # started before the node declared its loops

@@ -69,8 +69,10 @@ class Box:
 
 
 #: The table, standing on the floor.
-TABLE_BOX = Box(np.array([(TABLE_X_M[0] + TABLE_X_M[1]) / 2, 0.0, TABLE_TOP_Z_M / 2]),
-                np.array([(TABLE_X_M[1] - TABLE_X_M[0]) / 2, TABLE_HALF_Y_M, TABLE_TOP_Z_M / 2]))
+TABLE_BOX = Box(
+    np.array([(TABLE_X_M[0] + TABLE_X_M[1]) / 2, 0.0, TABLE_TOP_Z_M / 2]),
+    np.array([(TABLE_X_M[1] - TABLE_X_M[0]) / 2, TABLE_HALF_Y_M, TABLE_TOP_Z_M / 2]),
+)
 
 
 @dataclass(frozen=True)
@@ -120,7 +122,9 @@ Layout = FreeMotionLayout | HandoverLayout | PickAndPlaceLayout
 def arc_point(angle_deg: float, radius_m: float, z_m: float) -> np.ndarray:
     """The point at ``angle_deg`` (from +x, towards +y) and ``radius_m`` around the arc centre."""
     a = np.radians(angle_deg)
-    return np.array([ARC_CENTER_XY_M[0] + radius_m * np.cos(a), ARC_CENTER_XY_M[1] + radius_m * np.sin(a), z_m])
+    return np.array(
+        [ARC_CENTER_XY_M[0] + radius_m * np.cos(a), ARC_CENTER_XY_M[1] + radius_m * np.sin(a), z_m]
+    )
 
 
 def _object_place(rng: np.random.Generator, side: float) -> tuple[float, float]:
@@ -152,8 +156,10 @@ def free_motion_layout(rng: np.random.Generator) -> FreeMotionLayout:
     fx, fy, fh = FINAL_WAYPOINT_M
     waypoints = np.array([[x, y, z], [x, -y, z], [fx, fy, TABLE_TOP_Z_M + fh]])
     waypoints += rng.uniform(-0.03, 0.03, waypoints.shape)
-    wall = Box(np.array([WALL_X_M[0], 0.0, TABLE_TOP_Z_M + WALL_HEIGHT_M / 2]),
-               np.array([WALL_X_M[1], 0.01, WALL_HEIGHT_M / 2]))
+    wall = Box(
+        np.array([WALL_X_M[0], 0.0, TABLE_TOP_Z_M + WALL_HEIGHT_M / 2]),
+        np.array([WALL_X_M[1], 0.01, WALL_HEIGHT_M / 2]),
+    )
     return FreeMotionLayout(waypoints, 0.025, (wall,))
 
 
@@ -162,7 +168,11 @@ def handover_layout(rng: np.random.Generator) -> HandoverLayout:
     angle, radius = _object_place(rng, -1.0)
     palm_top = arc_point(angle, min(radius, 0.48), TABLE_TOP_Z_M + 0.14 + rng.uniform(-0.02, 0.02))
     # the receiver's open hand, 14 cm above the table, facing the arc centre
-    palm = Box(palm_top - np.array([0.0, 0.0, 0.005]), np.array([0.06, 0.05, 0.005]), float(np.radians(angle)))
+    palm = Box(
+        palm_top - np.array([0.0, 0.0, 0.005]),
+        np.array([0.06, 0.05, 0.005]),
+        float(np.radians(angle)),
+    )
     zone = Box(palm_top + np.array([0.0, 0.0, 0.05]), np.array([0.07, 0.07, 0.05]), palm.yaw_rad)
     return HandoverLayout(cube, palm, zone)
 
@@ -174,7 +184,11 @@ def pick_and_place_layout(rng: np.random.Generator) -> PickAndPlaceLayout:
     return PickAndPlaceLayout(cube, target)
 
 
-_BUILDERS = {"free_motion": free_motion_layout, "handover": handover_layout, "pick_and_place": pick_and_place_layout}
+_BUILDERS = {
+    "free_motion": free_motion_layout,
+    "handover": handover_layout,
+    "pick_and_place": pick_and_place_layout,
+}
 
 
 def layout(task: str, seed: int = 0) -> Layout:

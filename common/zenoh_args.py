@@ -10,7 +10,8 @@ from __future__ import annotations
 import functools
 import inspect
 import json
-from typing import Annotated, Callable, Optional
+from collections.abc import Callable
+from typing import Annotated
 
 import typer
 import zenoh
@@ -19,11 +20,11 @@ MODES = ("peer", "client", "router")
 
 
 def build_config(
-    mode: Optional[str] = None,
-    connect: Optional[list[str]] = None,
-    listen: Optional[list[str]] = None,
-    config: Optional[str] = None,
-    cfg: Optional[list[str]] = None,
+    mode: str | None = None,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    config: str | None = None,
+    cfg: list[str] | None = None,
     no_multicast_scouting: bool = False,
 ) -> zenoh.Config:
     """A zenoh.Config from the flags, in the order of the zenoh-python examples."""
@@ -61,28 +62,90 @@ def router_config(endpoint: str) -> zenoh.Config:
 
 _PARAMS = [
     inspect.Parameter(
-        "mode", inspect.Parameter.KEYWORD_ONLY, default=None,
-        annotation=Annotated[Optional[str], typer.Option("--mode", "-m", help="zenoh session mode: peer, client or router.", rich_help_panel="Zenoh session")],
+        "mode",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=None,
+        annotation=Annotated[
+            str | None,
+            typer.Option(
+                "--mode",
+                "-m",
+                help="zenoh session mode: peer, client or router.",
+                rich_help_panel="Zenoh session",
+            ),
+        ],
     ),
     inspect.Parameter(
-        "connect", inspect.Parameter.KEYWORD_ONLY, default=None,
-        annotation=Annotated[Optional[list[str]], typer.Option("--connect", "-e", metavar="ENDPOINT", help="Endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447.", rich_help_panel="Zenoh session")],
+        "connect",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=None,
+        annotation=Annotated[
+            list[str] | None,
+            typer.Option(
+                "--connect",
+                "-e",
+                metavar="ENDPOINT",
+                help="Endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447.",
+                rich_help_panel="Zenoh session",
+            ),
+        ],
     ),
     inspect.Parameter(
-        "listen", inspect.Parameter.KEYWORD_ONLY, default=None,
-        annotation=Annotated[Optional[list[str]], typer.Option("--listen", "-l", metavar="ENDPOINT", help="Endpoint to listen on (repeatable).", rich_help_panel="Zenoh session")],
+        "listen",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=None,
+        annotation=Annotated[
+            list[str] | None,
+            typer.Option(
+                "--listen",
+                "-l",
+                metavar="ENDPOINT",
+                help="Endpoint to listen on (repeatable).",
+                rich_help_panel="Zenoh session",
+            ),
+        ],
     ),
     inspect.Parameter(
-        "config", inspect.Parameter.KEYWORD_ONLY, default=None,
-        annotation=Annotated[Optional[str], typer.Option("--config", "-c", metavar="FILE", help="zenoh JSON5 configuration file.", rich_help_panel="Zenoh session")],
+        "config",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=None,
+        annotation=Annotated[
+            str | None,
+            typer.Option(
+                "--config",
+                "-c",
+                metavar="FILE",
+                help="zenoh JSON5 configuration file.",
+                rich_help_panel="Zenoh session",
+            ),
+        ],
     ),
     inspect.Parameter(
-        "cfg", inspect.Parameter.KEYWORD_ONLY, default=None,
-        annotation=Annotated[Optional[list[str]], typer.Option("--cfg", metavar="KEY:VALUE", help="Configuration change, VALUE in JSON5 (repeatable), e.g. 'scouting/multicast/enabled:false'.", rich_help_panel="Zenoh session")],
+        "cfg",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=None,
+        annotation=Annotated[
+            list[str] | None,
+            typer.Option(
+                "--cfg",
+                metavar="KEY:VALUE",
+                help="Configuration change, VALUE in JSON5 (repeatable), e.g. 'scouting/multicast/enabled:false'.",
+                rich_help_panel="Zenoh session",
+            ),
+        ],
     ),
     inspect.Parameter(
-        "no_multicast_scouting", inspect.Parameter.KEYWORD_ONLY, default=False,
-        annotation=Annotated[bool, typer.Option("--no-multicast-scouting", help="Disable multicast scouting.", rich_help_panel="Zenoh session")],
+        "no_multicast_scouting",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=False,
+        annotation=Annotated[
+            bool,
+            typer.Option(
+                "--no-multicast-scouting",
+                help="Disable multicast scouting.",
+                rich_help_panel="Zenoh session",
+            ),
+        ],
     ),
 ]
 _NAMES = [p.name for p in _PARAMS]

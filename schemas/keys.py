@@ -13,7 +13,9 @@ from schemas import messages as m
 from schemas.topics import OWN_NAME, topic, topic_of_suffix
 
 ROOT = "teleop"
-DEFAULT_SESSION = "demo"  # what `teleop up`, docker-compose.yml and the docs use, so tools find it unasked
+DEFAULT_SESSION = (
+    "demo"  # what `teleop up`, docker-compose.yml and the docs use, so tools find it unasked
+)
 #: Liveliness tokens of every session (supervisors of several operator/robot pairs).
 ALIVE_ALL_SESSIONS = f"{ROOT}/*/alive/*"
 _SESSION_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")

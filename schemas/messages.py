@@ -34,7 +34,9 @@ UInt63 = Annotated[int, Field(ge=0, le=2**63 - 1)]
 def _unit_quaternion(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
     norm = math.sqrt(sum(c * c for c in q))
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-        raise ValueError(f"quaternion norm {norm:.4f} is not 1 (tolerance {QUATERNION_NORM_TOLERANCE})")
+        raise ValueError(
+            f"quaternion norm {norm:.4f} is not 1 (tolerance {QUATERNION_NORM_TOLERANCE})"
+        )
     return tuple(c / norm for c in q)  # type: ignore[return-value]
 
 
@@ -43,7 +45,9 @@ Quaternion = Annotated[tuple[Finite, Finite, Finite, Finite], AfterValidator(_un
 #: 3-vector, metres unless the field name says otherwise.
 Vector3 = tuple[Finite, Finite, Finite]
 #: One EMG sample: 8 channels of raw Myo counts (signed bytes).
-EmgSample = Annotated[list[Annotated[int, Field(ge=-128, le=127)]], Field(min_length=8, max_length=8)]
+EmgSample = Annotated[
+    list[Annotated[int, Field(ge=-128, le=127)]], Field(min_length=8, max_length=8)
+]
 
 
 class Message(BaseModel):
@@ -102,7 +106,9 @@ class ArmIncrement(Message):
     delta_q: Quaternion = Field(description="ΔQ_F(t) = Q_F(t) ⊗ Q_F(t-1)^-1")
     wrist_position_m: Vector3 = Field(description="p_SW(t), shoulder to wrist [m]")
     forearm_quaternion: Quaternion = Field(description="Q_F(t), forearm orientation in Σ_S")
-    prev_seq: int = Field(ge=-1, le=2**63 - 1, description="seq of the increment this one is relative to; -1 first")
+    prev_seq: int = Field(
+        ge=-1, le=2**63 - 1, description="seq of the increment this one is relative to; -1 first"
+    )
 
 
 class RobotTarget(Message):
@@ -127,7 +133,9 @@ class RobotStatus(IntEnum):
     STALE_TARGET = 7  # no target within the watchdog period: decelerated to a hold
     INVALID_TARGET = 8  # target rejected (non-finite, unreachable)
     ESTOP = 9  # emergency stop latched; needs a reset command
-    ROBOT_FAULT = 10  # the arm stopped itself (a libfranka reflex or error); a reset command recovers it
+    ROBOT_FAULT = (
+        10  # the arm stopped itself (a libfranka reflex or error); a reset command recovers it
+    )
 
 
 class RobotState(Message):
@@ -139,7 +147,8 @@ class RobotState(Message):
 
     measured_ts_ns: UInt63
     source_applied_ts_ns: UInt63 = Field(
-        default=0, description="when the robot loop first commanded a target with this source_ts_ns [ns]"
+        default=0,
+        description="when the robot loop first commanded a target with this source_ts_ns [ns]",
     )
     joint_positions_rad: Annotated[list[Finite], Field(min_length=1, max_length=16)]
     ee_position_m: Vector3
@@ -194,9 +203,14 @@ class TaskState(Message):
     steps_total: int = Field(ge=0, le=1000)
     elapsed_s: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
     completion_time_s: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = Field(
-        default=None, description="engage to success or failure [s]")
-    detail: str = Field(default="", max_length=256, description="what happened, e.g. which contact failed it")
-    object_position_m: Vector3 | None = Field(default=None, description="the task's object (cube) [m, Σ_MB]")
+        default=None, description="engage to success or failure [s]"
+    )
+    detail: str = Field(
+        default="", max_length=256, description="what happened, e.g. which contact failed it"
+    )
+    object_position_m: Vector3 | None = Field(
+        default=None, description="the task's object (cube) [m, Σ_MB]"
+    )
     object_quaternion: Quaternion | None = None
 
 
@@ -221,7 +235,9 @@ class TimingHistogram(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    counts: dict[HistogramBin, UInt63] = Field(default_factory=dict, max_length=HISTOGRAM_BINS[1] - HISTOGRAM_BINS[0] + 1)
+    counts: dict[HistogramBin, UInt63] = Field(
+        default_factory=dict, max_length=HISTOGRAM_BINS[1] - HISTOGRAM_BINS[0] + 1
+    )
 
 
 class LoopStats(BaseModel):
@@ -234,8 +250,10 @@ class LoopStats(BaseModel):
     jitter_p99_us: Finite = Field(description="p99 of |period - nominal| [µs]")
     overruns: UInt63 = Field(description="periods longer than 2x nominal")
     ticks: UInt63
-    jitter_histogram_us: TimingHistogram = Field(default_factory=TimingHistogram,
-                                                 description="|period - nominal| [µs] of the interval's periods")
+    jitter_histogram_us: TimingHistogram = Field(
+        default_factory=TimingHistogram,
+        description="|period - nominal| [µs] of the interval's periods",
+    )
 
 
 class CounterKind(str, Enum):
@@ -243,22 +261,30 @@ class CounterKind(str, Enum):
 
     COUNT = "count"  # traffic and events: no judgement
     LINK = "link"  # link quality (lost, late, bunched samples): a healthy wireless link has some
-    FAULT = "fault"  # something went wrong: a dropped, rejected or malformed message, a stale stream
+    FAULT = (
+        "fault"  # something went wrong: a dropped, rejected or malformed message, a stale stream
+    )
 
 
 class ServiceStats(Message):
     """Counters and loop timing a service publishes about itself, about 1 Hz."""
 
     service: str
-    status: str = Field(default="", pattern=r"^[A-Z_]{0,32}$",
-                        description="the service's status code: a member of its enum in schemas.status ('' none)")
+    status: str = Field(
+        default="",
+        pattern=r"^[A-Z_]{0,32}$",
+        description="the service's status code: a member of its enum in schemas.status ('' none)",
+    )
     counters: dict[str, int] = Field(default_factory=dict)
     counter_kinds: dict[str, CounterKind] = Field(
-        default_factory=dict, description="declared kind of the counters that are not plain counts (absent: count)")
+        default_factory=dict,
+        description="declared kind of the counters that are not plain counts (absent: count)",
+    )
     loops: dict[str, LoopStats] = Field(default_factory=dict)
     timings_us: dict[str, dict[str, Finite]] = Field(default_factory=dict)
-    histograms_us: dict[str, TimingHistogram] = Field(default_factory=dict,
-                                                      description="the values of timings_us, by the same names")
+    histograms_us: dict[str, TimingHistogram] = Field(
+        default_factory=dict, description="the values of timings_us, by the same names"
+    )
 
 
 #: Every model that travels on the bus, by name (JSON Schema export, fuzz tests).

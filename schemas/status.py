@@ -71,13 +71,18 @@ STATUS_OF: dict[str, type[IntEnum]] = {
 }
 
 #: Status codes that are a fault rather than a state a person expects.
-FAULTS: frozenset[IntEnum] = frozenset({
-    RobotStatus.STALE_TARGET, RobotStatus.INVALID_TARGET, RobotStatus.ESTOP, RobotStatus.ROBOT_FAULT,
-    SyncStatus.ESTOP,
-    KinematicsStatus.STALE_INPUT,
-    EmgStatus.STALE,
-    IngestStatus.FAILED,
-})
+FAULTS: frozenset[IntEnum] = frozenset(
+    {
+        RobotStatus.STALE_TARGET,
+        RobotStatus.INVALID_TARGET,
+        RobotStatus.ESTOP,
+        RobotStatus.ROBOT_FAULT,
+        SyncStatus.ESTOP,
+        KinematicsStatus.STALE_INPUT,
+        EmgStatus.STALE,
+        IngestStatus.FAILED,
+    }
+)
 
 
 def is_fault_status(service: str, status: str) -> bool:

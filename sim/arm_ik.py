@@ -48,7 +48,9 @@ def arm_orientations(arm: ArmModel, wrist_m) -> tuple[np.ndarray, np.ndarray]:
     n = _perpendicular(np.broadcast_to(_DOWN, w.shape), u)
     degenerate = np.linalg.norm(n, axis=1) < 1e-6
     if np.any(degenerate):
-        n[degenerate] = _perpendicular(np.broadcast_to(_FALLBACK, (int(degenerate.sum()), 3)), u[degenerate])
+        n[degenerate] = _perpendicular(
+            np.broadcast_to(_FALLBACK, (int(degenerate.sum()), 3)), u[degenerate]
+        )
     n = _unit(n)
     c = (a * a - b * b + d * d) / (2 * d)  # elbow's projection on the shoulder-wrist line
     r = np.sqrt(np.clip(a * a - c * c, 0.0, None))  # radius of the elbow circle

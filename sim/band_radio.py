@@ -44,7 +44,12 @@ class RadioParams:
 class BandRadio:
     """Serves ``bands`` (by address) on ``tcp/HOST:PORT`` from a thread of its own."""
 
-    def __init__(self, bands: list[SimulatedMyo], endpoint: str = "tcp/127.0.0.1:0", params: RadioParams = RadioParams()):
+    def __init__(
+        self,
+        bands: list[SimulatedMyo],
+        endpoint: str = "tcp/127.0.0.1:0",
+        params: RadioParams = RadioParams(),
+    ):
         self.bands = {band.address: band for band in bands}
         self.params = params
         self.counts: Counter = Counter()
@@ -54,17 +59,20 @@ class BandRadio:
         self._connected: dict[str, asyncio.StreamWriter] = {}
         self._connecting = False
         self._loop = asyncio.new_event_loop()
-        self._thread = threading.Thread(target=self._loop.run_forever, name="band-radio", daemon=True)
+        self._thread = threading.Thread(
+            target=self._loop.run_forever, name="band-radio", daemon=True
+        )
         self._server: asyncio.AbstractServer | None = None
 
     @property
     def endpoint(self) -> str:
         return f"tcp/{self._host}:{self._port}"
 
-    def start(self) -> "BandRadio":
+    def start(self) -> BandRadio:
         self._thread.start()
         self._server = asyncio.run_coroutine_threadsafe(
-            asyncio.start_server(self._serve, self._host, self._port), self._loop).result(5)
+            asyncio.start_server(self._serve, self._host, self._port), self._loop
+        ).result(5)
         self._port = self._server.sockets[0].getsockname()[1]
         log.info("simulated bands %s on %s", ", ".join(self.bands), self.endpoint)
         return self
@@ -74,13 +82,14 @@ class BandRadio:
             self._server.close()
             for writer in list(self._connected.values()):
                 writer.close()
+
         if self._server is not None:
             asyncio.run_coroutine_threadsafe(close(), self._loop).result(5)
             self._server = None
         self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(5)
 
-    def __enter__(self) -> "BandRadio":
+    def __enter__(self) -> BandRadio:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -88,11 +97,13 @@ class BandRadio:
 
     def drop(self, address: str, reason: str = "connection timeout") -> None:
         """Break a band's link (as if it went out of range); the central sees a disconnect."""
+
         async def drop():
             writer = self._connected.get(address)
             if writer is not None:
                 writer.write(encode_frame({"op": "disconnected", "reason": reason}))
                 writer.close()
+
         asyncio.run_coroutine_threadsafe(drop(), self._loop).result(5)
 
     def is_connected(self, address: str) -> bool:
@@ -114,14 +125,18 @@ class BandRadio:
                     continue
                 try:
                     if op == "scan":
-                        await asyncio.sleep(min(float(frame.get("timeout_s", 1.0)), 0.5))  # hears every band at once
+                        await asyncio.sleep(
+                            min(float(frame.get("timeout_s", 1.0)), 0.5)
+                        )  # hears every band at once
                         for b in self.bands.values():
                             if b.address not in self._connected:
                                 writer.write(encode_frame(b.advertisement()))
                         answer = {"op": "ok"}
                     elif op == "connect":
                         band = await self._connect(frame.get("address", ""), writer)
-                        events = asyncio.create_task(self._connection_events(band, writer, interval))
+                        events = asyncio.create_task(
+                            self._connection_events(band, writer, interval)
+                        )
                         answer = {"op": "ok"}
                     elif band is None:
                         raise ConnectionError("not connected")
@@ -134,7 +149,9 @@ class BandRadio:
                         band.subscribe(frame["char"])
                         answer = {"op": "ok"}
                     elif op == "interval":
-                        interval[0] = self.grant_interval(float(frame["min_ms"]), float(frame["max_ms"]))
+                        interval[0] = self.grant_interval(
+                            float(frame["min_ms"]), float(frame["max_ms"])
+                        )
                         self.intervals_ms[band.address] = interval[0]
                         answer = {"op": "interval", "interval_ms": interval[0]}
                     else:
@@ -180,14 +197,23 @@ class BandRadio:
         log.info("band %s connected", address)
         return band
 
-    async def _connection_events(self, band: SimulatedMyo, writer: asyncio.StreamWriter, interval: list[float]) -> None:
+    async def _connection_events(
+        self, band: SimulatedMyo, writer: asyncio.StreamWriter, interval: list[float]
+    ) -> None:
         loop = asyncio.get_running_loop()
         next_event = loop.time()
         while True:
             next_event += interval[0] / 1e3
             await asyncio.sleep(max(0.0, next_event - loop.time()))
-            if next_event < loop.time() - 0.1:  # far behind (a stalled host): do not burst to catch up
+            if (
+                next_event < loop.time() - 0.1
+            ):  # far behind (a stalled host): do not burst to catch up
                 next_event = loop.time()
             batch = band.take(self.params.packets_per_event)
             if batch:
-                writer.write(b"".join(encode_frame({"op": "notification", "char": c, "data": p.hex()}) for c, p in batch))
+                writer.write(
+                    b"".join(
+                        encode_frame({"op": "notification", "char": c, "data": p.hex()})
+                        for c, p in batch
+                    )
+                )

@@ -64,9 +64,17 @@ class BandsParams:
 def no_link(operator_profile):
     """The operator's sensor profile without its Bluetooth model and sample clock (the radio is the
     link, and the bands keep their own clock)."""
-    return operator_profile.model_copy(update=dict(
-        base_latency_ms=0.0, jitter_mean_ms=0.0, jitter_max_ms=0.0, connection_interval_ms=0.0,
-        bunch_probability=0.0, loss_probability=0.0, clock_drift_ppm=0.0))
+    return operator_profile.model_copy(
+        update=dict(
+            base_latency_ms=0.0,
+            jitter_mean_ms=0.0,
+            jitter_max_ms=0.0,
+            connection_interval_ms=0.0,
+            bunch_probability=0.0,
+            loss_probability=0.0,
+            clock_drift_ppm=0.0,
+        )
+    )
 
 
 class SimulatedBands(Device):
@@ -74,18 +82,30 @@ class SimulatedBands(Device):
 
     name = "sim-bands"
 
-    def __init__(self, script: OperatorScript, profile: SensorProfile | str = "paper", seed: int = 0,
-                 endpoint: str = "tcp/127.0.0.1:0", params: BandsParams = BandsParams(), radio: RadioParams = RadioParams()):
+    def __init__(
+        self,
+        script: OperatorScript,
+        profile: SensorProfile | str = "paper",
+        seed: int = 0,
+        endpoint: str = "tcp/127.0.0.1:0",
+        params: BandsParams = BandsParams(),
+        radio: RadioParams = RadioParams(),
+    ):
         super().__init__()
         profile = get_profile(profile) if isinstance(profile, str) else profile
         self.operator = VirtualOperator(script, no_link(profile), seed, clock=self._band_clock)
         self.params = params
         firmware = FirmwareVersion(*params.firmware)
-        self.bands = {Band.UPPER: SimulatedMyo(UPPER_ADDRESS, "Myo", -58, 87, firmware),
-                      Band.FOREARM: SimulatedMyo(FOREARM_ADDRESS, "Myo", -64, 71, firmware)}
+        self.bands = {
+            Band.UPPER: SimulatedMyo(UPPER_ADDRESS, "Myo", -58, 87, firmware),
+            Band.FOREARM: SimulatedMyo(FOREARM_ADDRESS, "Myo", -64, 71, firmware),
+        }
         # which band sits on which segment
-        self.worn = ({Band.UPPER: self.bands[Band.FOREARM], Band.FOREARM: self.bands[Band.UPPER]}
-                     if params.swapped else dict(self.bands))
+        self.worn = (
+            {Band.UPPER: self.bands[Band.FOREARM], Band.FOREARM: self.bands[Band.UPPER]}
+            if params.swapped
+            else dict(self.bands)
+        )
         # switched on: the bands advertise and accept connections from now (before the process's
         # --wait-for is met); the person's script starts later, at the first read() that finds
         # both bands streaming
@@ -104,7 +124,9 @@ class SimulatedBands(Device):
         return now + int((now - self._t0_host_ns) * self.params.clock_ppm * 1e-6)
 
     def _host_ns(self, band_ns: int) -> int:
-        return self._t0_host_ns + int((band_ns - self._t0_host_ns) / (1 + self.params.clock_ppm * 1e-6))
+        return self._t0_host_ns + int(
+            (band_ns - self._t0_host_ns) / (1 + self.params.clock_ppm * 1e-6)
+        )
 
     def connect(self) -> None:
         self.is_connected = True
@@ -131,12 +153,18 @@ class SimulatedBands(Device):
         for chunk in raw.emg:
             self.worn[Band.FOREARM].sample_emg(chunk.samples)
             # the band on the upper arm, if EMG is asked of it, hears only a quiet biceps
-            self.worn[Band.UPPER].sample_emg(np.round(self._rng.normal(0.0, 2.0, chunk.samples.shape)).astype(np.int8))
+            self.worn[Band.UPPER].sample_emg(
+                np.round(self._rng.normal(0.0, 2.0, chunk.samples.shape)).astype(np.int8)
+            )
         elapsed_s = (time.time_ns() - self._t0_host_ns) / 1e9
         for band, b in self.bands.items():
-            b.set_battery(max(0, self._battery0[band] - int(elapsed_s / self.params.battery_drain_s)))
-        out = Reading(truth=[replace(t, source_ts_ns=self._host_ns(t.source_ts_ns)) for t in raw.truth],
-                      commands=[replace(c, source_ts_ns=self._host_ns(c.source_ts_ns)) for c in raw.commands])
+            b.set_battery(
+                max(0, self._battery0[band] - int(elapsed_s / self.params.battery_drain_s))
+            )
+        out = Reading(
+            truth=[replace(t, source_ts_ns=self._host_ns(t.source_ts_ns)) for t in raw.truth],
+            commands=[replace(c, source_ts_ns=self._host_ns(c.source_ts_ns)) for c in raw.commands],
+        )
         return out
 
     def _gyro_dps(self, bands: list[Band], t_s: np.ndarray) -> np.ndarray:
@@ -148,9 +176,16 @@ class SimulatedBands(Device):
         q = np.where(np.concatenate([upper, upper])[:, None], q_u, q_f)
         n = len(t_s)
         if self.params.shake:
-            q = np.array([self._shaken(b, t, qi) for b, t, qi in zip(bands + bands, np.concatenate([t_s - dt, t_s]), q)])
+            q = np.array(
+                [
+                    self._shaken(b, t, qi)
+                    for b, t, qi in zip(bands + bands, np.concatenate([t_s - dt, t_s]), q)
+                ]
+            )
         r0, r1 = to_rotation(q[:n]), to_rotation(q[n:])
-        return np.degrees((r0.inv() * r1).as_rotvec() / dt) + self._rng.normal(0.0, GYRO_NOISE_DPS, (n, 3))
+        return np.degrees((r0.inv() * r1).as_rotvec() / dt) + self._rng.normal(
+            0.0, GYRO_NOISE_DPS, (n, 3)
+        )
 
     def _shaken(self, band: Band, t_s: float, q: np.ndarray) -> np.ndarray:
         """The band on the upper arm, shaken from SHAKE_DELAY_S after the script starts (t_s = 0)."""
@@ -159,7 +194,9 @@ class SimulatedBands(Device):
         phase = (t_s - SHAKE_DELAY_S) % SHAKE_EVERY_S
         if t_s < SHAKE_DELAY_S or phase > SHAKE_S:
             return q
-        wiggle = Rotation.from_euler("x", SHAKE_DEG * np.sin(2 * np.pi * SHAKE_HZ * phase), degrees=True)
+        wiggle = Rotation.from_euler(
+            "x", SHAKE_DEG * np.sin(2 * np.pi * SHAKE_HZ * phase), degrees=True
+        )
         return from_rotation(to_rotation(q) * wiggle)
 
     def next_due_ns(self) -> int | None:

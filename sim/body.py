@@ -71,7 +71,9 @@ class BodyPose:
     q_forearm: np.ndarray  # (n, 4) forearm frame, elbow hinge only (no pronation)
     q_hand: np.ndarray  # (n, 4) distal forearm: q_forearm turned by the pronation (ground truth)
     q_upper_band: np.ndarray  # (n, 4) where the upper-arm band's body points (soft tissue)
-    q_forearm_band: np.ndarray  # (n, 4) where the forearm band's body points (part of the pronation)
+    q_forearm_band: (
+        np.ndarray
+    )  # (n, 4) where the forearm band's body points (part of the pronation)
     upper_band_m: np.ndarray  # (n, 3) band positions (segment midpoints), for their accelerations
     forearm_band_m: np.ndarray
 
@@ -85,11 +87,14 @@ class Body:
         self.arm = script.arm
         self.profile = p = profile
         self.tremor = Tremor(p, rng, self.arm.reach_m)
-        self.shoulder_rise_m_per_deg = 1e-3 * (p.shoulder_rise_mm_per_deg
-                                               + rng.uniform(-1, 1) * p.shoulder_rise_spread_mm_per_deg)
+        self.shoulder_rise_m_per_deg = 1e-3 * (
+            p.shoulder_rise_mm_per_deg + rng.uniform(-1, 1) * p.shoulder_rise_spread_mm_per_deg
+        )
         self._sway = SineWander(rng, p.trunk_sway_mm * 1e-3, p.trunk_sway_band_hz, axes=2)
         self._drift = SineWander(rng, p.hand_drift_mm * 1e-3, HAND_DRIFT_BAND_HZ)
-        self._pronation = SineWander(rng, np.radians(p.pronation_rms_deg), PRONATION_BAND_HZ, axes=1)
+        self._pronation = SineWander(
+            rng, np.radians(p.pronation_rms_deg), PRONATION_BAND_HZ, axes=1
+        )
         sigma = np.radians(p.calibration_pose_deg)
         self._pose_error = Rotation.from_rotvec(rng.normal(0.0, sigma, (2, 3)))  # upper, forearm
 
@@ -103,8 +108,13 @@ class Body:
         if self.shoulder_rise_m_per_deg:
             # One fixed-point step: the elevation with the swayed shoulder sets the rise.
             q_u, _ = arm_orientations(arm, intended - shoulder)
-            elevation = np.degrees(np.arccos(np.clip(-to_rotation(q_u).apply([1.0, 0.0, 0.0])[:, 2], -1, 1)))
-            shoulder = shoulder + self.shoulder_rise_m_per_deg * (elevation - REFERENCE_ELEVATION_DEG)[:, None] * _Z
+            elevation = np.degrees(
+                np.arccos(np.clip(-to_rotation(q_u).apply([1.0, 0.0, 0.0])[:, 2], -1, 1))
+            )
+            shoulder = (
+                shoulder
+                + self.shoulder_rise_m_per_deg * (elevation - REFERENCE_ELEVATION_DEG)[:, None] * _Z
+            )
         q_u, q_f = arm_orientations(arm, intended - shoulder)
         r_u, r_f = to_rotation(q_u), to_rotation(q_f)
         if self.profile.calibration_pose_deg:
@@ -119,18 +129,40 @@ class Body:
         pronation = self._pronation(t)[:, 0]
         q_u, q_f = from_rotation(r_u), from_rotation(r_f)
         twist = _twist_rad(q_u)
-        q_ub = from_rotation(r_u * Rotation.from_rotvec(np.outer(-(1.0 - self.profile.upper_axial_follow) * twist, [1, 0, 0])))
-        q_fb = from_rotation(r_f * Rotation.from_rotvec(np.outer(self.profile.forearm_pronation_follow * pronation, [1, 0, 0])))
+        q_ub = from_rotation(
+            r_u
+            * Rotation.from_rotvec(
+                np.outer(-(1.0 - self.profile.upper_axial_follow) * twist, [1, 0, 0])
+            )
+        )
+        q_fb = from_rotation(
+            r_f
+            * Rotation.from_rotvec(
+                np.outer(self.profile.forearm_pronation_follow * pronation, [1, 0, 0])
+            )
+        )
         q_h = from_rotation(r_f * Rotation.from_rotvec(np.outer(pronation, [1, 0, 0])))
-        return BodyPose(shoulder, wrist, q_u, q_f, q_h, q_ub, q_fb,
-                        shoulder + r_u.apply([arm.upper_arm_m / 2, 0.0, 0.0]),
-                        elbow + r_f.apply([arm.forearm_m / 2, 0.0, 0.0]))
+        return BodyPose(
+            shoulder,
+            wrist,
+            q_u,
+            q_f,
+            q_h,
+            q_ub,
+            q_fb,
+            shoulder + r_u.apply([arm.upper_arm_m / 2, 0.0, 0.0]),
+            elbow + r_f.apply([arm.forearm_m / 2, 0.0, 0.0]),
+        )
 
     def band_accelerations(self, t_s) -> tuple[np.ndarray, np.ndarray]:
         """Linear accelerations of the two bands (n, 3) [m/s², Σ_S] by central differences."""
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         h = ACCEL_STEP_S
         before, now, after = self.pose(t - h), self.pose(t), self.pose(t + h)
-        return tuple((a - 2 * n + b) / h**2 for a, n, b in (
-            (after.upper_band_m, now.upper_band_m, before.upper_band_m),
-            (after.forearm_band_m, now.forearm_band_m, before.forearm_band_m)))
+        return tuple(
+            (a - 2 * n + b) / h**2
+            for a, n, b in (
+                (after.upper_band_m, now.upper_band_m, before.upper_band_m),
+                (after.forearm_band_m, now.forearm_band_m, before.forearm_band_m),
+            )
+        )

@@ -36,7 +36,12 @@ class EmgParams:
 
 
 class EmgSynth:
-    def __init__(self, rng: np.random.Generator, params: EmgParams = EmgParams(), rate_hz: float = EMG_RATE_HZ):
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        params: EmgParams = EmgParams(),
+        rate_hz: float = EMG_RATE_HZ,
+    ):
         self.params = params
         self.rate_hz = rate_hz
         self._rng = rng

@@ -73,7 +73,9 @@ def wait_serving(host: str, proc, timeout_s: float = 60.0) -> None:
     deadline = time.monotonic() + timeout_s
     while _bindable(host, ROBOT_PORT):
         if proc.poll() is not None:
-            raise RuntimeError(f"franky-sim server exited with code {proc.returncode} before serving on {host}")
+            raise RuntimeError(
+                f"franky-sim server exited with code {proc.returncode} before serving on {host}"
+            )
         if time.monotonic() > deadline:
             raise TimeoutError(f"franky-sim server not serving on {host} after {timeout_s:.0f} s")
         time.sleep(0.1)
@@ -98,8 +100,12 @@ def _reflex_server_class():
                 motion_id = self.current_motion_id
                 self.in_reflex = True
                 self.stop_motion(send_preemption_signal=False)
-                BaseCommand.send_response(self._tcp_socket, RobotCommand.kMove, motion_id, MoveStatus.kReflexAborted)
-                log.warning("reflex: flange below z = %.3f m, motion %d aborted", self.z_min_m, motion_id)
+                BaseCommand.send_response(
+                    self._tcp_socket, RobotCommand.kMove, motion_id, MoveStatus.kReflexAborted
+                )
+                log.warning(
+                    "reflex: flange below z = %.3f m, motion %d aborted", self.z_min_m, motion_id
+                )
             super()._post_process_commands()
 
         def _crossed_floor(self) -> bool:
@@ -119,15 +125,21 @@ def _reflex_server_class():
             if not self.in_reflex:
                 return state
             errors = tuple(i == CARTESIAN_POSITION_LIMITS_VIOLATION for i in range(41))
-            return state.replace(robot_mode=RobotMode.kReflex, current_errors=errors, last_motion_errors=errors,
-                                 reflex_reason=errors)
+            return state.replace(
+                robot_mode=RobotMode.kReflex,
+                current_errors=errors,
+                last_motion_errors=errors,
+                reflex_reason=errors,
+            )
 
         def start_motion(self, *args, **kwargs):
             super().start_motion(*args, **kwargs)
             if self.in_reflex:  # a real arm refuses to move until its errors are recovered
                 motion_id = self.current_motion_id
                 self.stop_motion(send_preemption_signal=False)
-                BaseCommand.send_response(self._tcp_socket, RobotCommand.kMove, motion_id, MoveStatus.kReflexAborted)
+                BaseCommand.send_response(
+                    self._tcp_socket, RobotCommand.kMove, motion_id, MoveStatus.kReflexAborted
+                )
 
     return ReflexRobotServer
 
@@ -145,7 +157,9 @@ def serve(hostname: str, reflex_z_min_m: float | None, stop: threading.Event, re
         # SimulationServer builds its FrankaRobotServers in init(); build ours instead
         robot_server = server_class(arm, [hostname])
         robot_server.z_min_m = reflex_z_min_m
-        recovery = robot_server._FrankaServer__command_class_map[RobotCommand.kAutomaticErrorRecovery]
+        recovery = robot_server._FrankaServer__command_class_map[
+            RobotCommand.kAutomaticErrorRecovery
+        ]
 
         class Recovery(recovery):
             def handle(self, srv):
@@ -154,7 +168,9 @@ def serve(hostname: str, reflex_z_min_m: float | None, stop: threading.Event, re
                 srv.in_reflex = False
                 super().handle(srv)
 
-        robot_server._FrankaServer__command_class_map[RobotCommand.kAutomaticErrorRecovery] = Recovery
+        robot_server._FrankaServer__command_class_map[RobotCommand.kAutomaticErrorRecovery] = (
+            Recovery
+        )
         robot_server.init()
         server.robot_servers.append(robot_server)
         sim.start()
@@ -176,11 +192,17 @@ def serve(hostname: str, reflex_z_min_m: float | None, stop: threading.Event, re
                     late += not select.select([udp], [], [], COMMAND_WAIT_S)[0]
                 loop.sleep()
                 tick += 1
-                if tick % 1000 == 0 and os.getppid() != parent:  # whoever started us is gone: so is the robot
+                if (
+                    tick % 1000 == 0 and os.getppid() != parent
+                ):  # whoever started us is gone: so is the robot
                     break
                 if tick % 10_000 == 0 and late:
-                    log.warning("the client answered %d of %d states later than %.1f ms (last 10 s)",
-                                late, waited, COMMAND_WAIT_S * 1e3)
+                    log.warning(
+                        "the client answered %d of %d states later than %.1f ms (last 10 s)",
+                        late,
+                        waited,
+                        COMMAND_WAIT_S * 1e3,
+                    )
                     late = waited = 0
         finally:
             server.cleanup()
@@ -188,16 +210,30 @@ def serve(hostname: str, reflex_z_min_m: float | None, stop: threading.Event, re
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--hostname", default="127.0.0.1", help="address to serve on (a loopback one)")
-    parser.add_argument("--reflex-z-min", type=float, default=None, metavar="M",
-                        help="simulate a Cartesian reflex when the flange goes below z = M [m, base frame]")
+    parser.add_argument(
+        "--hostname", default="127.0.0.1", help="address to serve on (a loopback one)"
+    )
+    parser.add_argument(
+        "--reflex-z-min",
+        type=float,
+        default=None,
+        metavar="M",
+        help="simulate a Cartesian reflex when the flange goes below z = M [m, base frame]",
+    )
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
     logging.getLogger("numba").setLevel(logging.WARNING)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    serve(args.hostname, args.reflex_z_min, stop, ready=lambda host: print(f"{READY_LINE} on {host}", flush=True))
+    serve(
+        args.hostname,
+        args.reflex_z_min,
+        stop,
+        ready=lambda host: print(f"{READY_LINE} on {host}", flush=True),
+    )
 
 
 if __name__ == "__main__":

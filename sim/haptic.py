@@ -27,8 +27,9 @@ Timeline
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -75,8 +76,14 @@ class HapticOperator(Device):
 
     name = "haptic"
 
-    def __init__(self, plan: TaskPlan, scale: float = HAPTIC_SCALE, seed: int = 0,
-                 params: HapticParams = HapticParams(), clock: Callable[[], int] = time.time_ns):
+    def __init__(
+        self,
+        plan: TaskPlan,
+        scale: float = HAPTIC_SCALE,
+        seed: int = 0,
+        params: HapticParams = HapticParams(),
+        clock: Callable[[], int] = time.time_ns,
+    ):
         super().__init__()
         self.plan = plan
         self.scale = scale
@@ -84,11 +91,16 @@ class HapticOperator(Device):
         self._clock = clock
         self.tremor = HandTremor(params, np.random.default_rng([seed, 2]))
         # a plan made in advance must fit the workspace; a closed-loop operator indexes (sim.human)
-        reach = (np.abs(plan.displacement(np.linspace(0.0, plan.duration_s, 2000)) / scale).max(axis=0)
-                 if np.isfinite(plan.duration_s) else np.zeros(3))
+        reach = (
+            np.abs(plan.displacement(np.linspace(0.0, plan.duration_s, 2000)) / scale).max(axis=0)
+            if np.isfinite(plan.duration_s)
+            else np.zeros(3)
+        )
         if np.any(reach > params.workspace_half_m):
-            raise ValueError(f"the plan needs ±{np.round(reach * 1000, 1)} mm of stylus travel at scale {scale:g}, "
-                             f"more than the workspace's ±{np.round(np.array(params.workspace_half_m) * 1000)} mm")
+            raise ValueError(
+                f"the plan needs ±{np.round(reach * 1000, 1)} mm of stylus travel at scale {scale:g}, "
+                f"more than the workspace's ±{np.round(np.array(params.workspace_half_m) * 1000)} mm"
+            )
         self._period_ns = int(1e9 / params.rate_hz)
         self._truth_period_ns = 10_000_000  # 100 Hz, as the virtual operator's
         self._latency_ns = int(params.latency_ms * 1e6)
@@ -100,7 +112,9 @@ class HapticOperator(Device):
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         path_t = t - PATH_START_S
         position = self.plan.displacement(path_t) / self.scale + self.tremor.displacement(t)
-        quaternion = Rotation.from_euler("z", self.plan.yaw(path_t)[:, None]).as_quat(scalar_first=True)
+        quaternion = Rotation.from_euler("z", self.plan.yaw(path_t)[:, None]).as_quat(
+            scalar_first=True
+        )
         return position, np.atleast_2d(quaternion)
 
     def button(self, t_s) -> np.ndarray:
@@ -127,8 +141,10 @@ class HapticOperator(Device):
     def next_due_ns(self) -> int | None:
         if not self.is_connected:
             return None
-        due = [self._sample_ns(self._next_sample) + self._latency_ns,
-               self.t0_ns + self._next_truth * self._truth_period_ns]
+        due = [
+            self._sample_ns(self._next_sample) + self._latency_ns,
+            self.t0_ns + self._next_truth * self._truth_period_ns,
+        ]
         if self._next_command < len(ENGAGE_TIMES_S):
             due.append(self.t0_ns + int(ENGAGE_TIMES_S[self._next_command] * 1e9))
         return min(due)
@@ -154,7 +170,10 @@ class HapticOperator(Device):
             t = (np.array(truth) - self.t0_ns) / 1e9
             position, quaternion = self.stylus_pose(t)
             closed = self.button(t)
-            reading.truth.extend(TruthSample(s, position[i], quaternion[i], bool(closed[i])) for i, s in enumerate(truth))
+            reading.truth.extend(
+                TruthSample(s, position[i], quaternion[i], bool(closed[i]))
+                for i, s in enumerate(truth)
+            )
         while self._next_command < len(ENGAGE_TIMES_S):
             stamp = self.t0_ns + int(ENGAGE_TIMES_S[self._next_command] * 1e9)
             if stamp > now:

@@ -43,8 +43,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.task_layout import (CUBE_EDGE_M, TABLE_TOP_Z_M, FreeMotionLayout, HandoverLayout, Layout,
-                                PickAndPlaceLayout)
+from common.task_layout import (
+    CUBE_EDGE_M,
+    TABLE_TOP_Z_M,
+    FreeMotionLayout,
+    HandoverLayout,
+    Layout,
+    PickAndPlaceLayout,
+)
 from sim.paths import min_jerk
 
 
@@ -152,8 +158,10 @@ class Hand:
         """Whether hand displacement ``h_m`` from the workspace's centre [m] lies inside it."""
         if self.workspace_radius_m is None:
             return True
-        return bool(np.hypot(h_m[1], h_m[2]) <= self.workspace_radius_m - margin_m
-                    and abs(h_m[0]) <= self.workspace_half_depth_m - margin_m)
+        return bool(
+            np.hypot(h_m[1], h_m[2]) <= self.workspace_radius_m - margin_m
+            and abs(h_m[0]) <= self.workspace_half_depth_m - margin_m
+        )
 
 
 def wrist(params: OperatorParams = OperatorParams()) -> Hand:
@@ -167,8 +175,14 @@ OMEGA7_HALF_DEPTH_M = 0.055
 
 
 def stylus(scale: float, params: OperatorParams = OperatorParams()) -> Hand:
-    return Hand("stylus", scale, params.endpoint_floor_stylus_m, turns_yaw=True,
-                workspace_radius_m=OMEGA7_RADIUS_M, workspace_half_depth_m=OMEGA7_HALF_DEPTH_M)
+    return Hand(
+        "stylus",
+        scale,
+        params.endpoint_floor_stylus_m,
+        turns_yaw=True,
+        workspace_radius_m=OMEGA7_RADIUS_M,
+        workspace_half_depth_m=OMEGA7_HALF_DEPTH_M,
+    )
 
 
 class HandPath:
@@ -243,18 +257,27 @@ RELEASE_ABOVE_REST_M = 0.008
 
 def _grasp_steps(p: OperatorParams) -> list[Step]:
     hover = (p.hover_tolerance_m, p.hover_tolerance_m)
-    return [Step("reach", above_cube_m=APPROACH_M, tolerance_m=hover, yaw_from_cube=True),
-            Step("reach", above_cube_m=GRASP_ABOVE_CENTRE_M, tolerance_m=p.aligned_m, yaw_from_cube=True),
-            Step("squeeze"),
-            Step("reach", up_m=LIFT_M - GRASP_ABOVE_CENTRE_M, tolerance_m=(0.03, 0.03)),
-            Step("check_lifted")]
+    return [
+        Step("reach", above_cube_m=APPROACH_M, tolerance_m=hover, yaw_from_cube=True),
+        Step(
+            "reach", above_cube_m=GRASP_ABOVE_CENTRE_M, tolerance_m=p.aligned_m, yaw_from_cube=True
+        ),
+        Step("squeeze"),
+        Step("reach", up_m=LIFT_M - GRASP_ABOVE_CENTRE_M, tolerance_m=(0.03, 0.03)),
+        Step("check_lifted"),
+    ]
 
 
 def _place_steps(p: OperatorParams, centre_m: np.ndarray) -> list[Step]:
     release = centre_m + [0.0, 0.0, GRASP_ABOVE_CENTRE_M + RELEASE_ABOVE_REST_M]
     hover = (p.hover_tolerance_m, p.hover_tolerance_m)
-    return [Step("reach", release + [0.0, 0.0, LIFT_M], hover), Step("reach", release, p.aligned_m),
-            Step("relax"), Step("reach", release + [0.0, 0.0, LIFT_M], (0.03, 0.03)), Step("done")]
+    return [
+        Step("reach", release + [0.0, 0.0, LIFT_M], hover),
+        Step("reach", release, p.aligned_m),
+        Step("relax"),
+        Step("reach", release + [0.0, 0.0, LIFT_M], (0.03, 0.03)),
+        Step("done"),
+    ]
 
 
 def task_steps(scene: Layout, p: OperatorParams, start_tcp_m: np.ndarray) -> list[Step]:
@@ -264,7 +287,10 @@ def task_steps(scene: Layout, p: OperatorParams, start_tcp_m: np.ndarray) -> lis
     if isinstance(scene, FreeMotionLayout):
         steps, at = [], np.asarray(start_tcp_m, dtype=float)
         for point in scene.waypoints_m:
-            steps += [Step("via", via, (p.via_tolerance_m,) * 2) for via in over_walls(at, point, scene.obstacles)]
+            steps += [
+                Step("via", via, (p.via_tolerance_m,) * 2)
+                for via in over_walls(at, point, scene.obstacles)
+            ]
             steps.append(Step("reach", np.asarray(point), (p.waypoint_tolerance_m,) * 2))
             at = point
         return steps + [Step("done")]
@@ -272,7 +298,9 @@ def task_steps(scene: Layout, p: OperatorParams, start_tcp_m: np.ndarray) -> lis
         palm_top = scene.palm.center_m + [0.0, 0.0, scene.palm.half_size_m[2]]
         return _grasp_steps(p) + _place_steps(p, palm_top + [0.0, 0.0, scene.cube.edge_m / 2])
     if isinstance(scene, PickAndPlaceLayout):
-        centre = np.array([scene.target_m[0], scene.target_m[1], TABLE_TOP_Z_M + scene.cube.edge_m / 2])
+        centre = np.array(
+            [scene.target_m[0], scene.target_m[1], TABLE_TOP_Z_M + scene.cube.edge_m / 2]
+        )
         return _grasp_steps(p) + _place_steps(p, centre)
     raise ValueError(f"no steps for {scene!r}")
 
@@ -291,13 +319,21 @@ class ClosedLoopOperator:
     the views by up to the visual delay.
     """
 
-    def __init__(self, scene: Layout, hand: Hand, start_tcp_m: np.ndarray, rng: np.random.Generator,
-                 params: OperatorParams = OperatorParams()):
+    def __init__(
+        self,
+        scene: Layout,
+        hand: Hand,
+        start_tcp_m: np.ndarray,
+        rng: np.random.Generator,
+        params: OperatorParams = OperatorParams(),
+    ):
         self.scene, self.hand, self.params, self.rng = scene, hand, params, rng
         self.delay_s = float(rng.uniform(*params.visual_delay_s))
         #: What the person believes the interface does (``belief``): gain and turn about the vertical.
         self.gain = 1.0 + float(rng.uniform(-params.belief_gain_error, params.belief_gain_error))
-        self.turn_rad = float(rng.uniform(-params.belief_rotation_error_rad, params.belief_rotation_error_rad))
+        self.turn_rad = float(
+            rng.uniform(-params.belief_rotation_error_rad, params.belief_rotation_error_rad)
+        )
         self.path = HandPath()
         self.steps = task_steps(scene, params, start_tcp_m)
         self.step_index = 0
@@ -307,7 +343,9 @@ class ClosedLoopOperator:
         self._wait_until_s = 0.0  # no decision before this path time
         self._squeezing = False
         self._grip_since_s: float | None = None
-        self._last_plan: tuple[np.ndarray, np.ndarray] | None = None  # (robot seen, hand end) at the last reach
+        self._last_plan: tuple[np.ndarray, np.ndarray] | None = (
+            None  # (robot seen, hand end) at the last reach
+        )
         self._step_strokes = 0  # submovements made for the current step
 
     # -- the eyes --------------------------------------------------------------------------------
@@ -330,11 +368,17 @@ class ClosedLoopOperator:
         """A position (``absolute``) or the offset between two things in view, as seen once."""
         p = self.params
         k = p.absolute_perception_factor if absolute else 1.0
-        return p_m + k * self.rng.normal(0.0, [p.perception_sd_depth_m, p.perception_sd_across_m, p.perception_sd_across_m])
+        return p_m + k * self.rng.normal(
+            0.0, [p.perception_sd_depth_m, p.perception_sd_across_m, p.perception_sd_across_m]
+        )
 
     def _still(self, t_s: float) -> bool:
         now, before = self._seen(t_s), self._seen(t_s - self.params.motion_window_s)
-        if now is None or before is None or now.t_s - before.t_s < 0.5 * self.params.motion_window_s:
+        if (
+            now is None
+            or before is None
+            or now.t_s - before.t_s < 0.5 * self.params.motion_window_s
+        ):
             return False
         speed = np.linalg.norm(now.tcp_m - before.tcp_m) / (now.t_s - before.t_s)
         width_rate = abs(now.gripper_width_m - before.gripper_width_m) / (now.t_s - before.t_s)
@@ -390,22 +434,37 @@ class ClosedLoopOperator:
         target = tcp + error
         yaw_error = 0.0
         if step.yaw_from_cube and self.hand.turns_yaw and view.cube_yaw_rad is not None:
-            seen_yaw = view.gripper_yaw_rad + self.rng.normal(0.0, self.params.perception_sd_yaw_rad)
+            seen_yaw = view.gripper_yaw_rad + self.rng.normal(
+                0.0, self.params.perception_sd_yaw_rad
+            )
             cube_yaw = view.cube_yaw_rad + self.rng.normal(0.0, self.params.perception_sd_yaw_rad)
             yaw_error = _fold_yaw(cube_yaw, seen_yaw) - seen_yaw
         h_tol, v_tol = step.tolerance_m
-        if (np.hypot(*error[:2]) <= h_tol and abs(error[2]) <= v_tol
-                and abs(yaw_error) <= self.params.aligned_yaw_rad):
+        if (
+            np.hypot(*error[:2]) <= h_tol
+            and abs(error[2]) <= v_tol
+            and abs(yaw_error) <= self.params.aligned_yaw_rad
+        ):
             self._advance()
             return
         self._reach(t_s, target, step, view, yaw_error=yaw_error, tcp_seen=tcp)
 
-    def _reach(self, t_s: float, target_m: np.ndarray, step: Step, view: View, via: bool = False,
-               yaw_error: float = 0.0, tcp_seen: np.ndarray | None = None) -> None:
+    def _reach(
+        self,
+        t_s: float,
+        target_m: np.ndarray,
+        step: Step,
+        view: View,
+        via: bool = False,
+        yaw_error: float = 0.0,
+        tcp_seen: np.ndarray | None = None,
+    ) -> None:
         """Append a submovement from the hand's planned end towards robot ``target_m``."""
         p = self.params
         if tcp_seen is None:  # chained onto a reach not yet seen: where it should bring the robot
-            tcp_seen, hand_then = self._last_plan if self._last_plan is not None else (view.tcp_m, self.path.end_m)
+            tcp_seen, hand_then = (
+                self._last_plan if self._last_plan is not None else (view.tcp_m, self.path.end_m)
+            )
             expected = tcp_seen + self.belief @ (self.path.end_m - hand_then)
         else:
             expected = tcp_seen
@@ -425,7 +484,9 @@ class ClosedLoopOperator:
         start = max(t_s, self.path.busy_until_s if not via else t_s)
         kind = "via" if via else ("correction" if self._step_strokes else "primary")
         self._step_strokes += 1
-        self.path.strokes.append(Submovement(start, float(duration), hand_delta, yaw_error, kind, target_m))
+        self.path.strokes.append(
+            Submovement(start, float(duration), hand_delta, yaw_error, kind, target_m)
+        )
         if not via:
             self._last_plan = (expected, self.path.end_m - hand_delta)
         self._wait_until_s = start + (duration * (1.0 - p.via_overlap) if via else 0.0)
@@ -439,7 +500,9 @@ class ClosedLoopOperator:
         lo, hi = 0.0, 1.0
         for _ in range(20):
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if self.hand.in_workspace(end + mid * hand_delta, margin_m) else (lo, mid)
+            lo, hi = (
+                (mid, hi) if self.hand.in_workspace(end + mid * hand_delta, margin_m) else (lo, mid)
+            )
         return lo
 
     def _motor_noise(self, hand_delta: np.ndarray) -> np.ndarray:
@@ -468,7 +531,9 @@ class ClosedLoopOperator:
         seen_gain = np.linalg.norm(seen_delta) / np.linalg.norm(hand_delta)
         self.gain += rate * (np.clip(seen_gain / self.hand.scale, 0.5, 2.0) - self.gain)
         if np.hypot(*hand_delta[:2]) * self.hand.scale > 0.02 and np.hypot(*seen_delta[:2]) > 0.01:
-            turn = np.arctan2(seen_delta[1], seen_delta[0]) - np.arctan2(hand_delta[1], hand_delta[0])
+            turn = np.arctan2(seen_delta[1], seen_delta[0]) - np.arctan2(
+                hand_delta[1], hand_delta[0]
+            )
             turn = (turn + np.pi) % (2 * np.pi) - np.pi
             self.turn_rad += rate * (np.clip(turn, -0.5, 0.5) - self.turn_rad)
 
@@ -492,7 +557,11 @@ class ClosedLoopOperator:
         # wait to see the fingers closed on the cube (or open), or give up waiting
         edge = getattr(getattr(self.scene, "cube", None), "edge_m", CUBE_EDGE_M)
         seen_t = t_s - self.delay_s
-        done = (view.gripper_width_m < edge + 0.005) if squeeze else (view.gripper_width_m > edge + 0.015)
+        done = (
+            (view.gripper_width_m < edge + 0.005)
+            if squeeze
+            else (view.gripper_width_m > edge + 0.015)
+        )
         if (seen_t > self._grip_since_s and done) or t_s - self._grip_since_s > p.grip_wait_s:
             self._last_plan = None
             self._advance()
@@ -500,12 +569,17 @@ class ClosedLoopOperator:
     def _check_lifted(self, t_s: float, view: View) -> None:
         self._learn(self._perceive(view.tcp_m, absolute=True))
         cube_above_table = self._perceive(view.cube_m)[2] - TABLE_TOP_Z_M - 0.5 * CUBE_EDGE_M
-        lifted = cube_above_table > 0.03 and np.linalg.norm(self._perceive(view.cube_m - view.tcp_m)) < 0.05
+        lifted = (
+            cube_above_table > 0.03
+            and np.linalg.norm(self._perceive(view.cube_m - view.tcp_m)) < 0.05
+        )
         if lifted:
             self._advance()
             return
         # a missed grasp: let go and start the grasp again from above the cube
-        self.steps[self.step_index:self.step_index + 1] = [Step("relax")] + _grasp_steps(self.params)
+        self.steps[self.step_index : self.step_index + 1] = [Step("relax")] + _grasp_steps(
+            self.params
+        )
 
     def _index(self, t_s: float) -> None:
         """Open the clutch, bring the stylus back to the workspace's centre, close it."""
@@ -517,9 +591,12 @@ class ClosedLoopOperator:
         distance = float(np.linalg.norm(back))
         duration = p.fitts_a_s + p.fitts_b_s_per_bit * np.log2(distance / 0.01 + 1.0)
         self.path.clutch.append((open_at, False))
-        self.path.strokes.append(Submovement(open_at + 0.05, float(duration), back + self._motor_noise(back), 0.0, "index"))
+        self.path.strokes.append(
+            Submovement(
+                open_at + 0.05, float(duration), back + self._motor_noise(back), 0.0, "index"
+            )
+        )
         close_at = open_at + 0.05 + duration + float(self.rng.uniform(*p.reaction_s))
         self.path.clutch.append((close_at, True))
         self._last_plan = None
         self._wait_until_s = close_at + self.delay_s
-

@@ -36,7 +36,9 @@ FRONT_M = np.array([0.52, 0.0, 0.0])
 OVERHEAD_M = np.array([0.15, -0.10, 0.48])
 
 
-def _moves(start: np.ndarray, legs: list[tuple[np.ndarray, float]]) -> tuple[np.ndarray, np.ndarray]:
+def _moves(
+    start: np.ndarray, legs: list[tuple[np.ndarray, float]]
+) -> tuple[np.ndarray, np.ndarray]:
     """Minimum-jerk legs through absolute wrist positions [m, Σ_S], each (point, duration [s]) from the
     last; returns (t, wrist) sampled at RATE_HZ, starting and ending with a HOLD_S hold."""
     t_parts, p_parts, t0, here = [np.arange(0.0, HOLD_S, 1 / RATE_HZ)], [], HOLD_S, start
@@ -53,7 +55,9 @@ def _moves(start: np.ndarray, legs: list[tuple[np.ndarray, float]]) -> tuple[np.
     return np.concatenate(t_parts), np.vstack(p_parts)
 
 
-def _oscillation(components: list[tuple[np.ndarray, float, float]], cycles: int, fade_s: float = 0.4):
+def _oscillation(
+    components: list[tuple[np.ndarray, float, float]], cycles: int, fade_s: float = 0.4
+):
     """Sum of sinusoids (direction, amplitude [m], frequency [Hz]), ``cycles`` of the slowest, with a
     minimum-jerk fade in and out of the amplitude; (t, displacement) with holds before and after."""
     duration = cycles / min(f for _, _, f in components)
@@ -111,12 +115,22 @@ def overhead() -> tuple[np.ndarray, np.ndarray]:
 def reach() -> tuple[np.ndarray, np.ndarray]:
     start = START_BOX_M
     legs = []
-    for target in (np.array([0.53, 0.0, 0.05]), np.array([0.35, -0.30, -0.05]), np.array([0.45, 0.10, 0.20])):
+    for target in (
+        np.array([0.53, 0.0, 0.05]),
+        np.array([0.35, -0.30, -0.05]),
+        np.array([0.45, 0.10, 0.20]),
+    ):
         legs += [(target, 0.35), (target, 0.15), (start, 0.35), (start, 0.4)]
     return _moves(start, legs)
 
 
-MOTIONS = {"wave": wave, "bounce": bounce, "abduction": abduction, "overhead": overhead, "reach": reach}
+MOTIONS = {
+    "wave": wave,
+    "bounce": bounce,
+    "abduction": abduction,
+    "overhead": overhead,
+    "reach": reach,
+}
 
 
 def displacement(name: str) -> tuple[np.ndarray, np.ndarray]:

@@ -45,8 +45,14 @@ class MyoBandState:
 class SimulatedMyo:
     """One simulated band; thread-safe (the world samples on its thread, the radio serves on its own)."""
 
-    def __init__(self, address: str, name: str = "Myo", rssi_dbm: int = -60, battery_pct: int = 90,
-                 firmware: proto.FirmwareVersion = proto.FirmwareVersion(1, 5, 1970, 2)):
+    def __init__(
+        self,
+        address: str,
+        name: str = "Myo",
+        rssi_dbm: int = -60,
+        battery_pct: int = 90,
+        firmware: proto.FirmwareVersion = proto.FirmwareVersion(1, 5, 1970, 2),
+    ):
         self.address = address
         self.name = name
         self.rssi_dbm = rssi_dbm
@@ -60,8 +66,13 @@ class SimulatedMyo:
 
     # -- advertising ---------------------------------------------------------------------------
     def advertisement(self) -> dict:
-        return {"op": "adv", "name": self.name, "address": self.address, "rssi": self.rssi_dbm,
-                "service_uuids": [proto.CONTROL_SERVICE]}
+        return {
+            "op": "adv",
+            "name": self.name,
+            "address": self.address,
+            "rssi": self.rssi_dbm,
+            "service_uuids": [proto.CONTROL_SERVICE],
+        }
 
     # -- GATT ----------------------------------------------------------------------------------
     def read(self, char: str) -> bytes:
@@ -108,7 +119,10 @@ class SimulatedMyo:
     @property
     def streaming_imu(self) -> bool:
         with self._lock:
-            return self.state.imu_mode == proto.ImuMode.DATA and proto.IMU_CHAR in self.state.subscribed
+            return (
+                self.state.imu_mode == proto.ImuMode.DATA
+                and proto.IMU_CHAR in self.state.subscribed
+            )
 
     # -- the world's samples -----------------------------------------------------------------------
     def sample_imu(self, quaternion: np.ndarray, gyro_dps: np.ndarray) -> None:

@@ -113,7 +113,9 @@ class CirclePath:
 
     def __post_init__(self) -> None:
         # Each ramp covers half the distance it would at full speed, so the turn takes L/v + ramp.
-        object.__setattr__(self, "duration_s", 2 * np.pi * self.radius_m / self.speed_m_s + self.ramp_s)
+        object.__setattr__(
+            self, "duration_s", 2 * np.pi * self.radius_m / self.speed_m_s + self.ramp_s
+        )
 
     @property
     def length_m(self) -> float:
@@ -162,17 +164,28 @@ class DepthWander:
     ramp_s: float = DEPTH_WANDER_RAMP_S
 
     @classmethod
-    def random(cls, rng: np.random.Generator, duration_s: float, rms_m: float = DEPTH_WANDER_RMS_M,
-               band_hz: tuple[float, float] = DEPTH_WANDER_BAND_HZ,
-               components: int = DEPTH_WANDER_COMPONENTS) -> "DepthWander":
+    def random(
+        cls,
+        rng: np.random.Generator,
+        duration_s: float,
+        rms_m: float = DEPTH_WANDER_RMS_M,
+        band_hz: tuple[float, float] = DEPTH_WANDER_BAND_HZ,
+        components: int = DEPTH_WANDER_COMPONENTS,
+    ) -> DepthWander:
         # The RMS of a sum of K unit sinusoids is sqrt(K/2).
-        return cls(rng.uniform(*band_hz, components), rng.uniform(0, 2 * np.pi, components),
-                   rms_m / np.sqrt(components / 2), duration_s)
+        return cls(
+            rng.uniform(*band_hz, components),
+            rng.uniform(0, 2 * np.pi, components),
+            rms_m / np.sqrt(components / 2),
+            duration_s,
+        )
 
     def depth_m(self, t_s) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         envelope = min_jerk(t / self.ramp_s) * min_jerk((self.duration_s - t) / self.ramp_s)
-        waves = np.sin(2 * np.pi * self.freq_hz[None] * t[:, None] + self.phase_rad[None]).sum(axis=1)
+        waves = np.sin(2 * np.pi * self.freq_hz[None] * t[:, None] + self.phase_rad[None]).sum(
+            axis=1
+        )
         return envelope * self.amplitude_m * waves
 
 
@@ -192,7 +205,7 @@ class FreehandPath:
         p = self.shape.displacement(np.linspace(0.0, self.shape.duration_s, 2001))
         object.__setattr__(self, "_centre_yz", (p[:, 1:].max(axis=0) + p[:, 1:].min(axis=0)) / 2)
 
-    def with_wander(self, rng: np.random.Generator) -> "FreehandPath":
+    def with_wander(self, rng: np.random.Generator) -> FreehandPath:
         return FreehandPath(self.shape, self.radius_m, DepthWander.random(rng, self.duration_s))
 
     def _sag_m(self, yz: np.ndarray) -> np.ndarray:
@@ -272,7 +285,9 @@ def load_path_csv(path: Path) -> SampledPath:
         raise CsvFormatError(f"{path}: t_s must start at or after 0")
     if data[0, 0] == 0:
         if np.linalg.norm(data[0, 1:]) > 1e-9:
-            raise CsvFormatError(f"{path}: the displacement at t_s = 0 must be zero (it is relative to the start)")
+            raise CsvFormatError(
+                f"{path}: the displacement at t_s = 0 must be zero (it is relative to the start)"
+            )
     else:
         data = np.vstack([np.zeros(4), data])
     return SampledPath(data[:, 0], data[:, 1:])

@@ -12,8 +12,8 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -65,8 +65,15 @@ class StylusPlan:
         return self.path.grip(t_s)
 
 
-def person(task: str, interface: str, seed: int, profile: str = "paper", params: OperatorParams = OperatorParams(),
-           scale: float | None = None, clock: Callable[[], int] = time.time_ns):
+def person(
+    task: str,
+    interface: str,
+    seed: int,
+    profile: str = "paper",
+    params: OperatorParams = OperatorParams(),
+    scale: float | None = None,
+    clock: Callable[[], int] = time.time_ns,
+):
     """(device, operator) of trial ``seed``: the simulated interface and the person driving it
     (``clock``: the devices' time [ns])."""
     if task not in TASKS:

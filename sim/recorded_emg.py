@@ -35,14 +35,21 @@ SETTLE_S = 0.5
 
 def myo_root() -> Path:
     """``shared/data/emg/myo-readings`` beside the repository, ``$TELEOP_MYO_READINGS``, or /work/shared."""
-    candidates = [Path(os.environ["TELEOP_MYO_READINGS"])] if "TELEOP_MYO_READINGS" in os.environ else []
+    candidates = (
+        [Path(os.environ["TELEOP_MYO_READINGS"])] if "TELEOP_MYO_READINGS" in os.environ else []
+    )
     repo = Path(__file__).resolve().parents[1]
-    candidates += [repo / ".." / "shared" / "data" / "emg" / "myo-readings", Path("/work/shared/data/emg/myo-readings")]
+    candidates += [
+        repo / ".." / "shared" / "data" / "emg" / "myo-readings",
+        Path("/work/shared/data/emg/myo-readings"),
+    ]
     for root in candidates:
         if (root / "right_hand").is_dir():
             return root.resolve()
-    raise FileNotFoundError("the Myo recordings were not found: expected ../shared/data/emg/myo-readings "
-                            "beside the repository (or set TELEOP_MYO_READINGS)")
+    raise FileNotFoundError(
+        "the Myo recordings were not found: expected ../shared/data/emg/myo-readings "
+        "beside the repository (or set TELEOP_MYO_READINGS)"
+    )
 
 
 def read_readings(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -72,12 +79,14 @@ def _settled(labels: np.ndarray, label: int) -> np.ndarray:
     mask = labels == label
     changes = np.flatnonzero(np.diff(labels) != 0) + 1
     for c in changes:
-        mask[c:c + settle] = False
+        mask[c : c + settle] = False
     return mask
 
 
 @lru_cache(maxsize=4)
-def participant_segments(participant: str = DEVELOPMENT_PARTICIPANT) -> tuple[np.ndarray, np.ndarray]:
+def participant_segments(
+    participant: str = DEVELOPMENT_PARTICIPANT,
+) -> tuple[np.ndarray, np.ndarray]:
     """(rest, fist): every settled rest and fist sample of the participant's sessions, (n, 8) int8."""
     rest, fist = [], []
     for session in sorted((myo_root() / "right_hand").glob(f"{participant}-*")):
@@ -100,7 +109,10 @@ class RecordedEmg:
 
     def __init__(self, rng: np.random.Generator, participant: str = DEVELOPMENT_PARTICIPANT):
         self.rest, self.fist = participant_segments(participant)
-        self._cursor = {False: int(rng.integers(len(self.rest))), True: int(rng.integers(len(self.fist)))}
+        self._cursor = {
+            False: int(rng.integers(len(self.rest))),
+            True: int(rng.integers(len(self.fist))),
+        }
 
     def generate(self, intent: np.ndarray) -> np.ndarray:
         intent = np.asarray(intent, dtype=bool)

@@ -38,7 +38,9 @@ class OperatorScript:
 
     arm: ArmModel
     path: WristPath
-    start_offset_m: np.ndarray = field(default_factory=lambda: np.zeros(3))  # path start from START_BOX_M
+    start_offset_m: np.ndarray = field(
+        default_factory=lambda: np.zeros(3)
+    )  # path start from START_BOX_M
 
     @property
     def reference_m(self) -> np.ndarray:

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from common.quaternion import from_rotation, to_rotation
-from sim.profile import PROFILES, SensorProfile, get_profile
+from sim.profile import SensorProfile
 
 #: Myo quaternion resolution (int16 / 16384).
 MYO_QUATERNION_SCALE = 16384.0
@@ -38,10 +38,20 @@ class BandImu:
         self.profile = profile
         self._rng = rng
         self.yaw_offset_deg = float(rng.uniform(-1, 1) * profile.max_yaw_offset_deg)
-        self.drift_rate_deg_per_s = float(rng.choice([-1.0, 1.0]) * profile.yaw_drift_deg_per_min / 60.0)
+        self.drift_rate_deg_per_s = float(
+            rng.choice([-1.0, 1.0]) * profile.yaw_drift_deg_per_min / 60.0
+        )
         # Drawn only when used, so the other profiles' random streams are unchanged.
-        self.mount_roll_deg = float(rng.uniform(-1, 1) * profile.max_mount_roll_deg) if profile.max_mount_roll_deg else 0.0
-        self.mount_tilt_deg = float(rng.uniform(-1, 1) * profile.max_mount_tilt_deg) if profile.max_mount_tilt_deg else 0.0
+        self.mount_roll_deg = (
+            float(rng.uniform(-1, 1) * profile.max_mount_roll_deg)
+            if profile.max_mount_roll_deg
+            else 0.0
+        )
+        self.mount_tilt_deg = (
+            float(rng.uniform(-1, 1) * profile.max_mount_tilt_deg)
+            if profile.max_mount_tilt_deg
+            else 0.0
+        )
         self._walk_deg = 0.0
         self._last_t_s: float | None = None
         self._slip_deg = 0.0  # roll accumulated by the slips so far
@@ -50,7 +60,11 @@ class BandImu:
 
     def _slip_interval_s(self) -> float:
         rate = self.profile.strap_slips_per_min / 60.0
-        return float(self._rng.exponential(1.0 / rate)) if rate > 0 and self.profile.strap_slip_deg > 0 else np.inf
+        return (
+            float(self._rng.exponential(1.0 / rate))
+            if rate > 0 and self.profile.strap_slip_deg > 0
+            else np.inf
+        )
 
     def heading_deg(self, t_s: np.ndarray) -> np.ndarray:
         """Yaw of Σ_I relative to Σ_S [deg] at increasing times ``t_s`` (offset + drift); advances
@@ -58,9 +72,15 @@ class BandImu:
         t = np.asarray(t_s, dtype=float)
         walk = np.full(len(t), self._walk_deg)
         if self.profile.yaw_random_walk_deg_per_sqrt_min > 0 and len(t):
-            previous = np.concatenate([[t[0] if self._last_t_s is None else self._last_t_s], t[:-1]])
+            previous = np.concatenate(
+                [[t[0] if self._last_t_s is None else self._last_t_s], t[:-1]]
+            )
             dt_min = np.maximum(t - previous, 0.0) / 60.0
-            steps = self._rng.normal(0.0, 1.0, len(t)) * self.profile.yaw_random_walk_deg_per_sqrt_min * np.sqrt(dt_min)
+            steps = (
+                self._rng.normal(0.0, 1.0, len(t))
+                * self.profile.yaw_random_walk_deg_per_sqrt_min
+                * np.sqrt(dt_min)
+            )
             walk = self._walk_deg + np.cumsum(steps)
             self._walk_deg = float(walk[-1])
         return self.yaw_offset_deg + self.drift_rate_deg_per_s * t + walk
@@ -84,7 +104,9 @@ class BandImu:
         previous = self._last_t_s
         for i, t in enumerate(np.asarray(t_s, dtype=float)):
             dt = 0.0 if previous is None else max(t - previous, 0.0)
-            self._tilt += (1.0 - np.exp(-dt / p.tilt_error_time_constant_s)) * (target[i] - self._tilt)
+            self._tilt += (1.0 - np.exp(-dt / p.tilt_error_time_constant_s)) * (
+                target[i] - self._tilt
+            )
             out[i] = self._tilt
             previous = t
         return Rotation.from_rotvec(out)
@@ -103,7 +125,9 @@ class BandImu:
         if self.mount_tilt_deg:
             r = r * Rotation.from_euler("y", self.mount_tilt_deg, degrees=True)
         if p.orientation_noise_deg > 0:
-            r = r * Rotation.from_rotvec(self._rng.normal(0.0, np.radians(p.orientation_noise_deg), (len(t), 3)))
+            r = r * Rotation.from_rotvec(
+                self._rng.normal(0.0, np.radians(p.orientation_noise_deg), (len(t), 3))
+            )
         if len(t):
             self._last_t_s = float(t[-1])
         q = from_rotation(r)
@@ -143,7 +167,11 @@ class BluetoothLink:
         if p.loss_probability and self._rng.random() < p.loss_probability:
             self.lost += 1
             return []
-        jitter = min(self._rng.exponential(p.jitter_mean_ms), p.jitter_max_ms) if p.jitter_mean_ms else 0.0
+        jitter = (
+            min(self._rng.exponential(p.jitter_mean_ms), p.jitter_max_ms)
+            if p.jitter_mean_ms
+            else 0.0
+        )
         ready = source_ns + int((p.base_latency_ms + jitter) * 1e6)
         delivery = max(self._next_event_ns(ready), self._last_delivery_ns)
         if p.bunch_probability and not self._waiting and self._rng.random() < p.bunch_probability:
@@ -163,11 +191,15 @@ class SineWander:
 
     COMPONENTS = 4
 
-    def __init__(self, rng: np.random.Generator, rms: float, band_hz: tuple[float, float], axes: int = 3):
+    def __init__(
+        self, rng: np.random.Generator, rms: float, band_hz: tuple[float, float], axes: int = 3
+    ):
         lo, hi = band_hz
         self._freq_hz = rng.uniform(lo, hi, (axes, self.COMPONENTS))
         self._phase = rng.uniform(0, 2 * np.pi, (axes, self.COMPONENTS))
-        self._amp = rms / np.sqrt(self.COMPONENTS / 2)  # the RMS of a sum of K unit sinusoids is sqrt(K/2)
+        self._amp = rms / np.sqrt(
+            self.COMPONENTS / 2
+        )  # the RMS of a sum of K unit sinusoids is sqrt(K/2)
 
     def __call__(self, t_s) -> np.ndarray:
         """(n, axes) values at times ``t_s`` [s]."""
@@ -186,7 +218,9 @@ class Tremor:
     """
 
     def __init__(self, profile: SensorProfile, rng: np.random.Generator, reach_m: float):
-        self._wander = SineWander(rng, profile.tremor_rms_mm * 1e-3 / reach_m, profile.tremor_band_hz)
+        self._wander = SineWander(
+            rng, profile.tremor_rms_mm * 1e-3 / reach_m, profile.tremor_band_hz
+        )
 
     def rotation(self, t_s) -> Rotation:
         """The arm's tremor rotation about the shoulder at times ``t_s`` [s] (n rotations)."""

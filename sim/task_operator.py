@@ -34,8 +34,16 @@ import pinocchio as pin
 
 from common.arm_model import ArmModel
 from common.panda import HOME_Q, TCP_FRAME, load_pinocchio_arm
-from common.task_layout import (ARC_CENTER_XY_M, TASKS, Box, FreeMotionLayout, HandoverLayout,
-                                Layout, PickAndPlaceLayout, layout)
+from common.task_layout import (
+    ARC_CENTER_XY_M,
+    TASKS,
+    Box,
+    FreeMotionLayout,
+    HandoverLayout,
+    Layout,
+    PickAndPlaceLayout,
+    layout,
+)
 from sim.haptic import HAPTIC_SCALE, HapticOperator
 from sim.paths import min_jerk
 from sim.script import FIST_END_S, PATH_START_S, REST_END_S, START_BOX_M, OperatorScript
@@ -124,7 +132,9 @@ class _PlanBuilder:
     def react(self) -> None:
         self.t += self.rng.uniform(*REACTION_S)
 
-    def reach(self, target_m, profile=REACH, yaw_rad: float | None = None, via: bool = False) -> None:
+    def reach(
+        self, target_m, profile=REACH, yaw_rad: float | None = None, via: bool = False
+    ) -> None:
         """A stroke to ``target_m`` [m, Σ_MB]; ``via``: do not stop there (the next one overlaps)."""
         target = np.asarray(target_m, dtype=float)
         delta = target - self.position
@@ -173,7 +183,9 @@ def _put_down(b: _PlanBuilder, cube_centre_m: np.ndarray) -> None:
     b.reach(release + [0.0, 0.0, LIFT_M])
 
 
-def over_walls(a_m: np.ndarray, b_m: np.ndarray, walls, margin_m: float = WALL_MARGIN_M) -> list[np.ndarray]:
+def over_walls(
+    a_m: np.ndarray, b_m: np.ndarray, walls, margin_m: float = WALL_MARGIN_M
+) -> list[np.ndarray]:
     """Via points taking the straight move a-b over every wall it would pass, in the order met.
 
     A wall's footprint grown by ``margin_m`` (the hand's reach around the TCP) is where the hand
@@ -188,7 +200,9 @@ def over_walls(a_m: np.ndarray, b_m: np.ndarray, walls, margin_m: float = WALL_M
         inside = [i for i, p in enumerate(points) if grown.contains([p[0], p[1], wall.center_m[2]])]
         if inside:
             top = wall.center_m[2] + wall.half_size_m[2] + OVER_WALL_M
-            crossings.append((inside[0], [np.array([*points[i][:2], top]) for i in (inside[0], inside[-1])]))
+            crossings.append(
+                (inside[0], [np.array([*points[i][:2], top]) for i in (inside[0], inside[-1])])
+            )
     return [via for _, vias in sorted(crossings, key=lambda c: c[0]) for via in vias]
 
 
@@ -210,7 +224,11 @@ def plan_pick_and_place(scene: PickAndPlaceLayout, b: _PlanBuilder) -> None:
     _put_down(b, np.array([scene.target_m[0], scene.target_m[1], scene.cube.position_m[2]]))
 
 
-_PLANNERS = {"free_motion": plan_free_motion, "handover": plan_handover, "pick_and_place": plan_pick_and_place}
+_PLANNERS = {
+    "free_motion": plan_free_motion,
+    "handover": plan_handover,
+    "pick_and_place": plan_pick_and_place,
+}
 assert tuple(_PLANNERS) == TASKS
 
 
@@ -232,7 +250,9 @@ def home_tcp_m() -> np.ndarray:
 
 def make_plan(task: str, seed: int) -> TaskPlan:
     """The plan of trial ``seed`` of ``task`` (its layout and reaction delays follow from the seed)."""
-    return plan_task(layout(task, seed), home_tcp_m(), np.random.default_rng([TASKS.index(task), seed, 1]))
+    return plan_task(
+        layout(task, seed), home_tcp_m(), np.random.default_rng([TASKS.index(task), seed, 1])
+    )
 
 
 # -- the armband interface ---------------------------------------------------------------------
@@ -283,7 +303,9 @@ def armband_script(arm: ArmModel, plan: TaskPlan, scale: float = 1.0) -> TaskOpe
 INTERFACES = ("armband", "haptic")
 
 
-def task_device(task: str, interface: str, arm: ArmModel, profile: str, seed: int, scale: float | None = None):
+def task_device(
+    task: str, interface: str, arm: ArmModel, profile: str, seed: int, scale: float | None = None
+):
     """``sim --task``: the virtual operator (armbands) or the haptic device performing trial
     ``seed`` of ``task``; ``scale`` is the mapping's (default: 1 for the armbands, 100 haptic)."""
     if task not in TASKS:

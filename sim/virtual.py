@@ -18,9 +18,9 @@ from __future__ import annotations
 import heapq
 import itertools
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -31,8 +31,8 @@ from schemas.messages import Band, CommandKind
 from sim.body import Body, BodyPose, true_arm
 from sim.emg_synth import EMG_RATE_HZ, EmgSynth
 from sim.paths import FreehandPath, load_path_csv, shape_path
-from sim.script import ENGAGE_TIMES_S, OperatorScript
 from sim.profile import SensorProfile, resolve_profile
+from sim.script import ENGAGE_TIMES_S, OperatorScript
 from sim.sensor_model import BandImu, BluetoothLink
 
 TRUTH_PERIOD_NS = 10_000_000  # 100 Hz
@@ -46,7 +46,9 @@ BLOCK_NS = 100_000_000
 MIN_LOOKAHEAD_NS = 20_000_000
 
 
-def make_script(arm: ArmModel, shape: str = "square", path_csv: Path | None = None) -> OperatorScript:
+def make_script(
+    arm: ArmModel, shape: str = "square", path_csv: Path | None = None
+) -> OperatorScript:
     """The operator's script for a shape, or for a wrist path CSV (which then wins)."""
     if path_csv is not None:
         script = OperatorScript(arm, load_path_csv(path_csv))
@@ -63,26 +65,42 @@ class VirtualOperator(Device):
     name = "virtual"
     COUNTERS = Counters(link=["bt_lost_*", "bt_bunched_*"])
 
-    def __init__(self, script: OperatorScript, profile: SensorProfile | str = "paper", seed: int = 0,
-                 clock: Callable[[], int] = time.time_ns):
+    def __init__(
+        self,
+        script: OperatorScript,
+        profile: SensorProfile | str = "paper",
+        seed: int = 0,
+        clock: Callable[[], int] = time.time_ns,
+    ):
         super().__init__()
         self.profile = resolve_profile(profile)
         self._clock = clock
         rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(11)]
-        if isinstance(script.path, FreehandPath):  # a shape drawn in the air: this operator's wander
+        if isinstance(
+            script.path, FreehandPath
+        ):  # a shape drawn in the air: this operator's wander
             script = replace(script, path=script.path.with_wander(rngs[8]))
         # The person: their own segment lengths (the script's are what the kinematics is told).
         self.script = replace(script, arm=true_arm(script.arm, self.profile, rngs[9]))
         self.body = Body(self.script, self.profile, rngs[6])
-        self.imus = {Band.UPPER: BandImu(self.profile, rngs[0]), Band.FOREARM: BandImu(self.profile, rngs[1])}
-        self._links = {Band.UPPER: BluetoothLink(self.profile, rngs[2]),
-                       Band.FOREARM: BluetoothLink(self.profile, rngs[3]),
-                       "emg": BluetoothLink(self.profile, rngs[4])}
+        self.imus = {
+            Band.UPPER: BandImu(self.profile, rngs[0]),
+            Band.FOREARM: BandImu(self.profile, rngs[1]),
+        }
+        self._links = {
+            Band.UPPER: BluetoothLink(self.profile, rngs[2]),
+            Band.FOREARM: BluetoothLink(self.profile, rngs[3]),
+            "emg": BluetoothLink(self.profile, rngs[4]),
+        }
         self._emg = EmgSynth(rngs[5])
-        self.phase_ns = {band: int(rngs[7].uniform(0.0, self.profile.max_phase_ms) * 1e6) for band in Band}
+        self.phase_ns = {
+            band: int(rngs[7].uniform(0.0, self.profile.max_phase_ms) * 1e6) for band in Band
+        }
         # Each band samples on its own clock, a little off the host's (and unknown to the pipeline).
         drift = rngs[10].uniform(-1, 1, 2) * self.profile.clock_drift_ppm * 1e-6
-        self.sample_period_ns = {band: self.profile.imu_period_ns * (1.0 + d) for band, d in zip(Band, drift)}
+        self.sample_period_ns = {
+            band: self.profile.imu_period_ns * (1.0 + d) for band, d in zip(Band, drift)
+        }
         self.t0_ns = 0
         self._heap: list[tuple[int, int, str, object]] = []  # (delivery ns, tie-break, kind, item)
         self._order = itertools.count()
@@ -91,7 +109,12 @@ class VirtualOperator(Device):
     def connect(self) -> None:
         self.t0_ns = self._clock()
         self._horizon_ns = self.t0_ns  # everything sampled before this is simulated
-        self._next = {Band.UPPER: 0, Band.FOREARM: 0, "emg": 0, "truth": 0}  # next event index per stream
+        self._next = {
+            Band.UPPER: 0,
+            Band.FOREARM: 0,
+            "emg": 0,
+            "truth": 0,
+        }  # next event index per stream
         self._next_command = 0
         self._heap.clear()
         self.is_connected = True
@@ -101,7 +124,12 @@ class VirtualOperator(Device):
         while self._horizon_ns <= now + MIN_LOOKAHEAD_NS:
             self._simulate_block(self._horizon_ns + BLOCK_NS)
         reading = Reading()
-        lists = {"imu": reading.imu, "emg": reading.emg, "truth": reading.truth, "command": reading.commands}
+        lists = {
+            "imu": reading.imu,
+            "emg": reading.emg,
+            "truth": reading.truth,
+            "command": reading.commands,
+        }
         while self._heap and self._heap[0][0] <= now:
             _, _, kind, item = heapq.heappop(self._heap)
             # What the host receives is stamped on arrival, by the host's clock, as the Myo driver
@@ -157,13 +185,20 @@ class VirtualOperator(Device):
         bounds = np.cumsum([len(ts) for ts in stamps.values()])[:-1]
         pose = self.body.pose(self.t_s(all_ts))
         fields = {name: np.split(value, bounds) for name, value in vars(pose).items()}
-        return {name: BodyPose(**{f: parts[i] for f, parts in fields.items()}) for i, name in enumerate(stamps)}
+        return {
+            name: BodyPose(**{f: parts[i] for f, parts in fields.items()})
+            for i, name in enumerate(stamps)
+        }
 
     def _simulate_block(self, end_ns: int) -> None:
         """Simulate everything sampled in [horizon, end_ns) and queue it by delivery time."""
         # the arm's pose at every band and truth instant of the block, in one vectorised call
-        stamps = {band: self._take(band, self.t0_ns + self.phase_ns[band], self.sample_period_ns[band], end_ns)
-                  for band in Band}
+        stamps = {
+            band: self._take(
+                band, self.t0_ns + self.phase_ns[band], self.sample_period_ns[band], end_ns
+            )
+            for band in Band
+        }
         stamps["truth"] = self._take("truth", self.t0_ns, TRUTH_PERIOD_NS, end_ns)
         poses = self._split_poses(stamps)
         for band in Band:
@@ -174,17 +209,25 @@ class VirtualOperator(Device):
             accel = None
             if self.profile.tilt_error_gain:
                 accel = self.body.band_accelerations(self.t_s(ts))[0 if upper else 1]
-            measured = self.imus[band].measure(self.t_s(ts), pose.q_upper_band if upper else pose.q_forearm_band, accel)
+            measured = self.imus[band].measure(
+                self.t_s(ts), pose.q_upper_band if upper else pose.q_forearm_band, accel
+            )
             for stamp, q in zip(ts.tolist(), measured):
                 for delivery, sample in self._links[band].send(stamp, (band, q)):
                     self._push(delivery, "imu", sample)
         # A frame is stamped with its last sample's time and sent when that sample is taken.
-        frame_ts = self._take("emg", self.t0_ns + (EMG_FRAME_SAMPLES - 1) * EMG_SAMPLE_NS,
-                              EMG_FRAME_SAMPLES * EMG_SAMPLE_NS, end_ns)
+        frame_ts = self._take(
+            "emg",
+            self.t0_ns + (EMG_FRAME_SAMPLES - 1) * EMG_SAMPLE_NS,
+            EMG_FRAME_SAMPLES * EMG_SAMPLE_NS,
+            end_ns,
+        )
         if len(frame_ts):
             first_sample = (self._next["emg"] - len(frame_ts)) * EMG_FRAME_SAMPLES
             t = (first_sample + np.arange(len(frame_ts) * EMG_FRAME_SAMPLES)) / EMG_RATE_HZ
-            samples = self._emg.generate(self.script.grip_intent(t)).reshape(len(frame_ts), EMG_FRAME_SAMPLES, -1)
+            samples = self._emg.generate(self.script.grip_intent(t)).reshape(
+                len(frame_ts), EMG_FRAME_SAMPLES, -1
+            )
             for stamp, frame in zip(frame_ts.tolist(), samples):
                 for delivery, chunk in self._links["emg"].send(stamp, frame):
                     self._push(delivery, "emg", chunk)
@@ -193,7 +236,11 @@ class VirtualOperator(Device):
             pose = poses["truth"]
             intent = self.script.grip_intent(self.t_s(truth_ts))
             for i, stamp in enumerate(truth_ts.tolist()):
-                self._push(stamp, "truth", TruthSample(stamp, pose.wrist_m[i], pose.q_hand[i], bool(intent[i])))
+                self._push(
+                    stamp,
+                    "truth",
+                    TruthSample(stamp, pose.wrist_m[i], pose.q_hand[i], bool(intent[i])),
+                )
         while self._next_command < len(ENGAGE_TIMES_S):
             stamp = self.t0_ns + int(ENGAGE_TIMES_S[self._next_command] * 1e9)
             if stamp >= end_ns:

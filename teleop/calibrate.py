@@ -26,7 +26,7 @@ import re
 import threading
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -49,14 +49,32 @@ err = Console(stderr=True)
 def calibrate(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    person: Annotated[str, typer.Option(help="Whose calibration (file name); default: the login name.")] = "",
-    out: Annotated[Optional[Path], typer.Option(help="Where to save (default ~/.config/armband-teleop/calibration/<person>.json).")] = None,
+    person: Annotated[
+        str, typer.Option(help="Whose calibration (file name); default: the login name.")
+    ] = "",
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Where to save (default ~/.config/armband-teleop/calibration/<person>.json)."
+        ),
+    ] = None,
     hold: Annotated[float, typer.Option(help="Seconds each pose must be held still.")] = 2.0,
-    max_spread_deg: Annotated[float, typer.Option(help="Stillness: largest angle of a sample from the pose's mean [deg].")] = 3.0,
-    timeout: Annotated[float, typer.Option(help="Give up if a pose is not held within this many seconds.")] = 60.0,
+    max_spread_deg: Annotated[
+        float, typer.Option(help="Stillness: largest angle of a sample from the pose's mean [deg].")
+    ] = 3.0,
+    timeout: Annotated[
+        float, typer.Option(help="Give up if a pose is not held within this many seconds.")
+    ] = 60.0,
     force: Annotated[bool, typer.Option(help="Save even if the poses were not as asked.")] = False,
-    json_out: Annotated[bool, typer.Option("--json", help="Print the saved calibration as JSON.")] = False,
-    check_swap: Annotated[bool, typer.Option(help="Last, ask for an elbow bend and check from the motion that the upper-arm and forearm bands are not swapped.")] = True,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the saved calibration as JSON.")
+    ] = False,
+    check_swap: Annotated[
+        bool,
+        typer.Option(
+            help="Last, ask for an elbow bend and check from the motion that the upper-arm and forearm bands are not swapped."
+        ),
+    ] = True,
 ) -> None:
     """Calibrate the bands (heading offset and how each sits on the arm) from two poses; save it per person."""
     person = person or getpass.getuser()
@@ -80,7 +98,9 @@ def calibrate(
 
     with ServiceContext("calibrate", zconf, session) as ctx:
         for band in Band:
-            ctx.bus.subscribe(ctx.keys.imu(band.value), ImuSample, lambda m, _k, b=band: on_imu(b, m))
+            ctx.bus.subscribe(
+                ctx.keys.imu(band.value), ImuSample, lambda m, _k, b=band: on_imu(b, m)
+            )
         ctx.ready()  # the liveliness token: a scripted operator waiting for us starts now
         for step in (Step.HANG, Step.FORWARD):
             err.print(f"[bold]{PROMPTS[step]}[/bold] (hold {hold:g} s)")
@@ -93,8 +113,11 @@ def calibrate(
             if procedure.step is step:
                 with lock:
                     seen = dict(received)
-                hint = ("no IMU data from the bands: is ingest running, on this session?" if not all(seen.values())
-                        else f"the pose was not held still (spread {procedure.last_spread_deg:.1f}° > {max_spread_deg:g}°)")
+                hint = (
+                    "no IMU data from the bands: is ingest running, on this session?"
+                    if not all(seen.values())
+                    else f"the pose was not held still (spread {procedure.last_spread_deg:.1f}° > {max_spread_deg:g}°)"
+                )
                 err.print(f"[red]no {step.value} pose within {timeout:g} s[/red]: {hint}")
                 raise typer.Exit(1)
             err.print(f"  captured the {step.value} pose")
@@ -107,18 +130,32 @@ def calibrate(
     if problems and not force:
         err.print("[red]not saved[/red]: repeat the calibration (or --force)")
         raise typer.Exit(1)
-    saved = calibration_file.save(calibration_file.CalibrationFile.from_result(person, result), path)
+    saved = calibration_file.save(
+        calibration_file.CalibrationFile.from_result(person, result), path
+    )
     if json_out:
         print(saved.read_text(), end="")
         return
     table = Table(title=f"Band calibration of {person}")
-    for column in ("band", "heading offset [deg]", "mount roll [deg]", "mount tilt [deg]", "forward elevation [deg]",
-                   "spread hang / forward [deg]"):
+    for column in (
+        "band",
+        "heading offset [deg]",
+        "mount roll [deg]",
+        "mount tilt [deg]",
+        "forward elevation [deg]",
+        "spread hang / forward [deg]",
+    ):
         table.add_column(column, justify="right")
     data = calibration_file.load(saved)
     for name, band in (("upper arm", data.upper), ("forearm", data.forearm)):
-        table.add_row(name, f"{band.heading_offset_deg:+.1f}", f"{band.mount_roll_deg:+.1f}", f"{band.mount_tilt_deg:.1f}",
-                      f"{band.forward_elevation_deg:+.1f}", f"{band.hang_spread_deg:.1f} / {band.forward_spread_deg:.1f}")
+        table.add_row(
+            name,
+            f"{band.heading_offset_deg:+.1f}",
+            f"{band.mount_roll_deg:+.1f}",
+            f"{band.mount_tilt_deg:.1f}",
+            f"{band.forward_elevation_deg:+.1f}",
+            f"{band.hang_spread_deg:.1f} / {band.forward_spread_deg:.1f}",
+        )
     Console().print(table)
     err.print(f"saved {saved}; use it with: teleop service kinematics --calibration {saved}")
 
@@ -133,11 +170,15 @@ def bands_swapped(upper_turn_deg: float, forearm_turn_deg: float) -> bool:
     return upper_turn_deg > forearm_turn_deg
 
 
-def _check_not_swapped(ctx: ServiceContext, lock: threading.Lock, latest: dict, timeout: float) -> None:
+def _check_not_swapped(
+    ctx: ServiceContext, lock: threading.Lock, latest: dict, timeout: float
+) -> None:
     """Ask for an elbow bend; exit 1 (nothing saved) when the bands' motion says they are swapped."""
     from common.quaternion import angle_between
 
-    err.print("[bold]Now bend the elbow: forearm straight up, the upper arm still[/bold] (checks which band is where)")
+    err.print(
+        "[bold]Now bend the elbow: forearm straight up, the upper arm still[/bold] (checks which band is where)"
+    )
     with lock:
         reference = dict(latest)
     deadline = time.monotonic() + timeout
@@ -145,28 +186,41 @@ def _check_not_swapped(ctx: ServiceContext, lock: threading.Lock, latest: dict, 
     while ctx.running and time.monotonic() < deadline and max(turns.values()) < BEND_DEG:
         time.sleep(0.05)
         with lock:
-            turns = {band: float(np.degrees(angle_between(reference[band], latest[band]))) for band in Band}
+            turns = {
+                band: float(np.degrees(angle_between(reference[band], latest[band])))
+                for band in Band
+            }
     if not ctx.running:
         raise typer.Exit(130)
     if max(turns.values()) < BEND_DEG:
-        err.print(f"[red]no elbow bend within {timeout:g} s[/red] (the bands turned {turns[Band.UPPER]:.0f}° and "
-                  f"{turns[Band.FOREARM]:.0f}°); repeat, or --no-check-swap")
+        err.print(
+            f"[red]no elbow bend within {timeout:g} s[/red] (the bands turned {turns[Band.UPPER]:.0f}° and "
+            f"{turns[Band.FOREARM]:.0f}°); repeat, or --no-check-swap"
+        )
         raise typer.Exit(1)
     if bands_swapped(turns[Band.UPPER], turns[Band.FOREARM]):
-        err.print(f"[red]the bands look swapped[/red]: at the elbow bend the band streaming as the upper arm's turned "
-                  f"{turns[Band.UPPER]:.0f}°, the forearm's {turns[Band.FOREARM]:.0f}°. Swap them on the arm, or run "
-                  "`teleop bands assign` again; not saved")
+        err.print(
+            f"[red]the bands look swapped[/red]: at the elbow bend the band streaming as the upper arm's turned "
+            f"{turns[Band.UPPER]:.0f}°, the forearm's {turns[Band.FOREARM]:.0f}°. Swap them on the arm, or run "
+            "`teleop bands assign` again; not saved"
+        )
         raise typer.Exit(1)
-    err.print(f"  the bands are where they should be (forearm turned {turns[Band.FOREARM]:.0f}°, upper arm "
-              f"{turns[Band.UPPER]:.0f}°)")
+    err.print(
+        f"  the bands are where they should be (forearm turned {turns[Band.FOREARM]:.0f}°, upper arm "
+        f"{turns[Band.UPPER]:.0f}°)"
+    )
 
 
 @zenoh_command
 def rezero(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    countdown: Annotated[float, typer.Option(help="Seconds to get into the pose before the re-zero starts.")] = 3.0,
-    timeout: Annotated[float, typer.Option(help="Longest wait for the kinematics service's answer [s].")] = 5.0,
+    countdown: Annotated[
+        float, typer.Option(help="Seconds to get into the pose before the re-zero starts.")
+    ] = 3.0,
+    timeout: Annotated[
+        float, typer.Option(help="Longest wait for the kinematics service's answer [s].")
+    ] = 5.0,
 ) -> None:
     """Remove the bands' heading drift: hold the arm straight forward; the robot does not move."""
     keys = SessionKeys(session)
@@ -188,8 +242,15 @@ def rezero(
             err.print(f"[red]no kinematics service on session {session}[/red]")
             raise typer.Exit(1)
         before = {k: latest.get(k, 0) for k in outcomes}
-        commands.put(Command(session=session, seq=0, source_ts_ns=time.time_ns(), kind=CommandKind.REZERO,
-                             issuer="teleop rezero"))
+        commands.put(
+            Command(
+                session=session,
+                seq=0,
+                source_ts_ns=time.time_ns(),
+                kind=CommandKind.REZERO,
+                issuer="teleop rezero",
+            )
+        )
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             got_stats.clear()
@@ -202,8 +263,17 @@ def rezero(
             raise typer.Exit(1)
     if changed[0] == "rezeros":
         deltas = [latest.get(f"last_rezero_{b.value}_mdeg", 0) / 1000 for b in Band]
-        print(json.dumps({"rezeroed": True, "heading_drift_removed_deg": dict(zip(("upper", "forearm"), deltas))}))
+        print(
+            json.dumps(
+                {
+                    "rezeroed": True,
+                    "heading_drift_removed_deg": dict(zip(("upper", "forearm"), deltas)),
+                }
+            )
+        )
     else:
-        err.print(f"[red]re-zero {changed[0].split('_')[1]}[/red]: see the kinematics log (hold the arm straight "
-                  "forward and level, still, and try again)")
+        err.print(
+            f"[red]re-zero {changed[0].split('_')[1]}[/red]: see the kinematics log (hold the arm straight "
+            "forward and level, still, and try again)"
+        )
         raise typer.Exit(1)

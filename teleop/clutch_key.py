@@ -41,14 +41,21 @@ def toggled(engaged: bool | None) -> CommandKind:
 def clutch_key(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    key: Annotated[str, typer.Option(help="The clutch key: one character, or space, enter, tab (what the pedal sends).")] = "space",
+    key: Annotated[
+        str,
+        typer.Option(
+            help="The clutch key: one character, or space, enter, tab (what the pedal sends)."
+        ),
+    ] = "space",
 ) -> None:
     """Toggle the clutch with a key or a USB foot pedal (the terminal must have the focus; q quits)."""
     char = KEY_NAMES.get(key.lower(), key)
     if len(char) != 1 or char == "q":
         raise typer.BadParameter("one character (not q), or space, enter, tab", param_hint="--key")
     if not sys.stdin.isatty():
-        raise typer.BadParameter("reads key presses from a terminal: run it in one", param_hint="--key")
+        raise typer.BadParameter(
+            "reads key presses from a terminal: run it in one", param_hint="--key"
+        )
     console = Console(stderr=True)
     keys = SessionKeys(session)
     state: dict[str, bool | None] = {"engaged": None}
@@ -78,7 +85,15 @@ def clutch_key(
                     continue
                 with lock:
                     kind = toggled(state["engaged"])
-                publisher.put(Command(session=session, seq=seq, source_ts_ns=time.time_ns(), kind=kind, issuer=ISSUER))
+                publisher.put(
+                    Command(
+                        session=session,
+                        seq=seq,
+                        source_ts_ns=time.time_ns(),
+                        kind=kind,
+                        issuer=ISSUER,
+                    )
+                )
                 seq += 1
                 console.print(f"{kind.value}")
         finally:

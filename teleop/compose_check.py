@@ -48,11 +48,22 @@ def problems(report: dict, expected: list[str]) -> list[str]:
     return found + [p for p in report["problems"] if p not in found]
 
 
-def status(zenoh_flags: list[str], expected: list[str], listen_s: float = LISTEN_S) -> tuple[int, dict | None, str]:
+def status(
+    zenoh_flags: list[str], expected: list[str], listen_s: float = LISTEN_S
+) -> tuple[int, dict | None, str]:
     """One ``teleop status --once`` run: exit code, its JSON report (None if it printed none), stderr."""
     teleop = Path(sys.executable).with_name("teleop")
-    argv = [str(teleop), "status", "--once", f"{listen_s:g}", "--json", "--session", DEMO.session,
-            *[f"--expect={name}" for name in expected], *zenoh_flags]
+    argv = [
+        str(teleop),
+        "status",
+        "--once",
+        f"{listen_s:g}",
+        "--json",
+        "--session",
+        DEMO.session,
+        *[f"--expect={name}" for name in expected],
+        *zenoh_flags,
+    ]
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=listen_s + 60)
     try:
         report = json.loads(proc.stdout)
@@ -69,21 +80,34 @@ def wait_healthy(zenoh_flags: list[str], timeout_s: float, hold_s: float) -> int
     healthy_since = None
     while True:
         code, report, err = status(zenoh_flags, expected)
-        found = problems(report, expected) if report is not None else [err.splitlines()[-1] if err else f"exit {code}"]
+        found = (
+            problems(report, expected)
+            if report is not None
+            else [err.splitlines()[-1] if err else f"exit {code}"]
+        )
         elapsed = time.monotonic() - start
         if not found and code == 0:
             healthy_since = elapsed if healthy_since is None else healthy_since
             if elapsed - healthy_since >= hold_s:
                 robot = report["robot"]
-                print(f"healthy from {healthy_since:.0f} s to {elapsed:.0f} s: {', '.join(expected)} alive and "
-                      f"reporting; robot {robot['status']}, engaged; no faults counted")
+                print(
+                    f"healthy from {healthy_since:.0f} s to {elapsed:.0f} s: {', '.join(expected)} alive and "
+                    f"reporting; robot {robot['status']}, engaged; no faults counted"
+                )
                 return 0
         elif report is not None and (healthy_since is not None or fault_counters(report)):
-            return _fail(f"unhealthy at {elapsed:.0f} s" + (f" (healthy from {healthy_since:.0f} s)" if healthy_since else ""),
-                         found, report)
+            return _fail(
+                f"unhealthy at {elapsed:.0f} s"
+                + (f" (healthy from {healthy_since:.0f} s)" if healthy_since else ""),
+                found,
+                report,
+            )
         elif elapsed > timeout_s:
             return _fail(f"not healthy after {elapsed:.0f} s", found, report)
-        print(f"  {elapsed:4.0f} s: " + ("; ".join(found[:4]) + (" ..." if len(found) > 4 else "") or "healthy"))
+        print(
+            f"  {elapsed:4.0f} s: "
+            + ("; ".join(found[:4]) + (" ..." if len(found) > 4 else "") or "healthy")
+        )
         time.sleep(1.0)
 
 
@@ -106,19 +130,32 @@ def refused(zenoh_flags: list[str]) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--timeout", type=float, default=240.0, help="Give up after this long [s].")
-    parser.add_argument("--hold", type=float, default=HOLD_S, help="Healthy for this long [s] to pass.")
-    parser.add_argument("--refused", action="store_true", help="Pass only if the session is refused.")
-    parser.add_argument("--env", action="store_true",
-                        help="Print what deploy/test_compose.sh needs as shell assignments (free host ports too) and exit.")
+    parser.add_argument(
+        "--hold", type=float, default=HOLD_S, help="Healthy for this long [s] to pass."
+    )
+    parser.add_argument(
+        "--refused", action="store_true", help="Pass only if the session is refused."
+    )
+    parser.add_argument(
+        "--env",
+        action="store_true",
+        help="Print what deploy/test_compose.sh needs as shell assignments (free host ports too) and exit.",
+    )
     parser.add_argument("zenoh", nargs="*", help="teleop status's zenoh flags (after --).")
     args = parser.parse_args(argv)
     if args.env:  # one Python start for the script (imports take tens of seconds on a busy host)
-        ports = ["TELEOP_ROUTER_PORT"] + [f"TELEOP_HOST_PORT_{p}" for s in DEMO.specs() for p in s.ports]
-        print(f"image={IMAGE} router_image={ROUTER_IMAGE} realtime_us={sum(REALTIME_BUDGET_US.values())} "
-              f"containers={len(DEMO.specs()) + 1}")
+        ports = ["TELEOP_ROUTER_PORT"] + [
+            f"TELEOP_HOST_PORT_{p}" for s in DEMO.specs() for p in s.ports
+        ]
+        print(
+            f"image={IMAGE} router_image={ROUTER_IMAGE} realtime_us={sum(REALTIME_BUDGET_US.values())} "
+            f"containers={len(DEMO.specs()) + 1}"
+        )
         print("export " + " ".join(f"{name}={free_tcp_port()}" for name in ports))
         return 0
-    return refused(args.zenoh) if args.refused else wait_healthy(args.zenoh, args.timeout, args.hold)
+    return (
+        refused(args.zenoh) if args.refused else wait_healthy(args.zenoh, args.timeout, args.hold)
+    )
 
 
 if __name__ == "__main__":

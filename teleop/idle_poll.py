@@ -39,9 +39,10 @@ import struct
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterator
+from typing import TYPE_CHECKING
 
 import psutil
 
@@ -60,7 +61,9 @@ AUTOGROUP_NICE = 19
 def poll_forever(cpu: int, parent: int) -> None:
     """Busy-poll on ``cpu`` under SCHED_IDLE until killed or process ``parent`` is gone (the poller
     process's body: a poller whose holder died must not poll on for ever)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)  # a Ctrl-C that reaches it (run by hand): end quietly
+    signal.signal(
+        signal.SIGINT, signal.SIG_DFL
+    )  # a Ctrl-C that reaches it (run by hand): end quietly
     # the kernel kills us with the parent (a poll of getppid() would need CPU time that a busy
     # machine never gives a SCHED_IDLE process)
     ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
@@ -88,7 +91,9 @@ def cpu_cgroups() -> list[tuple[Path, str]]:
         _, controllers, path = line.split(":", 2)
         if controllers == "" and Path("/sys/fs/cgroup/cgroup.controllers").exists():  # v2
             out.append((Path("/sys/fs/cgroup") / path.lstrip("/"), path))
-        elif "cpu" in controllers.split(","):  # v1: mounted by its controller list, e.g. cpu,cpuacct
+        elif "cpu" in controllers.split(
+            ","
+        ):  # v1: mounted by its controller list, e.g. cpu,cpuacct
             out.append((Path("/sys/fs/cgroup") / controllers / path.lstrip("/"), path))
     return out
 
@@ -144,8 +149,12 @@ class IdlePollers:
         body = "from teleop.idle_poll import poll_forever; poll_forever({}, {})"
         # own sessions: the autogroup fallback needs one per poller, and Ctrl-C on the holder's
         # terminal no longer reaches them (the holder stops them, or PR_SET_PDEATHSIG does)
-        self.procs = [subprocess.Popen([sys.executable, "-c", body.format(c, os.getpid())], start_new_session=True)
-                      for c in self.cpus]
+        self.procs = [
+            subprocess.Popen(
+                [sys.executable, "-c", body.format(c, os.getpid())], start_new_session=True
+            )
+            for c in self.cpus
+        ]
         self._isolate()
         self._start = time.monotonic()
         return self
@@ -196,14 +205,20 @@ class IdlePollers:
 
     def describe(self) -> str:
         """One line for the console: what is held, and that the machine will look fully busy."""
-        return (f"polling CPUs {self.cpus} under SCHED_IDLE, isolated by {self.isolation} "
-                f"(PM QoS latency 0 held: {self.pm_qos_held}); the machine shows 100 % busy meanwhile")
+        return (
+            f"polling CPUs {self.cpus} under SCHED_IDLE, isolated by {self.isolation} "
+            f"(PM QoS latency 0 held: {self.pm_qos_held}); the machine shows 100 % busy meanwhile"
+        )
 
     def summary(self) -> dict:
         """CPUs polled, whether the PM QoS request was held, and the pollers' CPU while held [% of one core]."""
         seconds = self._elapsed_s if self._elapsed_s is not None else time.monotonic() - self._start
-        return {"cpus": self.cpus, "pm_qos_held": self.pm_qos_held, "isolation": self.isolation,
-                "cpu_percent": 100.0 * self.cpu_seconds() / max(seconds, 1e-9)}
+        return {
+            "cpus": self.cpus,
+            "pm_qos_held": self.pm_qos_held,
+            "isolation": self.isolation,
+            "cpu_percent": 100.0 * self.cpu_seconds() / max(seconds, 1e-9),
+        }
 
 
 @contextmanager

@@ -19,7 +19,10 @@ def lazy_group(commands: dict[str, str]) -> type[TyperGroup]:
 
     class LazyGroup(TyperGroup):
         def list_commands(self, ctx: typer.Context) -> list[str]:
-            return [*super().list_commands(ctx), *(name for name in commands if name not in self.commands)]
+            return [
+                *super().list_commands(ctx),
+                *(name for name in commands if name not in self.commands),
+            ]
 
         def get_command(self, ctx: typer.Context, name: str) -> typer.core.TyperCommand | None:
             if name in commands and name not in self.commands:

@@ -30,11 +30,18 @@ class LslOutletNode:
         self.outlets = LslOutlets(prefix, source_id=f"armband-teleop/{ctx.keys.session}")
         self.dropped: Counter[str] = Counter()
         for band in Band:
-            ctx.bus.subscribe(ctx.keys.imu(band.value), ImuSample, lambda m, _k, b=band: self._on_imu(b, m))
-        ctx.bus.subscribe(ctx.keys.emg_raw, EmgFrame,
-                          lambda m, _k: self.outlets.push_emg(m.source_ts_ns, m.samples, m.sample_rate_hz))
+            ctx.bus.subscribe(
+                ctx.keys.imu(band.value), ImuSample, lambda m, _k, b=band: self._on_imu(b, m)
+            )
+        ctx.bus.subscribe(
+            ctx.keys.emg_raw,
+            EmgFrame,
+            lambda m, _k: self.outlets.push_emg(m.source_ts_ns, m.samples, m.sample_rate_hz),
+        )
         ctx.add_counters(self.counters, Counters(count=["pushed_*", "wrong_band_*"]))
-        ctx.log.info("LSL outlets %s", ", ".join(stream_name(prefix, k) for k in ("upper", "forearm", "emg")))
+        ctx.log.info(
+            "LSL outlets %s", ", ".join(stream_name(prefix, k) for k in ("upper", "forearm", "emg"))
+        )
 
     def _on_imu(self, band: Band, msg: ImuSample) -> None:
         if msg.band is not band:
@@ -52,7 +59,10 @@ class LslOutletNode:
 def lsl_outlet(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    prefix: Annotated[str, typer.Option(help="Stream name prefix: <prefix>-upper, <prefix>-forearm, <prefix>-emg.")] = DEFAULT_PREFIX,
+    prefix: Annotated[
+        str,
+        typer.Option(help="Stream name prefix: <prefix>-upper, <prefix>-forearm, <prefix>-emg."),
+    ] = DEFAULT_PREFIX,
 ) -> None:
     """Offer the session's band IMU and EMG streams to the Lab Streaming Layer (record them with LabRecorder)."""
     with ServiceContext("lsl-outlet", zconf, session) as ctx:

@@ -22,8 +22,9 @@ from __future__ import annotations
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Callable
+from typing import Annotated
 
 import typer
 import zenoh
@@ -38,8 +39,13 @@ from schemas.messages import Command, CommandKind, Message, RobotState, RobotSta
 #: How often an unconfirmed command is sent again [s].
 RESEND_S = 0.25
 
-TimeoutOpt = Annotated[float, typer.Option(help="Give up (exit code 1) if the stack does not confirm the "
-                                                "command within this many seconds.")]
+TimeoutOpt = Annotated[
+    float,
+    typer.Option(
+        help="Give up (exit code 1) if the stack does not confirm the "
+        "command within this many seconds."
+    ),
+]
 
 
 @dataclass(frozen=True)
@@ -56,14 +62,27 @@ _STATE, _TARGET = (lambda k: k.robot_state), (lambda k: k.robot_target)
 _HOLDING = (RobotStatus.ESTOP, RobotStatus.ROBOT_FAULT)
 CONFIRMS = {
     # a faulted arm (ROBOT_FAULT) holds as under an e-stop, and RESET is what recovers it
-    CommandKind.ESTOP: Confirmation(_STATE, RobotState, lambda s: s.status in _HOLDING,
-                                    "the robot's status is ESTOP (or ROBOT_FAULT)"),
-    CommandKind.RESET: Confirmation(_STATE, RobotState, lambda s: s.status not in _HOLDING,
-                                    "the robot's status is no longer ESTOP or ROBOT_FAULT"),
-    CommandKind.ENGAGE: Confirmation(_STATE, RobotState, lambda s: s.engaged, "the robot follows the operator (engaged)"),
-    CommandKind.DISENGAGE: Confirmation(_STATE, RobotState, lambda s: not s.engaged, "the robot holds (disengaged)"),
-    CommandKind.RELEASE: Confirmation(_TARGET, RobotTarget, lambda t: not t.gripper_closed,
-                                      "the sync commands the gripper open"),
+    CommandKind.ESTOP: Confirmation(
+        _STATE,
+        RobotState,
+        lambda s: s.status in _HOLDING,
+        "the robot's status is ESTOP (or ROBOT_FAULT)",
+    ),
+    CommandKind.RESET: Confirmation(
+        _STATE,
+        RobotState,
+        lambda s: s.status not in _HOLDING,
+        "the robot's status is no longer ESTOP or ROBOT_FAULT",
+    ),
+    CommandKind.ENGAGE: Confirmation(
+        _STATE, RobotState, lambda s: s.engaged, "the robot follows the operator (engaged)"
+    ),
+    CommandKind.DISENGAGE: Confirmation(
+        _STATE, RobotState, lambda s: not s.engaged, "the robot holds (disengaged)"
+    ),
+    CommandKind.RELEASE: Confirmation(
+        _TARGET, RobotTarget, lambda t: not t.gripper_closed, "the sync commands the gripper open"
+    ),
 }
 
 
@@ -72,7 +91,9 @@ def confirmed(kind: CommandKind, msg: Message) -> bool:
     return CONFIRMS[kind].shows(msg)
 
 
-def send_until_confirmed(zconf: zenoh.Config, session: str, kind: CommandKind, timeout_s: float) -> float | None:
+def send_until_confirmed(
+    zconf: zenoh.Config, session: str, kind: CommandKind, timeout_s: float
+) -> float | None:
     """Send ``kind`` until the stack confirms it; the seconds that took (from the start, with the
     session's opening), or None at the timeout."""
     keys = SessionKeys(session)
@@ -92,7 +113,11 @@ def send_until_confirmed(zconf: zenoh.Config, session: str, kind: CommandKind, t
         time.sleep(0.3)  # let the subscribers' interest reach this session before the first put
         seq = 0
         while not done.is_set() and time.monotonic() - start < timeout_s:
-            commands.put(Command(session=session, seq=seq, source_ts_ns=time.time_ns(), kind=kind, issuer=issuer))
+            commands.put(
+                Command(
+                    session=session, seq=seq, source_ts_ns=time.time_ns(), kind=kind, issuer=issuer
+                )
+            )
             seq += 1
             done.wait(RESEND_S)
         bus.close()
@@ -108,8 +133,10 @@ def _run(zconf: zenoh.Config, session: str, kind: CommandKind, timeout: float) -
     if took is None:
         hint = " Use the arm's hardware e-stop." if kind is CommandKind.ESTOP else ""
         source = "sync" if CONFIRMS[kind].model is RobotTarget else "robot"
-        err.print(f"[red]{kind.value} not confirmed[/red] within {timeout:g} s: nothing on session {session!r} "
-                  f"showed that {what} (is the {source} service running, on this session?).{hint}")
+        err.print(
+            f"[red]{kind.value} not confirmed[/red] within {timeout:g} s: nothing on session {session!r} "
+            f"showed that {what} (is the {source} service running, on this session?).{hint}"
+        )
         raise typer.Exit(1)
     err.print(f"{kind.value}: {what} (confirmed after {took:.2f} s)")
 
@@ -118,17 +145,35 @@ def _command(kind: CommandKind, default_timeout_s: float, doc: str):
     """The typer command that sends ``kind`` (the commands differ only in these)."""
 
     @zenoh_command
-    def command(zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = default_timeout_s) -> None:
+    def command(
+        zconf: zenoh.Config, session: SessionOpt = DEFAULT, timeout: TimeoutOpt = default_timeout_s
+    ) -> None:
         _run(zconf, session, kind, timeout)
 
     command.__doc__, command.__name__ = doc, kind.value
     return command
 
 
-estop = _command(CommandKind.ESTOP, 2.0,
-                 "Emergency stop: the robot holds and ignores ENGAGE until `teleop reset` (not a safety function).")
-reset = _command(CommandKind.RESET, 2.0, "Clear a latched e-stop; the robot stays disengaged until the next engage.")
-engage = _command(CommandKind.ENGAGE, 3.0, "Close the clutch: the robot follows the operator's arm from where both are now.")
-disengage = _command(CommandKind.DISENGAGE, 2.0, "Open the clutch: the robot holds, the operator moves freely.")
-release = _command(CommandKind.RELEASE, 2.0,
-                   "Open the gripper (it holds when the grasp decisions stop); the next grasp decision rules again.")
+estop = _command(
+    CommandKind.ESTOP,
+    2.0,
+    "Emergency stop: the robot holds and ignores ENGAGE until `teleop reset` (not a safety function).",
+)
+reset = _command(
+    CommandKind.RESET,
+    2.0,
+    "Clear a latched e-stop; the robot stays disengaged until the next engage.",
+)
+engage = _command(
+    CommandKind.ENGAGE,
+    3.0,
+    "Close the clutch: the robot follows the operator's arm from where both are now.",
+)
+disengage = _command(
+    CommandKind.DISENGAGE, 2.0, "Open the clutch: the robot holds, the operator moves freely."
+)
+release = _command(
+    CommandKind.RELEASE,
+    2.0,
+    "Open the gripper (it holds when the grasp decisions stop); the next grasp decision rules again.",
+)

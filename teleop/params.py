@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 import json
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -34,7 +34,9 @@ MODELS = {
 
 def model_of(service: str):
     if service not in MODELS:
-        raise typer.BadParameter(f"unknown service {service!r}; choose from {', '.join(MODELS)}", param_hint="SERVICE")
+        raise typer.BadParameter(
+            f"unknown service {service!r}; choose from {', '.join(MODELS)}", param_hint="SERVICE"
+        )
     return getattr(importlib.import_module(f"services.{service}.params"), MODELS[service])
 
 
@@ -46,7 +48,11 @@ def table(params, title: str) -> Table:
     for column in ("name", *(("value",) if changed else ()), "default", "unit", "description"):
         out.add_column(column, overflow="fold")
     for r in listed:
-        value = () if not changed else (json.dumps(r.value, ensure_ascii=False) if r.value != r.default else "",)
+        value = (
+            ()
+            if not changed
+            else (json.dumps(r.value, ensure_ascii=False) if r.value != r.default else "",)
+        )
         cells = (r.name, *value, json.dumps(r.default, ensure_ascii=False), r.unit, r.description)
         out.add_row(*map(Text, cells))  # Text: a "[unit]" is not rich markup
     return out
@@ -54,11 +60,21 @@ def table(params, title: str) -> Table:
 
 def params(
     service: Annotated[str, typer.Argument(help=f"One of: {', '.join(MODELS)}.")],
-    json_out: Annotated[bool, typer.Option("--json", help="Print the parameters as a JSON file for --params.")] = False,
-    yaml_out: Annotated[bool, typer.Option("--yaml", help="Print them as a YAML file for --params, "
-                                                          "each under its description.")] = False,
-    file: Annotated[Optional[Path], typer.Option("--params", metavar="FILE",
-                                                 help="Check this parameter file and show its values.")] = None,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the parameters as a JSON file for --params.")
+    ] = False,
+    yaml_out: Annotated[
+        bool,
+        typer.Option(
+            "--yaml", help="Print them as a YAML file for --params, each under its description."
+        ),
+    ] = False,
+    file: Annotated[
+        Path | None,
+        typer.Option(
+            "--params", metavar="FILE", help="Check this parameter file and show its values."
+        ),
+    ] = None,
 ) -> None:
     """A service's parameters: name, default, unit, description; or a file to edit (--yaml, --json)."""
     if json_out and yaml_out:
@@ -70,4 +86,6 @@ def params(
     elif yaml_out:
         print(to_yaml(values), end="")
     else:
-        Console().print(table(values, f"{service}: {model.__name__}" + (f" from {file}" if file else "")))
+        Console().print(
+            table(values, f"{service}: {model.__name__}" + (f" from {file}" if file else ""))
+        )

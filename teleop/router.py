@@ -35,5 +35,6 @@ def main() -> None:
     app.command()(router)
     app()
 
+
 if __name__ == "__main__":
     main()

@@ -44,7 +44,9 @@ class ServiceSpec:
     #: Services that must be alive before it starts: ``teleop up`` waits for them itself, a
     #: container waits with the service's own ``--wait-for`` (compose only orders the starts).
     after: tuple[str, ...] = ()
-    ports: tuple[int, ...] = ()  # TCP ports it serves to people (the web viewer's), published by compose
+    ports: tuple[
+        int, ...
+    ] = ()  # TCP ports it serves to people (the web viewer's), published by compose
 
     def argv(self, endpoint: str, session: str) -> list[str]:
         module = self.module or f"services.{self.name}"
@@ -53,14 +55,21 @@ class ServiceSpec:
 
     def proc_id(self, default_session: str) -> str:
         """``name`` in the stack's own session, ``session/name`` in another one."""
-        return self.name if self.session in (None, default_session) else f"{self.session}/{self.name}"
+        return (
+            self.name if self.session in (None, default_session) else f"{self.session}/{self.name}"
+        )
 
 
 class Stack:
     """A router plus service processes on this host, with liveliness-based readiness."""
 
-    def __init__(self, session: str = "default", port: int = 0, log_dir: Path | None = None,
-                 env: dict[str, str] | None = None):
+    def __init__(
+        self,
+        session: str = "default",
+        port: int = 0,
+        log_dir: Path | None = None,
+        env: dict[str, str] | None = None,
+    ):
         self.keys = SessionKeys(session)
         self.port = port or free_tcp_port()
         self.endpoint = tcp_endpoint(self.port)
@@ -68,7 +77,12 @@ class Stack:
         # What a restarted service must find of its predecessor's work (e.g. calibrations): one
         # fresh directory per stack run, removed by stop().
         self.state_dir = Path(tempfile.mkdtemp(prefix="teleop-state-"))
-        self.env = {**os.environ, "PYTHONUNBUFFERED": "1", STATE_DIR_ENV: str(self.state_dir), **(env or {})}
+        self.env = {
+            **os.environ,
+            "PYTHONUNBUFFERED": "1",
+            STATE_DIR_ENV: str(self.state_dir),
+            **(env or {}),
+        }
         self.procs: dict[str, subprocess.Popen] = {}
         self.specs: dict[str, ServiceSpec] = {}
         self.restarts: dict[str, int] = {}
@@ -78,7 +92,7 @@ class Stack:
         self._watching = False
 
     # -- lifecycle -----------------------------------------------------------------------------
-    def __enter__(self) -> "Stack":
+    def __enter__(self) -> Stack:
         self.start_router()
         return self
 
@@ -95,7 +109,14 @@ class Stack:
         log.info("router on %s", self.endpoint)
 
     def _start_router_process(self) -> None:
-        argv = [sys.executable, "-m", "teleop.router", "-l", self.endpoint, "--no-multicast-scouting"]
+        argv = [
+            sys.executable,
+            "-m",
+            "teleop.router",
+            "-l",
+            self.endpoint,
+            "--no-multicast-scouting",
+        ]
         self.procs["router"] = self._popen("router", argv)
         wait_for_tcp("127.0.0.1", self.port, timeout_s=15.0)
 
@@ -119,11 +140,15 @@ class Stack:
         """Start a service process; returns its id (``name`` or ``session/name``)."""
         pid = spec.proc_id(self.keys.session)
         self.specs[pid] = spec
-        self.procs[pid] = self._popen(pid.replace("/", "_"), spec.argv(self.endpoint, spec.session or self.keys.session))
+        self.procs[pid] = self._popen(
+            pid.replace("/", "_"), spec.argv(self.endpoint, spec.session or self.keys.session)
+        )
         log.info("started %s (pid %d)", pid, self.procs[pid].pid)
         return pid
 
-    def start_franky_sim(self, name: str = "franky-sim", reflex_z_min_m: float | None = None) -> str:
+    def start_franky_sim(
+        self, name: str = "franky-sim", reflex_z_min_m: float | None = None
+    ) -> str:
         """A simulated Franka FR3 behind the libfranka protocol (sim/franky_server.py), serving on a free
         loopback address once this returns; that address is returned (the robot's ``--robot-ip``)."""
         from sim.franky_server import free_loopback_host, wait_serving
@@ -145,8 +170,10 @@ class Stack:
                 for name in names:
                     proc = self.procs.get(name)
                     if proc is not None and proc.poll() is not None:
-                        raise RuntimeError(f"service {name} exited with code {proc.returncode} "
-                                           f"during start-up{self._log_hint(name)}")
+                        raise RuntimeError(
+                            f"service {name} exited with code {proc.returncode} "
+                            f"during start-up{self._log_hint(name)}"
+                        )
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     missing = sorted(set(names) - self._alive)
@@ -164,8 +191,12 @@ class Stack:
             proc = self.procs[name]
             if proc.poll() is not None and spec.restart:
                 self.restarts[name] = self.restarts.get(name, 0) + 1
-                log.warning("%s exited with code %s; restarting (#%d)", name, proc.returncode,
-                            self.restarts[name])
+                log.warning(
+                    "%s exited with code %s; restarting (#%d)",
+                    name,
+                    proc.returncode,
+                    self.restarts[name],
+                )
                 self.start(spec)
                 restarted.append(name)
         return restarted
@@ -178,7 +209,9 @@ class Stack:
 
     def stop(self) -> None:
         """SIGTERM every process (services first, the router last), SIGKILL what lingers."""
-        order = [n for n in self.procs if n != "router"] + (["router"] if "router" in self.procs else [])
+        order = [n for n in self.procs if n != "router"] + (
+            ["router"] if "router" in self.procs else []
+        )
         if self._session is not None and "router" in order:
             try:
                 self._session.close()
@@ -206,8 +239,13 @@ class Stack:
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             out = open(self.log_dir / f"{name}.log", "ab")
-        return subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                env=self.env, start_new_session=True)
+        return subprocess.Popen(
+            argv,
+            stdout=out,
+            stderr=subprocess.STDOUT if out else None,
+            env=self.env,
+            start_new_session=True,
+        )
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         session, suffix = split_key(str(sample.key_expr))

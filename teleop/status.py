@@ -18,7 +18,7 @@ import json
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 import zenoh
@@ -82,13 +82,27 @@ class StatusBoard:
     def report(self, now_ns: int) -> dict:
         """A JSON-able snapshot, with ``problems``: one line per thing a person should look at."""
         with self._lock:
-            services = {name: self._service_report(s, now_ns) for name, s in sorted(self.services.items())}
+            services = {
+                name: self._service_report(s, now_ns) for name, s in sorted(self.services.items())
+            }
             robot = self._robot_report(now_ns)
-            grip = None if self.grip is None else {
-                "closed": self.grip.closed, "probability": round(self.grip.probability, 3),
-                "age_s": round((now_ns - self.grip_recv_ns) / 1e9, 3)}
-        problems = [] if services else [f"no service of session {self.session!r} seen: is the router reachable (-e) "
-                                        "and the session id right (--session)?"]
+            grip = (
+                None
+                if self.grip is None
+                else {
+                    "closed": self.grip.closed,
+                    "probability": round(self.grip.probability, 3),
+                    "age_s": round((now_ns - self.grip_recv_ns) / 1e9, 3),
+                }
+            )
+        problems = (
+            []
+            if services
+            else [
+                f"no service of session {self.session!r} seen: is the router reachable (-e) "
+                "and the session id right (--session)?"
+            ]
+        )
         for name, s in services.items():
             if s["alive"] is False:
                 problems.append(f"{name}: not alive (its liveliness token is gone)")
@@ -104,7 +118,13 @@ class StatusBoard:
                 problems.append(f"robot: no state for {robot['age_s']:.1f} s")
             elif robot["fault"]:
                 problems.append(f"robot: {robot['status']}")
-        return {"session": self.session, "services": services, "robot": robot, "grip": grip, "problems": problems}
+        return {
+            "session": self.session,
+            "services": services,
+            "robot": robot,
+            "grip": grip,
+            "problems": problems,
+        }
 
     @staticmethod
     def _service_report(s: _Service, now_ns: int) -> dict:
@@ -117,9 +137,14 @@ class StatusBoard:
             "stats_age_s": round((now_ns - s.stats_recv_ns) / 1e9, 3) if stats else None,
             "status": status,
             "status_fault": is_fault_status(stats.service, status) if stats else False,
-            "loops": {name: {"rate_hz": round(loop.rate_hz, 1), "jitter_p99_us": round(loop.jitter_p99_us, 1),
-                             "overruns": loop.overruns}
-                      for name, loop in (stats.loops.items() if stats else ())},
+            "loops": {
+                name: {
+                    "rate_hz": round(loop.rate_hz, 1),
+                    "jitter_p99_us": round(loop.jitter_p99_us, 1),
+                    "overruns": loop.overruns,
+                }
+                for name, loop in (stats.loops.items() if stats else ())
+            },
             "counters": counters,
             "counter_kinds": kinds,
             "fault_counters": declared_faults(counters, stats.counter_kinds) if stats else {},
@@ -129,8 +154,13 @@ class StatusBoard:
         r = self.robot
         if r is None:
             return None
-        return {"status": r.status.name, "fault": r.status in FAULTS, "engaged": r.engaged,
-                "gripper_width_m": round(r.gripper_width_m, 4), "age_s": round((now_ns - self.robot_recv_ns) / 1e9, 3)}
+        return {
+            "status": r.status.name,
+            "fault": r.status in FAULTS,
+            "engaged": r.engaged,
+            "gripper_width_m": round(r.gripper_width_m, 4),
+            "age_s": round((now_ns - self.robot_recv_ns) / 1e9, 3),
+        }
 
 
 def render(report: dict) -> Group:
@@ -140,34 +170,73 @@ def render(report: dict) -> Group:
     if robot is None:
         lines.append(Text("robot: no state received", style="yellow"))
     else:
-        style = "red" if robot["fault"] or robot["age_s"] > ROBOT_STALE_S else "green" if robot["status"] == "OK" else "yellow"
-        lines.append(Text.assemble("robot: ", (robot["status"], style),
-                                   f"  engaged {'yes' if robot['engaged'] else 'no'}"
-                                   f"  gripper {robot['gripper_width_m'] * 1e3:.1f} mm  ({robot['age_s']:.1f} s ago)"))
+        style = (
+            "red"
+            if robot["fault"] or robot["age_s"] > ROBOT_STALE_S
+            else "green"
+            if robot["status"] == "OK"
+            else "yellow"
+        )
+        lines.append(
+            Text.assemble(
+                "robot: ",
+                (robot["status"], style),
+                f"  engaged {'yes' if robot['engaged'] else 'no'}"
+                f"  gripper {robot['gripper_width_m'] * 1e3:.1f} mm  ({robot['age_s']:.1f} s ago)",
+            )
+        )
     if grip is None:
         lines.append(Text("grip: no decision received", style="yellow"))
     else:
-        lines.append(Text(f"grip: {'closed' if grip['closed'] else 'open'}  P = {grip['probability']:.2f}"
-                          f"  ({grip['age_s']:.1f} s ago)"))
+        lines.append(
+            Text(
+                f"grip: {'closed' if grip['closed'] else 'open'}  P = {grip['probability']:.2f}"
+                f"  ({grip['age_s']:.1f} s ago)"
+            )
+        )
     table = Table(title=f"session {report['session']}", title_justify="left")
     prefix = SessionKeys(report["session"]).prefix + "/"
-    for column in ("service", "alive", "stats", "status", "loops (rate · jitter p99 · overruns)", "counters"):
+    for column in (
+        "service",
+        "alive",
+        "stats",
+        "status",
+        "loops (rate · jitter p99 · overruns)",
+        "counters",
+    ):
         table.add_column(column)
     for name, s in report["services"].items():
-        alive = Text("no", "red") if s["alive"] is False else Text("yes", "green") if s["alive"] else Text("?", "yellow")
+        alive = (
+            Text("no", "red")
+            if s["alive"] is False
+            else Text("yes", "green")
+            if s["alive"]
+            else Text("?", "yellow")
+        )
         age = s["stats_age_s"]
-        stats = Text("none", "red") if age is None else Text(f"{age:.1f} s", "red" if age > STATS_STALE_S else "")
-        loops = "\n".join(f"{n} {l['rate_hz']:.0f} Hz · {l['jitter_p99_us']:.0f} µs · {l['overruns']}"
-                          for n, l in s["loops"].items())
+        stats = (
+            Text("none", "red")
+            if age is None
+            else Text(f"{age:.1f} s", "red" if age > STATS_STALE_S else "")
+        )
+        loops = "\n".join(
+            f"{n} {l['rate_hz']:.0f} Hz · {l['jitter_p99_us']:.0f} µs · {l['overruns']}"
+            for n, l in s["loops"].items()
+        )
         counters = Text()
         for k, v in s["counters"].items():
             # Traffic totals (received:<key>) stay in the JSON; per-key drops lose the session prefix.
             if v and not k.startswith("received:"):
                 fault = s["counter_kinds"].get(k) == CounterKind.FAULT.value
-                counters.append(f"{k.replace(prefix, '')}={v} ", style="bold yellow" if fault else "")
+                counters.append(
+                    f"{k.replace(prefix, '')}={v} ", style="bold yellow" if fault else ""
+                )
         status = Text(s["status"] or "-", "red" if s["status_fault"] else "")
         table.add_row(name, alive, stats, status, loops, counters)
-    problems = Text("\n".join(report["problems"]) or "no problems seen", style="yellow" if report["problems"] else "green")
+    problems = Text(
+        "\n".join(report["problems"]) or "no problems seen",
+        style="yellow" if report["problems"] else "green",
+    )
     return Group(*lines, table, problems)
 
 
@@ -175,7 +244,9 @@ def attach_board(bus: Bus, keys: SessionKeys) -> StatusBoard:
     """A board fed from ``bus`` with the session's stats, robot state and grasp decisions."""
     board = StatusBoard(keys.session)
     bus.subscribe(keys.stats_all, ServiceStats, lambda m, _k: board.on_stats(m, time.time_ns()))
-    bus.subscribe(keys.robot_state, RobotState, lambda m, _k: board.on_robot_state(m, time.time_ns()))
+    bus.subscribe(
+        keys.robot_state, RobotState, lambda m, _k: board.on_robot_state(m, time.time_ns())
+    )
     bus.subscribe(keys.grip, GripState, lambda m, _k: board.on_grip(m, time.time_ns()))
     return board
 
@@ -183,25 +254,43 @@ def attach_board(bus: Bus, keys: SessionKeys) -> StatusBoard:
 def reporting(report: dict, service: str) -> bool:
     """Whether ``service`` is alive (or has no token event yet) and its stats are fresh."""
     s = report["services"].get(service)
-    return (s is not None and s["alive"] is not False and s["stats_age_s"] is not None
-            and s["stats_age_s"] <= STATS_STALE_S)
+    return (
+        s is not None
+        and s["alive"] is not False
+        and s["stats_age_s"] is not None
+        and s["stats_age_s"] <= STATS_STALE_S
+    )
 
 
 def fault_counters(report: dict) -> dict[str, int]:
     """Every nonzero fault counter of a report, as ``{"<service>: <counter>": count}``."""
-    return {f"{name}: {k}": v for name, s in report["services"].items() for k, v in s["fault_counters"].items()}
+    return {
+        f"{name}: {k}": v
+        for name, s in report["services"].items()
+        for k, v in s["fault_counters"].items()
+    }
 
 
 @zenoh_command
 def status(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    once: Annotated[Optional[float], typer.Option(
-        help="Listen this many seconds, print one report and exit (code 1 when no service answered).")] = None,
-    json_out: Annotated[bool, typer.Option("--json", help="With --once: the report as JSON.")] = False,
-    expect: Annotated[Optional[list[str]], typer.Option(
-        help="With --once: exit code 1 unless this service is alive and reporting (repeatable; a container "
-             "health check).")] = None,
+    once: Annotated[
+        float | None,
+        typer.Option(
+            help="Listen this many seconds, print one report and exit (code 1 when no service answered)."
+        ),
+    ] = None,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="With --once: the report as JSON.")
+    ] = False,
+    expect: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="With --once: exit code 1 unless this service is alive and reporting (repeatable; a container "
+            "health check)."
+        ),
+    ] = None,
 ) -> None:
     """Health of a running session: services alive, loop timing, fault counters, robot status, gripper."""
     for flag, given in (("--json", json_out), ("--expect", expect)):
@@ -215,14 +304,18 @@ def status(
         board = attach_board(bus, keys)
         tokens = zs.liveliness().declare_subscriber(
             keys.alive_all,
-            lambda s: board.on_alive(str(s.key_expr).rsplit("/", 1)[-1], s.kind == zenoh.SampleKind.PUT),
+            lambda s: board.on_alive(
+                str(s.key_expr).rsplit("/", 1)[-1], s.kind == zenoh.SampleKind.PUT
+            ),
             history=True,
         )
         try:
             if once is not None:
                 time.sleep(once)
             else:
-                with Live(render(board.report(time.time_ns())), refresh_per_second=2, console=Console()) as live:
+                with Live(
+                    render(board.report(time.time_ns())), refresh_per_second=2, console=Console()
+                ) as live:
                     while True:
                         time.sleep(0.5)
                         live.update(render(board.report(time.time_ns())))
@@ -240,5 +333,7 @@ def status(
         Console(stderr=True).print(f"no service of session {session!r} answered within {once:g} s")
         raise typer.Exit(1)
     if unhealthy := [name for name in expect or () if not reporting(report, name)]:
-        Console(stderr=True).print(f"not alive and reporting within {once:g} s: {', '.join(unhealthy)}")
+        Console(stderr=True).print(
+            f"not alive and reporting within {once:g} s: {', '.join(unhealthy)}"
+        )
         raise typer.Exit(1)

@@ -57,7 +57,9 @@ class TrackingResult:
         """Per axis S_RMSE and S_MAE [m]; the orientation RMSE [deg], motion-to-motion delay [ms]
         and the time the robot was not following [s]."""
         r, a = rmse(self.error_m), mae(self.error_m)
-        out: dict = {axis: {"rmse_m": float(r[i]), "mae_m": float(a[i])} for i, axis in enumerate(AXES)}
+        out: dict = {
+            axis: {"rmse_m": float(r[i]), "mae_m": float(a[i])} for i, axis in enumerate(AXES)
+        }
         e = self.orientation_error_deg
         out["orientation_rmse_deg"] = float(np.sqrt(np.mean(e**2))) if len(e) else float("nan")
         out["motion_delay_ms"] = 1e3 * self.motion_delay_s
@@ -71,17 +73,28 @@ class TrackingResult:
 
 def status_share(statuses, mask: np.ndarray) -> dict[str, float]:
     """Share of the samples with ``mask`` in each status (``statuses``: RobotStatus or names, per sample)."""
-    counts = Counter(RobotStatus(s).name if not isinstance(s, str) else s
-                     for s, m in zip(statuses, mask) if m)
+    counts = Counter(
+        RobotStatus(s).name if not isinstance(s, str) else s for s, m in zip(statuses, mask) if m
+    )
     total = sum(counts.values()) or 1
     return {name: n / total for name, n in sorted(counts.items())}
 
 
-def align(truth_t_ns: np.ndarray, truth_p: np.ndarray, robot_t_ns: np.ndarray, robot_p: np.ndarray,
-          engaged: np.ndarray, scale: float = 1.0, settle_s: float = 0.0, *,
-          truth_q: np.ndarray | None = None, robot_q: np.ndarray | None = None,
-          following: np.ndarray | None = None, window_ns: tuple[int, int] | None = None,
-          statuses=None) -> TrackingResult:
+def align(
+    truth_t_ns: np.ndarray,
+    truth_p: np.ndarray,
+    robot_t_ns: np.ndarray,
+    robot_p: np.ndarray,
+    engaged: np.ndarray,
+    scale: float = 1.0,
+    settle_s: float = 0.0,
+    *,
+    truth_q: np.ndarray | None = None,
+    robot_q: np.ndarray | None = None,
+    following: np.ndarray | None = None,
+    window_ns: tuple[int, int] | None = None,
+    statuses=None,
+) -> TrackingResult:
     """Compare T_R with T_H at the robot's sample instants from the first engaged sample on.
 
     Every robot sample after the engage counts, whether or not the robot was following then
@@ -99,7 +112,7 @@ def align(truth_t_ns: np.ndarray, truth_p: np.ndarray, robot_t_ns: np.ndarray, r
     order = np.argsort(truth_t_ns)
     truth_t_ns, truth_p = truth_t_ns[order], truth_p[order]
     t0 = robot_t_ns[first]
-    after = (np.arange(len(robot_t_ns)) >= first)
+    after = np.arange(len(robot_t_ns)) >= first
     after &= (robot_t_ns >= truth_t_ns[0]) & (robot_t_ns <= truth_t_ns[-1])
     after &= robot_t_ns >= t0 + int(settle_s * 1e9)
     t = robot_t_ns[after]
@@ -120,13 +133,21 @@ def align(truth_t_ns: np.ndarray, truth_p: np.ndarray, robot_t_ns: np.ndarray, r
     if truth_q is not None and robot_q is not None and keep.any():
         q = np.asarray(truth_q)[order]
         unique = np.concatenate([[True], np.diff(truth_t_ns) > 0])
-        hand = Slerp(truth_t_ns[unique].astype(float), Rotation.from_quat(q[unique], scalar_first=True))
+        hand = Slerp(
+            truth_t_ns[unique].astype(float), Rotation.from_quat(q[unique], scalar_first=True)
+        )
         hand_q = hand(np.concatenate([[t0], t[keep]]).astype(float)).as_quat(scalar_first=True)
         tcp_q = np.concatenate([np.asarray(robot_q)[[first]], np.asarray(robot_q)[after][keep]])
         errors = orientation_error_deg(hand_q, tcp_q)[1:]
-    return TrackingResult(t_s=t_s[keep], human_m=human_m[keep], robot_m=robot_m[keep],
-                          orientation_error_deg=errors, motion_delay_s=delay, not_following_s=not_following,
-                          status_share=status_share(statuses, after) if statuses is not None else {})
+    return TrackingResult(
+        t_s=t_s[keep],
+        human_m=human_m[keep],
+        robot_m=robot_m[keep],
+        orientation_error_deg=errors,
+        motion_delay_s=delay,
+        not_following_s=not_following,
+        status_share=status_share(statuses, after) if statuses is not None else {},
+    )
 
 
 class TrackRecorder:
@@ -148,8 +169,16 @@ class TrackRecorder:
 
     def _on_state(self, msg: RobotState, _key: str) -> None:
         with self._lock:
-            self._robot.append((msg.measured_ts_ns, msg.ee_position_m, msg.ee_quaternion, msg.engaged,
-                                msg.engaged and msg.status is RobotStatus.OK, msg.status))
+            self._robot.append(
+                (
+                    msg.measured_ts_ns,
+                    msg.ee_position_m,
+                    msg.ee_quaternion,
+                    msg.engaged,
+                    msg.engaged and msg.status is RobotStatus.OK,
+                    msg.status,
+                )
+            )
 
     @property
     def counts(self) -> tuple[int, int]:
@@ -160,17 +189,25 @@ class TrackRecorder:
         with self._lock:
             truth, robot = list(self._truth), list(self._robot)
         if len(truth) < 2 or len(robot) < 2:
-            raise ValueError(f"not enough data to score: {len(truth)} truth, {len(robot)} robot samples")
+            raise ValueError(
+                f"not enough data to score: {len(truth)} truth, {len(robot)} robot samples"
+            )
         truth_t = np.array([r[0] for r in truth], dtype=np.int64)
         window = None
         if self.window_s is not None:
             start = int(truth_t.min())
             window = (start + int(self.window_s[0] * 1e9), start + int(self.window_s[1] * 1e9))
         return align(
-            truth_t, np.array([r[1] for r in truth]),
-            np.array([r[0] for r in robot], dtype=np.int64), np.array([r[1] for r in robot]),
-            np.array([r[3] for r in robot], dtype=bool), scale=scale, settle_s=settle_s,
-            truth_q=np.array([r[2] for r in truth]), robot_q=np.array([r[2] for r in robot]),
-            following=np.array([r[4] for r in robot], dtype=bool), window_ns=window,
+            truth_t,
+            np.array([r[1] for r in truth]),
+            np.array([r[0] for r in robot], dtype=np.int64),
+            np.array([r[1] for r in robot]),
+            np.array([r[3] for r in robot], dtype=bool),
+            scale=scale,
+            settle_s=settle_s,
+            truth_q=np.array([r[2] for r in truth]),
+            robot_q=np.array([r[2] for r in robot]),
+            following=np.array([r[4] for r in robot], dtype=bool),
+            window_ns=window,
             statuses=[r[5] for r in robot],
         )

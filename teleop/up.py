@@ -4,22 +4,21 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import psutil
 import typer
-
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from common.arm_model import ArmModel
 from common.bus import Bus
 from common.impair import Impairment
 from schemas.keys import SessionKeys
 from services.kinematics import DEFAULT_RISE_M_PER_DEG
-from common.arm_model import ArmModel
 from sim.paths import shape_path
 from sim.script import PATH_START_S
 from sim.virtual import make_script
@@ -46,7 +45,10 @@ def check_backend(backend: str, robot_ip: str | None) -> None:
     from services.robot import BACKENDS
 
     if backend not in BACKENDS:
-        raise typer.BadParameter(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}", param_hint="--backend")
+        raise typer.BadParameter(
+            f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}",
+            param_hint="--backend",
+        )
     if robot_ip is not None and backend != "franka":
         raise typer.BadParameter("an arm's address needs --backend franka", param_hint="--robot-ip")
 
@@ -87,15 +89,25 @@ class StackOptions:
     task: str | None = None  # a task scene and the operator's script for it, instead of a shape
     interface: str = "armband"  # with a task: armband, or haptic (no kinematics or emg needed)
     backend: str = "mujoco"  # the robot's arm: mujoco, or franka (services/robot/backends)
-    robot_ip: str | None = None  # franka: the arm's FCI address; None: a franky-sim server per session
-    robot_args: tuple[str, ...] = ()  # more options of the robot service (--ik, --limits, --start-tcp, ...)
+    robot_ip: str | None = (
+        None  # franka: the arm's FCI address; None: a franky-sim server per session
+    )
+    robot_args: tuple[
+        str, ...
+    ] = ()  # more options of the robot service (--ik, --limits, --start-tcp, ...)
     device: str = "sim"  # sim (the virtual operator), myo (bands: saved assignment) or lsl
-    sim_bands: bool = False  # with device myo: the virtual operator wears simulated bands over the local radio
+    sim_bands: bool = (
+        False  # with device myo: the virtual operator wears simulated bands over the local radio
+    )
     radio_port: int = 0  # the simulated bands' radio port (0: any free port)
     bands: Path | None = None  # band assignment file (device myo; default the user's)
-    calibration: Path | None = None  # the person's band calibration for the kinematics (teleop calibrate)
+    calibration: Path | None = (
+        None  # the person's band calibration for the kinematics (teleop calibrate)
+    )
     ingest_args: tuple[str, ...] = ()  # more ingest options (e.g. the clutch)
-    shoulder_rise_m_per_deg: float | None = None  # the kinematics' shoulder model [m/deg]; None: the filter's
+    shoulder_rise_m_per_deg: float | None = (
+        None  # the kinematics' shoulder model [m/deg]; None: the filter's
+    )
 
     @property
     def real_input(self) -> bool:
@@ -119,13 +131,32 @@ class StackOptions:
             from sim.bands import FOREARM_ADDRESS, UPPER_ADDRESS
 
             endpoint = f"tcp/127.0.0.1:{self.radio_port or free_tcp_port()}"
-            ingest += ["--radio", endpoint, "--upper-address", UPPER_ADDRESS, "--forearm-address", FOREARM_ADDRESS]
-            world = ["--bands-listen", endpoint, "--profile", self.profile, "--seed", str(self.seed), *duration]
-            world += ["--path", str(self.path)] if self.path is not None else ["--shape", self.shape]
+            ingest += [
+                "--radio",
+                endpoint,
+                "--upper-address",
+                UPPER_ADDRESS,
+                "--forearm-address",
+                FOREARM_ADDRESS,
+            ]
+            world = [
+                "--bands-listen",
+                endpoint,
+                "--profile",
+                self.profile,
+                "--seed",
+                str(self.seed),
+                *duration,
+            ]
+            world += (
+                ["--path", str(self.path)] if self.path is not None else ["--shape", self.shape]
+            )
             specs.append(ServiceSpec("sim", world, module="sim", restart=False))
         elif self.bands is not None:
             ingest += ["--bands", str(self.bands)]
-        return [ServiceSpec("ingest", ingest + ([] if specs else duration), restart=bool(specs))] + specs
+        return [
+            ServiceSpec("ingest", ingest + ([] if specs else duration), restart=bool(specs))
+        ] + specs
 
     def specs_by_name(self, robot_ip: str | None = None) -> dict[str, ServiceSpec]:
         return {s.name: s for s in self.specs(robot_ip)}
@@ -144,15 +175,30 @@ class StackOptions:
             if self.sensor_profile is not None:
                 ingest += ["--sensor-profile", str(self.sensor_profile)]
             if self.task is not None:
-                ingest += ["--task", self.task, "--interface", self.interface, "--scale", f"{self.scale:g}"]
+                ingest += [
+                    "--task",
+                    self.task,
+                    "--interface",
+                    self.interface,
+                    "--scale",
+                    f"{self.scale:g}",
+                ]
             elif self.path is not None:
                 ingest += ["--path", str(self.path)]
             else:
                 ingest += ["--shape", self.shape]
-        emg = (["--model", str(self.emg_model)] if self.emg_model
-               else ["--calibrate-stream", DEMO_EMG_CALIBRATION, "--detector", "robust"])
+        emg = (
+            ["--model", str(self.emg_model)]
+            if self.emg_model
+            else ["--calibrate-stream", DEMO_EMG_CALIBRATION, "--detector", "robust"]
+        )
         robot = ["--scene", self.task, "--scene-seed", str(self.seed)] if self.task else []
-        if self.task is None and self.imu is None and self.path is None and (self.sim_bands or not self.real_input):
+        if (
+            self.task is None
+            and self.imu is None
+            and self.path is None
+            and (self.sim_bands or not self.real_input)
+        ):
             robot += ["--start-tcp", ",".join(f"{c:.4f}" for c in shape_start_tcp(self.shape))]
         if self.backend != "mujoco":
             robot += ["--backend", self.backend]
@@ -163,18 +209,36 @@ class StackOptions:
             ServiceSpec("robot", robot + list(self.robot_args)),
             ServiceSpec("sync", ["--filter", self.filter, "--scale", f"{self.scale:g}"]),
         ]
-        if not (self.task and self.interface == "haptic"):  # the haptic device gives pose and grip itself
-            rise = shoulder_rise_m_per_deg(self.filter) if self.shoulder_rise_m_per_deg is None else self.shoulder_rise_m_per_deg
+        if not (
+            self.task and self.interface == "haptic"
+        ):  # the haptic device gives pose and grip itself
+            rise = (
+                shoulder_rise_m_per_deg(self.filter)
+                if self.shoulder_rise_m_per_deg is None
+                else self.shoulder_rise_m_per_deg
+            )
             kinematics += ["--shoulder-rise-m-per-deg", f"{rise:g}"]
             specs += [ServiceSpec("kinematics", kinematics), ServiceSpec("emg", emg)]
         if self.rerun != "none":
-            specs.append(ServiceSpec("viewer", ["--rerun", self.rerun, "--scale", f"{self.scale:g}"],
-                                     ports=served_ports(self.rerun)))
+            specs.append(
+                ServiceSpec(
+                    "viewer",
+                    ["--rerun", self.rerun, "--scale", f"{self.scale:g}"],
+                    ports=served_ports(self.rerun),
+                )
+            )
         if self.real_input:
             return specs + self._device_specs()
         # The operator starts once the pipeline is alive (the emg service trains from its first seconds).
-        specs.append(ServiceSpec("ingest", ingest, module=operator_module, restart=False,
-                                 after=tuple(s.name for s in specs)))
+        specs.append(
+            ServiceSpec(
+                "ingest",
+                ingest,
+                module=operator_module,
+                restart=False,
+                after=tuple(s.name for s in specs),
+            )
+        )
         return specs
 
 
@@ -202,9 +266,13 @@ def session_ids(base: str, count: int) -> list[str]:
     return [base] if count == 1 else [f"{base}{i + 1}" for i in range(count)]
 
 
-def run_stack(opts: StackOptions, console: Console | None = None, sessions: int = 1,
-              probe: Callable[[Bus, SessionKeys], object] | None = None,
-              until: Callable[[], bool] | None = None) -> StackRun:
+def run_stack(
+    opts: StackOptions,
+    console: Console | None = None,
+    sessions: int = 1,
+    probe: Callable[[Bus, SessionKeys], object] | None = None,
+    until: Callable[[], bool] | None = None,
+) -> StackRun:
     """Run every service as a process over one local router until the operators' scripts end
     (or ``until()`` is true, e.g. a task has its verdict).
 
@@ -222,8 +290,12 @@ def run_stack(opts: StackOptions, console: Console | None = None, sessions: int 
         pipeline, operators = [], []
         for sid in ids:
             robot_ip = opts.robot_ip
-            if opts.backend == "franka" and robot_ip is None:  # no arm given: a simulated one for each session
-                robot_ip = stack.start_franky_sim("franky-sim" if sessions == 1 else f"{sid}_franky-sim")
+            if (
+                opts.backend == "franka" and robot_ip is None
+            ):  # no arm given: a simulated one for each session
+                robot_ip = stack.start_franky_sim(
+                    "franky-sim" if sessions == 1 else f"{sid}_franky-sim"
+                )
             for spec in opts.specs(robot_ip):
                 spec.session = sid
                 (operators if spec.name in OPERATORS else pipeline).append(spec)
@@ -234,23 +306,41 @@ def run_stack(opts: StackOptions, console: Console | None = None, sessions: int 
         operator_ids = [o for o in started if not stack.specs[o].restart] or started
         cpu = CpuMeter(stack)
         start = time.monotonic()
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TimeRemainingColumn(),
-                      console=console, transient=True) as progress:
-            task = progress.add_task(f"operator: {opts.task or opts.imu or opts.path or opts.shape}",
-                                     total=opts.duration_s)
+        with Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TimeRemainingColumn(),
+            console=console,
+            transient=True,
+        ) as progress:
+            task = progress.add_task(
+                f"operator: {opts.task or opts.imu or opts.path or opts.shape}",
+                total=opts.duration_s,
+            )
             try:
-                while any(stack.procs[o].poll() is None for o in operator_ids) and not (until and until()):
+                while any(stack.procs[o].poll() is None for o in operator_ids) and not (
+                    until and until()
+                ):
                     time.sleep(0.25)
                     stack.watch_once()
                     cpu.sample()
-                    progress.update(task, completed=min(opts.duration_s or 0.0, time.monotonic() - start))
+                    progress.update(
+                        task, completed=min(opts.duration_s or 0.0, time.monotonic() - start)
+                    )
             except KeyboardInterrupt:  # real input runs until Ctrl-C
                 console.print("stopping")
         cpu_percent = cpu.read()
         for o in operator_ids:
-            if stack.procs[o].poll() not in (None, 0, -2, 130):  # 130 / SIGINT: the Ctrl-C  # None: still running, stopped early by until()
-                raise RuntimeError(f"the operator {o} exited with code {stack.procs[o].returncode}; "
-                                   f"see the ingest log in {opts.log_dir}")
+            if stack.procs[o].poll() not in (
+                None,
+                0,
+                -2,
+                130,
+            ):  # 130 / SIGINT: the Ctrl-C  # None: still running, stopped early by until()
+                raise RuntimeError(
+                    f"the operator {o} exited with code {stack.procs[o].returncode}; "
+                    f"see the ingest log in {opts.log_dir}"
+                )
         time.sleep(0.3)  # let the last robot states arrive
         results = {sid: rec.result(scale=opts.scale) for sid, rec in recorders.items()}
     return StackRun(stack=stack, results=results, probes=probes, cpu_percent=cpu_percent)
@@ -321,9 +411,11 @@ def metrics_table(title: str, metrics: dict[str, dict]) -> Table:
         for m in metrics.values():
             row += [f"{m[axis]['rmse_m']:.4f}", f"{m[axis]['mae_m']:.4f}"]
         table.add_row(*row)
-    for key, label, fmt in (("orientation_rmse_deg", "orientation RMSE [deg]", "{:.2f}"),
-                            ("motion_delay_ms", "motion-to-motion delay [ms]", "{:.0f}"),
-                            ("not_following_s", "not following [s]", "{:.2f}")):
+    for key, label, fmt in (
+        ("orientation_rmse_deg", "orientation RMSE [deg]", "{:.2f}"),
+        ("motion_delay_ms", "motion-to-motion delay [ms]", "{:.0f}"),
+        ("not_following_s", "not following [s]", "{:.2f}"),
+    ):
         row = [label]
         for m in metrics.values():
             row += [fmt.format(m[key]), ""]

@@ -11,8 +11,8 @@ import subprocess
 import tempfile
 import time
 import urllib.request
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 from websockets.sync.client import ClientConnection, connect
 
@@ -21,8 +21,15 @@ from common.net import free_tcp_port
 #: The flags this machine needs: no sandbox as root, no network chatter (closed network), and
 #: SwiftShader so WebGPU/WebGL render on the CPU.
 CHROMIUM_FLAGS = [
-    "--headless", "--no-sandbox", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+    "--headless",
+    "--no-sandbox",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
     "--window-size=1400,900",
 ]
 
@@ -47,7 +54,9 @@ class Page:
                 return reply
 
     def screenshot(self, out: Path) -> Path:
-        out.write_bytes(base64.b64decode(self.call("Page.captureScreenshot", format="png")["result"]["data"]))
+        out.write_bytes(
+            base64.b64decode(self.call("Page.captureScreenshot", format="png")["result"]["data"])
+        )
         return out
 
 
@@ -56,9 +65,17 @@ def open_page(url: str) -> Iterator[Page]:
     """Headless Chromium showing ``url``; the browser is closed on exit."""
     port = free_tcp_port()
     with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
-        proc = subprocess.Popen([chromium_path(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
-                                 f"--remote-debugging-port={port}", "about:blank"],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [
+                chromium_path(),
+                *CHROMIUM_FLAGS,
+                f"--user-data-dir={profile}",
+                f"--remote-debugging-port={port}",
+                "about:blank",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         try:
             with connect(_page_websocket(port), max_size=64_000_000) as ws:
                 page = Page(ws)
@@ -69,7 +86,9 @@ def open_page(url: str) -> Iterator[Page]:
             proc.terminate()
             try:
                 proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:  # seen once: a headless Chromium that ignored SIGTERM for 10 s
+            except (
+                subprocess.TimeoutExpired
+            ):  # seen once: a headless Chromium that ignored SIGTERM for 10 s
                 proc.kill()
                 proc.wait()
 

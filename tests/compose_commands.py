@@ -16,8 +16,11 @@ def pipeline_command_head(command: list[str]) -> int:
 def pipeline_containers(compose: dict) -> dict[str, dict]:
     """The containers that run a pipeline process (a service, or the virtual operator in the ingest's place),
     not the opt-in ones of a profile."""
-    return {name: svc for name, svc in compose["services"].items()
-            if pipeline_command_head(svc.get("command", [])) and not svc.get("profiles")}
+    return {
+        name: svc
+        for name, svc in compose["services"].items()
+        if pipeline_command_head(svc.get("command", [])) and not svc.get("profiles")
+    }
 
 
 def parse_pipeline_command(command: list[str]):

@@ -16,7 +16,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def pytest_configure(config):
-    config.addinivalue_line("markers", "netns: needs root and iproute2; creates network namespaces (two hosts)")
+    config.addinivalue_line(
+        "markers", "netns: needs root and iproute2; creates network namespaces (two hosts)"
+    )
 
 
 def shared_dir() -> Path:
@@ -32,8 +34,11 @@ def router_endpoint():
     """A real zenoh router (``python -m teleop.router``) for one test; yields its endpoint."""
     port = free_tcp_port()
     endpoint = tcp_endpoint(port)
-    proc = subprocess.Popen([sys.executable, "-m", "teleop.router", "-l", endpoint, "--no-multicast-scouting"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "teleop.router", "-l", endpoint, "--no-multicast-scouting"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         wait_for_tcp("127.0.0.1", port, timeout_s=15)
         yield endpoint

@@ -15,7 +15,9 @@ def myo_root() -> Path:
         root = shared / "data" / "emg" / "myo-readings"
         if root.is_dir():
             return root.resolve()
-    pytest.skip("real EMG recordings not found: expected ../shared/data/emg/myo-readings beside the repository")
+    pytest.skip(
+        "real EMG recordings not found: expected ../shared/data/emg/myo-readings beside the repository"
+    )
 
 
 def session_dir(name: str) -> Path:

@@ -21,8 +21,11 @@ def robot_backend_args(backend: str, log_dir: Path):
         return
     host = free_loopback_host()
     with open(log_dir / "franky-sim.log", "w") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "sim.franky_server", "--hostname", host],
-                                stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sim.franky_server", "--hostname", host],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
         try:
             wait_serving(host, proc)
             yield ["--backend", "franka", "--robot-ip", host]

@@ -29,7 +29,9 @@ def test_every_key_of_the_schema_has_a_publisher_and_a_reader():
     assert len(keys) >= 12
     for key in keys:
         assert any(policy.may_publish(u, key) for u in USERS), key
-        assert any(policy.may_subscribe(u, key) for u in USERS - set(policy.WHOLE_SESSION_READERS)), key
+        assert any(
+            policy.may_subscribe(u, key) for u in USERS - set(policy.WHOLE_SESSION_READERS)
+        ), key
 
 
 def _who(check, key):
@@ -38,7 +40,11 @@ def _who(check, key):
 
 def test_the_safety_relevant_grants():
     assert _who(policy.may_publish, S.robot_target) == {"sync"}
-    assert _who(policy.may_publish, S.imu_upper) == _who(policy.may_publish, S.imu_forearm) == {"ingest"}
+    assert (
+        _who(policy.may_publish, S.imu_upper)
+        == _who(policy.may_publish, S.imu_forearm)
+        == {"ingest"}
+    )
     assert _who(policy.may_publish, S.emg_raw) == {"ingest"}
     assert _who(policy.may_subscribe, S.emg_raw) == {"emg", "viewer", "recorder", "calibrator"}
     assert _who(policy.may_publish, S.emg_model) == {"calibrator"}
@@ -69,7 +75,9 @@ def test_committed_files_are_the_generated_ones():
     assert policy.main(["--check"]) == 0, "run: python -m deploy.zenoh.policy"
 
 
-@pytest.mark.parametrize("path", sorted((REPO / "deploy" / "zenoh").rglob("*.json5")), ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "path", sorted((REPO / "deploy" / "zenoh").rglob("*.json5")), ids=lambda p: p.name
+)
 def test_every_configuration_is_valid_for_zenoh(path):
     zenoh.Config.from_file(str(path))  # raises on any unknown field or message name
 
@@ -91,13 +99,17 @@ def test_make_credentials_writes_private_matching_files(tmp_path):
 
 
 def test_the_example_credentials_are_not_the_committed_passwords():
-    example = make_credentials.read_dictionary(REPO / "deploy" / "zenoh" / "credentials.example.txt")
+    example = make_credentials.read_dictionary(
+        REPO / "deploy" / "zenoh" / "credentials.example.txt"
+    )
     assert set(example) == USERS
     assert all(p.startswith("example-only-") for p in example.values())
 
 
 # -- the services' own code against the table ----------------------------------------------------
-_USE = re.compile(r"\.(subscribe|publisher|declare_subscriber)\(\s*(?:\w+\.)*keys\.(\w+)(?:\(\s*(['\"]?)(\w*)\3\s*\))?")
+_USE = re.compile(
+    r"\.(subscribe|publisher|declare_subscriber)\(\s*(?:\w+\.)*keys\.(\w+)(?:\(\s*(['\"]?)(\w*)\3\s*\))?"
+)
 
 
 def _key_uses(path: Path) -> list[tuple[str, str]]:
@@ -131,7 +143,15 @@ def test_each_process_uses_only_keys_its_user_is_granted():
     checked = 0
     for path, user in _sources():
         for verb, key in _key_uses(path):
-            allowed = policy.may_subscribe(user, key) if verb == "subscribe" else policy.may_publish(user, key)
-            assert allowed, f"{path.relative_to(REPO)}: {user} may not {verb} {key} (deploy/zenoh/policy.py)"
+            allowed = (
+                policy.may_subscribe(user, key)
+                if verb == "subscribe"
+                else policy.may_publish(user, key)
+            )
+            assert allowed, (
+                f"{path.relative_to(REPO)}: {user} may not {verb} {key} (deploy/zenoh/policy.py)"
+            )
             checked += 1
-    assert checked >= 6  # the scan does find uses (the viewer's come from the registry, as the ACL does)
+    assert (
+        checked >= 6
+    )  # the scan does find uses (the viewer's come from the registry, as the ACL does)

@@ -19,11 +19,19 @@ import pytest
 import zenoh
 
 from common.bus import Bus
-from common.net import free_tcp_port, tcp_endpoint, wait_for_tcp
+from common.net import free_tcp_port, wait_for_tcp
 from common.service import ServiceContext
 from deploy.zenoh import policy
 from schemas.keys import SessionKeys
-from schemas.messages import ArmIncrement, Command, CommandKind, EmgFrame, GripState, RobotTarget, ServiceStats
+from schemas.messages import (
+    ArmIncrement,
+    Command,
+    CommandKind,
+    EmgFrame,
+    GripState,
+    RobotTarget,
+    ServiceStats,
+)
 from services.sync.node import SyncNode
 from services.sync.smoother import make_smoother
 from services.sync.synchroniser import Synchroniser
@@ -48,13 +56,19 @@ class SecureRouter:
         path = tmp / "router.json5"
         path.write_text(policy.render(conf, "test router"))
         self.log = tmp / "router.log"
-        self.proc = subprocess.Popen([sys.executable, "-m", "teleop.router", "-c", str(path)],
-                                     stdout=self.log.open("w"), stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "teleop.router", "-c", str(path)],
+            stdout=self.log.open("w"),
+            stderr=subprocess.STDOUT,
+        )
 
     def config(self, user: str, password: str | None = None, **kw) -> zenoh.Config:
-        conf = policy.client_config(user if user in policy.USERS else "operator",
-                                    password or self.passwords.get(user, "x"),
-                                    connect=[self.endpoint], **kw)
+        conf = policy.client_config(
+            user if user in policy.USERS else "operator",
+            password or self.passwords.get(user, "x"),
+            connect=[self.endpoint],
+            **kw,
+        )
         conf["transport"]["auth"]["usrpwd"]["user"] = user
         return zenoh.Config.from_json5(json.dumps(conf))
 
@@ -114,7 +128,7 @@ class Inbox:
         self.got: dict[str, list] = {}
         self._lock = threading.Lock()
 
-    def watch(self, key: str, model) -> "Inbox":
+    def watch(self, key: str, model) -> Inbox:
         self.bus.subscribe(key, model, self._on)
         return self
 
@@ -130,16 +144,27 @@ class Inbox:
 
 def _target(sender: str, seq: int = 0) -> RobotTarget:
     # The sender's name rides in `session` (a valid id) so the receiver can tell senders apart.
-    return RobotTarget(session=sender, seq=seq, source_ts_ns=time.time_ns(), position_m=(0.4, 0.0, 0.4),
-                       quaternion=(1.0, 0.0, 0.0, 0.0), gripper_closed=False, engaged=True)
+    return RobotTarget(
+        session=sender,
+        seq=seq,
+        source_ts_ns=time.time_ns(),
+        position_m=(0.4, 0.0, 0.4),
+        quaternion=(1.0, 0.0, 0.0, 0.0),
+        gripper_closed=False,
+        engaged=True,
+    )
 
 
 def _emg(sender: str, seq: int = 0) -> EmgFrame:
-    return EmgFrame(session=sender, seq=seq, source_ts_ns=time.time_ns(), samples=[[1] * 8, [-1] * 8])
+    return EmgFrame(
+        session=sender, seq=seq, source_ts_ns=time.time_ns(), samples=[[1] * 8, [-1] * 8]
+    )
 
 
 def _cmd(issuer: str) -> Command:
-    return Command(session="acl", seq=0, source_ts_ns=time.time_ns(), kind=CommandKind.DISENGAGE, issuer=issuer)
+    return Command(
+        session="acl", seq=0, source_ts_ns=time.time_ns(), kind=CommandKind.DISENGAGE, issuer=issuer
+    )
 
 
 def _settle_subscriptions() -> None:
@@ -148,10 +173,23 @@ def _settle_subscriptions() -> None:
 
 
 # -- (a) authentication --------------------------------------------------------------------------
-@pytest.mark.parametrize("user,password", [("intruder", "secret"), ("robot", "wrong-password"), ("", "")])
+@pytest.mark.parametrize(
+    "user,password", [("intruder", "secret"), ("robot", "wrong-password"), ("", "")]
+)
 def test_unknown_credentials_cannot_open_a_session(router, user, password):
-    conf = router.config(user, password) if user else zenoh.Config.from_json5(json.dumps(
-        {"mode": "client", "connect": {"endpoints": [router.endpoint]}, "scouting": {"multicast": {"enabled": False}}}))
+    conf = (
+        router.config(user, password)
+        if user
+        else zenoh.Config.from_json5(
+            json.dumps(
+                {
+                    "mode": "client",
+                    "connect": {"endpoints": [router.endpoint]},
+                    "scouting": {"multicast": {"enabled": False}},
+                }
+            )
+        )
+    )
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
         zenoh.open(conf)
 
@@ -168,8 +206,12 @@ def test_known_credentials_open_a_session(router):
 def test_only_sync_may_publish_robot_targets(sessions):
     robot = Inbox(sessions("robot"), "robot").watch(KEYS.robot_target, RobotTarget)
     # The recorder reads the whole session: it sees whatever the router lets in.
-    witness = (Inbox(sessions("recorder"), "recorder").watch(KEYS.robot_target, RobotTarget)
-               .watch(KEYS.command, Command).watch(KEYS.stats("viewer"), ServiceStats))
+    witness = (
+        Inbox(sessions("recorder"), "recorder")
+        .watch(KEYS.robot_target, RobotTarget)
+        .watch(KEYS.command, Command)
+        .watch(KEYS.stats("viewer"), ServiceStats)
+    )
     viewer, ingest, guest = (Bus(sessions(name), name) for name in ("viewer", "ingest", GUEST))
     sync = Bus(sessions("sync"), "sync")
     _settle_subscriptions()
@@ -178,9 +220,15 @@ def test_only_sync_may_publish_robot_targets(sessions):
         bus.publisher(KEYS.robot_target).put(_target(name))
     # Markers each sender may publish, behind its denied target on the same link.
     ingest.publisher(KEYS.command).put(_cmd("ingest-marker"))
-    viewer.publisher(KEYS.stats("viewer")).put(ServiceStats(session="viewer", seq=0, source_ts_ns=1, service="viewer"))
-    assert _wait(lambda: witness.issuers(KEYS.command) == ["ingest-marker"]
-                 and witness.issuers(KEYS.stats("viewer")) == ["viewer"])
+    viewer.publisher(KEYS.stats("viewer")).put(
+        ServiceStats(session="viewer", seq=0, source_ts_ns=1, service="viewer")
+    )
+    assert _wait(
+        lambda: (
+            witness.issuers(KEYS.command) == ["ingest-marker"]
+            and witness.issuers(KEYS.stats("viewer")) == ["viewer"]
+        )
+    )
     sync.publisher(KEYS.robot_target).put(_target("sync"))
 
     assert _wait(lambda: robot.issuers(KEYS.robot_target) == ["sync"])
@@ -193,10 +241,16 @@ def test_only_sync_may_publish_robot_targets(sessions):
 
 # -- (c) EMG is personal data: only listed users read it -----------------------------------------
 def test_only_listed_users_may_read_raw_emg(sessions):
-    readers = {name: Inbox(sessions(name), name).watch(KEYS.emg_raw, EmgFrame)
-               for name in ("emg", "viewer", "recorder")}
+    readers = {
+        name: Inbox(sessions(name), name).watch(KEYS.emg_raw, EmgFrame)
+        for name in ("emg", "viewer", "recorder")
+    }
     # kinematics runs on the same host and may read commands (the marker), but not EMG.
-    kinematics = Inbox(sessions("kinematics"), "kinematics").watch(KEYS.emg_raw, EmgFrame).watch(KEYS.command, Command)
+    kinematics = (
+        Inbox(sessions("kinematics"), "kinematics")
+        .watch(KEYS.emg_raw, EmgFrame)
+        .watch(KEYS.command, Command)
+    )
     guest = Inbox(sessions(GUEST), GUEST).watch(KEYS.emg_raw, EmgFrame)
     ingest = Bus(sessions("ingest"), "ingest")
     _settle_subscriptions()
@@ -216,11 +270,17 @@ def test_only_listed_users_may_read_raw_emg(sessions):
 def test_only_ingest_may_publish_sensor_data(sessions):
     emg = Inbox(sessions("emg"), "emg").watch(KEYS.emg_raw, EmgFrame)
     # The recorder reads the whole session; the emg service reads no commands, so it sees the marker.
-    witness = Inbox(sessions("recorder"), "recorder").watch(KEYS.emg_raw, EmgFrame).watch(KEYS.command, Command)
+    witness = (
+        Inbox(sessions("recorder"), "recorder")
+        .watch(KEYS.emg_raw, EmgFrame)
+        .watch(KEYS.command, Command)
+    )
     forger = Bus(sessions("operator"), "operator")  # may publish commands, not EMG
     _settle_subscriptions()
     forger.publisher(KEYS.emg_raw).put(_emg("operator"))
-    forger.publisher(KEYS.command).put(_cmd("operator-marker"))  # behind the denied frame, same link
+    forger.publisher(KEYS.command).put(
+        _cmd("operator-marker")
+    )  # behind the denied frame, same link
     assert _wait(lambda: witness.issuers(KEYS.command) == ["operator-marker"])
     assert emg.issuers(KEYS.emg_raw) == [] and witness.issuers(KEYS.emg_raw) == []
 
@@ -230,16 +290,24 @@ def test_services_declare_liveliness_and_publish_their_own_stats(router, session
     alive: list[str] = []
     watcher = sessions("operator")
     watcher.liveliness().declare_subscriber(
-        KEYS.alive_all, lambda s: alive.append(str(s.key_expr)) if s.kind == zenoh.SampleKind.PUT else None,
-        history=True)
+        KEYS.alive_all,
+        lambda s: alive.append(str(s.key_expr)) if s.kind == zenoh.SampleKind.PUT else None,
+        history=True,
+    )
     monitor = Inbox(watcher, "operator").watch(KEYS.stats_all, ServiceStats)
     with ServiceContext("sync", router.config("sync"), KEYS.session, install_signals=False) as ctx:
         ctx.ready()  # the token means "subscriptions in place", declared by the service when it is
         assert _wait(lambda: KEYS.alive("sync") in alive)
+
         # A liveliness query is allowed too. Polled: right after a token appears, a query can come
         # back empty, with or without access control (zenoh 1.10.2, observed).
         def queried() -> list[str]:
-            return [str(r.ok.key_expr) for r in watcher.liveliness().get(KEYS.alive_all, timeout=2.0) if r.ok]
+            return [
+                str(r.ok.key_expr)
+                for r in watcher.liveliness().get(KEYS.alive_all, timeout=2.0)
+                if r.ok
+            ]
+
         assert _wait(lambda: KEYS.alive("sync") in queried())
         assert _wait(lambda: KEYS.stats("sync") in monitor.got)
         # sync may not impersonate robot's stats.
@@ -253,7 +321,8 @@ def test_a_token_under_another_name_is_denied(sessions):
     alive: list[str] = []
     watcher = sessions("operator")
     watcher.liveliness().declare_subscriber(
-        KEYS.alive_all, lambda s: alive.append(str(s.key_expr)), history=True)
+        KEYS.alive_all, lambda s: alive.append(str(s.key_expr)), history=True
+    )
     viewer = sessions("viewer")
     viewer.liveliness().declare_token(KEYS.alive("robot"))  # pretend the robot is up
     viewer.liveliness().declare_token(KEYS.alive("viewer"))
@@ -269,14 +338,20 @@ def test_sync_watches_the_robots_token_and_no_other(router, sessions):
     as_sync = sessions("sync")
     for service in ("emg", "robot"):
         as_sync.liveliness().declare_subscriber(
-            KEYS.alive(service), lambda s: seen.append((str(s.key_expr), s.kind == zenoh.SampleKind.PUT)))
+            KEYS.alive(service),
+            lambda s: seen.append((str(s.key_expr), s.kind == zenoh.SampleKind.PUT)),
+        )
     monitor: list[str] = []
-    sessions("operator").liveliness().declare_subscriber(KEYS.alive("emg"), lambda s: monitor.append(str(s.key_expr)))
+    sessions("operator").liveliness().declare_subscriber(
+        KEYS.alive("emg"), lambda s: monitor.append(str(s.key_expr))
+    )
     with ServiceContext("sync", router.config("sync"), KEYS.session, install_signals=False) as ctx:
         node = SyncNode(ctx, Synchroniser(make_smoother("best", 1.0, 10)))
         _settle_subscriptions()
         sessions("emg").liveliness().declare_token(KEYS.alive("emg"))
-        assert _wait(lambda: KEYS.alive("emg") in monitor)  # the token exists, for those who may see it
+        assert _wait(
+            lambda: KEYS.alive("emg") in monitor
+        )  # the token exists, for those who may see it
         robot_token = sessions("robot").liveliness().declare_token(KEYS.alive("robot"))
         assert _wait(lambda: (KEYS.alive("robot"), True) in seen)
         assert node.sync.counts["commands"] == 0
@@ -288,22 +363,45 @@ def test_sync_watches_the_robots_token_and_no_other(router, sessions):
 
 
 def test_increments_and_grip_reach_sync(sessions):
-    sync = Inbox(sessions("sync"), "sync").watch(KEYS.arm_increment, ArmIncrement).watch(KEYS.grip, GripState)
+    sync = (
+        Inbox(sessions("sync"), "sync")
+        .watch(KEYS.arm_increment, ArmIncrement)
+        .watch(KEYS.grip, GripState)
+    )
     kin, emg = Bus(sessions("kinematics"), "kinematics"), Bus(sessions("emg"), "emg")
     _settle_subscriptions()
     q = (1.0, 0.0, 0.0, 0.0)
-    kin.publisher(KEYS.arm_increment).put(ArmIncrement(
-        session="kinematics", seq=0, source_ts_ns=1, delta_p_m=(0, 0, 0), delta_q=q,
-        wrist_position_m=(0.3, 0, 0), forearm_quaternion=q, prev_seq=-1))
-    emg.publisher(KEYS.grip).put(GripState(session="emg", seq=0, source_ts_ns=1, probability=0.9, closed=True))
-    assert _wait(lambda: sync.issuers(KEYS.arm_increment) == ["kinematics"] and sync.issuers(KEYS.grip) == ["emg"])
+    kin.publisher(KEYS.arm_increment).put(
+        ArmIncrement(
+            session="kinematics",
+            seq=0,
+            source_ts_ns=1,
+            delta_p_m=(0, 0, 0),
+            delta_q=q,
+            wrist_position_m=(0.3, 0, 0),
+            forearm_quaternion=q,
+            prev_seq=-1,
+        )
+    )
+    emg.publisher(KEYS.grip).put(
+        GripState(session="emg", seq=0, source_ts_ns=1, probability=0.9, closed=True)
+    )
+    assert _wait(
+        lambda: (
+            sync.issuers(KEYS.arm_increment) == ["kinematics"]
+            and sync.issuers(KEYS.grip) == ["emg"]
+        )
+    )
 
 
 # -- TLS between hosts ------------------------------------------------------------------------------
 def test_tls_router_accepts_clients_that_trust_its_ca(tmp_path):
     certs = tmp_path / "certs"
-    subprocess.run(["sh", str(policy.HERE / "make_test_certs.sh"), str(certs), "localhost"], check=True,
-                   capture_output=True)
+    subprocess.run(
+        ["sh", str(policy.HERE / "make_test_certs.sh"), str(certs), "localhost"],
+        check=True,
+        capture_output=True,
+    )
     router = _start(tmp_path, proto="tls", tls_dir=str(certs))
     opened = []
     try:
@@ -316,8 +414,11 @@ def test_tls_router_accepts_clients_that_trust_its_ca(tmp_path):
         assert _wait(lambda: robot.issuers(KEYS.robot_target) == ["sync"])
         # A client that does not trust the CA cannot connect, even with the right password.
         other_ca = tmp_path / "other"
-        subprocess.run(["sh", str(policy.HERE / "make_test_certs.sh"), str(other_ca), "localhost"], check=True,
-                       capture_output=True)
+        subprocess.run(
+            ["sh", str(policy.HERE / "make_test_certs.sh"), str(other_ca), "localhost"],
+            check=True,
+            capture_output=True,
+        )
         with pytest.raises(zenoh.ZError):
             router.open("robot", tls_dir=str(other_ca))
     finally:

@@ -27,7 +27,6 @@ REPO = Path(__file__).resolve().parents[1]
 FIRST_PARTY = ("common", "schemas", "services", "sim", "teleop", "deploy")
 
 
-
 def _module_name(path: Path) -> str:
     parts = list(path.relative_to(REPO).with_suffix("").parts)
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
@@ -77,7 +76,9 @@ SERVICES = sorted({_unit(m) for m in GRAPH if m.startswith("services.")})
 def _violations(importers: str, allowed_units) -> list[str]:
     found = []
     for module, imports in GRAPH.items():
-        if _unit(module) != importers and not (importers == "services" and module.startswith("services.")):
+        if _unit(module) != importers and not (
+            importers == "services" and module.startswith("services.")
+        ):
             continue
         for target, _ in imports:
             own = _unit(module)
@@ -151,5 +152,7 @@ def test_no_import_cycles_between_units():
                 todo.append(nxt)
         return False
 
-    cycles = sorted(f"{a} -> {b} -> ... -> {a}" for a in list(edges) for b in edges[a] if reaches(b, a))
+    cycles = sorted(
+        f"{a} -> {b} -> ... -> {a}" for a in list(edges) for b in edges[a] if reaches(b, a)
+    )
     assert cycles == []

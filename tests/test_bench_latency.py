@@ -7,7 +7,12 @@ from common.percentiles import PercentileWindow, log_histogram
 from schemas.messages import HISTOGRAM_BIN_RATIO, LoopStats
 from teleop.bench.latency import goal_checks
 from teleop.bench.latency_probe import PAIR_WAIT_NS, pair_ready_ns
-from teleop.bench.loop_reports import ReferenceLoop, count_bad_seconds, summarise_loop, summarise_timing
+from teleop.bench.loop_reports import (
+    ReferenceLoop,
+    count_bad_seconds,
+    summarise_loop,
+    summarise_timing,
+)
 from tests.waiting import wait_for
 
 MS = 1_000_000
@@ -28,37 +33,60 @@ def test_pair_ready_is_the_forearm_publish_when_the_upper_arm_was_there_first():
 def test_pair_ready_stops_waiting_when_the_forearm_runs_a_pair_wait_ahead():
     forearm = {100 * MS: 110 * MS, 100 * MS + PAIR_WAIT_NS: 131 * MS}
     upper = {90 * MS: 95 * MS}  # the upper arm never catches up
-    assert pair_ready_ns(forearm, upper) == {100 * MS: 131 * MS}  # the newer forearm sample is never ready
+    assert pair_ready_ns(forearm, upper) == {
+        100 * MS: 131 * MS
+    }  # the newer forearm sample is never ready
 
 
 def _loop_second(rate: float, jitter_us: list[float], overruns: int, ticks: int) -> LoopStats:
-    return LoopStats(rate_hz=rate, period_p50_us=1000.0, jitter_p99_us=float(np.percentile(jitter_us, 99)),
-                     overruns=overruns, ticks=ticks, jitter_histogram_us=log_histogram(np.array(jitter_us)))
+    return LoopStats(
+        rate_hz=rate,
+        period_p50_us=1000.0,
+        jitter_p99_us=float(np.percentile(jitter_us, 99)),
+        overruns=overruns,
+        ticks=ticks,
+        jitter_histogram_us=log_histogram(np.array(jitter_us)),
+    )
 
 
 def test_a_loop_run_is_summarised_from_its_per_second_reports():
     calm, bad = [10.0] * 990 + [30.0] * 10, [10.0] * 980 + [400.0] * 20
-    reports = [_loop_second(999.0, calm, 1, 1000), _loop_second(1000.0, bad, 2, 2000),
-               _loop_second(1001.0, calm, 0, 3000)]
+    reports = [
+        _loop_second(999.0, calm, 1, 1000),
+        _loop_second(1000.0, bad, 2, 2000),
+        _loop_second(1001.0, calm, 0, 3000),
+    ]
     summary = summarise_loop(reports)  # the first report is the baseline: two intervals after it
     # p99 of the 2000 periods after it: 30 of them above 10 µs (20 at 400, 10 at 30), so the 1980th is 30 µs
     assert 30.0 <= summary.pop("jitter_p99_us") <= 30.0 * HISTOGRAM_BIN_RATIO
-    assert summary == {"rate_hz": 1000.5, "jitter_p99_worst_second_us": 400.0, "overruns": 2, "ticks": 2000,
-                       "overrun_percent": 0.1}
+    assert summary == {
+        "rate_hz": 1000.5,
+        "jitter_p99_worst_second_us": 400.0,
+        "overruns": 2,
+        "ticks": 2000,
+        "overrun_percent": 0.1,
+    }
     assert summarise_loop(reports[:1]) == {} and summarise_loop([]) == {}
 
 
 def test_a_span_of_reports_is_summarised_from_the_report_before_it():
     from teleop.bench.loop_reports import with_baseline
 
-    reports = [(t, _loop_second(1000.0, [j] * 1000, o, 1000 * t))
-               for t, j, o in ((1, 900.0, 9), (2, 30.0, 1), (3, 40.0, 0), (4, 800.0, 7))]
+    reports = [
+        (t, _loop_second(1000.0, [j] * 1000, o, 1000 * t))
+        for t, j, o in ((1, 900.0, 9), (2, 30.0, 1), (3, 40.0, 0), (4, 800.0, 7))
+    ]
     chosen = with_baseline(reports, lambda t: 2 <= t <= 3)
     assert [r.ticks for r in chosen] == [1000, 2000, 3000]  # baseline, then the span
     summary = summarise_loop(chosen)
     assert 40.0 <= summary.pop("jitter_p99_us") <= 40.0 * HISTOGRAM_BIN_RATIO
-    assert summary == {"rate_hz": 1000.0, "jitter_p99_worst_second_us": 40.0, "overruns": 1, "ticks": 2000,
-                       "overrun_percent": 0.05}
+    assert summary == {
+        "rate_hz": 1000.0,
+        "jitter_p99_worst_second_us": 40.0,
+        "overruns": 1,
+        "ticks": 2000,
+        "overrun_percent": 0.05,
+    }
     assert with_baseline(reports, lambda t: t > 9) == []
 
 
@@ -70,8 +98,12 @@ def test_the_reference_loop_reports_each_second_and_is_summarised_over_the_span_
     cpu = max(os.sched_getaffinity(0))
     with ReferenceLoop(max_duration_s=2.5, cpu=cpu) as reference:
         process = psutil.Process(reference._proc.pid)
-        wait_for(lambda: process.cpu_affinity() == [cpu], 30, "the reference loop pinned to its CPU")
-        reference._proc.wait(timeout=60)  # it ends by itself after 2.5 s: two whole seconds reported
+        wait_for(
+            lambda: process.cpu_affinity() == [cpu], 30, "the reference loop pinned to its CPU"
+        )
+        reference._proc.wait(
+            timeout=60
+        )  # it ends by itself after 2.5 s: two whole seconds reported
     everything = reference.summary(None)
     assert everything["ticks"] == 1000 and everything["rate_hz"] > 0  # the second after the first
     assert reference.summary((0, 1)) == {}  # no second ended in that span
@@ -79,22 +111,44 @@ def test_the_reference_loop_reports_each_second_and_is_summarised_over_the_span_
 
 def test_a_bad_second_is_the_hosts_when_a_bare_loop_had_one_overlapping_it():
     s = int(1e9)
-    ours = [(t * s, _loop_second(1000.0, [j] * 1000, o, 1000 * t)) for t, j, o in ((1, 20.0, 2), (2, 900.0, 3),
-                                                                                  (3, 600.0, 1))]
+    ours = [
+        (t * s, _loop_second(1000.0, [j] * 1000, o, 1000 * t))
+        for t, j, o in ((1, 20.0, 2), (2, 900.0, 3), (3, 600.0, 1))
+    ]
     # the bare loops' seconds end 0.4 s later: CPU 0's bad one, (0.4, 1.4] s, overlaps our second (1, 2] s
-    cpu0 = [(t * s + 4 * s // 10, _loop_second(1000.0, [j] * 1000, o, 1000 * t)) for t, j, o in ((1, 700.0, 1),
-                                                                                                (2, 10.0, 0))]
-    cpu1 = [(t * s + 4 * s // 10, _loop_second(1000.0, [10.0] * 1000, 0, 1000 * t)) for t in (1, 2, 3)]
+    cpu0 = [
+        (t * s + 4 * s // 10, _loop_second(1000.0, [j] * 1000, o, 1000 * t))
+        for t, j, o in ((1, 700.0, 1), (2, 10.0, 0))
+    ]
+    cpu1 = [
+        (t * s + 4 * s // 10, _loop_second(1000.0, [10.0] * 1000, 0, 1000 * t)) for t in (1, 2, 3)
+    ]
     # CPU 0's overrun in (0.4, 1.4] s overlaps our seconds (0, 1] and (1, 2]: 2 + 3 of our overruns
-    assert count_bad_seconds(ours, [cpu0, cpu1], 250.0) == {"bad_seconds": 2, "bad_seconds_host": 1, "overruns_host": 5}
-    assert count_bad_seconds(ours, [cpu1], 250.0) == {"bad_seconds": 2, "bad_seconds_host": 0, "overruns_host": 0}
-    assert count_bad_seconds(ours, [], 1000.0) == {"bad_seconds": 0, "bad_seconds_host": 0, "overruns_host": 0}
+    assert count_bad_seconds(ours, [cpu0, cpu1], 250.0) == {
+        "bad_seconds": 2,
+        "bad_seconds_host": 1,
+        "overruns_host": 5,
+    }
+    assert count_bad_seconds(ours, [cpu1], 250.0) == {
+        "bad_seconds": 2,
+        "bad_seconds_host": 0,
+        "overruns_host": 0,
+    }
+    assert count_bad_seconds(ours, [], 1000.0) == {
+        "bad_seconds": 0,
+        "bad_seconds_host": 0,
+        "overruns_host": 0,
+    }
 
 
 def _report(**changes) -> dict:
     loop = {"rate_hz": 999.5, "jitter_p99_us": 80.0, "overrun_percent": 0.002}
-    report = {"e2e_ms": {"p99": 3.4}, "loops": {"sync": dict(loop), "robot": dict(loop)},
-              "ik_us": {"p99": 55.0}, "cpu_percent_per_session": 74.0}
+    report = {
+        "e2e_ms": {"p99": 3.4},
+        "loops": {"sync": dict(loop), "robot": dict(loop)},
+        "ik_us": {"p99": 55.0},
+        "cpu_percent_per_session": 74.0,
+    }
     for path, value in changes.items():
         *keys, last = path.split("__")
         target = report
@@ -108,7 +162,9 @@ def test_goal_checks_meet_every_goal_within_its_limit():
     checks = {c["goal"]: c for c in goal_checks(_report())}
     assert all(c["met"] for c in checks.values())
     assert checks["loop jitter p99"]["measured"] == [80.0, 80.0]
-    assert abs(checks["loop rate off 1 kHz"]["measured"][0] - 0.05) < 1e-12  # 999.5 Hz is 0.05 % off
+    assert (
+        abs(checks["loop rate off 1 kHz"]["measured"][0] - 0.05) < 1e-12
+    )  # 999.5 Hz is 0.05 % off
 
 
 def test_goal_checks_miss_a_goal_one_loop_misses_or_a_figure_that_is_missing_or_nan():
@@ -123,14 +179,23 @@ def test_goal_checks_miss_a_goal_one_loop_misses_or_a_figure_that_is_missing_or_
     del missing["loops"]["robot"]
     missing["ik_us"] = {}
     result = met(missing)
-    assert result["loop jitter p99"] is False and result["IK p99"] is False and result["e2e p99"] is True
+    assert (
+        result["loop jitter p99"] is False
+        and result["IK p99"] is False
+        and result["e2e p99"] is True
+    )
 
 
 def test_a_timing_is_judged_on_all_its_values_with_the_worst_and_median_second_beside_it():
     from schemas.messages import ServiceStats
 
     rng = np.random.default_rng(3)
-    seconds = [rng.normal(20.0, 3.0, 1000), rng.normal(22.0, 3.0, 1000), rng.normal(21.0, 3.0, 1000), []]
+    seconds = [
+        rng.normal(20.0, 3.0, 1000),
+        rng.normal(22.0, 3.0, 1000),
+        rng.normal(21.0, 3.0, 1000),
+        [],
+    ]
     seconds[1][:30] = 95.0  # one bad second: 3 % of its ticks, 1 % of all
     reports = []
     for i, values in enumerate(seconds):
@@ -138,23 +203,36 @@ def test_a_timing_is_judged_on_all_its_values_with_the_worst_and_median_second_b
         for v in values:
             window.add(float(v))
         summary, histogram = window.take()
-        reports.append(ServiceStats(session="t", seq=i, source_ts_ns=0, publish_ts_ns=i, service="robot",
-                                    timings_us={"ik": summary} if summary else {},
-                                    histograms_us={"ik": histogram} if histogram else {}))
+        reports.append(
+            ServiceStats(
+                session="t",
+                seq=i,
+                source_ts_ns=0,
+                publish_ts_ns=i,
+                service="robot",
+                timings_us={"ik": summary} if summary else {},
+                histograms_us={"ik": histogram} if histogram else {},
+            )
+        )
     timing = summarise_timing(reports, "ik")
     every = np.concatenate(seconds[:3])
     for q in (50, 99):
         exact = np.percentile(every, q, method="inverted_cdf")
         assert exact <= timing[f"p{q}"] <= exact * HISTOGRAM_BIN_RATIO
     assert timing["p99"] < 60.0 < timing["p99_worst_second"] == 95.0
-    assert timing["p99_median_second"] == max(np.percentile(seconds[0], 99), np.percentile(seconds[2], 99))
+    assert timing["p99_median_second"] == max(
+        np.percentile(seconds[0], 99), np.percentile(seconds[2], 99)
+    )
     assert summarise_timing(reports, "control_tick") == {}
 
 
 def test_goal_checks_hold_every_session_to_the_goals():
     sessions = {"a": _report(), "b": _report(loops__sync__jitter_p99_us=932.0, e2e_ms__p99=6.2)}
     checks = {c["goal"]: c for c in goal_checks(sessions["a"], sessions)}
-    assert checks["loop jitter p99"]["measured"] == [80.0, 80.0, 932.0, 80.0] and not checks["loop jitter p99"]["met"]
+    assert (
+        checks["loop jitter p99"]["measured"] == [80.0, 80.0, 932.0, 80.0]
+        and not checks["loop jitter p99"]["met"]
+    )
     assert checks["e2e p99"]["measured"][1] == 6.2 and not checks["e2e p99"]["met"]
     assert checks["IK p99"]["met"] and checks["CPU per session"]["measured"] == [74.0]
 
@@ -166,13 +244,30 @@ def test_the_latency_picture_is_a_png_of_the_distributions_and_the_loops_seconds
     from teleop.bench.plots import plot_latency
 
     rng = np.random.default_rng(0)
-    hops = {"e2e": rng.gamma(4.0, 0.7, 2000), "sync_to_robot": rng.gamma(2.0, 0.5, 2000),
-            "emg_to_robot": np.array([])}  # a hop without samples is left out, not an error
-    loops = {"sync": (np.arange(20.0), rng.uniform(50, 400, 20), np.zeros(20), np.arange(20) >= 4),
-             "robot": (np.arange(20.0), rng.uniform(50, 400, 20), np.zeros(20), np.zeros(20, dtype=bool)),
-             "reference": (np.array([]), np.array([]), np.array([]), np.array([], dtype=bool))}
-    png = plot_latency(hops, loops, "test", tmp_path / "sub" / "latency.png", e2e_goal_ms=5.0, jitter_goal_us=250.0,
-                       judged_s=(3.0, 18.0))
+    hops = {
+        "e2e": rng.gamma(4.0, 0.7, 2000),
+        "sync_to_robot": rng.gamma(2.0, 0.5, 2000),
+        "emg_to_robot": np.array([]),
+    }  # a hop without samples is left out, not an error
+    loops = {
+        "sync": (np.arange(20.0), rng.uniform(50, 400, 20), np.zeros(20), np.arange(20) >= 4),
+        "robot": (
+            np.arange(20.0),
+            rng.uniform(50, 400, 20),
+            np.zeros(20),
+            np.zeros(20, dtype=bool),
+        ),
+        "reference": (np.array([]), np.array([]), np.array([]), np.array([], dtype=bool)),
+    }
+    png = plot_latency(
+        hops,
+        loops,
+        "test",
+        tmp_path / "sub" / "latency.png",
+        e2e_goal_ms=5.0,
+        jitter_goal_us=250.0,
+        judged_s=(3.0, 18.0),
+    )
     with Image.open(png) as image:
         assert image.format == "PNG" and image.size == (1320, 495)  # 12 x 4.5 in at 110 dpi
 
@@ -182,11 +277,17 @@ def test_only_the_reports_of_seconds_while_the_operator_streamed_count():
     from teleop.bench.loop_reports import reports_within
 
     s = 1_000_000_000
-    reports = [ServiceStats(session="t", seq=i, source_ts_ns=t, publish_ts_ns=t, service="robot")
-               for i, t in enumerate((10 * s, 11 * s, 12 * s, 13 * s, 14 * s))]
+    reports = [
+        ServiceStats(session="t", seq=i, source_ts_ns=t, publish_ts_ns=t, service="robot")
+        for i, t in enumerate((10 * s, 11 * s, 12 * s, 13 * s, 14 * s))
+    ]
     # the operator streamed from 10.5 s to 13.5 s: the seconds ending at 12 and 13 s lie wholly within
-    assert [r.publish_ts_ns for r in reports_within(reports, (10 * s + s // 2, 13 * s + s // 2))] == [12 * s, 13 * s]
-    assert reports_within(reports, None) == []  # no operator samples: no figures, not the start-up's
+    assert [
+        r.publish_ts_ns for r in reports_within(reports, (10 * s + s // 2, 13 * s + s // 2))
+    ] == [12 * s, 13 * s]
+    assert (
+        reports_within(reports, None) == []
+    )  # no operator samples: no figures, not the start-up's
 
 
 def _probe_and_publishers(zsession, session: str, *key_names: str):
@@ -221,24 +322,44 @@ def test_emg_to_robot_pairs_each_real_flip_with_the_first_target_carrying_it(zse
 
     from schemas.messages import GripState, RobotTarget
 
-    keys, probe, (grips, targets) = _probe_and_publishers(zsession, "grip_probe", "grip", "robot_target")
+    keys, probe, (grips, targets) = _probe_and_publishers(
+        zsession, "grip_probe", "grip", "robot_target"
+    )
 
     def target(seq: int, closed: bool) -> None:
-        targets.put(RobotTarget(session=keys.session, seq=seq, source_ts_ns=1, position_m=(0.3, 0.0, 0.5),
-                                quaternion=(0.0, 1.0, 0.0, 0.0), gripper_closed=closed, engaged=True))
+        targets.put(
+            RobotTarget(
+                session=keys.session,
+                seq=seq,
+                source_ts_ns=1,
+                position_m=(0.3, 0.0, 0.5),
+                quaternion=(0.0, 1.0, 0.0, 0.0),
+                gripper_closed=closed,
+                engaged=True,
+            )
+        )
 
     target(0, False)  # the targets carry "open" from the start
     time.sleep(0.05)
     for seq, (closed, target_lag_s) in enumerate(((False, None), (True, 0.02), (False, 0.03))):
-        grips.put(GripState(session=keys.session, seq=seq, source_ts_ns=1, probability=0.9 if closed else 0.1,
-                            closed=closed))
+        grips.put(
+            GripState(
+                session=keys.session,
+                seq=seq,
+                source_ts_ns=1,
+                probability=0.9 if closed else 0.1,
+                closed=closed,
+            )
+        )
         if target_lag_s is not None:
             time.sleep(target_lag_s)
             target(seq + 1, closed)
         time.sleep(0.2)
     lags_ms = _hop_ms(probe, "emg_to_robot", 2)
     assert len(lags_ms) == 2  # the close and the open; not the first "open", which changed nothing
-    assert 15 < lags_ms[0] < 1000 and 25 < lags_ms[1] < 1000, lags_ms  # publish times: at least the sleeps
+    assert 15 < lags_ms[0] < 1000 and 25 < lags_ms[1] < 1000, (
+        lags_ms
+    )  # publish times: at least the sleeps
 
 
 def test_ingest_to_emg_pairs_a_frame_with_the_decision_at_its_newest_sample(zsession):
@@ -247,12 +368,24 @@ def test_ingest_to_emg_pairs_a_frame_with_the_decision_at_its_newest_sample(zses
     from schemas.messages import EmgFrame, GripState
 
     keys, probe, (frames, grips) = _probe_and_publishers(zsession, "emg_probe", "emg_raw", "grip")
-    for seq, newest_ns in enumerate((1_000_000, 11_000_000)):  # the second ends mid-hop: no decision at it
-        frames.put(EmgFrame(session=keys.session, seq=seq, source_ts_ns=newest_ns, samples=[[0] * 8, [1] * 8]))
+    for seq, newest_ns in enumerate(
+        (1_000_000, 11_000_000)
+    ):  # the second ends mid-hop: no decision at it
+        frames.put(
+            EmgFrame(
+                session=keys.session, seq=seq, source_ts_ns=newest_ns, samples=[[0] * 8, [1] * 8]
+            )
+        )
     time.sleep(0.03)
-    grips.put(GripState(session=keys.session, seq=0, source_ts_ns=1_000_000, probability=0.1, closed=False))
+    grips.put(
+        GripState(
+            session=keys.session, seq=0, source_ts_ns=1_000_000, probability=0.1, closed=False
+        )
+    )
     lags_ms = _hop_ms(probe, "ingest_to_emg", 1)
-    assert len(lags_ms) == 1 and 25 < lags_ms[0] < 1000, lags_ms  # publish to publish: at least the sleep
+    assert len(lags_ms) == 1 and 25 < lags_ms[0] < 1000, (
+        lags_ms
+    )  # publish to publish: at least the sleep
 
 
 def test_the_tables_show_every_figure_of_a_report(capsys, monkeypatch):
@@ -261,22 +394,43 @@ def test_the_tables_show_every_figure_of_a_report(capsys, monkeypatch):
     monkeypatch.setenv("COLUMNS", "240")  # rich's width: no cell wraps
 
     def loop(jitter, overruns, **extra):
-        return {"rate_hz": 1000.0, "jitter_p99_us": jitter, "jitter_p99_worst_second_us": 2 * jitter,
-                "overruns": overruns, "ticks": 13000, "overrun_percent": 100 * overruns / 13000, **extra}
+        return {
+            "rate_hz": 1000.0,
+            "jitter_p99_us": jitter,
+            "jitter_p99_worst_second_us": 2 * jitter,
+            "overruns": overruns,
+            "ticks": 13000,
+            "overrun_percent": 100 * overruns / 13000,
+            **extra,
+        }
 
     hop = {"p50": 1.0, "p99": 2.0, "max": 3.5}
     session = {
-        "e2e_ms": {"p50": 2.1, "p99": 3.2, "max": 4.0}, "e2e_from_forearm_ms": {"p50": 8.0, "p99": 30.0, "max": 40.0},
-        "filter_delay_ms": 0.0, "hops_ms": {"kinematics": hop, "sync_to_robot": hop},
-        "loops": {"sync": loop(30.0, 1, bad_seconds=1, bad_seconds_host=1, overruns_host=1),
-                  "robot": loop(20.0, 3, bad_seconds=0, bad_seconds_host=0, overruns_host=2),
-                  "reference_cpu0": loop(15.0, 1), "reference_cpu1": {}},
+        "e2e_ms": {"p50": 2.1, "p99": 3.2, "max": 4.0},
+        "e2e_from_forearm_ms": {"p50": 8.0, "p99": 30.0, "max": 40.0},
+        "filter_delay_ms": 0.0,
+        "hops_ms": {"kinematics": hop, "sync_to_robot": hop},
+        "loops": {
+            "sync": loop(30.0, 1, bad_seconds=1, bad_seconds_host=1, overruns_host=1),
+            "robot": loop(20.0, 3, bad_seconds=0, bad_seconds_host=0, overruns_host=2),
+            "reference_cpu0": loop(15.0, 1),
+            "reference_cpu1": {},
+        },
         "ik_us": {"p50": 20.0, "p99": 41.5, "p99_worst_second": 47.0, "p99_median_second": 40.0},
         "kinematics_sample_us": {"p50": 230.0, "p99": 810.0},
         "emg_decide_us": {"p50": 180.0, "p99": 520.0},
     }
-    report = {**session, "cpu_percent": {"robot": 30.0, "router": 10.0}, "cpu_percent_per_session": 30.0,
-              "sessions": 1, "host": {"busy_percent": 99.9, "steal_percent": 0.1, "busy_percent_without_idle_poll": 45.0}}
+    report = {
+        **session,
+        "cpu_percent": {"robot": 30.0, "router": 10.0},
+        "cpu_percent_per_session": 30.0,
+        "sessions": 1,
+        "host": {
+            "busy_percent": 99.9,
+            "steal_percent": 0.1,
+            "busy_percent_without_idle_poll": 45.0,
+        },
+    }
     report["goals"] = goal_checks(report)
     _print_tables(report, {"lat": session})
     out = " ".join(capsys.readouterr().out.split())  # the tables wrap at the terminal's width
@@ -284,6 +438,11 @@ def test_the_tables_show_every_figure_of_a_report(capsys, monkeypatch):
     assert "kinematics per IMU sample: p50 230 µs, p99 810 µs" in out
     assert "emg per decision: p50 180 µs, p99 520 µs" in out
     assert "sync_to_robot │ 1.00 │ 2.00 │ 3.50" in out
-    assert "bare, CPU 0" in out and "bare, CPU 1" not in out  # a bare loop without reports is left out
-    assert "sync: 1 of 1 overruns, 1 of 1 bad seconds; robot: 2 of 3 overruns, 0 of 0 bad seconds" in out
+    assert (
+        "bare, CPU 0" in out and "bare, CPU 1" not in out
+    )  # a bare loop without reports is left out
+    assert (
+        "sync: 1 of 1 overruns, 1 of 1 bad seconds; robot: 2 of 3 overruns, 0 of 0 bad seconds"
+        in out
+    )
     assert "missed" in out  # the overrun goal: 3 of 13 000

@@ -11,14 +11,24 @@ from typer.testing import CliRunner
 from teleop.bench.tasks import TrialResult, results_table, summarise_filters
 
 
-def _trial(seed, success, time_s=None, failure=None, filter="best", task="handover", interface="armband"):
-    return TrialResult(task, interface, seed, success, time_s, "x", 0.5, 1.0, filter=filter, failure=failure)
+def _trial(
+    seed, success, time_s=None, failure=None, filter="best", task="handover", interface="armband"
+):
+    return TrialResult(
+        task, interface, seed, success, time_s, "x", 0.5, 1.0, filter=filter, failure=failure
+    )
 
 
 def _trials():
-    return [_trial(0, True, 10.0), _trial(1, True, 14.0), _trial(2, False, failure="missed_grasp"),
-            _trial(3, False, failure="timeout"), _trial(0, True, 20.0, filter="paper"),
-            _trial(1, False, failure="drop", filter="paper"), _trial(0, True, 12.0, interface="haptic")]
+    return [
+        _trial(0, True, 10.0),
+        _trial(1, True, 14.0),
+        _trial(2, False, failure="missed_grasp"),
+        _trial(3, False, failure="timeout"),
+        _trial(0, True, 20.0, filter="paper"),
+        _trial(1, False, failure="drop", filter="paper"),
+        _trial(0, True, 12.0, interface="haptic"),
+    ]
 
 
 def test_the_summary_has_mean_and_sd_of_the_successes_and_failures_by_kind():

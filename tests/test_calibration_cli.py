@@ -33,10 +33,43 @@ def test_calibrate_on_the_bus_recovers_the_virtual_operators_bands(tmp_path, kee
 
     out = tmp_path / "cal" / "tester.json"
     with Stack("calibrate_it", log_dir=tmp_path / "logs") as stack:
-        stack.start(ServiceSpec("ingest", ["--shape", "calibration", "--profile", "worn", "--seed", str(SEED),
-                                           "--duration", "25", "--wait-for", "calibrate"], module="sim", restart=False))
-        cli = CliRunner().invoke(app, ["calibrate", "-m", "client", "-e", stack.endpoint, "--no-multicast-scouting",
-                                       "-s", "calibrate_it", "--person", "tester", "--out", str(out), "--json"])
+        stack.start(
+            ServiceSpec(
+                "ingest",
+                [
+                    "--shape",
+                    "calibration",
+                    "--profile",
+                    "worn",
+                    "--seed",
+                    str(SEED),
+                    "--duration",
+                    "25",
+                    "--wait-for",
+                    "calibrate",
+                ],
+                module="sim",
+                restart=False,
+            )
+        )
+        cli = CliRunner().invoke(
+            app,
+            [
+                "calibrate",
+                "-m",
+                "client",
+                "-e",
+                stack.endpoint,
+                "--no-multicast-scouting",
+                "-s",
+                "calibrate_it",
+                "--person",
+                "tester",
+                "--out",
+                str(out),
+                "--json",
+            ],
+        )
     assert cli.exit_code == 0, cli.output[-2000:]
     assert "captured the hang pose" in cli.stderr and "captured the forward pose" in cli.stderr
     saved = calibration_file.load(out)
@@ -50,12 +83,30 @@ def test_calibrate_on_the_bus_recovers_the_virtual_operators_bands(tmp_path, kee
         assert estimate.mount_roll_deg == pytest.approx(imu.mount_roll_deg, abs=0.3)
 
 
-def test_calibrate_says_why_when_no_band_data_arrives(router_endpoint, tmp_path, keep_signal_handlers):
+def test_calibrate_says_why_when_no_band_data_arrives(
+    router_endpoint, tmp_path, keep_signal_handlers
+):
     from teleop.cli import app
 
-    result = CliRunner().invoke(app, ["calibrate", "-m", "client", "-e", router_endpoint, "--no-multicast-scouting",
-                                      "-s", "nobody_here", "--person", "x", "--out", str(tmp_path / "x.json"),
-                                      "--timeout", "1"])
+    result = CliRunner().invoke(
+        app,
+        [
+            "calibrate",
+            "-m",
+            "client",
+            "-e",
+            router_endpoint,
+            "--no-multicast-scouting",
+            "-s",
+            "nobody_here",
+            "--person",
+            "x",
+            "--out",
+            str(tmp_path / "x.json"),
+            "--timeout",
+            "1",
+        ],
+    )
     assert result.exit_code == 1
     assert "no hang pose within 1 s" in result.output and "no IMU data" in result.output
     assert not (tmp_path / "x.json").exists()
@@ -64,15 +115,22 @@ def test_calibrate_says_why_when_no_band_data_arrives(router_endpoint, tmp_path,
 def test_bench_calibration_json():
     from teleop.cli import app
 
-    result = CliRunner().invoke(app, ["bench", "calibration", "--json", "--trials", "4", "--duration-min", "10"])
+    result = CliRunner().invoke(
+        app, ["bench", "calibration", "--json", "--trials", "4", "--duration-min", "10"]
+    )
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     exact, held = report["calibration"]["exact_poses"], report["calibration"]["held_poses"]
     assert exact["heading_error_deg"]["max"] < 0.3 and exact["mount_error_deg"]["max"] < 0.3
     # Blind to the bands' mounts, the one-pose calibration is far worse than the two-pose one.
     assert exact["one_pose_wrist_mm"]["median"] > 10 * exact["two_pose_wrist_mm"]["median"]
-    assert held["heading_error_deg"]["median"] > exact["heading_error_deg"]["median"]  # people are not exact
+    assert (
+        held["heading_error_deg"]["median"] > exact["heading_error_deg"]["median"]
+    )  # people are not exact
     same = report["drift"]["cases"]["same_direction"]
     # 10 min at 0.5°/min: 5° of heading error without re-zeroing, about 1° with one every 2 min.
     assert same["no_rezero"]["heading_error_deg"]["median"] == pytest.approx(5.0, abs=1.0)
-    assert same["rezero_exact_pose"]["wrist_rms_mm"]["max"] < same["no_rezero"]["wrist_rms_mm"]["median"] / 3
+    assert (
+        same["rezero_exact_pose"]["wrist_rms_mm"]["max"]
+        < same["no_rezero"]["wrist_rms_mm"]["median"] / 3
+    )

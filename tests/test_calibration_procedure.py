@@ -42,7 +42,9 @@ def run_device(device: VirtualOperator, clock: Clock, seconds: float, on_sample)
             on_sample(t)
 
 
-def guided_calibration(seed: int, seconds: float = 12.0, script=None) -> tuple[GuidedCalibration, VirtualOperator, list]:
+def guided_calibration(
+    seed: int, seconds: float = 12.0, script=None
+) -> tuple[GuidedCalibration, VirtualOperator, list]:
     clock = Clock()
     device = VirtualOperator(script or CalibrationPoseScript(ARM), "worn", seed, clock=clock)
     procedure, pairer, steps = GuidedCalibration(), ImuPairer(), []
@@ -69,7 +71,9 @@ def calibrated_seed3():
 def test_guided_calibration_finds_the_virtual_operators_offsets_and_mounts(seed, calibrated_seed3):
     procedure, device, steps = calibrated_seed3 if seed == 3 else guided_calibration(seed)
     assert [s for s, _ in steps] == [Step.FORWARD, Step.DONE]
-    assert 1.9 <= steps[0][1] < 4.0 and 7.4 <= steps[1][1] < 9.0  # each pose captured after 2 s of stillness
+    assert (
+        1.9 <= steps[0][1] < 4.0 and 7.4 <= steps[1][1] < 9.0
+    )  # each pose captured after 2 s of stillness
     result = procedure.result
     assert result.problems() == []
     for band in Band:
@@ -84,7 +88,11 @@ def test_guided_calibration_finds_the_virtual_operators_offsets_and_mounts(seed,
 def test_the_forward_pose_is_not_taken_before_the_arm_has_moved():
     script = CalibrationPoseScript(ARM, hang_s=30.0)  # the operator never raises the arm
     procedure, _, steps = guided_calibration(5, seconds=9.0, script=script)
-    assert [s for s, _ in steps] == [Step.FORWARD] and procedure.step is Step.FORWARD and procedure.result is None
+    assert (
+        [s for s, _ in steps] == [Step.FORWARD]
+        and procedure.step is Step.FORWARD
+        and procedure.result is None
+    )
 
 
 def test_calibration_file_round_trip_in_the_config_folder(tmp_path, monkeypatch, calibrated_seed3):
@@ -96,7 +104,9 @@ def test_calibration_file_round_trip_in_the_config_folder(tmp_path, monkeypatch,
     assert not list(path.parent.glob("*.tmp"))
     loaded = calibration_file.load(path)
     assert loaded == data
-    np.testing.assert_allclose(loaded.alignment().forearm.mount, procedure.result.alignment.forearm.mount, atol=1e-12)
+    np.testing.assert_allclose(
+        loaded.alignment().forearm.mount, procedure.result.alignment.forearm.mount, atol=1e-12
+    )
     raw = json.loads(path.read_text())
     raw["upper"]["mount"] = [1.0, 1.0, 0.0, 0.0]  # not a unit quaternion
     path.write_text(json.dumps(raw))
@@ -123,7 +133,9 @@ def wrist_errors(pipeline: KinematicsPipeline, seed: int) -> np.ndarray:
     run_device(device, clock, script.path_end_s, on_sample)
     t_truth = np.array(sorted(truth))
     stamps = [t for t in sorted(estimated) if t - device.t0_ns > 6.5e9]
-    true_at = np.column_stack([np.interp(stamps, t_truth, [truth[t][i] for t in t_truth]) for i in range(3)])
+    true_at = np.column_stack(
+        [np.interp(stamps, t_truth, [truth[t][i] for t in t_truth]) for i in range(3)]
+    )
     return np.linalg.norm(np.array([estimated[t] for t in stamps]) - true_at, axis=1)
 
 
@@ -132,9 +144,11 @@ def test_kinematics_with_the_saved_calibration_tracks_the_turned_bands(calibrate
     start-up one-pose calibration, blind to the mounts, is far off."""
     procedure, _, _ = calibrated_seed3
     # the `worn` world's shoulder does not move: the shoulder model off, so the mounts alone count
-    with_file = wrist_errors(KinematicsPipeline(ARM, alignment=procedure.result.alignment,
-                                                shoulder_rise_m_per_deg=0.0), seed=3)
+    with_file = wrist_errors(
+        KinematicsPipeline(ARM, alignment=procedure.result.alignment, shoulder_rise_m_per_deg=0.0),
+        seed=3,
+    )
     one_pose = wrist_errors(KinematicsPipeline(ARM, shoulder_rise_m_per_deg=0.0), seed=3)
-    rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
+    rms = lambda e: float(np.sqrt(np.mean(e**2)))  # noqa: E731
     assert rms(with_file) < 0.006, rms(with_file)
     assert rms(one_pose) > 3 * rms(with_file), (rms(one_pose), rms(with_file))

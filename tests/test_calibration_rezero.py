@@ -28,16 +28,27 @@ MOUNT = from_rotation(Rotation.from_euler("x", 20, degrees=True))
 
 def aligned(heading_u: float, heading_f: float) -> ArmAlignment:
     """The exact alignment of bands with these heading offsets, the forearm band turned 20°."""
-    return ArmAlignment(BandAlignment(yaw_quaternion(-heading_u)), BandAlignment(yaw_quaternion(-heading_f), MOUNT))
+    return ArmAlignment(
+        BandAlignment(yaw_quaternion(-heading_u)), BandAlignment(yaw_quaternion(-heading_f), MOUNT)
+    )
 
 
 def measured(heading_deg: float, pose: Rotation, mount=(1.0, 0.0, 0.0, 0.0)) -> np.ndarray:
-    return from_rotation(Rotation.from_euler("z", heading_deg, degrees=True) * pose
-                         * Rotation.from_quat(mount, scalar_first=True))
+    return from_rotation(
+        Rotation.from_euler("z", heading_deg, degrees=True)
+        * pose
+        * Rotation.from_quat(mount, scalar_first=True)
+    )
 
 
-def feed(pipeline, t0_s: float, seconds: float, heading_u: float, heading_f: float,
-         pose: Rotation = Rotation.identity()) -> list:
+def feed(
+    pipeline,
+    t0_s: float,
+    seconds: float,
+    heading_u: float,
+    heading_f: float,
+    pose: Rotation = Rotation.identity(),
+) -> list:
     """Both bands at 50 Hz, same timestamps, both segments in ``pose``; returns the increments."""
     out = []
     for k in range(int(round(seconds * 50))):
@@ -58,13 +69,22 @@ def test_rezero_removes_the_drift_without_a_jump():
     during = feed(pipeline, 301.0, 0.6, 14.0, -2.0)
     restart = [i for i, inc in enumerate(during) if inc.first]
     assert len(restart) == 1 and restart[0] >= 24  # increments kept flowing for the 0.5 s window
-    assert np.allclose(during[restart[0]].delta_p_m, 0.0) and np.allclose(during[-1].wrist_position_m, [0.55, 0, 0], atol=1e-9)
+    assert np.allclose(during[restart[0]].delta_p_m, 0.0) and np.allclose(
+        during[-1].wrist_position_m, [0.55, 0, 0], atol=1e-9
+    )
     result = pipeline.last_rezero
-    assert result.applied and (result.delta_upper_deg, result.delta_forearm_deg) == pytest.approx((4.0, 3.0), abs=1e-6)
+    assert result.applied and (result.delta_upper_deg, result.delta_forearm_deg) == pytest.approx(
+        (4.0, 3.0), abs=1e-6
+    )
     assert np.allclose(pipeline.alignment.forearm.mount, MOUNT)  # only the heading changed
-    assert pipeline.counters()["rezeros"] == 1 and pipeline.counters()["last_rezero_forearm_mdeg"] == 3000
+    assert (
+        pipeline.counters()["rezeros"] == 1
+        and pipeline.counters()["last_rezero_forearm_mdeg"] == 3000
+    )
     # The alignment in use is what a restarted kinematics process restores.
-    assert np.allclose(pipeline.last_calibration.alignment.upper.frame, pipeline.alignment.upper.frame)
+    assert np.allclose(
+        pipeline.last_calibration.alignment.upper.frame, pipeline.alignment.upper.frame
+    )
 
 
 def test_rezero_is_refused_when_the_arm_is_not_forward_and_level():
@@ -93,12 +113,18 @@ def test_teleop_rezero_over_the_bus(router_endpoint):
     from teleop.cli import app
 
     session = "rezero_it"
-    with ServiceContext("kinematics", client_config(router_endpoint), session, install_signals=False) as ctx:
+    with ServiceContext(
+        "kinematics", client_config(router_endpoint), session, install_signals=False
+    ) as ctx:
         KinematicsNode(ctx, KinematicsPipeline(ARM, alignment=aligned(10.0, -5.0)))
         ctx.ready()
         bus = Bus(ctx.session, "test")
         increments, lock = [], threading.Lock()
-        bus.subscribe(ctx.keys.arm_increment, ArmIncrement, lambda m, _k: (lock.acquire(), increments.append(m), lock.release()))
+        bus.subscribe(
+            ctx.keys.arm_increment,
+            ArmIncrement,
+            lambda m, _k: (lock.acquire(), increments.append(m), lock.release()),
+        )
         pubs = {b: bus.publisher(ctx.keys.imu(b.value)) for b in Band}
         stop = threading.Event()
 
@@ -106,24 +132,50 @@ def test_teleop_rezero_over_the_bus(router_endpoint):
             seq = 0
             while not stop.wait(0.02):
                 ts = time.time_ns()
-                for band, q in ((Band.UPPER, measured(12.5, Rotation.identity())),
-                                (Band.FOREARM, measured(-6.5, Rotation.identity(), MOUNT))):
-                    pubs[band].put(ImuSample(session=session, seq=seq, source_ts_ns=ts, band=band, quaternion=tuple(q)))
+                for band, q in (
+                    (Band.UPPER, measured(12.5, Rotation.identity())),
+                    (Band.FOREARM, measured(-6.5, Rotation.identity(), MOUNT)),
+                ):
+                    pubs[band].put(
+                        ImuSample(
+                            session=session,
+                            seq=seq,
+                            source_ts_ns=ts,
+                            band=band,
+                            quaternion=tuple(q),
+                        )
+                    )
                 seq += 1
 
         thread = threading.Thread(target=operator, daemon=True)
         thread.start()
         try:
-            result = CliRunner().invoke(app, ["rezero", "-m", "client", "-e", router_endpoint, "--no-multicast-scouting",
-                                              "-s", session, "--countdown", "0", "--timeout", "10"])
+            result = CliRunner().invoke(
+                app,
+                [
+                    "rezero",
+                    "-m",
+                    "client",
+                    "-e",
+                    router_endpoint,
+                    "--no-multicast-scouting",
+                    "-s",
+                    session,
+                    "--countdown",
+                    "0",
+                    "--timeout",
+                    "10",
+                ],
+            )
             time.sleep(0.3)
         finally:
             stop.set()
             thread.join()
     assert result.exit_code == 0, result.output
     answer = json.loads(result.stdout.strip().splitlines()[-1])
-    assert answer["rezeroed"] and answer["heading_drift_removed_deg"] == pytest.approx({"upper": 2.5, "forearm": -1.5},
-                                                                                       abs=0.01)
+    assert answer["rezeroed"] and answer["heading_drift_removed_deg"] == pytest.approx(
+        {"upper": 2.5, "forearm": -1.5}, abs=0.01
+    )
     with lock:
         chain_starts = [inc for inc in increments if inc.prev_seq == -1]
         last = increments[-1]

@@ -11,10 +11,14 @@ BENCHES = ("tracking", "latency", "tasks", "faults", "calibration")
 
 
 def test_importing_the_cli_leaves_the_benchmarks_and_plotting_unimported():
-    probe = ("import sys, teleop.cli; "
-             "print(sorted(m for m in ('matplotlib', 'teleop.bench.tracking', 'teleop.bench.tasks', "
-             "'teleop.emg.cli') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    probe = (
+        "import sys, teleop.cli; "
+        "print(sorted(m for m in ('matplotlib', 'teleop.bench.tracking', 'teleop.bench.tasks', "
+        "'teleop.emg.cli') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True
+    ).stdout
     assert out.strip() == "[]"
 
 
@@ -25,8 +29,20 @@ def test_help_lists_every_lazy_command_with_its_help():
         assert name in result.output
     assert "S_RMSE" in result.output  # the tracking bench's own docstring, so it was loaded
     top = CliRunner().invoke(app, ["--help"])
-    for name in ("emg", "calibrate", "rezero", "lsl-outlet", "up", "replay", "status", "estop", "reset", "engage",
-                 "disengage", "release"):
+    for name in (
+        "emg",
+        "calibrate",
+        "rezero",
+        "lsl-outlet",
+        "up",
+        "replay",
+        "status",
+        "estop",
+        "reset",
+        "engage",
+        "disengage",
+        "release",
+    ):
         assert name in top.output
 
 

@@ -28,7 +28,15 @@ def test_valid_messages_arrive_and_garbage_is_dropped(router_endpoint, zsession)
         time.sleep(0.3)
         pub = tx.publisher(KEYS.grip)
         for i in range(3):
-            pub.put(GripState(session="bus_test", seq=i, source_ts_ns=time.time_ns(), probability=0.9, closed=True))
+            pub.put(
+                GripState(
+                    session="bus_test",
+                    seq=i,
+                    source_ts_ns=time.time_ns(),
+                    probability=0.9,
+                    closed=True,
+                )
+            )
         for bad in (b"", b"\xff\xfe", b"{}", b'{"probability": NaN}', b"[" * 10000):
             other.put(KEYS.grip, bad)
         assert _wait(lambda: rx.dropped[KEYS.grip] == 5 and len(got) == 3)
@@ -49,7 +57,9 @@ def test_a_failing_handler_is_counted_not_fatal(zsession):
     got = []
     bus.subscribe(KEYS.grip, GripState, lambda m, k: got.append(m))
     time.sleep(0.2)
-    bus.publisher(KEYS.grip).put(GripState(session="bus_test", seq=0, source_ts_ns=1, probability=0.1, closed=False))
+    bus.publisher(KEYS.grip).put(
+        GripState(session="bus_test", seq=0, source_ts_ns=1, probability=0.1, closed=False)
+    )
     assert _wait(lambda: len(got) == 1 and bus.dropped[KEYS.grip] == 1)
 
 
@@ -61,7 +71,9 @@ def test_cfg_flag_rejects_malformed_items():
         build_config(cfg=["no-colon"])
     with pytest.raises(typer.BadParameter):
         build_config(mode="satellite")
-    conf = build_config(mode="client", connect=["tcp/127.0.0.1:1"], cfg=["scouting/multicast/enabled:false"])
+    conf = build_config(
+        mode="client", connect=["tcp/127.0.0.1:1"], cfg=["scouting/multicast/enabled:false"]
+    )
     assert conf.get_json("scouting/multicast/enabled") == "false"
 
 

@@ -2,7 +2,12 @@
 
 import numpy as np
 
-from common.percentiles import PercentileWindow, histogram_percentile, log_histogram, merge_histograms
+from common.percentiles import (
+    PercentileWindow,
+    histogram_percentile,
+    log_histogram,
+    merge_histograms,
+)
 from schemas.messages import HISTOGRAM_BIN_RATIO, HISTOGRAM_BINS, ServiceStats, TimingHistogram
 
 
@@ -19,7 +24,10 @@ def test_a_percentile_from_the_bins_is_at_most_one_bin_above_the_values_own():
 def test_histograms_of_parts_add_up_to_the_histogram_of_the_whole():
     rng = np.random.default_rng(1)
     a, b = rng.uniform(5, 80, 700), rng.uniform(40, 900, 300)
-    assert merge_histograms([log_histogram(a), log_histogram(b)]) == log_histogram(np.concatenate([a, b])).counts
+    assert (
+        merge_histograms([log_histogram(a), log_histogram(b)])
+        == log_histogram(np.concatenate([a, b])).counts
+    )
     assert np.isnan(histogram_percentile(merge_histograms([]), 99))
 
 
@@ -35,9 +43,17 @@ def test_a_window_reports_its_values_once_and_its_histogram_survives_the_wire():
     summary, histogram = window.take()
     assert summary["n"] == 3 and summary["max"] == 30.0 and sum(histogram.counts.values()) == 3
     assert window.take() == ({}, None)
-    stats = ServiceStats(session="s", seq=0, source_ts_ns=1, service="robot", timings_us={"ik": summary},
-                         histograms_us={"ik": histogram})
-    again = ServiceStats.model_validate_json(stats.model_dump_json())  # JSON keys are strings: back to bins
+    stats = ServiceStats(
+        session="s",
+        seq=0,
+        source_ts_ns=1,
+        service="robot",
+        timings_us={"ik": summary},
+        histograms_us={"ik": histogram},
+    )
+    again = ServiceStats.model_validate_json(
+        stats.model_dump_json()
+    )  # JSON keys are strings: back to bins
     assert again.histograms_us["ik"] == histogram
     assert isinstance(next(iter(again.histograms_us["ik"].counts)), int)
 

@@ -44,14 +44,22 @@ def test_realtime_io_is_inherited_by_new_threads_and_not_taken_by_a_niced_proces
     import subprocess
     import sys
 
-    probe = ("import os, threading; from common.rate import request_realtime_io\n"
-             "ok = request_realtime_io(); seen = []\n"
-             "t = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0))); t.start(); t.join()\n"
-             "print(int(ok), os.sched_getscheduler(0), seen[0])")
+    probe = (
+        "import os, threading; from common.rate import request_realtime_io\n"
+        "ok = request_realtime_io(); seen = []\n"
+        "t = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0))); t.start(); t.join()\n"
+        "print(int(ok), os.sched_getscheduler(0), seen[0])"
+    )
 
     def run(nice: int) -> list[int]:
-        out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
-                             preexec_fn=lambda: os.nice(nice), cwd=os.path.dirname(os.path.dirname(__file__)))
+        out = subprocess.run(
+            [sys.executable, "-c", probe],
+            capture_output=True,
+            text=True,
+            check=True,
+            preexec_fn=lambda: os.nice(nice),
+            cwd=os.path.dirname(os.path.dirname(__file__)),
+        )
         return [int(v) for v in out.stdout.split()]
 
     assert run(5) == [0, os.SCHED_OTHER, os.SCHED_OTHER]  # a niced process yields
@@ -90,15 +98,22 @@ def test_normal_priority_runs_a_block_under_sched_other_and_restores_the_threads
     import subprocess
     import sys
 
-    probe = ("import os; from common.rate import normal_priority, request_realtime_io\n"
-             "ok = request_realtime_io()\n"
-             "with normal_priority():\n"
-             "    inside = os.sched_getscheduler(0)\n"
-             "print(int(ok), inside, os.sched_getscheduler(0))")
+    probe = (
+        "import os; from common.rate import normal_priority, request_realtime_io\n"
+        "ok = request_realtime_io()\n"
+        "with normal_priority():\n"
+        "    inside = os.sched_getscheduler(0)\n"
+        "print(int(ok), inside, os.sched_getscheduler(0))"
+    )
     if os.nice(0) != 0:
         return  # a niced runner cannot start a process that may take SCHED_FIFO
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
-                         cwd=os.path.dirname(os.path.dirname(__file__)))
+    out = subprocess.run(
+        [sys.executable, "-c", probe],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=os.path.dirname(os.path.dirname(__file__)),
+    )
     ok, inside, after = (int(v) for v in out.stdout.split())
     assert inside == os.SCHED_OTHER
     assert after == (os.SCHED_FIFO if ok else os.SCHED_OTHER)

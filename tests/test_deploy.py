@@ -6,7 +6,6 @@ options the CLI accepts (parsed by the same click command that runs it), each ze
 a container is given exists and says what the file means it to, and the image gets every package.
 """
 
-import importlib
 import re
 import tomllib
 from pathlib import Path
@@ -16,12 +15,15 @@ import typer
 import yaml
 import zenoh
 
-from common.cli import single_command_app
 from deploy.zenoh import policy
 from teleop import compose_check, compose_gen
 from teleop.cli import SERVICES
-from tests.compose_commands import parse_pipeline_command, pipeline_command_head, pipeline_containers
 from teleop.up import shape_start_tcp
+from tests.compose_commands import (
+    parse_pipeline_command,
+    pipeline_command_head,
+    pipeline_containers,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 OPEN = yaml.safe_load((REPO / "docker-compose.yml").read_text())
@@ -52,7 +54,9 @@ def test_every_pipeline_service_has_a_container(variant):
     assert compose["services"]["router"]["image"].startswith("eclipse/zenoh")
 
 
-@pytest.mark.parametrize("variant,name", [(v, n) for v in sorted(COMPOSES) for n in sorted(SERVICES)])
+@pytest.mark.parametrize(
+    "variant,name", [(v, n) for v in sorted(COMPOSES) for n in sorted(SERVICES)]
+)
 def test_container_command_parses_with_the_real_cli(variant, name):
     compose, base = COMPOSES[variant]
     svc = _teleop_services(compose)[name]
@@ -102,28 +106,41 @@ def test_the_secure_router_uses_tls_credentials_and_the_acl():
     for key in ("root_ca_certificate", "listen_certificate", "listen_private_key"):
         assert conf.get_json(f"transport/link/tls/{key}").strip('"') in mounts, key
     # the secrets come from the host, never the image or the repository
-    assert not any(host.startswith(str(REPO)) for c, host in mounts.items() if c != "/deploy/zenoh/router.json5")
+    assert not any(
+        host.startswith(str(REPO))
+        for c, host in mounts.items()
+        if c != "/deploy/zenoh/router.json5"
+    )
 
 
 def test_opt_in_containers_run_real_teleop_commands():
     from teleop.cli import app
 
     group = typer.main.get_command(app)
-    others = {name: svc for name, svc in OPEN["services"].items()
-              if name != "router" and not pipeline_command_head(svc["command"]) and "entrypoint" not in svc}
+    others = {
+        name: svc
+        for name, svc in OPEN["services"].items()
+        if name != "router"
+        and not pipeline_command_head(svc["command"])
+        and "entrypoint" not in svc
+    }
     assert others, "the idle-poll container went missing"
     for name, svc in others.items():
         command, *args = svc["command"]
         cmd = group.get_command(group.make_context("teleop", [command]), command)
         assert cmd is not None, f"container {name}: no teleop command {command!r}"
         cmd.make_context(f"teleop {command}", list(args))  # raises on unknown options
-        assert svc.get("profiles"), f"container {name} is not a pipeline service: it must be opt-in (a profile)"
+        assert svc.get("profiles"), (
+            f"container {name} is not a pipeline service: it must be opt-in (a profile)"
+        )
     # the pollers' SCHED_IDLE counts only inside their own cgroup (teleop/idle_poll.py)
     assert OPEN["services"]["idle-poll"]["cpu_shares"] == 2
 
 
 def test_the_router_override_runs_teleop_router_from_our_image():
-    router = yaml.safe_load((REPO / "deploy" / "compose.router-image.yml").read_text())["services"]["router"]
+    router = yaml.safe_load((REPO / "deploy" / "compose.router-image.yml").read_text())["services"][
+        "router"
+    ]
     assert router["image"] == OPEN["services"]["robot"]["image"]
     command, *args = router["command"]
     assert command == "router" and args == ["-c", "/deploy/zenoh/router.json5"]
@@ -134,18 +151,29 @@ def test_the_image_gets_every_top_level_package():
     for src in re.findall(r"^COPY\s+(.+?)\s+\S+$", text, flags=re.M):
         for path in src.split():
             assert (REPO / path).exists(), f"Dockerfile copies missing {path}"
-    allowed = {line[1:] for line in (REPO / ".dockerignore").read_text().splitlines() if line.startswith("!")}
+    allowed = {
+        line[1:]
+        for line in (REPO / ".dockerignore").read_text().splitlines()
+        if line.startswith("!")
+    }
     # what pyproject.toml installs, by its top-level directories ("services*" -> services)
-    include = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]["include"]
+    include = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "packages"
+    ]["find"]["include"]
     packages = {pattern.rstrip("*").split(".")[0] for pattern in include}
     assert packages and packages <= allowed, f"add to .dockerignore: {sorted(packages - allowed)}"
     assert "deploy" in allowed and "out" not in allowed and "tests" not in allowed
 
 
 def _report(**robot):
-    services = {name: {"alive": True, "stats_age_s": 0.5, "fault_counters": {}} for name in SERVICES}
-    return {"services": services, "robot": {"status": "OK", "engaged": True, "fault": False, **robot},
-            "problems": []}
+    services = {
+        name: {"alive": True, "stats_age_s": 0.5, "fault_counters": {}} for name in SERVICES
+    }
+    return {
+        "services": services,
+        "robot": {"status": "OK", "engaged": True, "fault": False, **robot},
+        "problems": [],
+    }
 
 
 def test_the_compose_verdict():
@@ -153,11 +181,16 @@ def test_the_compose_verdict():
     assert set(expected) == set(SERVICES)
     assert compose_check.problems(_report(), expected) == []
     assert compose_check.problems(_report(engaged=False), expected) == ["robot: not engaged"]
-    assert compose_check.problems(_report(status="SINGULARITY_HALT"), expected) == ["robot: status SINGULARITY_HALT"]
+    assert compose_check.problems(_report(status="SINGULARITY_HALT"), expected) == [
+        "robot: status SINGULARITY_HALT"
+    ]
     report = _report()
     report["services"]["emg"]["stats_age_s"] = 10.0
     report["problems"] = ["emg: no stats for 10.0 s", "sync: dropped_stale = 3"]
-    assert compose_check.problems(report, expected) == ["emg: not alive and reporting", *report["problems"]]
+    assert compose_check.problems(report, expected) == [
+        "emg: not alive and reporting",
+        *report["problems"],
+    ]
     del report["services"]["viewer"]
     assert "viewer: not alive and reporting" in compose_check.problems(report, expected)
 
@@ -166,11 +199,17 @@ def test_the_franka_profile_runs_the_robot_on_the_arm_or_on_franky_sim():
     from sim.franky_server import main
 
     sim = OPEN["services"]["franky-sim"]
-    assert sim["entrypoint"] == ["python", "-m", "sim.franky_server"] and sim["profiles"] == ["franka"]
+    assert sim["entrypoint"] == ["python", "-m", "sim.franky_server"] and sim["profiles"] == [
+        "franka"
+    ]
     with pytest.raises(SystemExit):  # argparse: --help exits after parsing what came before it
         main([*sim["command"], "--help"])
     robot = OPEN["services"]["robot-franka"]
     ctx = parse_pipeline_command(robot["command"])  # raises on unknown options
     assert ctx.params["backend"] == "franka" and robot["network_mode"] == "host"
-    assert ctx.params["connect"] == ["tcp/127.0.0.1:7447"]  # the router's port published on the host
-    assert ctx.params["robot_ip"].endswith(sim["command"][sim["command"].index("--hostname") + 1] + "}")
+    assert ctx.params["connect"] == [
+        "tcp/127.0.0.1:7447"
+    ]  # the router's port published on the host
+    assert ctx.params["robot_ip"].endswith(
+        sim["command"][sim["command"].index("--hostname") + 1] + "}"
+    )

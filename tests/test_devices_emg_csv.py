@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from common.bus import Bus
-from schemas.messages import EmgFrame
 from common.myo_readings import load_session
+from schemas.messages import EmgFrame
 from services.ingest.devices.combined import CombinedDevice
 from services.ingest.devices.csv_replay import CsvReplay
 from services.ingest.devices.emg_csv import EmgCsvReplay
@@ -49,13 +49,18 @@ def test_replays_a_real_session_in_myo_frames_at_200_hz():
     frames = drain(device, clock, 7 * MS, t0 + int(device.duration_s * 1e9) + 20 * MS)
     assert device.finished and device.next_due_ns() is None
     assert all(f.samples.shape == (2, 8) and f.sample_rate_hz == 200.0 for f in frames[:-1])
-    np.testing.assert_array_equal(np.concatenate([f.samples for f in frames]), expected)  # 0.txt then 7.txt
+    np.testing.assert_array_equal(
+        np.concatenate([f.samples for f in frames]), expected
+    )  # 0.txt then 7.txt
     stamps = np.array([f.source_ts_ns for f in frames[:3]]) - t0
     np.testing.assert_array_equal(stamps, [5 * MS, 15 * MS, 25 * MS])
 
 
 def test_a_single_file_with_malformed_lines_skips_them_like_the_emg_loader(tmp_path):
-    good = [",".join(str((i * 7 + c) % 50 - 25) for c in range(8)) + f",{7 if i > 4 else 0}" for i in range(9)]
+    good = [
+        ",".join(str((i * 7 + c) % 50 - 25) for c in range(8)) + f",{7 if i > 4 else 0}"
+        for i in range(9)
+    ]
     path = tmp_path / "7.txt"
     path.write_text("\n".join(good[:3] + ["1,2,3"] + good[3:] + ["1,2,3,4,5,6,7,999,0"]) + "\n")
     clock = Clock()
@@ -63,7 +68,9 @@ def test_a_single_file_with_malformed_lines_skips_them_like_the_emg_loader(tmp_p
     device.connect()
     frames = drain(device, clock, 50 * MS, clock.t_ns + 100 * MS)
     counts = np.concatenate([f.samples for f in frames])
-    assert counts.shape == (9, 8) and [len(f.samples) for f in frames][-1] == 1  # odd count: last frame of 1
+    assert (
+        counts.shape == (9, 8) and [len(f.samples) for f in frames][-1] == 1
+    )  # odd count: last frame of 1
     np.testing.assert_array_equal(counts[3], [int(v) for v in good[3].split(",")[:8]])
     with pytest.raises(ValueError, match="cannot read"):
         EmgCsvReplay(tmp_path / "missing.txt")
@@ -71,8 +78,10 @@ def test_a_single_file_with_malformed_lines_skips_them_like_the_emg_loader(tmp_p
 
 def test_combined_with_the_quaternion_replay(tmp_path):
     imu_csv = tmp_path / "bands.csv"
-    imu_csv.write_text("t_s,qu_w,qu_x,qu_y,qu_z,qf_w,qf_x,qf_y,qf_z\n"
-                       + "".join(f"{k * 0.02:.2f},1,0,0,0,1,0,0,0\n" for k in range(5)))
+    imu_csv.write_text(
+        "t_s,qu_w,qu_x,qu_y,qu_z,qf_w,qf_x,qf_y,qf_z\n"
+        + "".join(f"{k * 0.02:.2f},1,0,0,0,1,0,0,0\n" for k in range(5))
+    )
     emg_txt = tmp_path / "0.txt"
     emg_txt.write_text("".join("1,2,3,4,5,6,7,8,0\n" for _ in range(60)))  # 0.3 s
     clock = Clock()
@@ -97,7 +106,9 @@ def test_make_device_wires_every_source(tmp_path):
     assert isinstance(make_device("csv", imu=None, emg_csv=emg_txt), EmgCsvReplay)
     with pytest.raises(ValueError, match="--imu FILE.csv and/or --emg-csv"):
         make_device("csv", imu=None)
-    myo = make_device("myo", imu=None, upper_address="AA:00:00:00:00:01", forearm_address="AA:00:00:00:00:02")
+    myo = make_device(
+        "myo", imu=None, upper_address="AA:00:00:00:00:01", forearm_address="AA:00:00:00:00:02"
+    )
     assert isinstance(myo, MyoDevice)
     with pytest.raises(ValueError, match="--upper-address"):
         make_device("myo", imu=None)
@@ -113,10 +124,25 @@ def test_ingest_process_publishes_recorded_emg(tmp_path):
     (tmp_path / "0.txt").write_text(rows)
     frames, lock = [], threading.Lock()
     with Stack("emg_csv_it", log_dir=tmp_path / "logs") as stack:
-        Bus(stack.session, "test").subscribe(stack.keys.emg_raw, EmgFrame,
-                                             lambda m, _k: (lock.acquire(), frames.append(m), lock.release()))
-        stack.start(ServiceSpec("ingest", ["--source", "csv", "--emg-csv", str(tmp_path / "0.txt"),
-                                           "--wait-for", "test-listener"], restart=False))
+        Bus(stack.session, "test").subscribe(
+            stack.keys.emg_raw,
+            EmgFrame,
+            lambda m, _k: (lock.acquire(), frames.append(m), lock.release()),
+        )
+        stack.start(
+            ServiceSpec(
+                "ingest",
+                [
+                    "--source",
+                    "csv",
+                    "--emg-csv",
+                    str(tmp_path / "0.txt"),
+                    "--wait-for",
+                    "test-listener",
+                ],
+                restart=False,
+            )
+        )
         token = stack.session.liveliness().declare_token(stack.keys.alive("test-listener"))
         assert stack.wait_exit("ingest", timeout_s=60) == 0
         token.undeclare()

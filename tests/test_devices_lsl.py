@@ -43,7 +43,9 @@ def test_inlet_reads_a_third_party_producer_with_epoch_timestamps():
     upper = pylsl.StreamOutlet(stream_info(prefix, "upper", "t/u"))
     forearm = pylsl.StreamOutlet(stream_info(prefix, "forearm", "t/f"))
     # Another producer's EMG stream in float32 (e.g. scaled): rounded and clipped to counts.
-    emg_out = pylsl.StreamOutlet(pylsl.StreamInfo(stream_name(prefix, "emg"), "EMG", 8, 200.0, pylsl.cf_float32, "t/e"))
+    emg_out = pylsl.StreamOutlet(
+        pylsl.StreamInfo(stream_name(prefix, "emg"), "EMG", 8, 200.0, pylsl.cf_float32, "t/e")
+    )
     device = LslInlet(prefix, resolve_timeout_s=3.0)
     device.connect()
     try:
@@ -55,7 +57,9 @@ def test_inlet_reads_a_third_party_producer_with_epoch_timestamps():
         forearm.push_sample([0.5, 0.0, 0.0, 0.0], t0 + 0.2)  # not a unit quaternion: dropped
         values = np.tile(np.arange(8, dtype=float), (70, 1)) * 40.4 - 140.0  # -140 .. 142.8
         emg_out.push_chunk(values.tolist(), (t0 + 0.005 * np.arange(70)).tolist())
-        imu, emg = read_until(device, lambda i, e: len(i) >= 10 and sum(len(c.samples) for c in e) >= 70)
+        imu, emg = read_until(
+            device, lambda i, e: len(i) >= 10 and sum(len(c.samples) for c in e) >= 70
+        )
         offset_ns = epoch_minus_lsl_ns()
     finally:
         device.disconnect()
@@ -64,7 +68,9 @@ def test_inlet_reads_a_third_party_producer_with_epoch_timestamps():
     assert len(ups) == 5 and len(fores) == 5
     np.testing.assert_allclose([s.quaternion for s in ups], q, atol=1e-6)
     expected_ns = (t0 + 0.02 * np.arange(5)) * 1e9 + offset_ns
-    np.testing.assert_allclose([s.source_ts_ns for s in ups], expected_ns, atol=1e6)  # same clock, 1 ms
+    np.testing.assert_allclose(
+        [s.source_ts_ns for s in ups], expected_ns, atol=1e6
+    )  # same clock, 1 ms
     assert device.counts["lsl_bad_quaternion_forearm"] == 1
     frames = [c.samples for c in emg]
     assert max(len(f) for f in frames) <= 64  # split into EmgFrame-sized chunks
@@ -79,7 +85,9 @@ def test_inlet_needs_both_band_streams_with_the_right_layout():
     with pytest.raises(ConnectionError, match=f"{prefix}-upper"):
         LslInlet(prefix, resolve_timeout_s=0.3).connect()
     _upper = pylsl.StreamOutlet(stream_info(prefix, "upper", "t/u"))
-    _forearm = pylsl.StreamOutlet(pylsl.StreamInfo(stream_name(prefix, "forearm"), "Quaternion", 9, 50.0))
+    _forearm = pylsl.StreamOutlet(
+        pylsl.StreamInfo(stream_name(prefix, "forearm"), "Quaternion", 9, 50.0)
+    )
     with pytest.raises(ConnectionError, match="9 channels"):
         LslInlet(prefix, resolve_timeout_s=1.0).connect()
 
@@ -88,7 +96,9 @@ def test_outlet_command_offers_the_bus_streams_to_lsl(router_endpoint):
     """Bus -> teleop lsl-outlet -> LSL -> our inlet device: values and timestamps survive the trip."""
     prefix, session = unique_prefix(), "lsl_outlet_test"
     keys = SessionKeys(session)
-    with ServiceContext("lsl-outlet", client_config(router_endpoint), session, install_signals=False) as ctx:
+    with ServiceContext(
+        "lsl-outlet", client_config(router_endpoint), session, install_signals=False
+    ) as ctx:
         node = LslOutletNode(ctx, prefix)
         inlet = LslInlet(prefix, resolve_timeout_s=3.0, require_emg=True)
         inlet.connect()
@@ -99,7 +109,9 @@ def test_outlet_command_offers_the_bus_streams_to_lsl(router_endpoint):
             while not channel.empty():
                 labels.append(channel.child_value("label"))
                 channel = channel.next_sibling()
-            assert labels == ["qw", "qx", "qy", "qz"] and info.desc().child_value("band") == "forearm"
+            assert (
+                labels == ["qw", "qx", "qy", "qz"] and info.desc().child_value("band") == "forearm"
+            )
             bus = Bus(ctx.session, "test")
             pubs = {b: bus.publisher(keys.imu(b.value)) for b in Band}
             emg_pub = bus.publisher(keys.emg_raw)
@@ -108,16 +120,33 @@ def test_outlet_command_offers_the_bus_streams_to_lsl(router_endpoint):
             q = Rotation.from_euler("z", 40, degrees=True).as_quat(scalar_first=True)
             for k in range(5):
                 for b in Band:
-                    pubs[b].put(ImuSample(session=session, seq=k, source_ts_ns=now + k * 20_000_000, band=b,
-                                          quaternion=tuple(q)))
-                emg_pub.put(EmgFrame(session=session, seq=k, source_ts_ns=now + k * 10_000_000,
-                                     samples=[[k] * 8, [-k] * 8]))
-            imu, emg = read_until(inlet, lambda i, e: len(i) >= 10 and sum(len(c.samples) for c in e) >= 10)
+                    pubs[b].put(
+                        ImuSample(
+                            session=session,
+                            seq=k,
+                            source_ts_ns=now + k * 20_000_000,
+                            band=b,
+                            quaternion=tuple(q),
+                        )
+                    )
+                emg_pub.put(
+                    EmgFrame(
+                        session=session,
+                        seq=k,
+                        source_ts_ns=now + k * 10_000_000,
+                        samples=[[k] * 8, [-k] * 8],
+                    )
+                )
+            imu, emg = read_until(
+                inlet, lambda i, e: len(i) >= 10 and sum(len(c.samples) for c in e) >= 10
+            )
         finally:
             inlet.disconnect()
         assert node.counters()["pushed_upper"] == 5 and node.counters()["pushed_emg"] == 10
     ups = [s for s in imu if s.band is Band.UPPER]
-    assert [s.source_ts_ns for s in ups] == pytest.approx([now + k * 20_000_000 for k in range(5)], abs=200_000)
+    assert [s.source_ts_ns for s in ups] == pytest.approx(
+        [now + k * 20_000_000 for k in range(5)], abs=200_000
+    )
     np.testing.assert_allclose(ups[0].quaternion, q, atol=1e-6)
     counts = np.concatenate([c.samples for c in emg])
     np.testing.assert_array_equal(counts[:, 0], [v for k in range(5) for v in (k, -k)])

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from schemas.messages import Band
 from common import myo_protocol as proto
+from schemas.messages import Band
 from services.ingest.devices.myo import MyoDevice
 
 UPPER, FOREARM = "C0:00:00:00:00:01", "C0:00:00:00:00:02"
@@ -25,13 +25,19 @@ UPPER, FOREARM = "C0:00:00:00:00:01", "C0:00:00:00:00:02"
 def test_uuids_follow_the_myo_base_uuid():
     assert proto.IMU_CHAR == "d5060402-a904-deb9-4748-2c7f4a124842"
     assert proto.COMMAND_CHAR == "d5060401-a904-deb9-4748-2c7f4a124842"
-    assert proto.EMG_CHARS == tuple(f"d506{h}05-a904-deb9-4748-2c7f4a124842" for h in ("01", "02", "03", "04"))
+    assert proto.EMG_CHARS == tuple(
+        f"d506{h}05-a904-deb9-4748-2c7f4a124842" for h in ("01", "02", "03", "04")
+    )
     assert proto.BATTERY_CHAR.startswith("00002a19-")
 
 
 def test_command_bytes():
-    assert proto.set_mode_command(proto.EmgMode.RAW, proto.ImuMode.DATA) == bytes([0x01, 0x03, 0x03, 0x01, 0x00])
-    assert proto.set_mode_command(proto.EmgMode.NONE, proto.ImuMode.DATA) == bytes([0x01, 0x03, 0x00, 0x01, 0x00])
+    assert proto.set_mode_command(proto.EmgMode.RAW, proto.ImuMode.DATA) == bytes(
+        [0x01, 0x03, 0x03, 0x01, 0x00]
+    )
+    assert proto.set_mode_command(proto.EmgMode.NONE, proto.ImuMode.DATA) == bytes(
+        [0x01, 0x03, 0x00, 0x01, 0x00]
+    )
     assert proto.sleep_mode_command() == bytes([0x09, 0x01, 0x01])
     with pytest.raises(ValueError):
         proto.set_mode_command(0x07, proto.ImuMode.DATA)  # not an EMG mode
@@ -39,7 +45,7 @@ def test_command_bytes():
 
 def test_imu_literal_vector():
     # w = 16384 (1.0), accel z = 2048 (1 g), gyro x = 16 (1 deg/s), gyro y = -16: little-endian int16.
-    payload = bytes.fromhex("0040" "0000" "0000" "0000" "0000" "0000" "0008" "1000" "f0ff" "0000")
+    payload = bytes.fromhex("00400000000000000000000000081000f0ff0000")
     imu = proto.decode_imu(payload)
     np.testing.assert_array_equal(imu.quaternion, [1.0, 0.0, 0.0, 0.0])
     np.testing.assert_array_equal(imu.accel_g, [0.0, 0.0, 1.0])
@@ -51,7 +57,9 @@ def test_imu_decodes_packed_quaternions_accel_and_gyro():
     for q in Rotation.random(50, random_state=4).as_quat(scalar_first=True):
         accel = rng.uniform(-8, 8, 3)
         gyro = rng.uniform(-1000, 1000, 3)
-        counts = np.concatenate([np.round(q * 16384), np.round(accel * 2048), np.round(gyro * 16)]).astype(int)
+        counts = np.concatenate(
+            [np.round(q * 16384), np.round(accel * 2048), np.round(gyro * 16)]
+        ).astype(int)
         counts = np.clip(counts, -32768, 32767)
         imu = proto.decode_imu(struct.pack("<10h", *counts))
         np.testing.assert_allclose(imu.quaternion, q, atol=0.5 / 16384)
@@ -89,11 +97,11 @@ class FakeRadio:
             self.transports.append(transport)
         return transport
 
-    def connected(self, address) -> list["FakeTransport"]:
+    def connected(self, address) -> list[FakeTransport]:
         with self._lock:
             return [t for t in self.transports if t.address == address and t.was_connected]
 
-    def current(self, address) -> "FakeTransport":
+    def current(self, address) -> FakeTransport:
         return self.connected(address)[-1]
 
 
@@ -157,7 +165,14 @@ def imu_payload(q) -> bytes:
 
 def make_device(radio: FakeRadio, **kw) -> MyoDevice:
     kw = {"silence_timeout_s": None, "connect_timeout_s": 5.0, **kw}
-    return MyoDevice(UPPER, FOREARM, transport_factory=radio.factory, backoff_initial_s=0.01, backoff_max_s=0.04, **kw)
+    return MyoDevice(
+        UPPER,
+        FOREARM,
+        transport_factory=radio.factory,
+        backoff_initial_s=0.01,
+        backoff_max_s=0.04,
+        **kw,
+    )
 
 
 @pytest.fixture
@@ -172,8 +187,14 @@ def radio_and_device():
 def test_connect_configures_each_band_and_streams_emg_from_the_forearm_only(radio_and_device):
     radio, device = radio_and_device
     upper, forearm = radio.current(UPPER), radio.current(FOREARM)
-    assert upper.writes == [(proto.COMMAND_CHAR, bytes([9, 1, 1])), (proto.COMMAND_CHAR, bytes([1, 3, 0, 1, 0]))]
-    assert forearm.writes == [(proto.COMMAND_CHAR, bytes([9, 1, 1])), (proto.COMMAND_CHAR, bytes([1, 3, 3, 1, 0]))]
+    assert upper.writes == [
+        (proto.COMMAND_CHAR, bytes([9, 1, 1])),
+        (proto.COMMAND_CHAR, bytes([1, 3, 0, 1, 0])),
+    ]
+    assert forearm.writes == [
+        (proto.COMMAND_CHAR, bytes([9, 1, 1])),
+        (proto.COMMAND_CHAR, bytes([1, 3, 3, 1, 0])),
+    ]
     assert set(upper.notify) == {proto.IMU_CHAR, proto.BATTERY_CHAR}
     assert set(forearm.notify) == {proto.IMU_CHAR, proto.BATTERY_CHAR, *proto.EMG_CHARS}
     counters = device.counters()
@@ -204,7 +225,11 @@ def test_malformed_notifications_are_counted_and_dropped(radio_and_device):
     radio.current(FOREARM).send(proto.EMG_CHARS[0], bytes(3))
     assert not device.read()
     c = device.counters()
-    assert (c["myo_upper_malformed_imu"], c["myo_upper_bad_quaternion"], c["myo_forearm_malformed_emg"]) == (1, 1, 1)
+    assert (
+        c["myo_upper_malformed_imu"],
+        c["myo_upper_bad_quaternion"],
+        c["myo_forearm_malformed_emg"],
+    ) == (1, 1, 1)
 
 
 def test_timestamps_are_arrival_times_made_strictly_increasing():
@@ -224,13 +249,24 @@ def test_reconnects_after_a_drop_reconfigures_and_counts_it(radio_and_device, ca
     caplog.set_level(logging.INFO, logger="services.ingest.devices.myo")
     first = radio.current(FOREARM)
     first.drop()
-    assert wait_until(lambda: len(radio.connected(FOREARM)) == 2 and device.counters()["myo_forearm_connected"] == 1)
+    assert wait_until(
+        lambda: (
+            len(radio.connected(FOREARM)) == 2 and device.counters()["myo_forearm_connected"] == 1
+        )
+    )
     second = radio.current(FOREARM)
     assert first.closed and second is not first
     assert second.writes == first.writes and set(second.notify) == set(first.notify)
     c = device.counters()
-    assert (c["myo_forearm_drops"], c["myo_forearm_reconnects"], c.get("myo_upper_reconnects", 0)) == (1, 1, 0)
-    assert "connection lost; reconnecting" in caplog.text and "reconnected (reconnect #1)" in caplog.text
+    assert (
+        c["myo_forearm_drops"],
+        c["myo_forearm_reconnects"],
+        c.get("myo_upper_reconnects", 0),
+    ) == (1, 1, 0)
+    assert (
+        "connection lost; reconnecting" in caplog.text
+        and "reconnected (reconnect #1)" in caplog.text
+    )
     second.send(proto.IMU_CHAR, imu_payload([1, 0, 0, 0]))  # data flows again
     assert [s.band for s in device.read().imu] == [Band.FOREARM]
 
@@ -244,7 +280,12 @@ def test_backs_off_while_attempts_fail_then_connects(caplog):
         assert radio.attempts[UPPER] == 4 and radio.attempts[FOREARM] == 1
         assert device.counters()["myo_upper_connect_failures"] == 3
         assert caplog.text.count(f"upper band {UPPER}: connection attempt failed") == 3
-        assert [device._backoff_s(k) for k in (1, 2, 3, 4)] == [0.01, 0.02, 0.04, 0.04]  # doubling, capped
+        assert [device._backoff_s(k) for k in (1, 2, 3, 4)] == [
+            0.01,
+            0.02,
+            0.04,
+            0.04,
+        ]  # doubling, capped
     finally:
         device.disconnect()
 
@@ -262,8 +303,12 @@ def test_a_band_that_falls_silent_is_reconnected():
     device = make_device(radio, silence_timeout_s=0.2)
     device.connect()
     try:
-        assert wait_until(lambda: device.counters().get("myo_upper_silences", 0) >= 1
-                          and len(radio.connected(UPPER)) >= 2)
+        assert wait_until(
+            lambda: (
+                device.counters().get("myo_upper_silences", 0) >= 1
+                and len(radio.connected(UPPER)) >= 2
+            )
+        )
     finally:
         device.disconnect()
 
@@ -279,14 +324,18 @@ def test_bleak_api_used_by_the_transport_exists():
     """BleakTransport calls these bleak 3.x signatures; fail loudly if an upgrade changes them."""
     from bleak import BleakClient
 
-    assert {"disconnected_callback", "timeout"} <= set(inspect.signature(BleakClient.__init__).parameters)
+    assert {"disconnected_callback", "timeout"} <= set(
+        inspect.signature(BleakClient.__init__).parameters
+    )
     assert "response" in inspect.signature(BleakClient.write_gatt_char).parameters
     assert "callback" in inspect.signature(BleakClient.start_notify).parameters
 
 
 def test_real_bleak_without_a_radio_fails_with_the_stack_error():
     """The real transport, here without a usable Bluetooth adapter: a clear ConnectionError, no hang."""
-    device = MyoDevice(UPPER, FOREARM, connect_timeout_s=1.0, backoff_initial_s=0.1, backoff_max_s=0.2)
+    device = MyoDevice(
+        UPPER, FOREARM, connect_timeout_s=1.0, backoff_initial_s=0.1, backoff_max_s=0.2
+    )
     with pytest.raises(ConnectionError, match="upper band"):
         device.connect()
 
@@ -300,7 +349,10 @@ def test_bluez_connection_interval_defaults_are_set_where_permitted(tmp_path):
     (adapter / "conn_min_interval").write_text("24")
     (adapter / "conn_max_interval").write_text("40")
     lines = bluez_interval_settings(7.5, 15.0, debugfs=tmp_path)
-    assert ((adapter / "conn_min_interval").read_text(), (adapter / "conn_max_interval").read_text()) == ("6", "12")
+    assert (
+        (adapter / "conn_min_interval").read_text(),
+        (adapter / "conn_max_interval").read_text(),
+    ) == ("6", "12")
     assert lines == ["hci0: connection interval 7.5-15 ms for new connections"]
     missing = bluez_interval_settings(7.5, 15.0, debugfs=tmp_path / "nothing")
     assert "conn_min_interval to 6 and conn_max_interval to 12" in missing[0]

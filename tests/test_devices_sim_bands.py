@@ -20,7 +20,7 @@ from common import myo_protocol as proto
 from common.arm_model import ArmModel
 from common.radio_link import parse_endpoint
 from schemas.messages import Band
-from services.ingest.devices.ble import LocalRadio, LocalTransport, LinkError
+from services.ingest.devices.ble import LinkError, LocalRadio, LocalTransport
 from services.ingest.devices.myo import FirmwareError, MyoDevice
 from services.ingest.devices.myo_tools import decide_upper, identify, rotation_rates, scan_myos
 from sim.band_radio import RadioParams
@@ -34,7 +34,9 @@ class World:
     """The simulated bands with the person moving (the sim process's loop, on a thread)."""
 
     def __init__(self, params: BandsParams = BandsParams(), radio: RadioParams = RadioParams()):
-        self.sim = SimulatedBands(CalibrationPoseScript(ArmModel()), "paper", 0, params=params, radio=radio)
+        self.sim = SimulatedBands(
+            CalibrationPoseScript(ArmModel()), "paper", 0, params=params, radio=radio
+        )
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -43,7 +45,7 @@ class World:
             self.sim.read()
             time.sleep(0.004)
 
-    def __enter__(self) -> "World":
+    def __enter__(self) -> World:
         self.sim.connect()
         self._thread.start()
         return self
@@ -62,8 +64,15 @@ class World:
 
 
 def driver(world: World, **kw) -> MyoDevice:
-    return MyoDevice(UPPER_ADDRESS, FOREARM_ADDRESS, radio=world.radio, connect_timeout_s=10.0,
-                     backoff_initial_s=0.05, backoff_max_s=0.2, **kw)
+    return MyoDevice(
+        UPPER_ADDRESS,
+        FOREARM_ADDRESS,
+        radio=world.radio,
+        connect_timeout_s=10.0,
+        backoff_initial_s=0.05,
+        backoff_max_s=0.2,
+        **kw,
+    )
 
 
 def drain(device: MyoDevice, seconds: float, timeout_s: float = 15.0):
@@ -92,13 +101,17 @@ def test_the_driver_streams_both_bands_through_the_radio_stamping_arrival_times(
             assert len(emg) > 40  # 2-sample frames at 100 Hz (a loaded host runs the world late)
             for band in Band:
                 stamps = [s.source_ts_ns for s in imu if s.band is band]
-                assert np.all(np.diff(stamps) > 0) and stamps[0] >= before  # arrival on the host's clock
+                assert (
+                    np.all(np.diff(stamps) > 0) and stamps[0] >= before
+                )  # arrival on the host's clock
             np.testing.assert_allclose([np.linalg.norm(s.quaternion) for s in imu], 1.0, atol=1e-9)
             assert world.band(Band.UPPER).state.emg_mode == proto.EmgMode.NONE
             assert world.band(Band.FOREARM).state.emg_mode == proto.EmgMode.RAW
             assert world.band(Band.FOREARM).state.sleep_mode == proto.SleepMode.NEVER_SLEEP
             c = device.counters()
-            assert c["myo_upper_interval_us"] == c["myo_forearm_interval_us"] == 7500  # the shortest asked for and granted
+            assert (
+                c["myo_upper_interval_us"] == c["myo_forearm_interval_us"] == 7500
+            )  # the shortest asked for and granted
             assert device.status()["upper"]["firmware"] == "1.5.1970"
         finally:
             device.disconnect()
@@ -123,14 +136,21 @@ def test_connection_events_bunch_notifications_at_a_long_interval():
 
 def test_emg_below_190_hz_for_a_second_is_counted_and_warned(caplog):
     caplog.set_level(logging.WARNING, logger="services.ingest.devices.myo")
-    with World(radio=RadioParams(stack_min_interval_ms=45.0)) as world:  # an unconfigured stack: 89 notifications/s
+    with World(
+        radio=RadioParams(stack_min_interval_ms=45.0)
+    ) as world:  # an unconfigured stack: 89 notifications/s
         device = driver(world)
         device.connect()
         try:
-            assert wait_until(lambda: device.counters().get("myo_forearm_emg_low_rate_seconds", 0) >= 1, 6.0)
+            assert wait_until(
+                lambda: device.counters().get("myo_forearm_emg_low_rate_seconds", 0) >= 1, 6.0
+            )
         finally:
             device.disconnect()
-    assert "EMG at" in caplog.text and "below 190 Hz for a second (connection interval 45 ms)" in caplog.text
+    assert (
+        "EMG at" in caplog.text
+        and "below 190 Hz for a second (connection interval 45 ms)" in caplog.text
+    )
 
 
 def test_bands_are_connected_one_after_the_other():
@@ -146,11 +166,17 @@ def test_bands_are_connected_one_after_the_other():
         # the radio refuses overlapping connects as BlueZ does: what the driver avoids
         async def both_at_once():
             host, port = parse_endpoint(world.sim.endpoint)
-            links = [LocalTransport(host, port, address, lambda: None) for address in (UPPER_ADDRESS, FOREARM_ADDRESS)]
-            results = await asyncio.gather(*(link.connect() for link in links), return_exceptions=True)
+            links = [
+                LocalTransport(host, port, address, lambda: None)
+                for address in (UPPER_ADDRESS, FOREARM_ADDRESS)
+            ]
+            results = await asyncio.gather(
+                *(link.connect() for link in links), return_exceptions=True
+            )
             for link in links:
                 await link.disconnect()
             return results
+
         results = asyncio.run(both_at_once())
         assert any(isinstance(r, LinkError) and "InProgress" in str(r) for r in results)
 
@@ -161,8 +187,12 @@ def test_a_dropped_band_is_reconnected_and_streams_again():
         device.connect()
         try:
             world.sim.radio.drop(FOREARM_ADDRESS)
-            assert wait_until(lambda: device.counters().get("myo_forearm_reconnects", 0) == 1
-                              and device.counters()["myo_forearm_connected"] == 1)
+            assert wait_until(
+                lambda: (
+                    device.counters().get("myo_forearm_reconnects", 0) == 1
+                    and device.counters()["myo_forearm_connected"] == 1
+                )
+            )
             device.read()
             _, emg = drain(device, 0.5)
             assert emg  # reconfigured: EMG flows again
@@ -186,30 +216,43 @@ def test_battery_notifications_update_the_level():
 def test_pre_1_0_firmware_is_refused_with_a_clear_error():
     with World(BandsParams(firmware=(0, 9, 1, 1))) as world:
         device = driver(world)
-        with pytest.raises(FirmwareError, match=r"upper band .*firmware 0\.9\.1 is older than 1\.0.*Myo Connect"):
+        with pytest.raises(
+            FirmwareError, match=r"upper band .*firmware 0\.9\.1 is older than 1\.0.*Myo Connect"
+        ):
             device.connect()
         found = asyncio.run(scan_myos(world.radio, 0.2))
-    assert [b.firmware.major for b in found] == [0, 0] and all("older than 1.0" in b.error for b in found)
+    assert [b.firmware.major for b in found] == [0, 0] and all(
+        "older than 1.0" in b.error for b in found
+    )
 
 
 def test_scan_lists_myos_with_rssi_battery_and_firmware():
     with World() as world:
-        result = CliRunner().invoke(app, ["bands", "scan", "--radio", world.sim.endpoint, "--timeout", "0.2", "--json"])
+        result = CliRunner().invoke(
+            app, ["bands", "scan", "--radio", world.sim.endpoint, "--timeout", "0.2", "--json"]
+        )
     assert result.exit_code == 0, result.output
     import json
 
     found = json.loads(result.stdout)
     assert [(b["address"], b["rssi_dbm"], b["battery_pct"], b["firmware"]) for b in found] == [
-        (UPPER_ADDRESS, -58, 87, "1.5.1970"), (FOREARM_ADDRESS, -64, 71, "1.5.1970")]  # strongest first
+        (UPPER_ADDRESS, -58, 87, "1.5.1970"),
+        (FOREARM_ADDRESS, -64, 71, "1.5.1970"),
+    ]  # strongest first
     assert all(b["name"] == "Myo" for b in found)
 
 
 def test_identify_vibrates_and_sets_the_leds():
     with World() as world:
-        result = CliRunner().invoke(app, ["bands", "identify", "--upper", FOREARM_ADDRESS, "--radio", world.sim.endpoint])
+        result = CliRunner().invoke(
+            app, ["bands", "identify", "--upper", FOREARM_ADDRESS, "--radio", world.sim.endpoint]
+        )
         assert result.exit_code == 0, result.output
         state = world.band(Band.FOREARM).state
-        assert state.vibrations == [proto.Vibration.MEDIUM] and state.leds == ((0, 0, 255), (0, 0, 255))
+        assert state.vibrations == [proto.Vibration.MEDIUM] and state.leds == (
+            (0, 0, 255),
+            (0, 0, 255),
+        )
         assert world.band(Band.UPPER).state.vibrations == []
         assert state.sleep_mode == proto.SleepMode.NORMAL
 
@@ -217,12 +260,18 @@ def test_identify_vibrates_and_sets_the_leds():
 def test_assign_finds_the_shaken_band_and_saves_the_pair(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
     with World(BandsParams(shake=True)) as world:
-        result = CliRunner().invoke(app, ["bands", "assign", "--radio", world.sim.endpoint, "--watch", "4"])
+        result = CliRunner().invoke(
+            app, ["bands", "assign", "--radio", world.sim.endpoint, "--watch", "4"]
+        )
     assert result.exit_code == 0, result.output
     from services.ingest.devices import assignment
 
     saved = assignment.load()
-    assert (saved.upper_address, saved.forearm_address, saved.radio) == (UPPER_ADDRESS, FOREARM_ADDRESS, world.sim.endpoint)
+    assert (saved.upper_address, saved.forearm_address, saved.radio) == (
+        UPPER_ADDRESS,
+        FOREARM_ADDRESS,
+        world.sim.endpoint,
+    )
 
 
 def test_assign_with_the_bands_worn_swapped_assigns_by_motion(tmp_path):
@@ -242,7 +291,11 @@ def test_decide_upper_refuses_unclear_motion():
 def test_band_commands_without_a_bluetooth_adapter_fail_clearly():
     """bleak on this machine (no adapter, no BlueZ): exit 1 with the stack's error, no traceback."""
     result = CliRunner().invoke(app, ["bands", "scan", "--timeout", "0.5"])
-    assert result.exit_code == 1 and "cannot scan" in result.output and "Traceback" not in result.output
+    assert (
+        result.exit_code == 1
+        and "cannot scan" in result.output
+        and "Traceback" not in result.output
+    )
     result = CliRunner().invoke(app, ["bands", "scan", "--radio", "tcp/127.0.0.1:1"])
     assert result.exit_code == 1 and "no local radio at tcp/127.0.0.1:1" in result.output
     result = CliRunner().invoke(app, ["bands", "scan", "--radio", "usb"])
@@ -259,11 +312,16 @@ def test_identify_helper_returns_the_firmware():
 def test_up_with_the_bands_runs_the_ingest_driver_and_the_simulated_bands():
     from teleop.up import StackOptions
 
-    specs = StackOptions(device="myo", sim_bands=True, radio_port=7450, calibration="me.json").specs_by_name()
+    specs = StackOptions(
+        device="myo", sim_bands=True, radio_port=7450, calibration="me.json"
+    ).specs_by_name()
     assert specs["sim"].module == "sim" and "--bands-listen" in specs["sim"].args
     assert specs["sim"].args[specs["sim"].args.index("--bands-listen") + 1] == "tcp/127.0.0.1:7450"
     ingest = specs["ingest"].args
-    assert ingest[:2] == ["--source", "myo"] and ingest[ingest.index("--radio") + 1] == "tcp/127.0.0.1:7450"
+    assert (
+        ingest[:2] == ["--source", "myo"]
+        and ingest[ingest.index("--radio") + 1] == "tcp/127.0.0.1:7450"
+    )
     assert specs["kinematics"].args[:2] == ["--calibration", "me.json"]
     real = StackOptions(device="lsl", duration_s=None).specs_by_name()
     assert real["ingest"].args == ["--source", "lsl"] and "sim" not in real
@@ -271,8 +329,10 @@ def test_up_with_the_bands_runs_the_ingest_driver_and_the_simulated_bands():
 
 
 def test_up_refuses_simulated_bands_or_the_clutch_without_myo():
-    for args, message in ((["up", "--sim-bands"], "simulated bands are Myo bands"),
-                          (["up", "--clutch", "double-squeeze"], "the EMG clutch reads the forearm band"),
-                          (["up", "--device", "usb"], "unknown device")):
+    for args, message in (
+        (["up", "--sim-bands"], "simulated bands are Myo bands"),
+        (["up", "--clutch", "double-squeeze"], "the EMG clutch reads the forearm band"),
+        (["up", "--device", "usb"], "unknown device"),
+    ):
         result = CliRunner().invoke(app, args)
         assert result.exit_code == 2 and message in result.output

@@ -28,20 +28,34 @@ def walkthrough_lines() -> list[str]:
 
 def test_the_walkthrough_uses_scan_assign_calibrate_and_up():
     text = " ".join(walkthrough_lines())
-    for step in ("teleop bands scan", "teleop bands assign", "teleop calibrate", "teleop up --device myo"):
+    for step in (
+        "teleop bands scan",
+        "teleop bands assign",
+        "teleop calibrate",
+        "teleop up --device myo",
+    ):
         assert step in text
 
 
 @pytest.mark.integration
 def test_first_day_walkthrough_against_the_simulated_bands(tmp_path):
     router, radio = free_tcp_port(), free_tcp_port()
-    env = {**os.environ, "HOME": str(tmp_path), "XDG_CONFIG_HOME": str(tmp_path / ".config"), "PYTHONUNBUFFERED": "1"}
+    env = {
+        **os.environ,
+        "HOME": str(tmp_path),
+        "XDG_CONFIG_HOME": str(tmp_path / ".config"),
+        "PYTHONUNBUFFERED": "1",
+    }
     jobs: list[subprocess.Popen] = []
     logs = tmp_path / "logs"
     logs.mkdir()
 
     def argv(line: str) -> list[str]:
-        line = line.replace("7447", str(router)).replace("7450", str(radio)).replace("~", str(tmp_path))
+        line = (
+            line.replace("7447", str(router))
+            .replace("7450", str(radio))
+            .replace("~", str(tmp_path))
+        )
         words = shlex.split(line)
         if words[0] == "teleop":
             words = [str(Path(sys.executable).parent / "teleop")] + words[1:]
@@ -61,26 +75,45 @@ def test_first_day_walkthrough_against_the_simulated_bands(tmp_path):
                 continue
             if line.endswith("&"):
                 out = open(logs / f"job{len(jobs) + 1}.log", "wb")
-                jobs.append(subprocess.Popen(argv(line[:-1]), env=env, cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
-                                             start_new_session=True))
+                jobs.append(
+                    subprocess.Popen(
+                        argv(line[:-1]),
+                        env=env,
+                        cwd=REPO,
+                        stdout=out,
+                        stderr=subprocess.STDOUT,
+                        start_new_session=True,
+                    )
+                )
                 if "router" in line:
                     wait_for_tcp("127.0.0.1", router, timeout_s=300)
                 if "--bands-listen" in line:
                     wait_for_tcp("127.0.0.1", radio, timeout_s=300)  # a loaded host imports slowly
                 continue
-            done = subprocess.run(argv(line), env=env, cwd=REPO, capture_output=True, text=True, timeout=400)
+            done = subprocess.run(
+                argv(line), env=env, cwd=REPO, capture_output=True, text=True, timeout=400
+            )
             assert done.returncode == 0, f"{line}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
             if "bands scan" in line:
                 assert done.stdout.count("1.5.1970") == 2
             if "bands assign" in line:
-                saved = json.loads((tmp_path / ".config" / "armband-teleop" / "bands.json").read_text())
-                assert (saved["upper_address"], saved["forearm_address"]) == ("E0:6A:11:00:00:01", "E0:6A:11:00:00:02")
+                saved = json.loads(
+                    (tmp_path / ".config" / "armband-teleop" / "bands.json").read_text()
+                )
+                assert (saved["upper_address"], saved["forearm_address"]) == (
+                    "E0:6A:11:00:00:01",
+                    "E0:6A:11:00:00:02",
+                )
             if "teleop calibrate" in line:
-                assert (tmp_path / ".config" / "armband-teleop" / "calibration" / "me.json").is_file()
+                assert (
+                    tmp_path / ".config" / "armband-teleop" / "calibration" / "me.json"
+                ).is_file()
             if "teleop up" in line:
                 assert "Tracking: operator wrist vs robot TCP" in done.stdout
                 ingest = (logs / "ingest.log").read_text()
-                assert "forearm band E0:6A:11:00:00:02: connected, streaming IMU and raw EMG" in ingest
+                assert (
+                    "forearm band E0:6A:11:00:00:02: connected, streaming IMU and raw EMG" in ingest
+                )
         # the calibration's ingest, stopped while the bands were connected, left them in normal sleep
         assert (logs / "job4.log").read_text().count("back to normal sleep") == 2
     finally:
@@ -100,13 +133,61 @@ def test_calibrate_reports_bands_worn_swapped(tmp_path):
 
     radio = f"tcp/127.0.0.1:{free_tcp_port()}"
     with Stack("swapped", log_dir=tmp_path / "logs") as stack:
-        stack.start(ServiceSpec("sim", ["--bands-listen", radio, "--shape", "calibration", "--swapped", "--duration", "40", "--wait-for", "calibrate"],
-                                module="sim", restart=False))
-        stack.start(ServiceSpec("ingest", ["--source", "myo", "--radio", radio, "--upper-address", "E0:6A:11:00:00:01",
-                                           "--forearm-address", "E0:6A:11:00:00:02"]))
+        stack.start(
+            ServiceSpec(
+                "sim",
+                [
+                    "--bands-listen",
+                    radio,
+                    "--shape",
+                    "calibration",
+                    "--swapped",
+                    "--duration",
+                    "40",
+                    "--wait-for",
+                    "calibrate",
+                ],
+                module="sim",
+                restart=False,
+            )
+        )
+        stack.start(
+            ServiceSpec(
+                "ingest",
+                [
+                    "--source",
+                    "myo",
+                    "--radio",
+                    radio,
+                    "--upper-address",
+                    "E0:6A:11:00:00:01",
+                    "--forearm-address",
+                    "E0:6A:11:00:00:02",
+                ],
+            )
+        )
         teleop = str(Path(sys.executable).parent / "teleop")
-        done = subprocess.run([teleop, "calibrate", "-m", "client", "-e", stack.endpoint, "--no-multicast-scouting",
-                               "-s", "swapped", "--person", "x", "--out", str(tmp_path / "x.json"), "--timeout", "200"],
-                              capture_output=True, text=True, timeout=400)
+        done = subprocess.run(
+            [
+                teleop,
+                "calibrate",
+                "-m",
+                "client",
+                "-e",
+                stack.endpoint,
+                "--no-multicast-scouting",
+                "-s",
+                "swapped",
+                "--person",
+                "x",
+                "--out",
+                str(tmp_path / "x.json"),
+                "--timeout",
+                "200",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=400,
+        )
     assert done.returncode == 1, done.stderr[-2000:]
     assert "the bands look swapped" in done.stderr and not (tmp_path / "x.json").exists()

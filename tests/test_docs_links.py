@@ -20,7 +20,7 @@ def relative_links(text: str) -> list[str]:
 
 
 def test_the_link_pattern_finds_links_and_images_but_no_urls():
-    text = "[a](docs/a.md) ![b](images/b.png \"t\") [c](https://x.org/y.md) [d](#h) [e](f.md#sec)"
+    text = '[a](docs/a.md) ![b](images/b.png "t") [c](https://x.org/y.md) [d](#h) [e](f.md#sec)'
     assert relative_links(text) == ["docs/a.md", "images/b.png", "f.md"]
 
 

@@ -18,7 +18,9 @@ GOOD = "1,2,3,4,5,6,7,8,0"
 def write_session(folder, rest_lines, fist_lines):
     folder.mkdir(parents=True)
     (folder / "0.txt").write_text("\n".join(rest_lines) + "\n")
-    (folder / "7.txt").write_text("\r\n".join(fist_lines))  # CRLF and no final newline, as in the data
+    (folder / "7.txt").write_text(
+        "\r\n".join(fist_lines)
+    )  # CRLF and no final newline, as in the data
     return folder
 
 
@@ -41,13 +43,17 @@ def test_malformed_lines_are_reported_and_skipped(tmp_path):
         (4, "sample outside [-128, 127]"),
         (5, "unexpected label 3"),
     ]
-    np.testing.assert_array_equal(segment.emg, [[1, 2, 3, 4, 5, 6, 7, 8], [-1, -2, -3, -4, -5, -6, -7, -8]])
+    np.testing.assert_array_equal(
+        segment.emg, [[1, 2, 3, 4, 5, 6, 7, 8], [-1, -2, -3, -4, -5, -6, -7, -8]]
+    )
     np.testing.assert_array_equal(segment.grip, [False, True])
     assert "7.txt:2: 10 fields" in str(bad[0])
 
 
 def test_session_folder_and_clear_errors(tmp_path):
-    folder = write_session(tmp_path / "right_hand" / "123-2", [GOOD] * 10, [GOOD] * 5 + [GOOD[:-1] + "7"] * 5)
+    folder = write_session(
+        tmp_path / "right_hand" / "123-2", [GOOD] * 10, [GOOD] * 5 + [GOOD[:-1] + "7"] * 5
+    )
     session = load_session(folder)
     assert (session.participant, session.session, session.name) == ("123", "2", "123-2")
     assert [len(s) for s in session.segments] == [10, 10]
@@ -79,12 +85,18 @@ def test_real_defect_in_shared_data_is_skipped():
 
 def test_blanks_around_separators_and_crlf(tmp_path):
     path = tmp_path / "7.txt"
-    path.write_bytes(b"1, 2, 3, 4, 5, 6, 7, 8, 0\r\n-1 ,-2,\t-3, -4, -5, -6, -7, -8, 7\r\n  9,9,9,9,9,9,9,9,7  \r\n")
+    path.write_bytes(
+        b"1, 2, 3, 4, 5, 6, 7, 8, 0\r\n-1 ,-2,\t-3, -4, -5, -6, -7, -8, 7\r\n  9,9,9,9,9,9,9,9,7  \r\n"
+    )
     segment, bad = load_file(path)
     assert bad == []
-    np.testing.assert_array_equal(segment.emg[:2], [[1, 2, 3, 4, 5, 6, 7, 8], [-1, -2, -3, -4, -5, -6, -7, -8]])
+    np.testing.assert_array_equal(
+        segment.emg[:2], [[1, 2, 3, 4, 5, 6, 7, 8], [-1, -2, -3, -4, -5, -6, -7, -8]]
+    )
     np.testing.assert_array_equal(segment.grip, [False, True, True])
-    path.write_bytes(b"\xef\xbb\xbf1,2,3,4,5,6,7,8,0\n1,2,3,4,5,6,7,8,0")  # a byte-order mark, LF, no final newline
+    path.write_bytes(
+        b"\xef\xbb\xbf1,2,3,4,5,6,7,8,0\n1,2,3,4,5,6,7,8,0"
+    )  # a byte-order mark, LF, no final newline
     assert len(load_file(path)[0]) == 2
     path.write_text("1 2,3,4,5,6,7,8,9,0\n")  # a blank inside a number is no separator
     segment, bad = load_file(path)
@@ -112,14 +124,18 @@ def real_as_written_elsewhere(source, folder):
 
 def test_bench_skips_a_session_with_nothing_valid_and_finishes(tmp_path):
     root = tmp_path / "readings" / "right_hand"
-    for i in (1, 2):  # a participant named otherwise than the shared ones: an evaluation participant
+    for i in (
+        1,
+        2,
+    ):  # a participant named otherwise than the shared ones: an evaluation participant
         real_as_written_elsewhere(session_dir(f"10000-{i}"), root / f"anna.k-{i}")
     broken = root / "anna.k-3"
     broken.mkdir()
     (broken / "0.txt").write_text("rest\n" * 50)
     (broken / "7.txt").write_text("")
-    result = CliRunner().invoke(emg_app, ["bench", "--data", str(tmp_path / "readings"), "--detector", "robust",
-                                          "--json"])
+    result = CliRunner().invoke(
+        emg_app, ["bench", "--data", str(tmp_path / "readings"), "--detector", "robust", "--json"]
+    )
     assert result.exit_code == 0, result.output
     runs = {r["protocol"]: r for r in json.loads(result.stdout)}
     assert set(runs) == {"within-session", "cross-session", "recalibrated"}
@@ -127,7 +143,10 @@ def test_bench_skips_a_session_with_nothing_valid_and_finishes(tmp_path):
         reasons = {s["session"]: s["reason"] for s in run["skipped"]}
         assert "no valid samples (50 malformed lines" in reasons["anna.k-3"]
         assert run["by_split"]["development"]["tested"] == 0
-    assert runs["within-session"]["tested"] == 2 and runs["within-session"]["median_balanced_accuracy"] > 0.9
+    assert (
+        runs["within-session"]["tested"] == 2
+        and runs["within-session"]["median_balanced_accuracy"] > 0.9
+    )
     assert runs["cross-session"]["tested"] == 1 and runs["recalibrated"]["tested"] == 1
     assert [s["session"] for s in runs["cross-session"]["sessions"]] == ["anna.k-2"]
     assert runs["cross-session"]["sessions"][0]["split"] == "evaluation"

@@ -15,10 +15,12 @@ def test_features_match_hand_computed_values():
     #           ch2 = [-2, 0, 4, -2]: MAV 8/4; WL 2+4+6 = 12; RMS sqrt(24/4).
     # Window 1, ch1 = [-1, 2, 0, 1]: MAV 1; WL 3+2+1 = 6; RMS sqrt(6/4).
     #           ch2 = [4, -2, 1, 1]: MAV 2; WL 6+3+0 = 9; RMS sqrt(22/4).
-    expected = np.array([
-        [1.75, 9, np.sqrt(15 / 4), 2.0, 12, np.sqrt(6.0)],
-        [1.0, 6, np.sqrt(1.5), 2.0, 9, np.sqrt(5.5)],
-    ])
+    expected = np.array(
+        [
+            [1.75, 9, np.sqrt(15 / 4), 2.0, 12, np.sqrt(6.0)],
+            [1.0, 6, np.sqrt(1.5), 2.0, 9, np.sqrt(5.5)],
+        ]
+    )
     np.testing.assert_allclose(window_features(X, CFG), expected, rtol=1e-12)
     assert CFG.names() == ["mav_ch1", "wl_ch1", "rms_ch1", "mav_ch2", "wl_ch2", "rms_ch2"]
 
@@ -41,7 +43,9 @@ def test_float_input_equals_integer_input():
     rng = np.random.default_rng(0)
     x = rng.integers(-128, 128, size=(500, 8)).astype(np.int16)
     cfg = FeatureConfig()
-    np.testing.assert_allclose(window_features(x.astype(np.float64), cfg), window_features(x, cfg), rtol=1e-12)
+    np.testing.assert_allclose(
+        window_features(x.astype(np.float64), cfg), window_features(x, cfg), rtol=1e-12
+    )
 
 
 def test_bad_input_is_refused():

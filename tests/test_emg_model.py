@@ -7,9 +7,19 @@ import pytest
 import skops.io as sio
 
 from common.myo_readings import Segment, load_session
-from services.emg.features import window_features
 from services.emg.configs import CONFIGS
-from services.emg.model import GraspModel, ModelError, StreamSpec, dumps, labelled_windows, load, loads, save, train
+from services.emg.features import window_features
+from services.emg.model import (
+    GraspModel,
+    ModelError,
+    StreamSpec,
+    dumps,
+    labelled_windows,
+    load,
+    loads,
+    save,
+    train,
+)
 from tests.emg_data import session_dir
 
 
@@ -32,8 +42,11 @@ def test_round_trip_through_skops(session, tmp_path, name):
     np.testing.assert_allclose(fast, again.probabilities(x[:200]), rtol=1e-9, atol=1e-12)
 
     m = again.metadata
-    assert m["feature_names"][:3] == (["mav_ch1", "wl_ch1", "rms_ch1"] if name == "paper"
-                                       else ["log1p_mav_ch1", "log1p_wl_ch1", "log1p_rms_ch1"])
+    assert m["feature_names"][:3] == (
+        ["mav_ch1", "wl_ch1", "rms_ch1"]
+        if name == "paper"
+        else ["log1p_mav_ch1", "log1p_wl_ch1", "log1p_rms_ch1"]
+    )
     assert (m["window"], m["hop"], m["sample_rate_hz"], m["channels"]) == (100, 10, 200.0, 8)
     assert m["training"]["sources"] == ["10000-1"] and m["training"]["windows"]["fist"] > 100
     assert 0.9 < m["cv_balanced_accuracy"] <= 1.0 and m["cv_folds"] == 5
@@ -56,7 +69,11 @@ def test_inconsistent_or_foreign_files_are_refused(session):
     with pytest.raises(ModelError, match="cannot read model"):
         loads(b"not a zip file")
     with pytest.raises(ModelError, match="untrusted types"):
-        loads(sio.dumps({"metadata": json.dumps(model.metadata), "pipeline": model.pipeline, "f": np.mean}))
+        loads(
+            sio.dumps(
+                {"metadata": json.dumps(model.metadata), "pipeline": model.pipeline, "f": np.mean}
+            )
+        )
     with pytest.raises(ModelError, match="pipeline must be"):
         GraspModel(model.pipeline[-1], model.features, model.metadata)
 
@@ -82,17 +99,31 @@ def test_adaptation_keeps_the_old_weights_as_prior_and_saves_as_a_model(session,
     new = load_session(session_dir("10000-2"))
     calibration, _ = recalibration_part(new)
     # A gain change of the new wearing (the band put on again): the adaptation sees it.
-    louder = Segment("louder", np.clip(calibration.emg * 2, -128, 127).astype(np.int16), calibration.grip,
-                     since_change=calibration.since_change)
+    louder = Segment(
+        "louder",
+        np.clip(calibration.emg * 2, -128, 127).astype(np.int16),
+        calibration.grip,
+        since_change=calibration.since_change,
+    )
     old_w = model.pipeline[-1].coef_[0]
     stiff = adapt(model, [louder], l2=1e6, cross_validate=False)
-    np.testing.assert_allclose(stiff.pipeline[-1].coef_[0], old_w, atol=1e-3)  # only the intercept moves
-    assert stiff.pipeline[-1].intercept_[0] != pytest.approx(model.pipeline[-1].intercept_[0], abs=1e-3)
+    np.testing.assert_allclose(
+        stiff.pipeline[-1].coef_[0], old_w, atol=1e-3
+    )  # only the intercept moves
+    assert stiff.pipeline[-1].intercept_[0] != pytest.approx(
+        model.pipeline[-1].intercept_[0], abs=1e-3
+    )
     adapted = adapt(model, [louder], sources=["10000-2 start"])
     assert np.linalg.norm(adapted.pipeline[-1].coef_[0] - old_w) > 1e-3
     m = adapted.metadata
-    assert m["adaptation"]["sources"] == ["10000-2 start"] and m["adaptation"]["adapted_from"] == ["10000-1"]
-    assert m["adaptation"]["windows"]["fist"] > 0 and m["cv_folds"] == 2 and 0.5 <= m["cv_balanced_accuracy"] <= 1.0
+    assert m["adaptation"]["sources"] == ["10000-2 start"] and m["adaptation"]["adapted_from"] == [
+        "10000-1"
+    ]
+    assert (
+        m["adaptation"]["windows"]["fist"] > 0
+        and m["cv_folds"] == 2
+        and 0.5 <= m["cv_balanced_accuracy"] <= 1.0
+    )
     path = tmp_path / "adapted.skops"
     save(adapted, path)
     again = load(path, expect=StreamSpec(200.0, 8))
@@ -112,6 +143,11 @@ def test_calibrate_refuses_an_unusable_model_to_adapt_before_recording(tmp_path)
     from teleop.emg.cli import emg_app
 
     (tmp_path / "bad.skops").write_bytes(b"not a model")
-    for path, why in ((tmp_path / "none.skops", "cannot read model file"), (tmp_path / "bad.skops", "cannot read model")):
-        result = CliRunner().invoke(emg_app, ["calibrate", "--adapt", str(path), "-m", "peer", "--no-multicast-scouting"])
+    for path, why in (
+        (tmp_path / "none.skops", "cannot read model file"),
+        (tmp_path / "bad.skops", "cannot read model"),
+    ):
+        result = CliRunner().invoke(
+            emg_app, ["calibrate", "--adapt", str(path), "-m", "peer", "--no-multicast-scouting"]
+        )
         assert result.exit_code == 2 and why in result.output, result.output

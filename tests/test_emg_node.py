@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 
 from common.bus import Bus
+from common.myo_readings import Segment, load_session
 from common.rate import RateLoop
 from schemas.keys import SessionKeys
 from schemas.messages import EmgFrame, EmgModel, GripState, ServiceStats
-from common.myo_readings import Segment, load_session
-from services.emg.features import FeatureConfig
 from services.emg.configs import CONFIGS
+from services.emg.features import FeatureConfig
 from services.emg.model import dumps, save, train
 from tests.emg_data import session_dir
 from tests.waiting import wait_for
@@ -35,16 +35,31 @@ START, COUNT, FRAME = 468, 1800, 2  # samples of 7.txt replayed, samples per fra
 
 def start_service(endpoint, session, args, log_path):
     return subprocess.Popen(
-        [sys.executable, "-m", "services.emg", "-m", "client", "-e", endpoint, "--no-multicast-scouting",
-         "--session", session, *args],
-        stdout=open(log_path, "w"), stderr=subprocess.STDOUT)
+        [
+            sys.executable,
+            "-m",
+            "services.emg",
+            "-m",
+            "client",
+            "-e",
+            endpoint,
+            "--no-multicast-scouting",
+            "--session",
+            session,
+            *args,
+        ],
+        stdout=open(log_path, "w"),
+        stderr=subprocess.STDOUT,
+    )
 
 
-def test_service_decides_switches_models_and_calibrates_from_the_stream(router_endpoint, zsession, tmp_path):
+def test_service_decides_switches_models_and_calibrates_from_the_stream(
+    router_endpoint, zsession, tmp_path
+):
     train_session = load_session(session_dir("10000-2"))
     replayed = load_session(session_dir("10000-1")).segments[1]
-    emg = replayed.emg[START:START + COUNT]
-    grip = replayed.grip[START:START + COUNT]
+    emg = replayed.emg[START : START + COUNT]
+    grip = replayed.grip[START : START + COUNT]
     first_model = tmp_path / "paper.skops"
     save(train(list(train_session.segments), CONFIGS["paper"]), first_model)
     hop20 = replace(CONFIGS["robust"], features=FeatureConfig(log=True, hop=20))
@@ -54,9 +69,18 @@ def test_service_decides_switches_models_and_calibrates_from_the_stream(router_e
 
     switching, calibrating = SessionKeys("emg_switch"), SessionKeys("emg_calib")
     procs = [
-        start_service(router_endpoint, switching.session, ["--model", str(first_model)], tmp_path / "switch.log"),
-        start_service(router_endpoint, calibrating.session, ["--calibrate-stream", "rest:2.5,fist:2.0",
-                                                              "--detector", "robust"], tmp_path / "calib.log"),
+        start_service(
+            router_endpoint,
+            switching.session,
+            ["--model", str(first_model)],
+            tmp_path / "switch.log",
+        ),
+        start_service(
+            router_endpoint,
+            calibrating.session,
+            ["--calibrate-stream", "rest:2.5,fist:2.0", "--detector", "robust"],
+            tmp_path / "calib.log",
+        ),
     ]
     try:
         bus = Bus(zsession, "test")
@@ -75,26 +99,48 @@ def test_service_decides_switches_models_and_calibrates_from_the_stream(router_e
         loop = RateLoop(200.0 / FRAME)
         for i in range(COUNT // FRAME):
             now = time.time_ns()
-            samples = emg[i * FRAME:(i + 1) * FRAME].tolist()
+            samples = emg[i * FRAME : (i + 1) * FRAME].tolist()
             for session, pub in pubs.items():
                 pub.put(EmgFrame(session=session, seq=i, source_ts_ns=now, samples=samples))
             frame_ts.append(now)
             if i == 300:  # 3 s in: a good model with another hop
-                model_pub.put(EmgModel(session=switching.session, seq=0, source_ts_ns=now,
-                                       skops_b64=base64.b64encode(second_model).decode()))
+                model_pub.put(
+                    EmgModel(
+                        session=switching.session,
+                        seq=0,
+                        source_ts_ns=now,
+                        skops_b64=base64.b64encode(second_model).decode(),
+                    )
+                )
             if i == 350:  # then a model for a 100 Hz stream and one that is not a model at all
                 for j, payload in enumerate((wrong_rate_model, b"garbage")):
-                    model_pub.put(EmgModel(session=switching.session, seq=1 + j, source_ts_ns=now,
-                                           skops_b64=base64.b64encode(payload).decode()))
+                    model_pub.put(
+                        EmgModel(
+                            session=switching.session,
+                            seq=1 + j,
+                            source_ts_ns=now,
+                            skops_b64=base64.b64encode(payload).decode(),
+                        )
+                    )
             if i == 400:  # frames at an unexpected sample rate are dropped and counted
                 for _ in range(3):
-                    pubs[switching.session].put(EmgFrame(session=switching.session, seq=i, source_ts_ns=now,
-                                                         samples=samples, sample_rate_hz=100.0))
+                    pubs[switching.session].put(
+                        EmgFrame(
+                            session=switching.session,
+                            seq=i,
+                            source_ts_ns=now,
+                            samples=samples,
+                            sample_rate_hz=100.0,
+                        )
+                    )
             loop.sleep()
         time.sleep(1.5)  # a last stats period
 
         with lock:
-            switch_grips, calib_grips = list(grips[switching.session]), list(grips[calibrating.session])
+            switch_grips, calib_grips = (
+                list(grips[switching.session]),
+                list(grips[calibrating.session]),
+            )
         index = {ts: i for i, ts in enumerate(frame_ts)}
         # Every decision is stamped with the newest sample's source time, one per hop.
         frames_of = [index[g.source_ts_ns] for g in switch_grips]
@@ -119,7 +165,9 @@ def test_service_decides_switches_models_and_calibrates_from_the_stream(router_e
         assert counters["dropped_rate"] == 3
         assert counters["frames"] + counters["frames_lost"] == COUNT // FRAME
         # each report covers its second's decisions (the last may have none: the stream had ended)
-        assert any(s.timings_us.get("decide", {}).get("p50", 0) > 0 for s in stats[switching.session])
+        assert any(
+            s.timings_us.get("decide", {}).get("p50", 0) > 0 for s in stats[switching.session]
+        )
         assert stats[calibrating.session][-1].counters["models_accepted"] == 1
     finally:
         for p in procs:
@@ -127,7 +175,11 @@ def test_service_decides_switches_models_and_calibrates_from_the_stream(router_e
         codes = [p.wait(timeout=10) for p in procs]
     assert codes == [0, 0]
     log = (tmp_path / "switch.log").read_text()
-    assert "switched to model from bus" in log and "trained at 100 Hz" in log and "cannot read model" in log
+    assert (
+        "switched to model from bus" in log
+        and "trained at 100 Hz" in log
+        and "cannot read model" in log
+    )
 
 
 def test_every_thread_of_the_service_runs_at_the_paths_priority_after_loading_a_model(tmp_path):
@@ -137,17 +189,46 @@ def test_every_thread_of_the_service_runs_at_the_paths_priority_after_loading_a_
     rng = np.random.default_rng(0)
     emg = np.concatenate([rng.normal(0, 2, (400, 8)), rng.normal(0, 40, (400, 8))])
     model = tmp_path / "synthetic.skops"
-    save(train([Segment("synthetic", emg, np.r_[np.zeros(400, bool), np.ones(400, bool)], 200.0)], CONFIGS["paper"]), model)
+    save(
+        train(
+            [Segment("synthetic", emg, np.r_[np.zeros(400, bool), np.ones(400, bool)], 200.0)],
+            CONFIGS["paper"],
+        ),
+        model,
+    )
     log_path = tmp_path / "emg.log"
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1",  # no BLAS pool: every other thread is the service's or zenoh's
-           "TELEOP_STATE_DIR": str(tmp_path / "state")}
-    proc = subprocess.Popen([sys.executable, "-m", "services.emg", "-m", "peer", "--no-multicast-scouting",
-                             "--session", "emg_threads", "--model", str(model)],
-                            stdout=open(log_path, "w"), stderr=subprocess.STDOUT, env=env)
+    env = {
+        **os.environ,
+        "OPENBLAS_NUM_THREADS": "1",  # no BLAS pool: every other thread is the service's or zenoh's
+        "TELEOP_STATE_DIR": str(tmp_path / "state"),
+    }
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "services.emg",
+            "-m",
+            "peer",
+            "--no-multicast-scouting",
+            "--session",
+            "emg_threads",
+            "--model",
+            str(model),
+        ],
+        stdout=open(log_path, "w"),
+        stderr=subprocess.STDOUT,
+        env=env,
+    )
     try:
-        wait_for(lambda: "switched to model from file" in log_path.read_text(), 60, "the service to load its model")
+        wait_for(
+            lambda: "switched to model from file" in log_path.read_text(),
+            60,
+            "the service to load its model",
+        )
         time.sleep(0.5)  # the subscriptions follow the switch
-        policies = {int(t): os.sched_getscheduler(int(t)) for t in os.listdir(f"/proc/{proc.pid}/task")}
+        policies = {
+            int(t): os.sched_getscheduler(int(t)) for t in os.listdir(f"/proc/{proc.pid}/task")
+        }
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=10)

@@ -32,11 +32,42 @@ def test_a_timeline_has_a_row_pair_per_segment_and_the_scores_a_panel_per_protoc
 
 def test_evaluate_writes_one_picture_per_session(tmp_path):
     model = tmp_path / "m.skops"
-    train = subprocess.run([TELEOP, "emg", "train", "--data", str(session_dir("10000-1")), "--out", str(model),
-                            "--detector", "robust"], capture_output=True, text=True, timeout=300)
+    train = subprocess.run(
+        [
+            TELEOP,
+            "emg",
+            "train",
+            "--data",
+            str(session_dir("10000-1")),
+            "--out",
+            str(model),
+            "--detector",
+            "robust",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert train.returncode == 0, train.stderr
-    result = subprocess.run([TELEOP, "emg", "evaluate", "--model", str(model), "--data", str(session_dir("10000-2")),
-                             str(session_dir("10000-3")), "--plot", str(tmp_path / "plots")],
-                            capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [
+            TELEOP,
+            "emg",
+            "evaluate",
+            "--model",
+            str(model),
+            "--data",
+            str(session_dir("10000-2")),
+            str(session_dir("10000-3")),
+            "--plot",
+            str(tmp_path / "plots"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
-    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["emg_10000-2.png", "emg_10000-3.png"]
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
+        "emg_10000-2.png",
+        "emg_10000-3.png",
+    ]

@@ -4,15 +4,30 @@ import numpy as np
 import pytest
 
 from common.myo_readings import Segment, Session, load_session
-from services.emg.calibration import StreamCalibrator, label_by_schedule, parse_plan, prompt_schedule
+from services.emg.calibration import (
+    StreamCalibrator,
+    label_by_schedule,
+    parse_plan,
+    prompt_schedule,
+)
 from services.emg.configs import CONFIGS
 from services.emg.decision import HysteresisDecision, PaperDecision, make_decision, run
 from services.emg.features import FeatureConfig
 from services.emg.model import train
 from services.emg.stream import GraspStream, RingBuffer, sample_times_ns
 from teleop.emg.bench import cross_session, decide, recalibration_part, run_protocol, within_session
-from teleop.emg.scoring import (CEILING, FIST, REST, UNSCORED, activation, aligned_labels, score_session,
-                                session_labels, session_levels, window_targets)
+from teleop.emg.scoring import (
+    CEILING,
+    FIST,
+    REST,
+    UNSCORED,
+    activation,
+    aligned_labels,
+    score_session,
+    session_labels,
+    session_levels,
+    window_targets,
+)
 from tests.emg_data import session_dir
 
 CFG = FeatureConfig(window=100, hop=10)
@@ -24,7 +39,9 @@ def step_segment(rest_s=3.0, fist_s=3.0, rate=200.0, seed=0):
     n_rest, n_fist = int(rest_s * rate), int(fist_s * rate)
     grip = np.r_[np.zeros(n_rest, bool), np.ones(n_fist, bool)]
     amplitude = np.where(np.arange(len(grip)) >= n_rest + 40, 40.0, 2.0)
-    emg = np.clip(np.round(rng.standard_normal((len(grip), 8)) * amplitude[:, None]), -128, 127).astype(np.int16)
+    emg = np.clip(
+        np.round(rng.standard_normal((len(grip), 8)) * amplitude[:, None]), -128, 127
+    ).astype(np.int16)
     return Segment("step", emg, grip, rate)
 
 
@@ -54,11 +71,17 @@ def test_onset_latency_and_rates():
     assert score.onset_latency_ms == (689 - onset) * 5.0  # first window end >= 680 is 689
     assert score.onsets == 1 and score.missed_onsets == 0
     never = score_session("s", [seg], [np.zeros(n, bool)], CFG)
-    assert never.balanced_accuracy == 0.5 and never.missed_onsets == 1 and never.onset_latency_ms is None
+    assert (
+        never.balanced_accuracy == 0.5
+        and never.missed_onsets == 1
+        and never.onset_latency_ms is None
+    )
     # Errors split by window start: fist windows starting 0.5-1.5 s after the change (starts 700..890)
     # against the rest windows (starts 0..500) and the later fist windows (starts 900..1100).
     assert score.reaction_error_rate == 0.0 and score.steady_error_rate == 0.0
-    assert never.reaction_error_rate == 1.0 and never.steady_error_rate == pytest.approx(21 / (51 + 21))
+    assert never.reaction_error_rate == 1.0 and never.steady_error_rate == pytest.approx(
+        21 / (51 + 21)
+    )
     always = score_session("s", [seg], [np.ones(n, bool)], CFG)
     assert always.false_close_rate == 1.0
 
@@ -84,9 +107,11 @@ def blocks_segment(muscle_lag_s=1.0, weak_block=None, blocks=5, rate=200.0, seed
     lag = int(muscle_lag_s * rate)
     muscle = np.r_[np.zeros(lag, bool), grip[:-lag]] if lag else grip.copy()
     if weak_block is not None:
-        muscle[weak_block * block + lag:(weak_block + 1) * block + lag] = False
+        muscle[weak_block * block + lag : (weak_block + 1) * block + lag] = False
     amplitude = np.where(muscle, 40.0, 2.0)
-    emg = np.clip(np.round(rng.standard_normal((len(grip), 8)) * amplitude[:, None]), -128, 127).astype(np.int16)
+    emg = np.clip(
+        np.round(rng.standard_normal((len(grip), 8)) * amplitude[:, None]), -128, 127
+    ).astype(np.int16)
     return Segment("blocks", emg, grip, rate), muscle
 
 
@@ -96,7 +121,10 @@ def test_aligned_labels_follow_the_muscle_and_drop_blocks_without_a_change():
     labels = aligned_labels(seg, levels[0], midpoint)
     changes = np.flatnonzero(labels.grip[1:] != labels.grip[:-1]) + 1
     # The muscle changes 1 s (200 samples) after each prompt; the envelope crosses within 50 ms.
-    assert np.all((changes >= np.array([1000, 2000, 3000, 4000]) + 200) & (changes <= np.array([1000, 2000, 3000, 4000]) + 215))
+    assert np.all(
+        (changes >= np.array([1000, 2000, 3000, 4000]) + 200)
+        & (changes <= np.array([1000, 2000, 3000, 4000]) + 215)
+    )
     assert labels.unscorable_blocks == 0 and labels.blocks == 5 and labels.usable.all()
     assert list(labels.rises) == [changes[0], changes[2]]
     # Scored from 0.25 s after an aligned change, not 0.5 s after the prompt.
@@ -110,14 +138,24 @@ def test_aligned_labels_follow_the_muscle_and_drop_blocks_without_a_change():
     aligned = score_session("s", [seg], [follows], CFG, [labels])
     prompted = score_session("s", [seg], [follows], CFG)
     assert aligned.balanced_accuracy == 1.0 and aligned.false_activations == 0
-    assert prompted.balanced_accuracy < 0.98 and prompted.reaction_error_rate > 0.1  # the windows 0.5-1 s late
+    assert (
+        prompted.balanced_accuracy < 0.98 and prompted.reaction_error_rate > 0.1
+    )  # the windows 0.5-1 s late
     assert aligned.onset_latency_ms is not None and aligned.onset_latency_ms < 150
     # No squeeze in prompt block 3 (of 7): no crossing near its start or end, so neither it nor the
     # rest blocks it bounds (2 and 4) are scored.
     weak, weak_muscle = blocks_segment(muscle_lag_s=0.5, weak_block=3, blocks=7)
     weak_labels = session_labels([weak], "aligned")[0]
-    assert weak_labels.unscorable == {2, 3, 4} and weak_labels.unscorable_blocks == 3 and weak_labels.blocks == 7
-    assert not weak_labels.usable[2120:5100].any() and weak_labels.usable[:2100].all() and weak_labels.usable[5120:].all()
+    assert (
+        weak_labels.unscorable == {2, 3, 4}
+        and weak_labels.unscorable_blocks == 3
+        and weak_labels.blocks == 7
+    )
+    assert (
+        not weak_labels.usable[2120:5100].any()
+        and weak_labels.usable[:2100].all()
+        and weak_labels.usable[5120:].all()
+    )
     assert len(weak_labels.rises) == 2
     decided = weak_muscle[np.arange(len(weak_labels.window_targets(CFG))) * 10 + 79]
     score = score_session("w", [weak], [decided], CFG, [weak_labels])
@@ -126,7 +164,9 @@ def test_aligned_labels_follow_the_muscle_and_drop_blocks_without_a_change():
     part = weak_labels.part(2600)
     assert part.blocks == 5 and part.unscorable_blocks == 3 and len(part.rises) == 1
     # An envelope that hardly tells squeeze from rest places no change: scored by the prompts.
-    faint = Segment("faint", np.round(seg.emg * np.where(muscle, 0.03, 1.0)[:, None]).astype(np.int16), seg.grip)
+    faint = Segment(
+        "faint", np.round(seg.emg * np.where(muscle, 0.03, 1.0)[:, None]).astype(np.int16), seg.grip
+    )
     by_prompts = session_labels([faint], "aligned")[0]
     assert by_prompts.labelled_by == "prompts" and labels.labelled_by == "muscle"
     np.testing.assert_array_equal(by_prompts.grip, seg.grip)
@@ -146,7 +186,10 @@ def test_false_activations_per_minute_at_rest():
     seg, muscle = blocks_segment(muscle_lag_s=0.0)
     ends = np.arange(len(window_targets(seg, CFG))) * CFG.hop + CFG.window - 1
     early = muscle[np.minimum(ends + 30, len(seg) - 1)]  # closes 0.15 s before the muscle
-    assert score_session("s", [seg], [early], CFG, session_labels([seg], "aligned")).false_activations == 0
+    assert (
+        score_session("s", [seg], [early], CFG, session_labels([seg], "aligned")).false_activations
+        == 0
+    )
 
 
 def test_bench_protocols_on_real_sessions():
@@ -158,16 +201,37 @@ def test_bench_protocols_on_real_sessions():
     cross = cross_session(sessions, CONFIGS["robust"], "robust")
     assert [s.session for s in cross.sessions("development")] == ["10000-2"]
     summary = cross.to_dict()
-    keys = {"median_balanced_accuracy", "p10_balanced_accuracy", "median_false_close_rate", "median_onset_latency_ms",
-            "p90_onset_latency_ms", "false_activations_per_min", "false_activations_per_min_p90", "unscorable_blocks",
-            "skipped"}
-    assert keys <= set(summary) and keys <= set(summary["prompt_aligned"]) and summary["tested"] == 0
-    assert summary["by_split"]["development"]["tested"] == 1 and keys <= set(summary["by_split"]["development"])
-    assert set(summary["sessions"][0]) >= {"balanced_accuracy", "false_close_rate", "onset_latency_ms", "split",
-                                           "prompt_aligned"}
+    keys = {
+        "median_balanced_accuracy",
+        "p10_balanced_accuracy",
+        "median_false_close_rate",
+        "median_onset_latency_ms",
+        "p90_onset_latency_ms",
+        "false_activations_per_min",
+        "false_activations_per_min_p90",
+        "unscorable_blocks",
+        "skipped",
+    }
+    assert (
+        keys <= set(summary) and keys <= set(summary["prompt_aligned"]) and summary["tested"] == 0
+    )
+    assert summary["by_split"]["development"]["tested"] == 1 and keys <= set(
+        summary["by_split"]["development"]
+    )
+    assert set(summary["sessions"][0]) >= {
+        "balanced_accuracy",
+        "false_close_rate",
+        "onset_latency_ms",
+        "split",
+        "prompt_aligned",
+    }
     # Recalibrated: adapted on 10000-2's first two squeezes, tested on the rest of 10000-2.
     calibration, parts = recalibration_part(sessions[1])
-    assert calibration.grip.sum() > 0 and calibration.grip[-1] and parts[0] == (0, len(sessions[1].segments[0]))
+    assert (
+        calibration.grip.sum() > 0
+        and calibration.grip[-1]
+        and parts[0] == (0, len(sessions[1].segments[0]))
+    )
     assert parts[1] == (len(calibration), len(sessions[1].segments[1]))
     assert 18.0 < calibration.duration_s < 22.0
     recalibrated = run_protocol("recalibrated", sessions, CONFIGS["robust"], "robust")
@@ -181,20 +245,36 @@ def test_session_without_fist_in_calibration_is_skipped():
     lonely = Session(session_dir("10000-1"), "p", "1", (rest, late_fist))
     result = within_session([lonely], CONFIGS["paper"], "paper")
     assert result.sessions(None) == []
-    assert result.skipped[0]["session"] == "p-1" and "no scored fist windows" in result.skipped[0]["reason"]
-    assert cross_session([lonely], CONFIGS["paper"], "paper").skipped[0]["reason"] == "participant has a single session"
+    assert (
+        result.skipped[0]["session"] == "p-1"
+        and "no scored fist windows" in result.skipped[0]["reason"]
+    )
+    assert (
+        cross_session([lonely], CONFIGS["paper"], "paper").skipped[0]["reason"]
+        == "participant has a single session"
+    )
     # The ceiling diagnostic fits on the test part (which has the fist) and scores that part.
     ceiling = run_protocol(CEILING, [lonely], CONFIGS["paper"], "paper")
     assert ceiling.protocol == CEILING and ceiling.skipped == []
     assert [s.session for s in ceiling.sessions(None, "prompt")] == ["p-1"]
     assert ceiling.sessions(None, "prompt")[0].balanced_accuracy == 1.0
     step = step_segment(rest_s=7.0, fist_s=3.0)
-    early_fist = Segment("f", step.emg[::-1].copy(), step.grip[::-1].copy())  # fist only in the first 30 %
+    early_fist = Segment(
+        "f", step.emg[::-1].copy(), step.grip[::-1].copy()
+    )  # fist only in the first 30 %
     early_fist = Session(session_dir("10000-1"), "p", "2", (rest, early_fist))
-    assert "test part" in run_protocol(CEILING, [early_fist], CONFIGS["paper"], "paper").skipped[0]["reason"]
+    assert (
+        "test part"
+        in run_protocol(CEILING, [early_fist], CONFIGS["paper"], "paper").skipped[0]["reason"]
+    )
     # Recalibration needs two squeezes at the start of the new wearing.
     single = Session(session_dir("10000-1"), "p", "2", (rest, step))
-    assert "fewer than 2 squeezes" in run_protocol("recalibrated", [lonely, single], CONFIGS["paper"], "paper").skipped[0]["reason"]
+    assert (
+        "fewer than 2 squeezes"
+        in run_protocol("recalibrated", [lonely, single], CONFIGS["paper"], "paper").skipped[0][
+            "reason"
+        ]
+    )
 
 
 def test_stream_matches_offline_decisions_and_switches_models():
@@ -206,7 +286,7 @@ def test_stream_matches_offline_decisions_and_switches_models():
     stream.set_model(model)
     decisions = []
     for start in range(0, len(seg), 2):  # 2-sample frames, as the Myo sends them
-        frame = seg.emg[start:start + 2].astype(np.float64)
+        frame = seg.emg[start : start + 2].astype(np.float64)
         decisions += stream.push(frame, sample_times_ns(start + len(frame), len(frame), 1e9))
     np.testing.assert_array_equal([d.closed for d in decisions], offline)
     # source_ts_ns is the newest sample's stamp (here: its index + 1).

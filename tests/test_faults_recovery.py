@@ -18,12 +18,21 @@ import zenoh
 
 from common.arm_model import ArmModel
 from common.impair import ImpairedLink, Impairment, control_key
+from common.myo_readings import Segment
 from common.quaternion import multiply
 from common.service import STATE_DIR_ENV, ServiceContext
 from common.zenoh_args import client_config
-from schemas.messages import ArmIncrement, Band, Command, CommandKind, EmgFrame, ImuSample, RobotState, RobotStatus
+from schemas.messages import (
+    ArmIncrement,
+    Band,
+    Command,
+    CommandKind,
+    EmgFrame,
+    ImuSample,
+    RobotState,
+    RobotStatus,
+)
 from services.emg.configs import detector_config
-from common.myo_readings import Segment
 from services.emg.model import StreamSpec, train
 from services.emg.node import EmgNode
 from services.kinematics.calibration import CalibrationResult
@@ -32,12 +41,20 @@ from services.kinematics.pipeline import KinematicsPipeline
 from services.sync.filters.best import BestFilter
 from services.sync.synchroniser import Synchroniser
 from sim.emg_synth import EmgSynth
-from teleop.faults.checks import max_speed_m_s, offset_at_rest_m, paper_filter_offsets_m, split_by_process
+from teleop.faults.checks import (
+    max_speed_m_s,
+    offset_at_rest_m,
+    paper_filter_offsets_m,
+    split_by_process,
+)
 from teleop.faults.operator import FaultPath
 from teleop.faults.probe import RobotSamples
 from teleop.stack import Stack
 
-BENT_ARM = (np.array([0.9239, 0.0, 0.3827, 0.0]), np.array([0.7071, 0.0, -0.7071, 0.0]))  # not the reference
+BENT_ARM = (
+    np.array([0.9239, 0.0, 0.3827, 0.0]),
+    np.array([0.7071, 0.0, -0.7071, 0.0]),
+)  # not the reference
 
 
 # -- state that outlives a process ----------------------------------------------------------------
@@ -49,7 +66,9 @@ def test_state_files_live_in_the_launchers_directory_and_only_there(tmp_path, mo
     monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path))
     ctx.save_state("x.json", '{"a": 1}')
     assert (tmp_path / "s1" / "kinematics" / "x.json").read_text() == '{"a": 1}'
-    assert ServiceContext("kinematics", zenoh.Config(), "s2").load_state("x.json") is None  # per session
+    assert (
+        ServiceContext("kinematics", zenoh.Config(), "s2").load_state("x.json") is None
+    )  # per session
     assert ServiceContext("kinematics", zenoh.Config(), "s1").load_state("x.json") == '{"a": 1}'
 
 
@@ -86,48 +105,78 @@ def test_a_restored_calibration_maps_samples_exactly_as_the_original():
     np.testing.assert_allclose(a, b, atol=1e-12)
     # Increments at once (no calibration window), and a new chain: the first has zero delta.
     restored.add_sample(Band.UPPER, 10**9, q_u)
-    out = restored.add_sample(Band.FOREARM, 10**9, q_f) + restored.add_sample(Band.UPPER, 10**9 + 20_000_000, q_u)
+    out = restored.add_sample(Band.FOREARM, 10**9, q_f) + restored.add_sample(
+        Band.UPPER, 10**9 + 20_000_000, q_u
+    )
     assert out and out[0].first and np.all(out[0].delta_p_m == 0)
 
 
-@pytest.mark.parametrize("bad", ['{"samples": 3}', "not json", json.dumps(
-    {"samples": 1, "spread_deg": 0.1, "offset_upper": [2, 0, 0, 0], "offset_forearm": [1, 0, 0, 0]})])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        '{"samples": 3}',
+        "not json",
+        json.dumps(
+            {
+                "samples": 1,
+                "spread_deg": 0.1,
+                "offset_upper": [2, 0, 0, 0],
+                "offset_forearm": [1, 0, 0, 0],
+            }
+        ),
+    ],
+)
 def test_a_damaged_saved_calibration_is_refused(bad):
     with pytest.raises((ValueError, KeyError, TypeError)):
         CalibrationResult.from_json(json.loads(bad))
 
 
-def test_a_restarted_kinematics_node_keeps_the_runs_calibration(router_endpoint, tmp_path, monkeypatch):
+def test_a_restarted_kinematics_node_keeps_the_runs_calibration(
+    router_endpoint, tmp_path, monkeypatch
+):
     monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path))
     first = _calibrated_pipeline()
-    with ServiceContext("kinematics", client_config(router_endpoint), "kin", install_signals=False) as ctx:
+    with ServiceContext(
+        "kinematics", client_config(router_endpoint), "kin", install_signals=False
+    ) as ctx:
         node = KinematicsNode(ctx, first)
         node._on_imu(Band.UPPER, _imu(Band.UPPER, 2 * 10**9, BENT_ARM[0]))  # saves once calibrated
         assert ctx.load_state(CALIBRATION_STATE) is not None
-    with ServiceContext("kinematics", client_config(router_endpoint), "kin", install_signals=False) as ctx:
+    with ServiceContext(
+        "kinematics", client_config(router_endpoint), "kin", install_signals=False
+    ) as ctx:
         second = KinematicsPipeline(ArmModel(), calibration_s=1.0)
         KinematicsNode(ctx, second)
         assert not second.calibration.collecting and second.counts["calibrations_restored"] == 1
-        np.testing.assert_allclose(second.calibration.correct(*BENT_ARM), first.calibration.correct(*BENT_ARM))
+        np.testing.assert_allclose(
+            second.calibration.correct(*BENT_ARM), first.calibration.correct(*BENT_ARM)
+        )
 
 
 def _imu(band: Band, ts_ns: int, q) -> ImuSample:
-    return ImuSample(session="kin", seq=0, source_ts_ns=ts_ns, band=band, quaternion=tuple(float(v) for v in q))
+    return ImuSample(
+        session="kin", seq=0, source_ts_ns=ts_ns, band=band, quaternion=tuple(float(v) for v in q)
+    )
 
 
 # -- emg: model kept, stale frames dropped ---------------------------------------------------------
 def _model():
     synth = EmgSynth(np.random.default_rng(0))
     intent = np.r_[np.zeros(500, bool), np.ones(400, bool)]
-    return train([Segment("synth", synth.generate(intent).astype(np.int16), intent)], detector_config("paper"),
-                 cross_validate=False)
+    return train(
+        [Segment("synth", synth.generate(intent).astype(np.int16), intent)],
+        detector_config("paper"),
+        cross_validate=False,
+    )
 
 
 def _frame(seq: int, ts_ns: int) -> EmgFrame:
     return EmgFrame(session="emg", seq=seq, source_ts_ns=ts_ns, samples=[[1] * 8, [2] * 8])
 
 
-def test_a_restarted_emg_node_keeps_its_model_and_drops_stale_frames(router_endpoint, tmp_path, monkeypatch):
+def test_a_restarted_emg_node_keeps_its_model_and_drops_stale_frames(
+    router_endpoint, tmp_path, monkeypatch
+):
     monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path))
     plan = [("rest", 2.5), ("fist", 2.0)]
     with ServiceContext("emg", client_config(router_endpoint), "emg", install_signals=False) as ctx:
@@ -139,7 +188,13 @@ def test_a_restarted_emg_node_keeps_its_model_and_drops_stale_frames(router_endp
         now = time.time_ns()
         # a duplicate (seq 1 again) and a reordered frame (an older stamp) are stale; frames handed
         # over together share an arrival stamp and are ordered by their sequence numbers
-        for seq, ts in ((0, now), (1, now + 10_000_000), (1, now + 10_000_000), (3, now - 10**9), (4, now + 20_000_000)):
+        for seq, ts in (
+            (0, now),
+            (1, now + 10_000_000),
+            (1, now + 10_000_000),
+            (3, now - 10**9),
+            (4, now + 20_000_000),
+        ):
             node._on_frame(_frame(seq, ts), "k")
         counts = node.counters()
         assert counts["frames"] == 3 and counts["dropped_stale"] == 2
@@ -147,15 +202,31 @@ def test_a_restarted_emg_node_keeps_its_model_and_drops_stale_frames(router_endp
 
 # -- sync: the robot lost or replaced -------------------------------------------------------------
 def _state(seq: int, p=(0.3, 0.0, 0.5)) -> RobotState:
-    return RobotState(session="s", seq=seq, source_ts_ns=seq + 1, measured_ts_ns=seq + 1, joint_positions_rad=[0.0] * 7,
-                      ee_position_m=p, ee_quaternion=(0.0, 1.0, 0.0, 0.0), gripper_width_m=0.08,
-                      status=RobotStatus.OK, engaged=True)
+    return RobotState(
+        session="s",
+        seq=seq,
+        source_ts_ns=seq + 1,
+        measured_ts_ns=seq + 1,
+        joint_positions_rad=[0.0] * 7,
+        ee_position_m=p,
+        ee_quaternion=(0.0, 1.0, 0.0, 0.0),
+        gripper_width_m=0.08,
+        status=RobotStatus.OK,
+        engaged=True,
+    )
 
 
 def _increment(seq: int, y: float, dy: float = 0.0) -> ArmIncrement:
-    return ArmIncrement(session="s", seq=seq, source_ts_ns=10**18 + seq * 20_000_000, delta_p_m=(0.0, dy, 0.0),
-                        delta_q=(1.0, 0.0, 0.0, 0.0), wrist_position_m=(0.4, y, 0.0),
-                        forearm_quaternion=(1.0, 0.0, 0.0, 0.0), prev_seq=seq - 1)
+    return ArmIncrement(
+        session="s",
+        seq=seq,
+        source_ts_ns=10**18 + seq * 20_000_000,
+        delta_p_m=(0.0, dy, 0.0),
+        delta_q=(1.0, 0.0, 0.0, 0.0),
+        wrist_position_m=(0.4, y, 0.0),
+        forearm_quaternion=(1.0, 0.0, 0.0, 0.0),
+        prev_seq=seq - 1,
+    )
 
 
 def test_sync_keeps_the_clutch_closed_while_the_same_robot_counts_on():
@@ -213,15 +284,23 @@ def test_an_update_applies_to_the_next_puts_of_the_keys_it_names():
 
 
 def test_control_spec_round_trips_and_needs_a_boolean():
-    assert Impairment.parse(str(Impairment(loss=0.1, control=True))) == Impairment(loss=0.1, control=True)
+    assert Impairment.parse(str(Impairment(loss=0.1, control=True))) == Impairment(
+        loss=0.1, control=True
+    )
     with pytest.raises(ValueError, match="control"):
         Impairment.parse("control=yes")
 
 
-def test_a_service_started_with_control_follows_specs_on_its_control_key(router_endpoint, monkeypatch):
+def test_a_service_started_with_control_follows_specs_on_its_control_key(
+    router_endpoint, monkeypatch
+):
     monkeypatch.setenv("TELEOP_IMPAIR", "control=1")
-    with ServiceContext("kinematics", client_config(router_endpoint), "ctl", install_signals=False) as ctx, \
-            zenoh.open(client_config(router_endpoint)) as bench:
+    with (
+        ServiceContext(
+            "kinematics", client_config(router_endpoint), "ctl", install_signals=False
+        ) as ctx,
+        zenoh.open(client_config(router_endpoint)) as bench,
+    ):
         link = ctx.bus.impaired_link
         deadline = time.monotonic() + 10
         while link.current.loss != 0.5 and time.monotonic() < deadline:
@@ -240,8 +319,14 @@ def _samples(t_s, p, seq=None, engaged=True, lag_s=0.0) -> RobotSamples:
     """Robot states derived from the operator samples at ``t_s``, measured ``lag_s`` later."""
     source = (np.asarray(t_s) * 1e9).astype(np.int64)
     n = len(source)
-    return RobotSamples(source + int(lag_s * 1e9), np.asarray(p, dtype=float), np.zeros(n, int), np.full(n, engaged),
-                        np.arange(n) if seq is None else np.asarray(seq), source)
+    return RobotSamples(
+        source + int(lag_s * 1e9),
+        np.asarray(p, dtype=float),
+        np.zeros(n, int),
+        np.full(n, engaged),
+        np.arange(n) if seq is None else np.asarray(seq),
+        source,
+    )
 
 
 def test_speed_is_measured_per_robot_process_over_a_few_periods():
@@ -258,7 +343,9 @@ def test_offset_at_rest_compares_displacements_since_the_engage():
     t = np.arange(0.0, 3.0, 0.01)
     human = np.column_stack([0 * t, 0.08 * np.clip(t - 1, 0, 1), 0 * t])
     robot = human + [0.3, 0.0, 0.5] + np.column_stack([0 * t, 0.002 * (t > 2.5), 0 * t])
-    offset = offset_at_rest_m((t * 1e9).astype(np.int64), human, _samples(t, robot), 0, int(2.99e9), window_s=0.2)
+    offset = offset_at_rest_m(
+        (t * 1e9).astype(np.int64), human, _samples(t, robot), 0, int(2.99e9), window_s=0.2
+    )
     np.testing.assert_allclose(offset, [0.0, 0.002, 0.0], atol=1e-9)
 
 
@@ -280,21 +367,36 @@ def test_an_operator_behind_its_script_is_no_offset():
 
 def test_the_paper_filter_offline_turns_a_lost_increment_into_an_offset():
     t_ns = 10**18 + np.arange(200) * 20_000_000
-    y = 0.001 * np.minimum(np.arange(200), 180)  # 1 mm per increment, then a hold (flushes the window)
-    incs = [(int(t) + 5_000_000, _increment(i, float(y[i]), float(y[i] - y[i - 1]) if i else 0.0))
-            for i, t in enumerate(t_ns)]
+    y = 0.001 * np.minimum(
+        np.arange(200), 180
+    )  # 1 mm per increment, then a hold (flushes the window)
+    incs = [
+        (int(t) + 5_000_000, _increment(i, float(y[i]), float(y[i] - y[i - 1]) if i else 0.0))
+        for i, t in enumerate(t_ns)
+    ]
     truth_p = np.column_stack([np.full(200, 0.4), y, np.zeros(200)])
     engage, end = int(t_ns[10]) + 6_000_000, int(t_ns[-1])
     full = paper_filter_offsets_m(incs, engage, t_ns, truth_p, [end])[0]
-    lossy = paper_filter_offsets_m([e for e in incs if e[1].seq not in (50, 51, 52)], engage, t_ns, truth_p, [end])[0]
+    lossy = paper_filter_offsets_m(
+        [e for e in incs if e[1].seq not in (50, 51, 52)], engage, t_ns, truth_p, [end]
+    )[0]
     assert np.linalg.norm(full) < 1e-9
     assert lossy[1] == pytest.approx(-0.003, abs=1e-9)  # three lost millimetres stay lost
 
 
 def test_the_fault_path_moves_between_holds_around_a_square():
     path = FaultPath(side_m=0.08, move_s=1.2, hold_s=1.8, lead_s=1.0)
-    d = path.displacement(np.array([0.0, path.move_end(0), path.hold_end(0) - 0.01, path.move_end(1), path.move_end(3)]))
-    np.testing.assert_allclose(d, [[0, 0, 0], [0, 0.08, 0], [0, 0.08, 0], [0, 0.08, 0.08], [0, 0, 0]], atol=1e-12)
-    assert path.next_move(path.move_start(2) - 0.01) == 2 and path.next_move(path.move_start(2) + 0.01) == 3
+    d = path.displacement(
+        np.array(
+            [0.0, path.move_end(0), path.hold_end(0) - 0.01, path.move_end(1), path.move_end(3)]
+        )
+    )
+    np.testing.assert_allclose(
+        d, [[0, 0, 0], [0, 0.08, 0], [0, 0.08, 0], [0, 0.08, 0.08], [0, 0, 0]], atol=1e-12
+    )
+    assert (
+        path.next_move(path.move_start(2) - 0.01) == 2
+        and path.next_move(path.move_start(2) + 0.01) == 3
+    )
     j = path.next_hold(path.move_end(4) + 1.0)  # too little of hold 4 is left to re-engage in
     assert j == 5

@@ -20,7 +20,14 @@ import pytest
 
 from common.bus import Bus
 from schemas.keys import SessionKeys
-from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget, ServiceStats
+from schemas.messages import (
+    Command,
+    CommandKind,
+    RobotState,
+    RobotStatus,
+    RobotTarget,
+    ServiceStats,
+)
 from tests.franky_sim import BACKENDS, robot_backend_args
 from tests.waiting import wait_for
 
@@ -34,9 +41,23 @@ def robot(request, router_endpoint, tmp_path):
     """The robot service on each backend (franka: against a franky-sim FR3 over loopback)."""
     log_path = tmp_path / "robot.log"
     with robot_backend_args(request.param, tmp_path) as backend, open(log_path, "w") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "services.robot", "-m", "client", "-e", router_endpoint,
-                                 "--no-multicast-scouting", "--session", SESSION, *backend],
-                                stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "services.robot",
+                "-m",
+                "client",
+                "-e",
+                router_endpoint,
+                "--no-multicast-scouting",
+                "--session",
+                SESSION,
+                *backend,
+            ],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
         proc.log_path = log_path
         # at rest: MuJoCo's PD holds to a micrometre; franky-sim's FR3 settles under a soft joint
         # impedance, with friction, as its hand opens (measured 0.18 mm)
@@ -89,8 +110,15 @@ def test_a_robot_that_finds_an_engagement_and_stale_targets_holds(robot, zsessio
     def target(position, engaged=True, source_age_s=0.0) -> RobotTarget:
         nonlocal seq
         seq += 1
-        return RobotTarget(session=SESSION, seq=seq, source_ts_ns=time.time_ns() - int(source_age_s * 1e9),
-                           position_m=tuple(position), quaternion=quaternion, gripper_closed=False, engaged=engaged)
+        return RobotTarget(
+            session=SESSION,
+            seq=seq,
+            source_ts_ns=time.time_ns() - int(source_age_s * 1e9),
+            position_m=tuple(position),
+            quaternion=quaternion,
+            gripper_closed=False,
+            engaged=engaged,
+        )
 
     def stream(seconds, position, **kw):
         end = time.monotonic() + seconds
@@ -102,18 +130,31 @@ def test_a_robot_that_finds_an_engagement_and_stale_targets_holds(robot, zsessio
     old_goal = home + [0.05, 0.0, 0.0]
     t0 = time.time_ns()
     stream(0.5, old_goal)
-    bus.publisher(KEYS.command).put(Command(session=SESSION, seq=0, source_ts_ns=time.time_ns(),
-                                            kind=CommandKind.ENGAGE, issuer="test"))
+    bus.publisher(KEYS.command).put(
+        Command(
+            session=SESSION,
+            seq=0,
+            source_ts_ns=time.time_ns(),
+            kind=CommandKind.ENGAGE,
+            issuer="test",
+        )
+    )
     stream(0.7, old_goal)
     held = seen.since(t0)
-    assert _moved_m(held, home) < robot.hold_tolerance_m, "a restarted robot followed an engagement it did not start with"
+    assert _moved_m(held, home) < robot.hold_tolerance_m, (
+        "a restarted robot followed an engagement it did not start with"
+    )
     assert all(s.status is RobotStatus.NOT_ENGAGED and not s.engaged for s in held[5:])
 
     # 2. a fresh engagement from where the arm is: followed
     goal = home + [0.0, 0.03, 0.0]
     stream(0.1, home, engaged=False)
     stream(1.5, goal)
-    wait_for(lambda: np.linalg.norm(np.array(seen.last.ee_position_m) - goal) < 0.003, 10, "tracking the fresh goal")
+    wait_for(
+        lambda: np.linalg.norm(np.array(seen.last.ee_position_m) - goal) < 0.003,
+        10,
+        "tracking the fresh goal",
+    )
     assert seen.last.engaged
 
     # 3. replayed targets (published 0.5 s ago), a reordered one and stale-source ones: none used
@@ -126,14 +167,28 @@ def test_a_robot_that_finds_an_engagement_and_stale_targets_holds(robot, zsessio
         time.sleep(0.002)
     fresh = target(at)
     pub.put(fresh)  # stamps fresh.publish_ts_ns; then one from before it, overtaken on the way
-    older = fresh.model_copy(update={"seq": fresh.seq - 1, "publish_ts_ns": fresh.publish_ts_ns - 1_000_000,
-                                     "position_m": tuple(away)})
+    older = fresh.model_copy(
+        update={
+            "seq": fresh.seq - 1,
+            "publish_ts_ns": fresh.publish_ts_ns - 1_000_000,
+            "position_m": tuple(away),
+        }
+    )
     zsession.put(KEYS.robot_target, older.model_dump_json())
     stream(0.3, away, source_age_s=5.0)  # derived from a sample 5 s old: the chain has stalled
     wait_for(lambda: seen.last.status is RobotStatus.STALE_TARGET, 5, "STALE_TARGET")
-    assert _moved_m(seen.since(t1), at) < 2e-3  # only the braking from where the fresh stream left it
-    wait_for(lambda: len(seen.stats) and seen.stats[-1].publish_ts_ns > time.time_ns() - 900_000_000
-             and seen.counter("targets_dropped_stale_source") > 0, 5, "the robot's stats after the drops")
+    assert (
+        _moved_m(seen.since(t1), at) < 2e-3
+    )  # only the braking from where the fresh stream left it
+    wait_for(
+        lambda: (
+            len(seen.stats)
+            and seen.stats[-1].publish_ts_ns > time.time_ns() - 900_000_000
+            and seen.counter("targets_dropped_stale_source") > 0
+        ),
+        5,
+        "the robot's stats after the drops",
+    )
     assert seen.counter("targets_dropped_stale") >= 200
     assert seen.counter("targets_dropped_out_of_order") >= 1
     assert robot.poll() is None, "the robot died"

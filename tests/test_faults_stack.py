@@ -23,11 +23,16 @@ def test_loss_then_bad_input_then_kill_of_sync_and_kinematics_mid_motion(tmp_pat
         assert lossy["max_tcp_speed_m_s"] <= 1.1 * lossy["speed_limit_m_s"], lossy
 
         garbage = bad_input.run(h)
-        assert garbage["pass"], garbage  # every payload counted and logged, nobody died, the robot still
+        assert garbage["pass"], (
+            garbage
+        )  # every payload counted and logged, nobody died, the robot still
 
         for service in ("sync", "kinematics"):
             result = kill.kill(h, service)
-            assert result["detected_ms"] is not None and result["detected_ms"] <= 200, (service, result)
+            assert result["detected_ms"] is not None and result["detected_ms"] <= 200, (
+                service,
+                result,
+            )
             assert result["restarted"], (service, result)
             assert result["hold_drift_mm"] <= 1.0, (service, result)
             assert result["max_tcp_speed_m_s"] <= 1.1 * result["speed_limit_m_s"], (service, result)

@@ -75,14 +75,32 @@ def two_hosts():
 def _start(ns: str, args: list[str], log: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.pop("TELEOP_IMPAIR", None)
-    return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, *args], cwd=REPO, env=env,
-                            stdout=open(log, "wb"), stderr=subprocess.STDOUT, start_new_session=True)
+    return subprocess.Popen(
+        ["ip", "netns", "exec", ns, sys.executable, *args],
+        cwd=REPO,
+        env=env,
+        stdout=open(log, "wb"),
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
 
 
 def _service(name: str, *options: str) -> list[str]:
-    module = "sim" if name == "ingest" else f"services.{name}"  # the virtual operator, in the ingest's place
-    return ["-m", module, "-m", "client", "-e", f"tcp/{HOST_1}:{PORT}", "--no-multicast-scouting",
-            "--session", SESSION, *options]
+    module = (
+        "sim" if name == "ingest" else f"services.{name}"
+    )  # the virtual operator, in the ingest's place
+    return [
+        "-m",
+        module,
+        "-m",
+        "client",
+        "-e",
+        f"tcp/{HOST_1}:{PORT}",
+        "--no-multicast-scouting",
+        "--session",
+        SESSION,
+        *options,
+    ]
 
 
 def test_the_demo_runs_across_two_hosts_joined_by_a_veth_pair(two_hosts, tmp_path):
@@ -91,29 +109,71 @@ def test_the_demo_runs_across_two_hosts_joined_by_a_veth_pair(two_hosts, tmp_pat
     recording = tmp_path / "run.mcap"
     procs: dict[str, subprocess.Popen] = {}
     try:
-        procs["router"] = _start(a, ["-m", "teleop.router", "-l", f"tcp/{HOST_1}:{PORT}", "--no-multicast-scouting"],
-                                 tmp_path / "router.log")
+        procs["router"] = _start(
+            a,
+            ["-m", "teleop.router", "-l", f"tcp/{HOST_1}:{PORT}", "--no-multicast-scouting"],
+            tmp_path / "router.log",
+        )
         # Host 2 reaches the router on host 1 over the veth pair before anything depends on it.
-        subprocess.run(["ip", "netns", "exec", b, sys.executable, "-c",
-                        f"from common.net import wait_for_tcp; wait_for_tcp('{HOST_1}', {PORT}, 30.0)"],
-                       cwd=REPO, check=True, capture_output=True)
+        subprocess.run(
+            [
+                "ip",
+                "netns",
+                "exec",
+                b,
+                sys.executable,
+                "-c",
+                f"from common.net import wait_for_tcp; wait_for_tcp('{HOST_1}', {PORT}, 30.0)",
+            ],
+            cwd=REPO,
+            check=True,
+            capture_output=True,
+        )
         procs["robot"] = _start(b, _service("robot"), tmp_path / "robot.log")
         procs["sync"] = _start(b, _service("sync", "--filter", "best"), tmp_path / "sync.log")
-        procs["recorder"] = _start(b, ["-c", "from teleop.cli import app; app()", "record", str(recording),
-                                       "--session", SESSION,
-                                       "-m", "client", "-e", f"tcp/{HOST_1}:{PORT}", "--no-multicast-scouting"],
-                                   tmp_path / "recorder.log")
+        procs["recorder"] = _start(
+            b,
+            [
+                "-c",
+                "from teleop.cli import app; app()",
+                "record",
+                str(recording),
+                "--session",
+                SESSION,
+                "-m",
+                "client",
+                "-e",
+                f"tcp/{HOST_1}:{PORT}",
+                "--no-multicast-scouting",
+            ],
+            tmp_path / "recorder.log",
+        )
         procs["kinematics"] = _start(a, _service("kinematics"), tmp_path / "kinematics.log")
-        procs["emg"] = _start(a, _service("emg", "--calibrate-stream", DEMO_EMG_CALIBRATION), tmp_path / "emg.log")
+        procs["emg"] = _start(
+            a, _service("emg", "--calibrate-stream", DEMO_EMG_CALIBRATION), tmp_path / "emg.log"
+        )
         # The operator starts its script once the whole pipeline, on both hosts, is alive.
-        procs["ingest"] = _start(a, _service("ingest", "--path", str(path_csv), "--profile", "ideal",
-                                             "--duration", f"{OPERATOR_S:g}", "--wait-for", "robot,sync,kinematics,emg"),
-                                 tmp_path / "ingest.log")
+        procs["ingest"] = _start(
+            a,
+            _service(
+                "ingest",
+                "--path",
+                str(path_csv),
+                "--profile",
+                "ideal",
+                "--duration",
+                f"{OPERATOR_S:g}",
+                "--wait-for",
+                "robot,sync,kinematics,emg",
+            ),
+            tmp_path / "ingest.log",
+        )
         deadline = time.monotonic() + 240 + OPERATOR_S
         while procs["ingest"].poll() is None:
             for name, proc in procs.items():
-                assert proc.poll() is None or name == "ingest", \
+                assert proc.poll() is None or name == "ingest", (
                     f"{name} exited ({proc.returncode}): {(tmp_path / f'{name}.log').read_text()[-2000:]}"
+                )
             assert time.monotonic() < deadline, "the operator did not finish in time"
             time.sleep(0.5)
         assert procs["ingest"].returncode == 0, (tmp_path / "ingest.log").read_text()[-2000:]
@@ -123,7 +183,9 @@ def test_the_demo_runs_across_two_hosts_joined_by_a_veth_pair(two_hosts, tmp_pat
         # its zenoh subscriptions while the router goes down could outlast the wait (a killed
         # recorder leaves a file without its summary).
         for group in (("recorder",), ("ingest", "emg", "kinematics", "sync", "robot", "router")):
-            running = [procs[name] for name in group if name in procs and procs[name].poll() is None]
+            running = [
+                procs[name] for name in group if name in procs and procs[name].poll() is None
+            ]
             for proc in running:
                 os.killpg(proc.pid, signal.SIGTERM)
             for proc in running:
@@ -139,12 +201,20 @@ def test_the_demo_runs_across_two_hosts_joined_by_a_veth_pair(two_hosts, tmp_pat
             truth.append(OperatorTruth.model_validate_json(msg.data))
         else:
             states.append(RobotState.model_validate_json(msg.data))
-    assert truth and states, f"the recorder on host 2 saw {len(truth)} truth and {len(states)} robot samples"
-    result = align(np.array([m.source_ts_ns for m in truth]), np.array([m.wrist_position_m for m in truth]),
-                   np.array([m.measured_ts_ns for m in states]), np.array([m.ee_position_m for m in states]),
-                   np.array([m.engaged for m in states]))
+    assert truth and states, (
+        f"the recorder on host 2 saw {len(truth)} truth and {len(states)} robot samples"
+    )
+    result = align(
+        np.array([m.source_ts_ns for m in truth]),
+        np.array([m.wrist_position_m for m in truth]),
+        np.array([m.measured_ts_ns for m in states]),
+        np.array([m.ee_position_m for m in states]),
+        np.array([m.engaged for m in states]),
+    )
     final_human, final_robot = result.human_m[-1], result.robot_m[-1]
-    assert np.linalg.norm(final_human) > 0.08, f"the operator moved only {final_human} m since the engage"
+    assert np.linalg.norm(final_human) > 0.08, (
+        f"the operator moved only {final_human} m since the engage"
+    )
     assert np.linalg.norm(final_robot - final_human) < 0.002, (final_human, final_robot)
     rmse = np.sqrt(np.mean(np.sum(result.error_m**2, axis=1)))
     assert rmse < 0.02, f"tracking RMSE {rmse * 1e3:.1f} mm across the two hosts"

@@ -17,35 +17,96 @@ from hypothesis import strategies as st
 
 from common.bus import MAX_PAYLOAD_BYTES, Bus
 from schemas.messages import (
-    ALL_MESSAGES, QUATERNION_NORM_TOLERANCE, ArmIncrement, Command, EmgFrame, EmgModel, GripState, ImuSample,
-    LoopStats, Message, OperatorTruth, RobotState, RobotStatus, RobotTarget, ServiceStats, TaskOutcome, TaskState,
+    ALL_MESSAGES,
+    QUATERNION_NORM_TOLERANCE,
+    ArmIncrement,
+    Command,
+    EmgFrame,
+    EmgModel,
+    GripState,
+    ImuSample,
+    LoopStats,
+    Message,
+    OperatorTruth,
+    RobotState,
+    RobotStatus,
+    RobotTarget,
+    ServiceStats,
+    TaskOutcome,
+    TaskState,
 )
 
 FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 KEY = "teleop/fuzz/any"
 Q = (0.7071067811865476, 0.0, 0.7071067811865476, 0.0)
-HEAD = dict(session="fuzz", seq=3, source_ts_ns=1_700_000_000_000_000_000, publish_ts_ns=1_700_000_000_000_000_001)
+HEAD = dict(
+    session="fuzz",
+    seq=3,
+    source_ts_ns=1_700_000_000_000_000_000,
+    publish_ts_ns=1_700_000_000_000_000_001,
+)
 
 #: One valid instance of every model, with every optional field set (so mutations reach them).
-EXAMPLES: dict[str, Message] = {type(m).__name__: m for m in (
-    ImuSample(**HEAD, band="forearm", quaternion=Q, gyro_dps=(1.0, -2.0, 3.0), accel_g=(0.0, 0.0, 1.0)),
-    EmgFrame(**HEAD, samples=[[-128, -1, 0, 1, 2, 3, 4, 127]] * 2, sample_rate_hz=200.0),
-    GripState(**HEAD, probability=0.8, closed=True),
-    ArmIncrement(**HEAD, delta_p_m=(0.001, 0.0, -0.002), delta_q=(1.0, 0.0, 0.0, 0.0), wrist_position_m=(0.3, 0.1, -0.2),
-                 forearm_quaternion=Q, prev_seq=2),
-    RobotTarget(**HEAD, position_m=(0.4, 0.0, 0.5), quaternion=Q, gripper_closed=False, engaged=True),
-    RobotState(**HEAD, measured_ts_ns=5, joint_positions_rad=[0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.8], ee_position_m=(0.4, 0, 0.5),
-               ee_quaternion=Q, gripper_width_m=0.04, status=RobotStatus.SPEED_LIMITED, engaged=True),
-    Command(**HEAD, kind="estop", issuer="operator"),
-    OperatorTruth(**HEAD, wrist_position_m=(0.3, 0.1, -0.2), forearm_quaternion=Q, grip_intent=False),
-    EmgModel(**HEAD, skops_b64="UEsDBBQAAAAIAA=="),
-    TaskState(**HEAD, task="pick_and_place", scene_seed=4, outcome=TaskOutcome.SUCCESS, steps_done=2, steps_total=2,
-              elapsed_s=10.2, completion_time_s=10.1, detail="placed", object_position_m=(0.3, -0.2, 0.365),
-              object_quaternion=Q),
-    ServiceStats(**HEAD, service="sync", counters={"received:x": 3},
-                 loops={"main": LoopStats(rate_hz=1000.0, period_p50_us=1000.0, jitter_p99_us=20.0, overruns=0, ticks=1000)},
-                 timings_us={"ik": {"p50": 18.0, "p99": 40.0}}),
-)}
+EXAMPLES: dict[str, Message] = {
+    type(m).__name__: m
+    for m in (
+        ImuSample(
+            **HEAD, band="forearm", quaternion=Q, gyro_dps=(1.0, -2.0, 3.0), accel_g=(0.0, 0.0, 1.0)
+        ),
+        EmgFrame(**HEAD, samples=[[-128, -1, 0, 1, 2, 3, 4, 127]] * 2, sample_rate_hz=200.0),
+        GripState(**HEAD, probability=0.8, closed=True),
+        ArmIncrement(
+            **HEAD,
+            delta_p_m=(0.001, 0.0, -0.002),
+            delta_q=(1.0, 0.0, 0.0, 0.0),
+            wrist_position_m=(0.3, 0.1, -0.2),
+            forearm_quaternion=Q,
+            prev_seq=2,
+        ),
+        RobotTarget(
+            **HEAD, position_m=(0.4, 0.0, 0.5), quaternion=Q, gripper_closed=False, engaged=True
+        ),
+        RobotState(
+            **HEAD,
+            measured_ts_ns=5,
+            joint_positions_rad=[0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.8],
+            ee_position_m=(0.4, 0, 0.5),
+            ee_quaternion=Q,
+            gripper_width_m=0.04,
+            status=RobotStatus.SPEED_LIMITED,
+            engaged=True,
+        ),
+        Command(**HEAD, kind="estop", issuer="operator"),
+        OperatorTruth(
+            **HEAD, wrist_position_m=(0.3, 0.1, -0.2), forearm_quaternion=Q, grip_intent=False
+        ),
+        EmgModel(**HEAD, skops_b64="UEsDBBQAAAAIAA=="),
+        TaskState(
+            **HEAD,
+            task="pick_and_place",
+            scene_seed=4,
+            outcome=TaskOutcome.SUCCESS,
+            steps_done=2,
+            steps_total=2,
+            elapsed_s=10.2,
+            completion_time_s=10.1,
+            detail="placed",
+            object_position_m=(0.3, -0.2, 0.365),
+            object_quaternion=Q,
+        ),
+        ServiceStats(
+            **HEAD,
+            service="sync",
+            counters={"received:x": 3},
+            loops={
+                "main": LoopStats(
+                    rate_hz=1000.0, period_p50_us=1000.0, jitter_p99_us=20.0, overruns=0, ticks=1000
+                )
+            },
+            timings_us={"ik": {"p50": 18.0, "p99": 40.0}},
+        ),
+    )
+}
 MODELS = sorted(ALL_MESSAGES)
 models = st.sampled_from(MODELS)
 
@@ -127,8 +188,32 @@ def _replace(doc, path, new):
 
 
 NASTY = st.one_of(
-    st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 5e-324, 0.0, -0.0, 10**400, -(10**400),
-                     2**63, -1, None, True, False, "", "NaN", "1e999", [], {}, [[[]]], "x" * 10_000]),
+    st.sampled_from(
+        [
+            math.nan,
+            math.inf,
+            -math.inf,
+            1e308,
+            -1e308,
+            5e-324,
+            0.0,
+            -0.0,
+            10**400,
+            -(10**400),
+            2**63,
+            -1,
+            None,
+            True,
+            False,
+            "",
+            "NaN",
+            "1e999",
+            [],
+            {},
+            [[[]]],
+            "x" * 10_000,
+        ]
+    ),
     st.floats(allow_nan=True, allow_infinity=True),
     st.integers(),
     st.text(max_size=50),
@@ -175,26 +260,37 @@ def _get(doc, path):
     return doc
 
 
-FLOAT_PATHS = {name: [p for p in _paths(_json(name)) if p and isinstance(_get(_json(name), p), float)] for name in MODELS}
+FLOAT_PATHS = {
+    name: [p for p in _paths(_json(name)) if p and isinstance(_get(_json(name), p), float)]
+    for name in MODELS
+}
 
 
 @FUZZ
-@given(name=st.sampled_from([n for n in MODELS if FLOAT_PATHS[n]]), data=st.data(),
-       literal=st.sampled_from(["NaN", "Infinity", "-Infinity", "1e400", "-1e999"]))
+@given(
+    name=st.sampled_from([n for n in MODELS if FLOAT_PATHS[n]]),
+    data=st.data(),
+    literal=st.sampled_from(["NaN", "Infinity", "-Infinity", "1e400", "-1e999"]),
+)
 def test_non_finite_floats_are_rejected(name, data, literal):
     path = data.draw(st.sampled_from(FLOAT_PATHS[name]))
     text = json.dumps(_replace(_json(name), path, "__BAD__")).replace('"__BAD__"', literal)
     assert _decode(name, text.encode()) is None
 
 
-QUATERNION_FIELDS = {name: [f for f in ALL_MESSAGES[name].model_fields if "quaternion" in f or f == "delta_q"]
-                     for name in MODELS}
+QUATERNION_FIELDS = {
+    name: [f for f in ALL_MESSAGES[name].model_fields if "quaternion" in f or f == "delta_q"]
+    for name in MODELS
+}
 WITH_QUATERNIONS = [n for n in MODELS if QUATERNION_FIELDS[n]]
 
 
 @FUZZ
-@given(name=st.sampled_from(WITH_QUATERNIONS), data=st.data(),
-       scale=st.one_of(st.floats(0.0, 3.0), st.floats(0.97, 1.03)))
+@given(
+    name=st.sampled_from(WITH_QUATERNIONS),
+    data=st.data(),
+    scale=st.one_of(st.floats(0.0, 3.0), st.floats(0.97, 1.03)),
+)
 def test_non_unit_quaternions_are_rejected_or_renormalised(name, data, scale):
     field = data.draw(st.sampled_from(QUATERNION_FIELDS[name]))
     doc = _json(name)
@@ -208,7 +304,12 @@ def test_non_unit_quaternions_are_rejected_or_renormalised(name, data, scale):
 
 
 @FUZZ
-@given(name=models, version=st.one_of(st.integers().filter(lambda v: v != 1), st.sampled_from(["1", 1.5, None, "v1"])))
+@given(
+    name=models,
+    version=st.one_of(
+        st.integers().filter(lambda v: v != 1), st.sampled_from(["1", 1.5, None, "v1"])
+    ),
+)
 def test_unknown_schema_versions_are_rejected(name, version):
     doc = _json(name)
     doc["schema_version"] = version
@@ -237,7 +338,7 @@ def test_another_models_payload(name, other):
 
 
 @FUZZ
-@given(name=models, depth=st.integers(1, 20_000), shape=st.sampled_from(["[", "{\"a\":", "[{\"x\":["]))
+@given(name=models, depth=st.integers(1, 20_000), shape=st.sampled_from(["[", '{"a":', '[{"x":[']))
 def test_deep_nesting(name, depth, shape):
     _decode(name, (shape * depth).encode())
 

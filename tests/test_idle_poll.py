@@ -13,7 +13,9 @@ import pytest
 
 from teleop.idle_poll import CPU_DMA_LATENCY, IdlePollers
 
-pytestmark = pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="needs Linux scheduling classes")
+pytestmark = pytest.mark.skipif(
+    not hasattr(os, "SCHED_IDLE"), reason="needs Linux scheduling classes"
+)
 
 
 def wait_for(predicate, timeout_s: float = 10.0) -> bool:
@@ -28,8 +30,10 @@ def wait_for(predicate, timeout_s: float = 10.0) -> bool:
 def polled_beside_a_busy_second(pollers: IdlePollers, cpu: int, own_session: bool) -> float:
     """CPU time [s] the (polling) ``pollers`` take while a process busy on ``cpu`` runs for 1 s
     (``own_session``: in a session, an autogroup, of its own)."""
-    busy = ("import os, time; os.sched_setaffinity(0, {%d}); end = time.monotonic() + 1.0\n"
-            "while time.monotonic() < end: pass" % cpu)
+    busy = (
+        "import os, time; os.sched_setaffinity(0, {%d}); end = time.monotonic() + 1.0\n"
+        "while time.monotonic() < end: pass" % cpu
+    )
     assert wait_for(lambda: os.sched_getscheduler(pollers.procs[0].pid) == os.SCHED_IDLE)
     before = pollers.cpu_seconds()
     subprocess.run([sys.executable, "-c", busy], check=True, start_new_session=own_session)
@@ -82,22 +86,32 @@ def test_the_pollers_leave_the_competition_between_scheduling_groups_and_clean_u
         group = pollers._cgroup
         if pollers.isolation == "cgroup cpu.idle":
             assert (group / "cpu.idle").read_text().strip() == "1"
-            assert sorted(int(v) for v in (group / "cgroup.procs").read_text().split()) == sorted(pids)
+            assert sorted(int(v) for v in (group / "cgroup.procs").read_text().split()) == sorted(
+                pids
+            )
         elif pollers.isolation.startswith("autogroup"):
             assert all(open(f"/proc/{pid}/autogroup").read().split()[-1] == "19" for pid in pids)
-        assert pollers.isolation in pollers.describe() and pollers.summary()["isolation"] == pollers.isolation
+        assert (
+            pollers.isolation in pollers.describe()
+            and pollers.summary()["isolation"] == pollers.isolation
+        )
     if group is not None:
         assert not group.exists()  # the cgroup goes with the last of its pollers
 
 
 def test_a_poller_stops_when_its_holder_dies():
     holder = subprocess.Popen(
-        [sys.executable, "-c",
-         "import os, subprocess, sys, time\n"
-         "body = 'from teleop.idle_poll import poll_forever; poll_forever(0, %d)' % os.getpid()\n"
-         "p = subprocess.Popen([sys.executable, '-c', body])\n"
-         "print(p.pid, flush=True); time.sleep(60)"],
-        stdout=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-c",
+            "import os, subprocess, sys, time\n"
+            "body = 'from teleop.idle_poll import poll_forever; poll_forever(0, %d)' % os.getpid()\n"
+            "p = subprocess.Popen([sys.executable, '-c', body])\n"
+            "print(p.pid, flush=True); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     poller = int(holder.stdout.readline())
     assert wait_for(lambda: os.sched_getscheduler(poller) == os.SCHED_IDLE)  # polling
     holder.kill()

@@ -29,7 +29,7 @@ def detections(x: np.ndarray, params: ClutchParams = ClutchParams()) -> list[flo
     clutch = EmgClutch(params)
     hits = []
     for i in range(0, len(x), 2):
-        hits += clutch.update(x[i:i + 2], (i + 1) * clutch.dt_ns)
+        hits += clutch.update(x[i : i + 2], (i + 1) * clutch.dt_ns)
     return [t / 1e9 for t in hits]
 
 
@@ -38,14 +38,17 @@ def test_a_double_squeeze_is_detected_once_after_the_second_squeeze():
     assert len(hits) == 1 and 3.6 < hits[0] < 4.1
 
 
-@pytest.mark.parametrize("bursts", [
-    [(3.0, 0.2)],  # one squeeze
-    [(3.0, 2.0)],  # a grasp
-    [(3.0, 0.2), (3.4, 0.2), (3.8, 0.2)],  # three squeezes
-    [(3.0, 0.2), (3.9, 0.2)],  # onsets 0.9 s apart
-    [(3.0, 2.0), (5.2, 0.2), (5.5, 0.2)],  # squeezes straight after a grasp, no rest before
-    [(3.0, 0.2), (3.4, 0.2), (3.7, 1.5)],  # a grasp right after: not the gesture
-])
+@pytest.mark.parametrize(
+    "bursts",
+    [
+        [(3.0, 0.2)],  # one squeeze
+        [(3.0, 2.0)],  # a grasp
+        [(3.0, 0.2), (3.4, 0.2), (3.8, 0.2)],  # three squeezes
+        [(3.0, 0.2), (3.9, 0.2)],  # onsets 0.9 s apart
+        [(3.0, 2.0), (5.2, 0.2), (5.5, 0.2)],  # squeezes straight after a grasp, no rest before
+        [(3.0, 0.2), (3.4, 0.2), (3.7, 1.5)],  # a grasp right after: not the gesture
+    ],
+)
 def test_other_activity_is_not_the_gesture(bursts):
     assert detections(signal(bursts, total_s=7.0)) == []
 
@@ -60,7 +63,7 @@ def test_the_device_wrapper_toggles_engage_and_disengage():
             self.i = 0
 
         def read(self):
-            chunk = x[self.i:self.i + 2]
+            chunk = x[self.i : self.i + 2]
             self.i += 2
             return Reading(emg=[EmgChunk(self.i * 5_000_000, chunk)]) if len(chunk) else Reading()
 
@@ -70,7 +73,10 @@ def test_the_device_wrapper_toggles_engage_and_disengage():
     device = GestureClutch(Emg())
     device.connect()
     commands = [c for _ in range(len(x) // 2) for c in device.read().commands]
-    assert [(c.kind, c.issuer) for c in commands] == [(CommandKind.ENGAGE, "emg-clutch"), (CommandKind.DISENGAGE, "emg-clutch")]
+    assert [(c.kind, c.issuer) for c in commands] == [
+        (CommandKind.ENGAGE, "emg-clutch"),
+        (CommandKind.DISENGAGE, "emg-clutch"),
+    ]
     assert device.counters()["clutch_gestures"] == 2
 
 

@@ -35,7 +35,9 @@ class Collector:
             return list(self._items)
 
 
-def run_ingest_and_kinematics(tmp_path, session: str, ingest_args: list[str], module: str | None = "sim"):
+def run_ingest_and_kinematics(
+    tmp_path, session: str, ingest_args: list[str], module: str | None = "sim"
+):
     with Stack(session, log_dir=tmp_path / "logs") as stack:
         bus = Bus(stack.session, "test")
         increments = Collector(bus, stack.keys.arm_increment, ArmIncrement)
@@ -56,7 +58,10 @@ def test_increments_add_up_to_a_10cm_wrist_displacement(tmp_path):
     y = 0.10 * min_jerk((t - 0.5) / 2.0)
     path.write_text("t_s,x_m,y_m,z_m\n" + "".join(f"{a:.2f},0,{b:.7f},0\n" for a, b in zip(t, y)))
     incs, cmds, stats = run_ingest_and_kinematics(
-        tmp_path, "it_ingest_line", ["--profile", "ideal", "--path", str(path), "--duration", "10.5"])
+        tmp_path,
+        "it_ingest_line",
+        ["--profile", "ideal", "--path", str(path), "--duration", "10.5"],
+    )
     engaged = [c.source_ts_ns for c in cmds if c.kind is CommandKind.ENGAGE]
     assert len(engaged) == 3
     after = [i for i in incs if i.source_ts_ns > engaged[0]]
@@ -76,14 +81,18 @@ def test_kinematics_publishes_increments_from_replayed_quaternions(tmp_path):
     s = min_jerk((t - 1.2) / 1.5)[:, None]
     wrist = arm.reference_wrist_position + s * (target - arm.reference_wrist_position)
     q_u, q_f = arm_orientations(arm, wrist)
-    offset_u, offset_f = Rotation.from_euler("z", 20, degrees=True), Rotation.from_euler("z", -12, degrees=True)
+    offset_u, offset_f = (
+        Rotation.from_euler("z", 20, degrees=True),
+        Rotation.from_euler("z", -12, degrees=True),
+    )
     meas_u = (offset_u * Rotation.from_quat(q_u, scalar_first=True)).as_quat(scalar_first=True)
     meas_f = (offset_f * Rotation.from_quat(q_f, scalar_first=True)).as_quat(scalar_first=True)
     csv = tmp_path / "bands.csv"
     rows = [",".join(f"{v:.9f}" for v in (ti, *qu, *qf)) for ti, qu, qf in zip(t, meas_u, meas_f)]
     csv.write_text("t_s,qu_w,qu_x,qu_y,qu_z,qf_w,qf_x,qf_y,qf_z\n" + "\n".join(rows) + "\n")
-    incs, _, _ = run_ingest_and_kinematics(tmp_path, "it_ingest_csv", ["--source", "csv", "--imu", str(csv)],
-                                          module=None)
+    incs, _, _ = run_ingest_and_kinematics(
+        tmp_path, "it_ingest_csv", ["--source", "csv", "--imu", str(csv)], module=None
+    )
     # every row after the 1 s calibration; the newest forearm sample may still wait for the upper-arm
     # sample that would bracket it (its instant is estimated from arrival stamps) when the file ends
     assert len(t) - 51 <= len(incs) <= len(t) - 50

@@ -39,7 +39,9 @@ def test_ik_reproduces_the_scripted_wrist_path_through_eq2(shape):
     stamps = sorted(samples[Band.UPPER])
     assert stamps == sorted(samples[Band.FOREARM])
     assert len(stamps) >= 50 * (PATH_START_S + device.script.path.duration_s)
-    wrist = np.array([ARM.wrist_position(samples[Band.UPPER][t], samples[Band.FOREARM][t]) for t in stamps])
+    wrist = np.array(
+        [ARM.wrist_position(samples[Band.UPPER][t], samples[Band.FOREARM][t]) for t in stamps]
+    )
     expected = device.script.wrist_position(device.t_s(np.array(stamps)))
     assert np.max(np.abs(wrist - expected)) < 1e-9
 
@@ -73,8 +75,12 @@ def test_shapes_have_the_stated_size_and_speed(shape):
     extent = p.max(axis=0) - p.min(axis=0)
     assert extent[0] == 0.0  # frontal y-z plane
     assert abs(extent[1] - 0.30) < 0.005  # 0.30 m across (square side, circle diameter, star width)
-    expected_height = {"square": 0.30, "circle": 0.30, "triangle": 0.30 * np.sqrt(3) / 2,
-                       "pentagram": 0.15 / np.cos(np.radians(18)) * (1 + np.cos(np.radians(36)))}[shape]
+    expected_height = {
+        "square": 0.30,
+        "circle": 0.30,
+        "triangle": 0.30 * np.sqrt(3) / 2,
+        "pentagram": 0.15 / np.cos(np.radians(18)) * (1 + np.cos(np.radians(36))),
+    }[shape]
     assert abs(extent[2] - expected_height) < 0.005
     speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / 0.002
     mean_speed = speed.sum() * 0.002 / path.duration_s
@@ -106,18 +112,32 @@ def test_script_timeline_grip_and_engage():
     t = np.array([s.source_ts_ns for s in truth]) / 1e9
     assert np.allclose(np.diff(t), 0.01)  # 100 Hz
     grip = np.array([s.grip_intent for s in truth])
-    assert not grip[t < 2.5].any() and grip[(t >= 2.5) & (t < 4.5)].all() and not grip[(t >= 4.5) & (t < 8)].any()
+    assert (
+        not grip[t < 2.5].any()
+        and grip[(t >= 2.5) & (t < 4.5)].all()
+        and not grip[(t >= 4.5) & (t < 8)].any()
+    )
     wrist = np.array([s.wrist_position_m for s in truth])
-    np.testing.assert_allclose(wrist[t < 4.5], np.tile([0.55, 0, 0], (int((t < 4.5).sum()), 1)), atol=1e-12)
+    np.testing.assert_allclose(
+        wrist[t < 4.5], np.tile([0.55, 0, 0], (int((t < 4.5).sum()), 1)), atol=1e-12
+    )
     np.testing.assert_allclose(wrist[np.argmin(abs(t - 6.2))], device.script.start_m, atol=1e-12)
-    intent = device.script.grip_intent(PATH_START_S + device.script.path.duration_s * np.array([0.2, 0.5, 0.8]))
+    intent = device.script.grip_intent(
+        PATH_START_S + device.script.path.duration_s * np.array([0.2, 0.5, 0.8])
+    )
     assert intent.tolist() == [False, True, False]  # squeeze in the middle third of the shape
 
 
 def test_virtual_operator_is_deterministic_given_the_seed():
     def stream(seed):
-        readings = run_device(VirtualOperator(make_script(ARM, "triangle"), "paper", seed=seed), 3.0)
-        return [(when, s.band, s.source_ts_ns, tuple(s.quaternion)) for when, r in readings for s in r.imu]
+        readings = run_device(
+            VirtualOperator(make_script(ARM, "triangle"), "paper", seed=seed), 3.0
+        )
+        return [
+            (when, s.band, s.source_ts_ns, tuple(s.quaternion))
+            for when, r in readings
+            for s in r.imu
+        ]
 
     assert stream(1) == stream(1)
     assert stream(1) != stream(2)
@@ -129,7 +149,9 @@ def test_path_csv(tmp_path):
     path = load_path_csv(good)
     np.testing.assert_allclose(path.displacement([1.0, 5.0]), [[0, 0.05, 0], [0, 0.1, 0]])
     script = make_script(ARM, path_csv=good)
-    np.testing.assert_allclose(script.wrist_position(PATH_START_S + 3.0)[0], script.start_m + [0, 0.1, 0])
+    np.testing.assert_allclose(
+        script.wrist_position(PATH_START_S + 3.0)[0], script.start_m + [0, 0.1, 0]
+    )
     for text, message in [
         ("t,x,y,z\n0,0,0,0\n", "header"),
         ("t_s,x_m,y_m,z_m\n0,0,0,0\n1,0.1,0\n", "line 3: expected 4 fields"),

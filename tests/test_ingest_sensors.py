@@ -25,7 +25,9 @@ def test_band_imu_offset_noise_and_drift_statistics():
         measured = Rotation.from_quat(imu.measure(t, np.tile(IDENTITY, (n, 1))), scalar_first=True)
         # Remove the heading model (offset + drift) to leave the noise, in the band frame.
         heading = imu.yaw_offset_deg + imu.drift_rate_deg_per_s * t
-        residual = (Rotation.from_euler("z", heading[:, None], degrees=True).inv() * measured).as_rotvec(degrees=True)
+        residual = (
+            Rotation.from_euler("z", heading[:, None], degrees=True).inv() * measured
+        ).as_rotvec(degrees=True)
         noise_deg.append(residual[:, :2])  # x, y: free of the heading random walk
         drift_deg.append(abs(imu.drift_rate_deg_per_s) * 60)
     assert all(abs(o) <= PAPER.max_yaw_offset_deg for o in offsets) and np.std(offsets) > 5
@@ -36,7 +38,9 @@ def test_band_imu_offset_noise_and_drift_statistics():
 def test_ideal_band_is_exact():
     imu = BandImu(PROFILES["ideal"], np.random.default_rng(0))
     q = Rotation.random(20, random_state=1).as_quat(scalar_first=True)
-    np.testing.assert_allclose(np.abs(np.sum(imu.measure(np.arange(20) / 50, q) * q, axis=1)), 1.0, atol=1e-15)
+    np.testing.assert_allclose(
+        np.abs(np.sum(imu.measure(np.arange(20) / 50, q) * q, axis=1)), 1.0, atol=1e-15
+    )
 
 
 def test_bluetooth_link_delay_bunching_and_loss():
@@ -51,8 +55,12 @@ def test_bluetooth_link_delay_bunching_and_loss():
     delay_ms = (delivery - source) / MS
     assert np.all(np.diff(delivery) >= 0)  # in order
     assert delay_ms.min() >= PAPER.base_latency_ms
-    assert delay_ms.max() <= PAPER.base_latency_ms + PAPER.jitter_max_ms + 20 * 3  # bunching adds periods
-    assert np.median(delay_ms) == pytest.approx(PAPER.base_latency_ms + PAPER.jitter_mean_ms * np.log(2), abs=1.5)
+    assert (
+        delay_ms.max() <= PAPER.base_latency_ms + PAPER.jitter_max_ms + 20 * 3
+    )  # bunching adds periods
+    assert np.median(delay_ms) == pytest.approx(
+        PAPER.base_latency_ms + PAPER.jitter_mean_ms * np.log(2), abs=1.5
+    )
     loss = 1 - len(delivered) / n
     assert abs(loss - PAPER.loss_probability) < 4 * np.sqrt(PAPER.loss_probability / n)
     assert link.lost == n - len(delivered)
@@ -63,7 +71,11 @@ def test_bluetooth_link_delay_bunching_and_loss():
 
 def test_ideal_link_delivers_at_the_sampling_time():
     link = BluetoothLink(PROFILES["ideal"], np.random.default_rng(0))
-    assert [link.send(k * 20 * MS, k) for k in range(3)] == [[(0, 0)], [(20 * MS, 1)], [(40 * MS, 2)]]
+    assert [link.send(k * 20 * MS, k) for k in range(3)] == [
+        [(0, 0)],
+        [(20 * MS, 1)],
+        [(40 * MS, 2)],
+    ]
 
 
 def test_tremor_amplitude_and_frequency():
@@ -89,7 +101,9 @@ def test_emg_follows_the_grip_intent():
     synth = EmgSynth(np.random.default_rng(0))
     intent = np.zeros(1200, dtype=bool)
     intent[400:800] = True  # 2 s rest, 2 s fist, 2 s rest at 200 Hz
-    chunks = [synth.generate(intent[i:i + 2]) for i in range(0, 1200, 2)]  # as the device does: 2 per frame
+    chunks = [
+        synth.generate(intent[i : i + 2]) for i in range(0, 1200, 2)
+    ]  # as the device does: 2 per frame
     emg = np.concatenate(chunks)
     assert emg.dtype == np.int8 and emg.shape == (1200, 8)
     rest = np.abs(emg[50:380].astype(float)).mean()
@@ -108,7 +122,9 @@ QUAT_HEADER = "t_s,qu_w,qu_x,qu_y,qu_z,qf_w,qf_x,qf_y,qf_z\n"
 
 def test_csv_replay_keeps_the_original_timing(tmp_path):
     path = tmp_path / "rec.csv"
-    path.write_text(QUAT_HEADER + "10.00,1,0,0,0,1,0,0,0\n10.02,1,0,0,0,0,1,0,0\n10.05,1,0,0,0,1,0,0,0\n")
+    path.write_text(
+        QUAT_HEADER + "10.00,1,0,0,0,1,0,0,0\n10.02,1,0,0,0,0,1,0,0\n10.05,1,0,0,0,1,0,0,0\n"
+    )
     clock = [1_000 * MS]
     device = CsvReplay(path, clock=lambda: clock[0])
     device.connect()
@@ -117,9 +133,12 @@ def test_csv_replay_keeps_the_original_timing(tmp_path):
         clock[0] = device.next_due_ns()
         seen += [(clock[0], s.band, s.source_ts_ns) for s in device.read().imu]
     assert [(w - 1_000 * MS, b, ts - 1_000 * MS) for w, b, ts in seen] == [
-        (0, Band.UPPER, 0), (0, Band.FOREARM, 0),
-        (20 * MS, Band.UPPER, 20 * MS), (20 * MS, Band.FOREARM, 20 * MS),
-        (50 * MS, Band.UPPER, 50 * MS), (50 * MS, Band.FOREARM, 50 * MS),
+        (0, Band.UPPER, 0),
+        (0, Band.FOREARM, 0),
+        (20 * MS, Band.UPPER, 20 * MS),
+        (20 * MS, Band.FOREARM, 20 * MS),
+        (50 * MS, Band.UPPER, 50 * MS),
+        (50 * MS, Band.FOREARM, 50 * MS),
     ]
 
 

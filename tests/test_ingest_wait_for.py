@@ -14,9 +14,26 @@ KEYS = SessionKeys("waitfor")
 def test_ingest_waits_for_liveliness_of_named_services(router_endpoint, zsession):
     got = []
     Bus(zsession, "test").subscribe(KEYS.imu_forearm, ImuSample, lambda m, k: got.append(m))
-    proc = subprocess.Popen([sys.executable, "-m", "sim", "-m", "client", "-e", router_endpoint,
-                             "--no-multicast-scouting", "--session", KEYS.session, "--profile", "ideal",
-                             "--duration", "3", "--wait-for", "robot"])
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sim",
+            "-m",
+            "client",
+            "-e",
+            router_endpoint,
+            "--no-multicast-scouting",
+            "--session",
+            KEYS.session,
+            "--profile",
+            "ideal",
+            "--duration",
+            "3",
+            "--wait-for",
+            "robot",
+        ]
+    )
     try:
         time.sleep(6.0)  # start-up plus several polls: nothing may be published yet
         assert got == [] and proc.poll() is None

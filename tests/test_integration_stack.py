@@ -29,15 +29,23 @@ def write_line_path(path, dy_m=0.10, move_s=2.0, hold_s=2.5):
 
 @pytest.mark.parametrize("filter_name", ["paper", "best"])
 def test_robot_follows_a_10cm_wrist_displacement(tmp_path, filter_name):
-    opts = StackOptions(session=f"it_{filter_name}", path=write_line_path(tmp_path / "line.csv"),
-                        profile="ideal", filter=filter_name, duration_s=13.0, log_dir=tmp_path / "logs")
+    opts = StackOptions(
+        session=f"it_{filter_name}",
+        path=write_line_path(tmp_path / "line.csv"),
+        profile="ideal",
+        filter=filter_name,
+        duration_s=13.0,
+        log_dir=tmp_path / "logs",
+    )
     run = run_stack(opts, probe=attach_board)
     result, stack = run.result, run.stack
     final_human, final_robot = result.human_m[-1], result.robot_m[-1]
     assert abs(final_human[1] - 0.10) < 1e-3, "the operator did not move 10 cm"
     assert np.linalg.norm(final_robot - final_human) < 0.005, (final_human, final_robot)
     assert stack.restarts == {}
-    assert fault_counters(run.probes[opts.session].report(time.time_ns())) == {}, "a clean run counts no faults"
+    assert fault_counters(run.probes[opts.session].report(time.time_ns())) == {}, (
+        "a clean run counts no faults"
+    )
 
 
 def test_malformed_messages_on_every_key_are_dropped_and_services_live_on(tmp_path):
@@ -50,9 +58,25 @@ def test_malformed_messages_on_every_key_are_dropped_and_services_live_on(tmp_pa
         bus = Bus(stack.session, "test")
         bus.subscribe(keys.stats_all, ServiceStats, lambda m, k: stats.__setitem__(m.service, m))
         board = attach_board(bus, keys)
-        targets = [keys.imu_upper, keys.imu_forearm, keys.emg_raw, keys.emg_model, keys.grip, keys.arm_increment,
-                   keys.robot_target, keys.robot_state, keys.command]
-        payloads = [b"", b"\x00\xff" * 50, b"{}", b'{"schema_version": 99}', b"[1,2,3]", b'{"seq": NaN}']
+        targets = [
+            keys.imu_upper,
+            keys.imu_forearm,
+            keys.emg_raw,
+            keys.emg_model,
+            keys.grip,
+            keys.arm_increment,
+            keys.robot_target,
+            keys.robot_state,
+            keys.command,
+        ]
+        payloads = [
+            b"",
+            b"\x00\xff" * 50,
+            b"{}",
+            b'{"schema_version": 99}',
+            b"[1,2,3]",
+            b'{"seq": NaN}',
+        ]
         for key in targets:
             for p in payloads:
                 stack.session.put(key, p)
@@ -60,9 +84,14 @@ def test_malformed_messages_on_every_key_are_dropped_and_services_live_on(tmp_pa
         for name in PIPELINE:
             assert stack.procs[name].poll() is None, f"{name} died on malformed input"
             assert stack.is_alive(name)
-        dropped = {name: sum(v for k, v in s.counters.items() if k.startswith("dropped:")) for name, s in stats.items()}
+        dropped = {
+            name: sum(v for k, v in s.counters.items() if k.startswith("dropped:"))
+            for name, s in stats.items()
+        }
         # Every service counted the garbage on the keys it subscribes to.
         for name in PIPELINE:
             assert dropped.get(name, 0) >= len(payloads), (name, dropped)
-        faults = fault_counters(board.report(time.time_ns()))  # what `teleop status` shows in yellow
+        faults = fault_counters(
+            board.report(time.time_ns())
+        )  # what `teleop status` shows in yellow
         assert {k.split(":")[0] for k in faults} >= set(PIPELINE), faults

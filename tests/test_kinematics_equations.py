@@ -35,7 +35,11 @@ def test_eq1_eq2_wrist_position_matches_scipy_rotation():
         # Upper arm to the left (+90° about z), forearm forward: an L in the horizontal plane.
         (_q(Rotation.from_euler("z", 90, degrees=True)), IDENTITY, (0.25, 0.30, 0.0)),
         # A band's roll about its own x axis does not move the wrist.
-        (_q(Rotation.from_euler("x", 70, degrees=True)), _q(Rotation.from_euler("x", -40, degrees=True)), (0.55, 0, 0)),
+        (
+            _q(Rotation.from_euler("x", 70, degrees=True)),
+            _q(Rotation.from_euler("x", -40, degrees=True)),
+            (0.55, 0, 0),
+        ),
     ],
 )
 def test_eq2_hand_worked_cases(q_u, q_f, wrist):
@@ -56,9 +60,13 @@ def test_eq3_eq4_increments_hand_worked():
     np.testing.assert_allclose(second.delta_q, q_up, atol=1e-12)
 
     # A further 30° about z (in Σ_S, applied on the left): ΔQ_F is that rotation.
-    q_next = _q(Rotation.from_euler("z", 30, degrees=True) * Rotation.from_euler("y", -90, degrees=True))
+    q_next = _q(
+        Rotation.from_euler("z", 30, degrees=True) * Rotation.from_euler("y", -90, degrees=True)
+    )
     third = tracker.update(2, (0.30, 0.0, 0.25), q_next)
-    np.testing.assert_allclose(third.delta_q, _q(Rotation.from_euler("z", 30, degrees=True)), atol=1e-12)
+    np.testing.assert_allclose(
+        third.delta_q, _q(Rotation.from_euler("z", 30, degrees=True)), atol=1e-12
+    )
     np.testing.assert_allclose(third.delta_p_m, 0.0, atol=1e-15)
 
 
@@ -69,7 +77,9 @@ def test_increments_compose_back_to_the_pose():
     rotations = Rotation.random(30, random_state=4)
     positions = rng.normal(size=(30, 3)) * 0.1
     incs = [tracker.update(i, p, _q(r)) for i, (p, r) in enumerate(zip(positions, rotations))]
-    np.testing.assert_allclose(np.sum([i.delta_p_m for i in incs], axis=0), positions[-1] - positions[0], atol=1e-12)
+    np.testing.assert_allclose(
+        np.sum([i.delta_p_m for i in incs], axis=0), positions[-1] - positions[0], atol=1e-12
+    )
     q = Rotation.from_quat(incs[0].forearm_quaternion, scalar_first=True)
     for inc in incs[1:]:
         assert inc.delta_q[0] >= 0  # the short way round

@@ -32,7 +32,9 @@ def test_calibration_recovers_known_yaw_offsets(yaw_u, yaw_f):
     noise = lambda: Rotation.from_rotvec(rng.normal(0, np.radians(0.3), 3))  # noqa: E731
     result = None
     for k in range(60):  # 50 Hz: the sample at 1.0 s closes the window
-        result = cal.add(k * 20 * MS, _q(_yaw(yaw_u) * noise()), _q(_yaw(yaw_f) * noise())) or result
+        result = (
+            cal.add(k * 20 * MS, _q(_yaw(yaw_u) * noise()), _q(_yaw(yaw_f) * noise())) or result
+        )
     assert result is not None and result.samples == 50
     # C_b = R_ref ⊗ mean^-1 undoes the offset: C_b ≈ Rz(-yaw).
     assert angle_between(_q(result.offset_upper), _q(_yaw(-yaw_u))) < np.radians(0.2)
@@ -40,7 +42,10 @@ def test_calibration_recovers_known_yaw_offsets(yaw_u, yaw_f):
     np.testing.assert_allclose(result.yaw_deg, (-yaw_u, -yaw_f), atol=0.2)
     assert result.still
     # Corrected = C_b ⊗ Q_meas: any pose measured through the offset comes back to the truth.
-    true_u, true_f = Rotation.from_euler("yz", [40, 20], degrees=True), Rotation.from_euler("y", -80, degrees=True)
+    true_u, true_f = (
+        Rotation.from_euler("yz", [40, 20], degrees=True),
+        Rotation.from_euler("y", -80, degrees=True),
+    )
     q_u, q_f = cal.correct(_q(_yaw(yaw_u) * true_u), _q(_yaw(yaw_f) * true_f))
     assert angle_between(q_u, _q(true_u)) < np.radians(0.2)
     assert angle_between(q_f, _q(true_f)) < np.radians(0.2)
@@ -67,7 +72,9 @@ def test_slerp_matches_scipy():
 
     rotations = Rotation.random(20, random_state=11)
     close = rotations[:10] * Rotation.from_rotvec(np.full((10, 3), 1e-4))  # the near-equal branch
-    for r0, r1 in [(rotations[i], rotations[i + 10]) for i in range(10)] + list(zip(rotations[:10], close)):
+    for r0, r1 in [(rotations[i], rotations[i + 10]) for i in range(10)] + list(
+        zip(rotations[:10], close)
+    ):
         for fraction in (0.0, 0.3, 0.5, 1.0):
             expected = Slerp([0, 1], Rotation.concatenate([r0, r1]))(fraction)
             q0, q1 = _q(r0), -_q(r1)  # the sign of q1 must not matter
@@ -111,8 +118,12 @@ def test_pairing_drops_stale_duplicate_and_unpaired_samples():
     assert pairer.add_upper(80 * MS, IDENTITY) == []  # stale
     assert pairer.add_forearm(400 * MS, IDENTITY) == []  # upper arm silent for 300 ms: unpaired
     assert pairer.counts == {
-        "paired_exact": 1, "dropped_duplicate_forearm": 1, "dropped_stale_forearm": 1,
-        "dropped_duplicate_upper": 1, "dropped_stale_upper": 1, "dropped_unpaired": 1,
+        "paired_exact": 1,
+        "dropped_duplicate_forearm": 1,
+        "dropped_stale_forearm": 1,
+        "dropped_duplicate_upper": 1,
+        "dropped_stale_upper": 1,
+        "dropped_unpaired": 1,
     }
 
 
@@ -170,7 +181,9 @@ def test_pipeline_on_the_virtual_operator_with_the_paper_profile():
     clock = [0]
     device = VirtualOperator(make_script(ARM, "circle"), "paper", seed=5, clock=lambda: clock[0])
     device.connect()
-    pipeline = KinematicsPipeline(ARM, shoulder_rise_m_per_deg=0.0)  # the paper's world: a fixed shoulder
+    pipeline = KinematicsPipeline(
+        ARM, shoulder_rise_m_per_deg=0.0
+    )  # the paper's world: a fixed shoulder
     incs, truth = [], []
     while clock[0] < 12e9:
         clock[0] = device.next_due_ns()
@@ -187,7 +200,9 @@ def test_pipeline_on_the_virtual_operator_with_the_paper_profile():
     p_inc = np.array([i.wrist_position_m for i in incs])
     # The increments carry the sampling instants estimated from the arrival stamps: the link's
     # smallest delay (8 ms) later than the truth's.
-    expected = np.column_stack([np.interp(t_inc - 8_000_000, t_truth, p_truth[:, k]) for k in range(3)])
+    expected = np.column_stack(
+        [np.interp(t_inc - 8_000_000, t_truth, p_truth[:, k]) for k in range(3)]
+    )
     error = np.linalg.norm(p_inc - expected, axis=1)
     assert np.sqrt(np.mean(error**2)) < 0.006  # noise 0.3°/axis: ~2 mm per axis
     assert len(incs) > 0.9 * (12 - 1) * 50  # at the IMU rate, minus the 1 % lost

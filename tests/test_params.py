@@ -24,7 +24,9 @@ MODELS = [SyncParams, KinematicsParams, EmgParams, IngestParams, ViewerParams]
 def test_every_field_has_a_default_and_a_description(model):
     params = model()
     listed = list(rows(params))
-    assert listed and all(r.description for r in listed), [r.name for r in listed if not r.description]
+    assert listed and all(r.description for r in listed), [
+        r.name for r in listed if not r.description
+    ]
     assert all(r.value == r.default for r in listed)
 
 
@@ -53,16 +55,25 @@ def test_a_file_sets_a_nested_filter_parameter(tmp_path):
     assert p.smoother().params.robot_lead_s == 0.0
 
 
-@pytest.mark.parametrize("text, says", [
-    ("windw: 4\n", "unknown field 'windw' (did you mean window?)"),
-    ("best:\n  robot_lead: 0.01\n", "unknown field 'best.robot_lead' (did you mean robot_lead_s?)"),
-    ("window: 0\n", "window: Input should be greater than or equal to 1 (got 0)"),
-    ("best:\n  position_noise_m: -1\n", "best.position_noise_m: Input should be greater than 0 (got -1)"),
-    ("scale: .nan\n", "scale: Input should be a finite number"),
-    ("filter: kalman\n", "filter: Input should be 'paper' or 'best' (got 'kalman')"),
-    ("- 1\n- 2\n", "Input should be a valid dictionary"),
-    ("scale: [1\n", "cannot read it"),
-])
+@pytest.mark.parametrize(
+    "text, says",
+    [
+        ("windw: 4\n", "unknown field 'windw' (did you mean window?)"),
+        (
+            "best:\n  robot_lead: 0.01\n",
+            "unknown field 'best.robot_lead' (did you mean robot_lead_s?)",
+        ),
+        ("window: 0\n", "window: Input should be greater than or equal to 1 (got 0)"),
+        (
+            "best:\n  position_noise_m: -1\n",
+            "best.position_noise_m: Input should be greater than 0 (got -1)",
+        ),
+        ("scale: .nan\n", "scale: Input should be a finite number"),
+        ("filter: kalman\n", "filter: Input should be 'paper' or 'best' (got 'kalman')"),
+        ("- 1\n- 2\n", "Input should be a valid dictionary"),
+        ("scale: [1\n", "cannot read it"),
+    ],
+)
 def test_a_bad_file_is_a_usage_error_that_says_what_is_wrong(tmp_path, text, says):
     (tmp_path / "p.yaml").write_text(text)
     with pytest.raises(typer.BadParameter) as info:
@@ -93,22 +104,36 @@ def test_a_service_refuses_a_bad_params_file_without_a_traceback(tmp_path):
     (tmp_path / "p.yaml").write_text("windw: 4\n")
     result = CliRunner().invoke(single_command_app(main), ["--params", str(tmp_path / "p.yaml")])
     assert result.exit_code == 2, result.output
-    assert "unknown field 'windw' (did you mean window?)" in result.output and "Traceback" not in result.output
+    assert (
+        "unknown field 'windw' (did you mean window?)" in result.output
+        and "Traceback" not in result.output
+    )
 
 
 def test_teleop_params_prints_a_table_and_files_to_pass_back(tmp_path):
     runner = CliRunner()
     table = runner.invoke(app, ["params", "kinematics"], env={"COLUMNS": "200"})
     assert table.exit_code == 0, table.output
-    for cell in ("upper_arm_m", "0.3", "m", "upper arm length l_U, shoulder to elbow [m]", "rezero_s"):
+    for cell in (
+        "upper_arm_m",
+        "0.3",
+        "m",
+        "upper arm length l_U, shoulder to elbow [m]",
+        "rezero_s",
+    ):
         assert cell in table.output
     written = runner.invoke(app, ["params", "sync", "--yaml"])
     assert written.exit_code == 0, written.output
-    assert "# sliding-average window N of the paper filter [increments]\nwindow: 10\n" in written.output
+    assert (
+        "# sliding-average window N of the paper filter [increments]\nwindow: 10\n"
+        in written.output
+    )
     edited = yaml.safe_load(written.output) | {"window": 5}
     (tmp_path / "mine.yaml").write_text(yaml.safe_dump(edited))
     assert SyncParams.from_file(tmp_path / "mine.yaml") == SyncParams(window=5)
-    shown = runner.invoke(app, ["params", "sync", "--params", str(tmp_path / "mine.yaml")], env={"COLUMNS": "200"})
+    shown = runner.invoke(
+        app, ["params", "sync", "--params", str(tmp_path / "mine.yaml")], env={"COLUMNS": "200"}
+    )
     assert shown.exit_code == 0 and "value" in shown.output
     as_json = runner.invoke(app, ["params", "emg", "--json"])
     assert json.loads(as_json.output) == EmgParams().model_dump(mode="json")

@@ -65,8 +65,10 @@ TELEOP = str(Path(sys.executable).with_name("teleop"))
 MAX_ALLOWANCE_MM = 5.0
 #: The increments' period [ms]: a missing increment leaves the sync on the previous one this long.
 INCREMENT_PERIOD_MS = 20.0
-SUMMARY = re.compile(r"robot path: (\d+) recorded states over ([\d.]+) s, TCP travel ([\d.]+) mm; "
-                     r"replayed path within ([\d.]+) mm .*?; (\d+)% of the recorded source instants shared")
+SUMMARY = re.compile(
+    r"robot path: (\d+) recorded states over ([\d.]+) s, TCP travel ([\d.]+) mm; "
+    r"replayed path within ([\d.]+) mm .*?; (\d+)% of the recorded source instants shared"
+)
 ROBOT_ALONE = [arg for key in ROBOT_BRIDGE_INPUTS for arg in ("--only", key)]
 
 
@@ -74,8 +76,13 @@ ROBOT_ALONE = [arg for key in ROBOT_BRIDGE_INPUTS for arg in ("--only", key)]
 def live_recording(tmp_path_factory) -> Path:
     """A live run of the line, recorded; its services stopped."""
     tmp_path = tmp_path_factory.mktemp("roundtrip")
-    opts = StackOptions(session="live", path=write_line_path(tmp_path / "line.csv", hold_s=1.0), profile="ideal",
-                        filter="best", duration_s=10.5)
+    opts = StackOptions(
+        session="live",
+        path=write_line_path(tmp_path / "line.csv", hold_s=1.0),
+        profile="ideal",
+        filter="best",
+        duration_s=10.5,
+    )
     specs = opts.specs_by_name()
     ingest = specs["ingest"]
     ingest.args += ["--wait-for", "robot,sync,kinematics,recorder"]
@@ -84,8 +91,11 @@ def live_recording(tmp_path_factory) -> Path:
         flags = ["-m", "client", "-e", stack.endpoint, "--no-multicast-scouting"]
         live = [stack.start(specs[name]) for name in ("robot", "sync", "kinematics")]
         with open(tmp_path / "logs" / "record.log", "wb") as record_log:
-            recorder = subprocess.Popen([TELEOP, "record", str(mcap), *flags, "--session", "live"],
-                                        stdout=record_log, stderr=subprocess.STDOUT)
+            recorder = subprocess.Popen(
+                [TELEOP, "record", str(mcap), *flags, "--session", "live"],
+                stdout=record_log,
+                stderr=subprocess.STDOUT,
+            )
             try:
                 stack.wait_alive(live)
                 stack.start(ingest)
@@ -112,15 +122,30 @@ def peak_speed_m_s(mcap: Path) -> float:
     return float((np.linalg.norm(np.diff(p, axis=0), axis=1)[keep] / np.diff(t)[keep]).max())
 
 
-def _replay_into_fresh(mcap: Path, services: list[ServiceSpec], replay_args: list[str],
-                       max_deviation_mm: float = 1.0) -> str:
+def _replay_into_fresh(
+    mcap: Path, services: list[ServiceSpec], replay_args: list[str], max_deviation_mm: float = 1.0
+) -> str:
     """Start ``services`` in session ``again``, replay the recording into it with --compare; the report."""
     with Stack("again", log_dir=mcap.parent / "logs-again") as stack:
         flags = ["-m", "client", "-e", stack.endpoint, "--no-multicast-scouting"]
         stack.wait_alive([stack.start(spec) for spec in services])
-        replay = subprocess.run([TELEOP, "replay", str(mcap), *flags, "--to-session", "again", "--compare",
-                                 "--tolerance-mm", f"{max_deviation_mm:g}", *replay_args],
-                                capture_output=True, text=True, timeout=120)
+        replay = subprocess.run(
+            [
+                TELEOP,
+                "replay",
+                str(mcap),
+                *flags,
+                "--to-session",
+                "again",
+                "--compare",
+                "--tolerance-mm",
+                f"{max_deviation_mm:g}",
+                *replay_args,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
     report = " ".join(replay.stderr.split())
     print(report)
     found = SUMMARY.search(report)
@@ -132,14 +157,18 @@ def _replay_into_fresh(mcap: Path, services: list[ServiceSpec], replay_args: lis
     took = re.search(r"the replayed sync took \d+ increments within ([\d.]+) ms", report)
     if took:
         offset_ms = max(offset_ms, float(took.group(1)))
-    missing = re.search(r"the recording misses \d+ increments \(seq gaps\), (\d+) of them taken", report)
+    missing = re.search(
+        r"the recording misses \d+ increments \(seq gaps\), (\d+) of them taken", report
+    )
     if missing and int(missing.group(1)):
         offset_ms = max(offset_ms, INCREMENT_PERIOD_MS)
     allowance_mm = peak_speed_m_s(mcap) * offset_ms  # m/s · ms = mm
     print(f"timing allowance: {allowance_mm:.3f} mm ({offset_ms:.1f} ms at the peak speed)")
     assert allowance_mm <= MAX_ALLOWANCE_MM, f"the replay went {offset_ms:.0f} ms off: {report}"
     compared, span_s, travel_mm, deviation_mm, shared_percent = (float(g) for g in found.groups())
-    assert compared > 400 and span_s > 4.0, report  # the whole engagement: from the engage to the final hold
+    assert compared > 400 and span_s > 4.0, (
+        report
+    )  # the whole engagement: from the engage to the final hold
     assert travel_mm > 95.0, report  # the robot drew the 10 cm line
     assert deviation_mm < max_deviation_mm + allowance_mm, report
     assert shared_percent >= 90, report  # both robots followed the same inputs at the same instants
@@ -148,19 +177,33 @@ def _replay_into_fresh(mcap: Path, services: list[ServiceSpec], replay_args: lis
     return report
 
 
-def test_a_replayed_recording_drives_a_fresh_robot_along_the_recorded_path_within_1mm(live_recording):
-    report = _replay_into_fresh(live_recording, [ServiceSpec("robot", session="again")], ROBOT_ALONE)
-    assert "the replayed sync" not in report  # no sync ran: the robot alone followed the recorded targets
+def test_a_replayed_recording_drives_a_fresh_robot_along_the_recorded_path_within_1mm(
+    live_recording,
+):
+    report = _replay_into_fresh(
+        live_recording, [ServiceSpec("robot", session="again")], ROBOT_ALONE
+    )
+    assert (
+        "the replayed sync" not in report
+    )  # no sync ran: the robot alone followed the recorded targets
 
 
-def test_replayed_increments_drive_a_fresh_sync_and_robot_along_the_recorded_path_within_2_5mm(live_recording):
+def test_replayed_increments_drive_a_fresh_sync_and_robot_along_the_recorded_path_within_2_5mm(
+    live_recording,
+):
     # The sync's target depends on when each increment arrives (it carries the newest estimate
     # forward until the next comes), so its replay is held to 2.5 mm, not the robot's 1 mm: 0.07-0.14
     # mm max on a quiet host and beside normal-priority CPU hogs (five runs, 2026-12-14); 1.0-1.5 mm
     # in 3 of 14 runs beside other processes' real-time loops (the session before); a replay that
     # loses or misplaces increments is off by tens of mm. A loaded host's late takes are allowed
     # for as measured (the module doc).
-    report = _replay_into_fresh(live_recording, [ServiceSpec("robot", session="again"),
-                                                 ServiceSpec("sync", ["--filter", "best"], session="again")], [],
-                                max_deviation_mm=2.5)
+    report = _replay_into_fresh(
+        live_recording,
+        [
+            ServiceSpec("robot", session="again"),
+            ServiceSpec("sync", ["--filter", "best"], session="again"),
+        ],
+        [],
+        max_deviation_mm=2.5,
+    )
     assert "the replayed sync took" in report  # the sync ran and took the replayed increments

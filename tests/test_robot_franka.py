@@ -18,7 +18,14 @@ import pytest
 from common.bus import Bus
 from common.rate import request_realtime
 from schemas.keys import SessionKeys
-from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget, ServiceStats
+from schemas.messages import (
+    Command,
+    CommandKind,
+    RobotState,
+    RobotStatus,
+    RobotTarget,
+    ServiceStats,
+)
 from teleop.stack import ServiceSpec, Stack
 from tests.waiting import wait_for
 
@@ -41,7 +48,9 @@ class Driver:
         self.stats: list[ServiceStats] = []
         self._lock = threading.Lock()
         self.bus.subscribe(self.keys.robot_state, RobotState, self._on_state)
-        self.bus.subscribe(self.keys.stats("robot"), ServiceStats, lambda m, _k: self.stats.append(m))
+        self.bus.subscribe(
+            self.keys.stats("robot"), ServiceStats, lambda m, _k: self.stats.append(m)
+        )
         self._targets = self.bus.publisher(self.keys.robot_target)
         self._commands = self.bus.publisher(self.keys.command)
         self._seq = 0
@@ -76,12 +85,18 @@ class Driver:
         self.engaged = engaged
         self._path = path
 
-    def command(self, kind: CommandKind, until=None, timeout_s: float = 5.0, what: str = "") -> None:
+    def command(
+        self, kind: CommandKind, until=None, timeout_s: float = 5.0, what: str = ""
+    ) -> None:
         """Send ``kind``; with ``until``, again every 0.1 s until it holds, as ``teleop estop`` does (a
         command is a sample like any other: one can be lost)."""
         deadline = time.monotonic() + timeout_s
         while True:
-            self._commands.put(Command(session=SESSION, seq=0, source_ts_ns=time.time_ns(), kind=kind, issuer="test"))
+            self._commands.put(
+                Command(
+                    session=SESSION, seq=0, source_ts_ns=time.time_ns(), kind=kind, issuer="test"
+                )
+            )
             if until is None:
                 return
             for _ in range(10):
@@ -89,7 +104,9 @@ class Driver:
                     return
                 time.sleep(0.01)
             if time.monotonic() > deadline:
-                pytest.fail(f"timed out waiting for {what or kind.value} (status {self.last.status.name})")
+                pytest.fail(
+                    f"timed out waiting for {what or kind.value} (status {self.last.status.name})"
+                )
 
     def engage_here(self) -> np.ndarray:
         """A fresh engagement where the TCP is (as the sync latches one): disengaged targets, then engaged."""
@@ -108,9 +125,17 @@ class Driver:
             if path is not None and self.quaternion is not None:
                 p = path(time.monotonic() - self._t0)
                 self._seq += 1
-                self._targets.put(RobotTarget(session=SESSION, seq=self._seq, source_ts_ns=time.time_ns(),
-                                              position_m=tuple(float(c) for c in p), quaternion=self.quaternion,
-                                              gripper_closed=self.gripper_closed, engaged=self.engaged))
+                self._targets.put(
+                    RobotTarget(
+                        session=SESSION,
+                        seq=self._seq,
+                        source_ts_ns=time.time_ns(),
+                        position_m=tuple(float(c) for c in p),
+                        quaternion=self.quaternion,
+                        gripper_closed=self.gripper_closed,
+                        engaged=self.engaged,
+                    )
+                )
             next_t += 0.001
             time.sleep(max(0.0, next_t - time.monotonic()))
 
@@ -127,8 +152,18 @@ def franka(tmp_path_factory):
     log_dir = tmp_path_factory.mktemp("franka")
     with Stack(SESSION, log_dir=log_dir) as stack:
         host = stack.start_franky_sim(reflex_z_min_m=REFLEX_Z_M)
-        robot = ServiceSpec("robot", ["--backend", "franka", "--robot-ip", host, "--start-tcp",
-                                      ",".join(map(str, START_TCP_M))], restart=False)
+        robot = ServiceSpec(
+            "robot",
+            [
+                "--backend",
+                "franka",
+                "--robot-ip",
+                host,
+                "--start-tcp",
+                ",".join(map(str, START_TCP_M)),
+            ],
+            restart=False,
+        )
         stack.wait_alive([stack.start(robot)], timeout_s=90)
         driver = Driver(stack)
         wait_for(lambda: len(driver.states) > 5, 30, "the first robot states")
@@ -164,7 +199,9 @@ def test_a_10cm_line_is_drawn_within_5mm(franka):
     path = [np.array(s.ee_position_m) for s in franka.states_since(t0)]
     assert len(path) > 200, "RobotState at 100 Hz"
     off = [_distance_to_segment(p, start, goal) for p in path]
-    assert max(off) < 0.005, f"{max(off) * 1e3:.1f} mm off the line at {path[int(np.argmax(off))].round(4)}"
+    assert max(off) < 0.005, (
+        f"{max(off) * 1e3:.1f} mm off the line at {path[int(np.argmax(off))].round(4)}"
+    )
     assert np.linalg.norm(path[-1] - goal) < 0.005
     assert franka.last.status is RobotStatus.OK and franka.last.engaged
 
@@ -177,7 +214,9 @@ def test_a_stale_target_stream_holds_the_arm_within_100ms(franka):
     stopped = time.time_ns()
     wait_for(lambda: franka.last.status is RobotStatus.STALE_TARGET, 2, "STALE_TARGET")
     stale = [s for s in franka.states_since(stopped) if s.status is RobotStatus.STALE_TARGET]
-    assert (stale[0].measured_ts_ns - stopped) / 1e9 < 0.1 + 0.05  # the watchdog, plus one state period and the bus
+    assert (
+        stale[0].measured_ts_ns - stopped
+    ) / 1e9 < 0.1 + 0.05  # the watchdog, plus one state period and the bus
     time.sleep(0.5)
     held = franka.tcp()
     time.sleep(0.5)
@@ -195,7 +234,11 @@ def test_estop_holds_and_reset_leaves_it_disengaged(franka):
         franka.command(CommandKind.ENGAGE)
         time.sleep(0.1)
     assert franka.last.status is RobotStatus.ESTOP and np.linalg.norm(franka.tcp() - held) < 1e-3
-    franka.command(CommandKind.RESET, lambda: franka.last.status is RobotStatus.NOT_ENGAGED, what="NOT_ENGAGED after RESET")
+    franka.command(
+        CommandKind.RESET,
+        lambda: franka.last.status is RobotStatus.NOT_ENGAGED,
+        what="NOT_ENGAGED after RESET",
+    )
     assert not franka.last.engaged
     franka.engage_here()
     wait_for(lambda: franka.last.status is RobotStatus.OK, 2, "following again")
@@ -204,18 +247,33 @@ def test_estop_holds_and_reset_leaves_it_disengaged(franka):
 def test_a_reflex_is_reported_latched_and_recovered_on_reset(franka):
     start = franka.engage_here()
     faults = franka.counter("robot_faults")
-    down = np.array([start[0], start[1], 0.04])  # inside the workspace box, below the arm's reflex floor
+    down = np.array(
+        [start[0], start[1], 0.04]
+    )  # inside the workspace box, below the arm's reflex floor
     franka.follow(_line(start, down - start, 1.5))
-    wait_for(lambda: franka.last.status is RobotStatus.ROBOT_FAULT, 5,
-             lambda: f"ROBOT_FAULT (status {franka.last.status.name}, tcp {franka.tcp().round(3)})")
+    wait_for(
+        lambda: franka.last.status is RobotStatus.ROBOT_FAULT,
+        5,
+        lambda: f"ROBOT_FAULT (status {franka.last.status.name}, tcp {franka.tcp().round(3)})",
+    )
     assert franka.tcp()[2] > 0.04, "the reflex stopped the arm before the target"
-    wait_for(lambda: franka.counter("robot_faults") == faults + 1, 3, "the fault counted in the robot's stats")
+    wait_for(
+        lambda: franka.counter("robot_faults") == faults + 1,
+        3,
+        "the fault counted in the robot's stats",
+    )
     franka.follow(lambda t: start, engaged=False)
     time.sleep(0.1)
     franka.follow(lambda t: start)
     time.sleep(0.5)
-    assert franka.last.status is RobotStatus.ROBOT_FAULT and not franka.last.engaged, "latched until RESET"
-    franka.command(CommandKind.RESET, lambda: franka.last.status is RobotStatus.NOT_ENGAGED, what="recovered: NOT_ENGAGED")
+    assert franka.last.status is RobotStatus.ROBOT_FAULT and not franka.last.engaged, (
+        "latched until RESET"
+    )
+    franka.command(
+        CommandKind.RESET,
+        lambda: franka.last.status is RobotStatus.NOT_ENGAGED,
+        what="recovered: NOT_ENGAGED",
+    )
     here = franka.engage_here()
     franka.follow(_line(here, start - here, 1.5))
     time.sleep(2.0)
@@ -226,8 +284,14 @@ def test_the_gripper_closes_on_a_grasp_decision_and_opens_on_release(franka):
     franka.engage_here()
     assert franka.last.gripper_width_m > 0.03
     franka.gripper_closed = True
-    wait_for(lambda: franka.last.gripper_width_m < 0.005, 5,
-             lambda: f"the gripper closed (width {franka.last.gripper_width_m:.4f} m)")
+    wait_for(
+        lambda: franka.last.gripper_width_m < 0.005,
+        5,
+        lambda: f"the gripper closed (width {franka.last.gripper_width_m:.4f} m)",
+    )
     franka.gripper_closed = False
-    wait_for(lambda: franka.last.gripper_width_m > 0.07, 5,
-             lambda: f"the gripper opened (width {franka.last.gripper_width_m:.4f} m)")
+    wait_for(
+        lambda: franka.last.gripper_width_m > 0.07,
+        5,
+        lambda: f"the gripper opened (width {franka.last.gripper_width_m:.4f} m)",
+    )

@@ -37,7 +37,9 @@ class IkRun:
             assert np.all(np.abs(dq) <= caps + 1e-12), "joint step cap exceeded"
             lo, hi = self.lower + self.margin, self.upper - self.margin
             inside = (self.q >= lo) & (self.q <= hi)
-            assert np.all(~inside | ((step.q >= lo - 1e-12) & (step.q <= hi + 1e-12))), "entered the margin"
+            assert np.all(~inside | ((step.q >= lo - 1e-12) & (step.q <= hi + 1e-12))), (
+                "entered the margin"
+            )
             assert np.all((step.q >= self.lower) & (step.q <= self.upper)), "joint limit exceeded"
             after = self.ik.tcp_pose(step.q)
             # first-order TCP step cap; the chord of a 1 mm arc differs by far less than 5 %
@@ -77,7 +79,9 @@ def test_joint_limit_stops_a_joint_at_its_margin_and_the_others_keep_going(arm):
     assert RobotStatus.JOINT_LIMIT in run.statuses
     assert run.q[6] == pytest.approx(arm.upperPositionLimit[6] - run.margin, abs=1e-9)
     reached = run.ik.tcp_pose(run.q)
-    assert np.linalg.norm(reached.translation - home.translation) < 0.01  # position kept while turning
+    assert (
+        np.linalg.norm(reached.translation - home.translation) < 0.01
+    )  # position kept while turning
 
 
 def test_singular_stretched_pose_slows_then_halts_and_backing_out_is_allowed(arm):
@@ -85,7 +89,10 @@ def test_singular_stretched_pose_slows_then_halts_and_backing_out_is_allowed(arm
     home = pose_at(arm, panda.HOME_Q)
     run = IkRun(arm, p)
     run.run(np.array([0.8, 0.0, 0.3]), home.rotation, 3000)  # out of reach: the arm stretches
-    assert RobotStatus.SINGULARITY_SLOWDOWN in run.statuses and RobotStatus.SINGULARITY_HALT in run.statuses
+    assert (
+        RobotStatus.SINGULARITY_SLOWDOWN in run.statuses
+        and RobotStatus.SINGULARITY_HALT in run.statuses
+    )
     assert run.max_cond <= p.singularity_halt_cond
     assert run.last.condition > p.singularity_slowdown_cond
     stretched = run.q.copy()
@@ -109,7 +116,9 @@ def test_ik_starting_at_a_singularity_can_leave_it(arm):
 def test_step_caps_bound_joint_and_tcp_motion_towards_a_far_target(arm):
     home = pose_at(arm, panda.HOME_Q)
     run = IkRun(arm)
-    run.run(home.translation + np.array([0.0, 0.35, -0.2]), home.rotation, 200)  # caps checked per tick
+    run.run(
+        home.translation + np.array([0.0, 0.35, -0.2]), home.rotation, 200
+    )  # caps checked per tick
     moved = run.ik.tcp_pose(run.q).translation - home.translation
     assert np.linalg.norm(moved) <= 200 * 1e-3 + 1e-9
     assert np.linalg.norm(moved) > 0.05, "the target is reachable: the arm must move"

@@ -20,7 +20,9 @@ def arm():
 
 
 def random_configurations(arm, n, seed=3):
-    return np.random.default_rng(seed).uniform(arm.lowerPositionLimit, arm.upperPositionLimit, (n, 7))
+    return np.random.default_rng(seed).uniform(
+        arm.lowerPositionLimit, arm.upperPositionLimit, (n, 7)
+    )
 
 
 def test_the_chain_kinematics_are_pinocchios(arm):
@@ -40,11 +42,16 @@ def test_jacobi_gives_the_singular_values_and_an_orthonormal_basis_from_any_star
     rng = np.random.default_rng(5)
     for q in random_configurations(arm, 50):
         J = ik.jacobian(q)
-        for start in (np.eye(7), np.linalg.qr(rng.normal(size=(7, 7)))[0]):  # identity or any orthogonal guess
+        for start in (
+            np.eye(7),
+            np.linalg.qr(rng.normal(size=(7, 7)))[0],
+        ):  # identity or any orthogonal guess
             V = start.copy()
             sigma_sq = kernel.symmetric_eigen(J.T @ J, V)
             s = np.linalg.svd(J, compute_uv=False)
-            np.testing.assert_allclose(np.sqrt(np.maximum(sigma_sq[:6], 0)), s, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(
+                np.sqrt(np.maximum(sigma_sq[:6], 0)), s, rtol=1e-9, atol=1e-12
+            )
             assert abs(sigma_sq[6]) < 1e-12  # the null space of the 6×7 Jacobian
             np.testing.assert_allclose(V.T @ V, np.eye(7), atol=1e-12)
             np.testing.assert_allclose(V.T @ (J.T @ J) @ V, np.diag(sigma_sq), atol=1e-12)
@@ -66,7 +73,9 @@ def test_the_cholesky_solve_is_lapacks():
     for _ in range(20):
         M = rng.normal(size=(6, 7))
         A, b = M @ M.T + 0.0025 * np.eye(6), rng.normal(size=6)
-        np.testing.assert_allclose(kernel.solve_spd(A, b), np.linalg.solve(A, b), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(
+            kernel.solve_spd(A, b), np.linalg.solve(A, b), rtol=1e-10, atol=1e-12
+        )
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-3, 1.0, 3.0, np.pi - 1e-7, np.pi])
@@ -100,7 +109,9 @@ def test_a_free_step_is_the_damped_least_squares_step_with_the_posture_in_the_nu
     step = ik.step(q, target_position, target_rotation, twist, kinematics_of_q=True)
     assert not step.limited
 
-    error = np.concatenate([target_position - pose.translation, pin.log3(target_rotation @ pose.rotation.T)])
+    error = np.concatenate(
+        [target_position - pose.translation, pin.log3(target_rotation @ pose.rotation.T)]
+    )
     task = params.ik_gain_per_s * CONTROL_PERIOD_S * error + CONTROL_PERIOD_S * twist
     U, s, Vt = np.linalg.svd(J)
     null = Vt[6]
@@ -120,7 +131,11 @@ def test_the_step_accepts_row_and_column_major_and_strided_arrays_alike(arm):
     strided = np.zeros((6, 6))
     strided[::2, ::2] = pose.rotation
     results = []
-    for rotation in (np.ascontiguousarray(pose.rotation), np.asfortranarray(pose.rotation), strided[::2, ::2]):
+    for rotation in (
+        np.ascontiguousarray(pose.rotation),
+        np.asfortranarray(pose.rotation),
+        strided[::2, ::2],
+    ):
         np.testing.assert_array_equal(rotation, pose.rotation)
         ik.stop()
         results.append(ik.step(panda.HOME_Q.copy(), position, rotation).q)
@@ -138,7 +153,9 @@ def test_a_non_finite_target_leaves_the_command_where_it_is(arm, bad):
     np.testing.assert_array_equal(step.q, panda.HOME_Q)
     assert step.status is RobotStatus.INVALID_TARGET and step.limited
     assert np.isfinite(ik.J).all()
-    next_step = ik.step(step.q, pose.translation + [0.0, 0.001, 0.0], pose.rotation)  # and it recovers
+    next_step = ik.step(
+        step.q, pose.translation + [0.0, 0.001, 0.0], pose.rotation
+    )  # and it recovers
     assert next_step.status is RobotStatus.OK and np.isfinite(next_step.q).all()
 
 

@@ -30,8 +30,19 @@ def test_qp_tracks_a_moving_target_within_every_joint_limit(arm):
     dq_prev, errors = np.zeros(7), []
     for k in range(3000):
         t = k * CONTROL_PERIOD_S
-        target = p0 + np.array([0.0, 0.08 * np.sin(2 * np.pi * t), 0.04 * (1 - np.cos(2 * np.pi * t))])
-        twist = np.array([0.0, 0.16 * np.pi * np.cos(2 * np.pi * t), 0.08 * np.pi * np.sin(2 * np.pi * t), 0, 0, 0])
+        target = p0 + np.array(
+            [0.0, 0.08 * np.sin(2 * np.pi * t), 0.04 * (1 - np.cos(2 * np.pi * t))]
+        )
+        twist = np.array(
+            [
+                0.0,
+                0.16 * np.pi * np.cos(2 * np.pi * t),
+                0.08 * np.pi * np.sin(2 * np.pi * t),
+                0,
+                0,
+                0,
+            ]
+        )
         step = ik.step(q, target, R0, twist, kinematics_of_q=True)
         dq = step.q - q
         assert np.all(np.abs(dq) <= caps + 1e-12)
@@ -42,13 +53,18 @@ def test_qp_tracks_a_moving_target_within_every_joint_limit(arm):
     assert max(errors[500:]) < 2e-3
 
 
-@pytest.mark.xfail(strict=True, reason="weights, not a strict hierarchy: with qp_orientation_weight 0.1 the QP gives "
-                   "up 65 mm of position to a wrist at its limits (docs/ik.md, not done)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="weights, not a strict hierarchy: with qp_orientation_weight 0.1 the QP gives "
+    "up 65 mm of position to a wrist at its limits (docs/ik.md, not done)",
+)
 def test_qp_keeps_position_where_orientation_cannot_follow(arm):
     ik = make_ik(arm, RobotParams(ik_solver="qp"))
     q = panda.HOME_Q.copy()
     home = ik.tcp_pose(q)
-    goal_rotation = pin.exp3(np.array([0.0, 2.5, 0.0])) @ home.rotation  # a wrist flip it cannot make at once
+    goal_rotation = (
+        pin.exp3(np.array([0.0, 2.5, 0.0])) @ home.rotation
+    )  # a wrist flip it cannot make at once
     for _ in range(3000):
         step = ik.step(q, home.translation, goal_rotation)
         q = step.q
@@ -69,7 +85,9 @@ def test_qp_stops_a_joint_before_its_limit(arm):
         q = step.q
         statuses.add(step.status)
     margin = p.joint_limit_margin_rad
-    assert np.all(q >= arm.lowerPositionLimit + margin - 1e-9) and np.all(q <= arm.upperPositionLimit - margin + 1e-9)
+    assert np.all(q >= arm.lowerPositionLimit + margin - 1e-9) and np.all(
+        q <= arm.upperPositionLimit - margin + 1e-9
+    )
     assert RobotStatus.JOINT_LIMIT in statuses
 
 
@@ -88,7 +106,9 @@ def test_orientation_modes():
     assert np.allclose(pin.log3(mapped), [0.0, 0.0, 0.25], atol=1e-9)
     half = OrientationMapping("full", scale=0.5)
     half.apply(reference)
-    assert np.allclose(pin.log3(half.apply(target) @ reference.T), 0.5 * pin.log3(tilt_and_turn), atol=1e-9)
+    assert np.allclose(
+        pin.log3(half.apply(target) @ reference.T), 0.5 * pin.log3(tilt_and_turn), atol=1e-9
+    )
     half.release()
     assert np.allclose(half.apply(target), target)  # a new engagement maps from its own start
     assert abs(yaw_of(pin.exp3(np.array([0.0, 0.0, -1.2]))) + 1.2) < 1e-12
@@ -103,10 +123,14 @@ def test_limits_profiles_and_ceiling():
     conservative = RobotParams.with_limits("conservative")
     assert conservative.ee_speed_limit_m_s < 1.7 and conservative.above_datasheet == []
     assert RobotParams.with_limits("sim") == RobotParams()
-    above = RobotParams().above_datasheet  # the simulation's defaults: joint accelerations 4x, 3 rad/s
+    above = (
+        RobotParams().above_datasheet
+    )  # the simulation's defaults: joint accelerations 4x, 3 rad/s
     assert any("joint_accel_limits_rad_s2 joint 2" in a for a in above)
     assert any("ee_angular_speed_limit_rad_s" in a for a in above)
-    assert RobotParams.with_limits("datasheet", ee_speed_limit_m_s=0.5).ee_speed_limit_m_s == 0.5  # fields win
+    assert (
+        RobotParams.with_limits("datasheet", ee_speed_limit_m_s=0.5).ee_speed_limit_m_s == 0.5
+    )  # fields win
     with pytest.raises(ValueError, match="unknown limits"):
         RobotParams.with_limits("fast")
 
@@ -116,7 +140,9 @@ def test_human_motions_are_fast_large_and_reachable():
 
     for name in MOTIONS:
         t, d = displacement(name)
-        assert np.all(np.diff(t) > 0) and np.allclose(d[0], 0.0) and np.allclose(d[-1], 0.0, atol=1e-9)
+        assert (
+            np.all(np.diff(t) > 0) and np.allclose(d[0], 0.0) and np.allclose(d[-1], 0.0, atol=1e-9)
+        )
         speed = np.linalg.norm(np.gradient(d, t, axis=0), axis=1)
         assert speed.max() > 1.0, name  # a person's fast motion, not the shapes' 0.12 m/s
         assert np.ptp(d, axis=0).max() >= 0.25, name
@@ -144,7 +170,9 @@ def test_box_qp_matches_daqp():
         lower = np.minimum(-rng.uniform(0, 1e-3, 7), upper)
         x, active = np.zeros(7), np.zeros(7, np.int8)
         assert solve_box_qp(H, f, lower, upper, x, active) > 0
-        ref, _, exitflag, _ = daqp.solve(H, f, np.zeros((0, 7)), upper, lower, np.zeros(7, np.int32))
+        ref, _, exitflag, _ = daqp.solve(
+            H, f, np.zeros((0, 7)), upper, lower, np.zeros(7, np.int32)
+        )
         assert exitflag == 1
         assert np.all((x >= lower) & (x <= upper))
         cost = lambda z: 0.5 * z @ H @ z + f @ z  # noqa: E731

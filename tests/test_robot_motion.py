@@ -23,6 +23,8 @@ def test_a_step_reports_how_far_the_new_pose_is_from_the_goal():
     for _ in range(5):
         lag_m, lag_rad = pose.approach(goal_position, goal_rotation)
     assert lag_m == pytest.approx(np.linalg.norm(goal_position - pose.position), abs=1e-15)
-    assert lag_rad == pytest.approx(np.linalg.norm(pin.log3(goal_rotation @ pose.rotation.T)), abs=1e-9)
+    assert lag_rad == pytest.approx(
+        np.linalg.norm(pin.log3(goal_rotation @ pose.rotation.T)), abs=1e-9
+    )
     np.testing.assert_allclose(pose.rotation @ pose.rotation.T, np.eye(3), atol=1e-14)
     assert pose.velocity[0] == pytest.approx(5 * 10.0 * 0.001)  # accelerating at a_max from rest

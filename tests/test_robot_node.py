@@ -11,7 +11,14 @@ import pytest
 
 from common.bus import Bus
 from schemas.keys import SessionKeys
-from schemas.messages import Command, CommandKind, RobotState, RobotStatus, RobotTarget, ServiceStats
+from schemas.messages import (
+    Command,
+    CommandKind,
+    RobotState,
+    RobotStatus,
+    RobotTarget,
+    ServiceStats,
+)
 from tests.franky_sim import BACKENDS, robot_backend_args
 from tests.waiting import wait_for
 
@@ -23,11 +30,26 @@ SESSION = "robot_node_test"
 def robot_process(request, router_endpoint, tmp_path):
     """The robot service on each backend (franka: against a franky-sim FR3 over loopback)."""
     with robot_backend_args(request.param, tmp_path) as backend:
-        log = open(tmp_path / "robot.log", "w+")  # a file, not a pipe: a full pipe would block the node
+        log = open(
+            tmp_path / "robot.log", "w+"
+        )  # a file, not a pipe: a full pipe would block the node
         proc = subprocess.Popen(
-            [sys.executable, "-m", "services.robot", "-m", "client", "-e", router_endpoint,
-             "--no-multicast-scouting", "--session", SESSION, *backend],
-            stdout=log, stderr=subprocess.STDOUT, text=True,
+            [
+                sys.executable,
+                "-m",
+                "services.robot",
+                "-m",
+                "client",
+                "-e",
+                router_endpoint,
+                "--no-multicast-scouting",
+                "--session",
+                SESSION,
+                *backend,
+            ],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            text=True,
         )
         proc.log_path = tmp_path / "robot.log"
         yield proc
@@ -63,9 +85,17 @@ def test_node_drives_the_tcp_5cm_and_survives_garbage(robot_process, zsession):
         nonlocal seq
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            publisher.put(RobotTarget(session=SESSION, seq=seq, source_ts_ns=time.time_ns(),
-                                      position_m=tuple(goal), quaternion=start.ee_quaternion,
-                                      gripper_closed=False, engaged=engaged))
+            publisher.put(
+                RobotTarget(
+                    session=SESSION,
+                    seq=seq,
+                    source_ts_ns=time.time_ns(),
+                    position_m=tuple(goal),
+                    quaternion=start.ee_quaternion,
+                    gripper_closed=False,
+                    engaged=engaged,
+                )
+            )
             seq += 1
             time.sleep(0.005)  # 200 Hz is plenty for a fixed goal
 
@@ -84,14 +114,21 @@ def test_node_drives_the_tcp_5cm_and_survives_garbage(robot_process, zsession):
 
     # no new targets: the watchdog stops it, and it keeps publishing
     wait_for(lambda: states[-1].status is RobotStatus.STALE_TARGET, 5, "STALE_TARGET")
-    wait_for(lambda: any(s.counters.get(f"dropped:{keys.robot_target}", 0) >= 2 for s in stats), 5,
-             "the dropped-garbage counter")
+    wait_for(
+        lambda: any(s.counters.get(f"dropped:{keys.robot_target}", 0) >= 2 for s in stats),
+        5,
+        "the dropped-garbage counter",
+    )
     assert any(s.timings_us.get("ik", {}).get("p99", 0) > 0 for s in stats)
 
     commands = bus.publisher(keys.command)
-    commands.put(Command(session=SESSION, seq=0, source_ts_ns=time.time_ns(), kind=CommandKind.ESTOP))
+    commands.put(
+        Command(session=SESSION, seq=0, source_ts_ns=time.time_ns(), kind=CommandKind.ESTOP)
+    )
     wait_for(lambda: states[-1].status is RobotStatus.ESTOP, 5, "ESTOP")
-    commands.put(Command(session=SESSION, seq=1, source_ts_ns=time.time_ns(), kind=CommandKind.RESET))
+    commands.put(
+        Command(session=SESSION, seq=1, source_ts_ns=time.time_ns(), kind=CommandKind.RESET)
+    )
     wait_for(lambda: states[-1].status is RobotStatus.NOT_ENGAGED, 5, "NOT_ENGAGED after RESET")
     assert stats[-1].loops["robot"].ticks > 0
 

@@ -28,12 +28,18 @@ def test_pinocchio_and_mujoco_forward_kinematics_agree_on_100_random_configurati
         mdata.qpos[qpos_idx] = q
         mujoco.mj_kinematics(mmodel, mdata)
         pin.framesForwardKinematics(pmodel, pdata, q)
-        np.testing.assert_allclose(pdata.oMf[tcp_frame].translation, mdata.site_xpos[tcp_site], atol=1e-6)
-        np.testing.assert_allclose(pdata.oMf[hand_frame].translation, mdata.xpos[hand_body], atol=1e-6)
-        np.testing.assert_allclose(pdata.oMf[tcp_frame].rotation, mdata.site_xmat[tcp_site].reshape(3, 3),
-                                   atol=1e-6)
-        np.testing.assert_allclose(pdata.oMf[hand_frame].rotation, mdata.xmat[hand_body].reshape(3, 3),
-                                   atol=1e-6)
+        np.testing.assert_allclose(
+            pdata.oMf[tcp_frame].translation, mdata.site_xpos[tcp_site], atol=1e-6
+        )
+        np.testing.assert_allclose(
+            pdata.oMf[hand_frame].translation, mdata.xpos[hand_body], atol=1e-6
+        )
+        np.testing.assert_allclose(
+            pdata.oMf[tcp_frame].rotation, mdata.site_xmat[tcp_site].reshape(3, 3), atol=1e-6
+        )
+        np.testing.assert_allclose(
+            pdata.oMf[hand_frame].rotation, mdata.xmat[hand_body].reshape(3, 3), atol=1e-6
+        )
 
 
 def test_tcp_is_the_urdf_hand_tcp_between_the_fingertips(models):
@@ -51,7 +57,9 @@ def test_pinocchio_models_have_the_panda_joints():
     full, arm = panda.load_pinocchio(), panda.load_pinocchio_arm()
     assert full.nq == 9 and arm.nq == 7
     assert [arm.names[i] for i in range(1, arm.njoints)] == list(panda.ARM_JOINTS)
-    assert np.all(panda.HOME_Q > arm.lowerPositionLimit) and np.all(panda.HOME_Q < arm.upperPositionLimit)
+    assert np.all(panda.HOME_Q > arm.lowerPositionLimit) and np.all(
+        panda.HOME_Q < arm.upperPositionLimit
+    )
 
 
 def test_mujoco_model_is_actuated_by_torque_limited_motors_and_a_force_limited_gripper(models):
@@ -64,7 +72,10 @@ def test_mujoco_model_is_actuated_by_torque_limited_motors_and_a_force_limited_g
         assert m.actuator_ctrlrange[act.id, 1] == pytest.approx(pmodel.effortLimit[i])
     assert list(m.actuator_ctrlrange[:7, 1]) == [87, 87, 87, 87, 12, 12, 12]
     grip = m.actuator(panda.GRIPPER_ACTUATOR).id
-    assert m.actuator_forcelimited[grip] and m.actuator_forcerange[grip, 1] == panda.GRIPPER_FORCE_LIMIT_N
+    assert (
+        m.actuator_forcelimited[grip]
+        and m.actuator_forcerange[grip, 1] == panda.GRIPPER_FORCE_LIMIT_N
+    )
     data = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, data, m.key(panda.HOME_KEY).id)
     mujoco.mj_forward(m, data)
@@ -101,11 +112,23 @@ def test_params_load_from_json_and_yaml_and_reject_bad_values(tmp_path):
     (tmp_path / "p.yaml").write_text("stale_timeout_s: 0.2\nworkspace_min_m: [0.1, -0.3, 0.0]\n")
     assert RobotParams.from_file(tmp_path / "p.json").ee_speed_limit_m_s == 0.5
     p = RobotParams.from_file(tmp_path / "p.yaml")
-    assert p.stale_timeout_s == 0.2 and p.workspace_min_m == (0.1, -0.3, 0.0) and p.ee_speed_limit_m_s == 1.0
-    (tmp_path / "free.yaml").write_text("control_phase_s: null\n")  # no grid: the loop's own start phase
+    assert (
+        p.stale_timeout_s == 0.2
+        and p.workspace_min_m == (0.1, -0.3, 0.0)
+        and p.ee_speed_limit_m_s == 1.0
+    )
+    (tmp_path / "free.yaml").write_text(
+        "control_phase_s: null\n"
+    )  # no grid: the loop's own start phase
     assert RobotParams.from_file(tmp_path / "free.yaml").control_phase_s is None
-    for bad in ({"ik_damping": -1}, {"singularity_halt_cond": 10}, {"no_such_param": 1},
-                {"workspace_min_m": [1, 0, 0]}, {"control_phase_s": 0.001}, {"control_phase_s": -0.0001}):
+    for bad in (
+        {"ik_damping": -1},
+        {"singularity_halt_cond": 10},
+        {"no_such_param": 1},
+        {"workspace_min_m": [1, 0, 0]},
+        {"control_phase_s": 0.001},
+        {"control_phase_s": -0.0001},
+    ):
         (tmp_path / "bad.json").write_text(json.dumps(bad))
         with pytest.raises(ValueError):
             RobotParams.from_file(tmp_path / "bad.json")

@@ -22,8 +22,15 @@ DOWN_WXYZ = (0.0, 1.0, 0.0, 0.0)
 
 
 def target(position, engaged=True, quaternion=DOWN_WXYZ, gripper_closed=False, seq=0):
-    return RobotTarget(session="t", seq=seq, source_ts_ns=1000 + seq, position_m=tuple(position),
-                       quaternion=quaternion, gripper_closed=gripper_closed, engaged=engaged)
+    return RobotTarget(
+        session="t",
+        seq=seq,
+        source_ts_ns=1000 + seq,
+        position_m=tuple(position),
+        quaternion=quaternion,
+        gripper_closed=gripper_closed,
+        engaged=engaged,
+    )
 
 
 class Harness:
@@ -42,7 +49,9 @@ class Harness:
         for _ in range(ticks):
             if target_msg is not None:
                 self.gov.receive(target_msg, self.now)
-            self.out = self.gov.update(self.now, AchievedPose(self.gov.pose.position, self.gov.pose.rotation))
+            self.out = self.gov.update(
+                self.now, AchievedPose(self.gov.pose.position, self.gov.pose.rotation)
+            )
             self.positions.append(self.out.position.copy())
             self.statuses.append(self.out.status)
             self.now += DT
@@ -72,7 +81,11 @@ def test_a_restarted_robot_does_not_follow_the_engagement_it_finds_until_a_fresh
     h.gov.require_fresh_engage()  # what the robot service does at start-up
     stale = START + [0.2, -0.1, 0.05]  # where the previous robot process's arm was
     h.run(300, target(stale))
-    assert np.array_equal(h.position, START) and h.out.status is RobotStatus.NOT_ENGAGED and not h.out.engaged
+    assert (
+        np.array_equal(h.position, START)
+        and h.out.status is RobotStatus.NOT_ENGAGED
+        and not h.out.engaged
+    )
     h.gov.command(CommandKind.ENGAGE)  # the publisher may not have re-engaged yet: not enough
     h.run(300, target(stale))
     assert np.array_equal(h.position, START) and h.out.status is RobotStatus.NOT_ENGAGED
@@ -80,12 +93,24 @@ def test_a_restarted_robot_does_not_follow_the_engagement_it_finds_until_a_fresh
     h.run(10, target(fresh, engaged=False))  # the publisher opened its clutch ...
     assert np.array_equal(h.position, START)
     h.run(400, target(fresh))  # ... and engaged again, from this arm's pose
-    assert h.out.engaged and h.out.status is RobotStatus.OK and np.linalg.norm(h.position - fresh) < 1e-9
+    assert (
+        h.out.engaged
+        and h.out.status is RobotStatus.OK
+        and np.linalg.norm(h.position - fresh) < 1e-9
+    )
 
 
 def _stamped(seq, publish_ns, source_ns, engaged=True):
-    return RobotTarget(session="t", seq=seq, source_ts_ns=source_ns, publish_ts_ns=publish_ns,
-                       position_m=tuple(START), quaternion=DOWN_WXYZ, gripper_closed=False, engaged=engaged)
+    return RobotTarget(
+        session="t",
+        seq=seq,
+        source_ts_ns=source_ns,
+        publish_ts_ns=publish_ns,
+        position_m=tuple(START),
+        quaternion=DOWN_WXYZ,
+        gripper_closed=False,
+        engaged=engaged,
+    )
 
 
 def test_out_of_order_and_duplicate_targets_are_dropped_and_a_restarted_publisher_is_not():
@@ -93,9 +118,13 @@ def test_out_of_order_and_duplicate_targets_are_dropped_and_a_restarted_publishe
     now = 10**18
     assert stream.check(_stamped(10, now, now), now) is None
     assert stream.check(_stamped(10, now, now), now + 1000) == "out_of_order"  # duplicate
-    assert stream.check(_stamped(9, now - 1000, now - 1000), now + 2000) == "out_of_order"  # reordered
+    assert (
+        stream.check(_stamped(9, now - 1000, now - 1000), now + 2000) == "out_of_order"
+    )  # reordered
     assert stream.check(_stamped(11, now + 1000, now + 1000), now + 3000) is None
-    assert stream.check(_stamped(0, now + 2000, now + 2000), now + 4000) is None  # new publisher process
+    assert (
+        stream.check(_stamped(0, now + 2000, now + 2000), now + 4000) is None
+    )  # new publisher process
     assert stream.check(_stamped(1, now + 3000, now + 3000), now + 5000) is None
     assert stream.counts == {"out_of_order": 2}
     assert stream.counters()["targets_dropped_out_of_order"] == 2
@@ -105,15 +134,24 @@ def test_stale_targets_are_dropped_by_publish_time_and_engaged_ones_by_source_ti
     p = RobotParams(target_max_age_s=0.1, target_max_source_age_s=1.0)
     stream = TargetStream(p)
     now = 10**18
-    assert stream.check(_stamped(1, now - 150_000_000, now - 150_000_000), now) == "stale"  # replayed / held up
+    assert (
+        stream.check(_stamped(1, now - 150_000_000, now - 150_000_000), now) == "stale"
+    )  # replayed / held up
     assert stream.check(_stamped(2, now - 50_000_000, now - 1_200_000_000), now) == "stale_source"
     # a disengaged target moves nothing (and carries the engage edge), a source of 0 means none
     assert stream.check(_stamped(3, now, now - 5_000_000_000, engaged=False), now) is None
     assert stream.check(_stamped(4, now, 0), now) is None
-    assert stream.check(_stamped(5, now - 50_000_000, now - 900_000_000), now) is None  # within both
-    assert stream.check(_stamped(6, 0, now), now) == "stale"  # no publish time: never stamped by a bus
-    assert stream.counters() == {"targets_dropped_out_of_order": 0, "targets_dropped_stale": 2,
-                                 "targets_dropped_stale_source": 1}
+    assert (
+        stream.check(_stamped(5, now - 50_000_000, now - 900_000_000), now) is None
+    )  # within both
+    assert (
+        stream.check(_stamped(6, 0, now), now) == "stale"
+    )  # no publish time: never stamped by a bus
+    assert stream.counters() == {
+        "targets_dropped_out_of_order": 0,
+        "targets_dropped_stale": 2,
+        "targets_dropped_stale_source": 1,
+    }
 
 
 def test_targets_that_keep_being_dropped_end_in_stale_target():
@@ -144,7 +182,9 @@ def test_a_target_jump_moves_the_pose_within_speed_and_acceleration_limits():
     steps = h.steps()
     assert steps.max() <= p.ee_speed_limit_m_s * DT + 1e-12
     velocity = np.diff(np.array(h.positions), axis=0) / DT
-    assert np.linalg.norm(np.diff(velocity, axis=0), axis=1).max() <= p.ee_accel_limit_m_s2 * DT + 1e-9
+    assert (
+        np.linalg.norm(np.diff(velocity, axis=0), axis=1).max() <= p.ee_accel_limit_m_s2 * DT + 1e-9
+    )
     assert steps[0] <= p.ee_accel_limit_m_s2 * DT * DT + 1e-12  # starts from rest: no jump
     distance = np.linalg.norm(np.array(h.positions) - goal, axis=1)
     assert np.linalg.norm(h.position - goal) < 1e-9
@@ -178,7 +218,9 @@ def test_workspace_box_clips_the_target():
     corner = np.array([p.workspace_max_m[0], p.workspace_min_m[1], p.workspace_min_m[2]])
     assert np.linalg.norm(h.position - corner) < 1e-9
     lo, hi = np.array(p.workspace_min_m), np.array(p.workspace_max_m)
-    slack = p.ee_accel_limit_m_s2 * CONTROL_PERIOD_S**2  # one tick's discretisation: 13 µm at 13 m/s²
+    slack = (
+        p.ee_accel_limit_m_s2 * CONTROL_PERIOD_S**2
+    )  # one tick's discretisation: 13 µm at 13 m/s²
     assert all(((q >= lo - slack) & (q <= hi + slack)).all() for q in h.positions)
     assert h.out.status is RobotStatus.WORKSPACE_LIMIT
 
@@ -193,7 +235,7 @@ def test_clutch_open_brakes_to_a_hold_and_reengage_resumes_without_a_jump():
     n0 = len(h.positions)
     h.run(500, target(far, engaged=False))
     assert h.out.status is RobotStatus.NOT_ENGAGED and not h.out.engaged
-    braking = h.steps()[n0 - 1:]
+    braking = h.steps()[n0 - 1 :]
     assert np.all(np.diff(braking) <= 1e-12), "speed must only decrease while braking"
     assert np.all(np.abs(np.diff(braking)) <= p.stop_decel_m_s2 * DT * DT + 1e-12)
     stop_distance = np.linalg.norm(h.position - h.positions[n0 - 1])
@@ -204,7 +246,7 @@ def test_clutch_open_brakes_to_a_hold_and_reengage_resumes_without_a_jump():
     n1 = len(h.positions)
     h.run(600, target(START + [-0.1, -0.3, 0.0]))  # re-engage 30+ cm away
     assert h.steps()[n1 - 1] <= p.ee_accel_limit_m_s2 * DT * DT + 1e-12
-    assert h.steps()[n1 - 1:].max() <= p.ee_speed_limit_m_s * DT + 1e-12
+    assert h.steps()[n1 - 1 :].max() <= p.ee_speed_limit_m_s * DT + 1e-12
 
 
 def test_stale_targets_decelerate_to_a_hold_and_fresh_ones_resume():
@@ -218,7 +260,10 @@ def test_stale_targets_decelerate_to_a_hold_and_fresh_ones_resume():
     assert h.out.status is RobotStatus.STALE_TARGET
     steps = h.steps()[moving_at:]
     assert steps[-50:].max() == 0.0, "must come to a hold"
-    assert np.abs(np.diff(steps)).max() <= max(p.stop_decel_m_s2, p.ee_accel_limit_m_s2) * DT * DT + 1e-12
+    assert (
+        np.abs(np.diff(steps)).max()
+        <= max(p.stop_decel_m_s2, p.ee_accel_limit_m_s2) * DT * DT + 1e-12
+    )
     h.run(100, target(START + [0.0, 0.5, 0.0]))
     assert h.out.status is not RobotStatus.STALE_TARGET and h.steps()[-1] > 0
 
@@ -251,7 +296,10 @@ def test_engage_command_rearms_after_a_reset():
     assert h.out.status is RobotStatus.NOT_ENGAGED
     h.gov.command(CommandKind.ENGAGE)
     h.run(400, target(START + [0.05, 0, 0]))
-    assert h.out.status is RobotStatus.OK and np.linalg.norm(h.position - (START + [0.05, 0, 0])) < 1e-9
+    assert (
+        h.out.status is RobotStatus.OK
+        and np.linalg.norm(h.position - (START + [0.05, 0, 0])) < 1e-9
+    )
 
 
 def test_release_opens_the_gripper_while_holding_but_not_under_an_estop():
@@ -298,8 +346,12 @@ def test_invalid_targets_are_rejected_and_never_used(bad):
 def test_most_severe_status_wins():
     h = Harness()
     h.run(10, target([1.5, 0.0, 0.5]))
-    assert h.out.status is RobotStatus.WORKSPACE_LIMIT  # also lagging (SPEED_LIMITED < WORKSPACE_LIMIT)
-    nan_target = RobotTarget.model_construct(**dict(target(START).model_dump(), position_m=(math.nan, 0, 0)))
+    assert (
+        h.out.status is RobotStatus.WORKSPACE_LIMIT
+    )  # also lagging (SPEED_LIMITED < WORKSPACE_LIMIT)
+    nan_target = RobotTarget.model_construct(
+        **dict(target(START).model_dump(), position_m=(math.nan, 0, 0))
+    )
     h.gov.receive(nan_target, h.now)
     h.run(200)
     assert h.out.status is RobotStatus.INVALID_TARGET  # stale too, INVALID is more severe
@@ -318,4 +370,6 @@ def test_anti_windup_continues_from_what_the_robot_achieved():
         # never more than one step ahead of where the robot is
         assert np.linalg.norm(out.position - START) <= p.ee_speed_limit_m_s * DT + 1e-12
     out = gov.update(300 * DT, AchievedPose(START.copy(), DOWN))  # freed
-    assert np.linalg.norm(out.position - START) <= 2 * p.ee_speed_limit_m_s * DT + 1e-12, "no lunge when freed"
+    assert np.linalg.norm(out.position - START) <= 2 * p.ee_speed_limit_m_s * DT + 1e-12, (
+        "no lunge when freed"
+    )

@@ -35,8 +35,15 @@ class SimRun:
 
     def target(self, position, engaged=True, gripper_closed=False):
         self.seq += 1
-        return RobotTarget(session="t", seq=self.seq, source_ts_ns=self.seq, position_m=tuple(position),
-                           quaternion=self.quaternion, gripper_closed=gripper_closed, engaged=engaged)
+        return RobotTarget(
+            session="t",
+            seq=self.seq,
+            source_ts_ns=self.seq,
+            position_m=tuple(position),
+            quaternion=self.quaternion,
+            gripper_closed=gripper_closed,
+            engaged=engaged,
+        )
 
     def run(self, seconds, position=None, **target_fields):
         """Tick for ``seconds``; if ``position`` is given, a fresh target arrives every tick."""
@@ -129,7 +136,10 @@ def test_stretching_to_a_singularity_slows_then_halts_below_the_halt_threshold()
     assert max(run.conditions) <= p.singularity_halt_cond
     assert run.max_step_since(0) < MAX_MEASURED_STEP_M
     run.run(2.0, run.tcp[0])  # back towards home: allowed
-    assert np.linalg.norm(run.position - run.tcp[0]) < 1e-3 and run.conditions[-1] < p.singularity_slowdown_cond
+    assert (
+        np.linalg.norm(run.position - run.tcp[0]) < 1e-3
+        and run.conditions[-1] < p.singularity_slowdown_cond
+    )
 
 
 def test_stale_targets_bring_the_robot_to_a_smooth_hold():
@@ -169,8 +179,12 @@ def test_estop_holds_and_reset_leaves_the_robot_disengaged():
 
 def test_gripper_squeezes_an_object_with_bounded_force():
     def post(spec):  # a fixed 4 cm wide block between the open fingers at home
-        spec.worldbody.add_geom(name="post", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.02, 0.01],
-                                pos=panda.joint_polyline(panda.HOME_Q)[-1])
+        spec.worldbody.add_geom(
+            name="post",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[0.01, 0.02, 0.01],
+            pos=panda.joint_polyline(panda.HOME_Q)[-1],
+        )
 
     for limit in (20.0, 70.0):
         run = SimRun(RobotParams(gripper_force_limit_n=limit), scene=post)

@@ -17,7 +17,10 @@ def test_the_robot_starts_with_its_tcp_where_asked_pointing_down_as_at_the_ready
     ready = RobotCore()
     core = RobotCore(RobotParams(start_tcp_position_m=(0.35, 0.1, 0.3)))
     np.testing.assert_allclose(core.sim.tcp_position, (0.35, 0.1, 0.3), atol=1e-4)
-    angle = np.degrees(np.arccos(np.clip(abs(np.dot(core.sim.tcp_quaternion, ready.sim.tcp_quaternion)), -1, 1)) * 2)
+    angle = np.degrees(
+        np.arccos(np.clip(abs(np.dot(core.sim.tcp_quaternion, ready.sim.tcp_quaternion)), -1, 1))
+        * 2
+    )
     assert angle < 0.05
     np.testing.assert_allclose(core.ik.q_home, core.q_cmd)  # the posture task keeps this elbow
     assert not np.allclose(core.q_cmd, panda.HOME_Q, atol=0.05)
@@ -32,13 +35,17 @@ def test_a_shape_box_lies_where_the_arm_is_far_from_singular():
     # the box's corners in the base frame, from each shape's start point
     for shape in ("square", "triangle", "circle", "pentagram"):
         start = np.array(shape_start_tcp(shape))
-        assert abs(start[2] - SHAPE_BOX_BOTTOM_CENTRE_M[2]) < 1e-12  # every shape starts at the box's bottom
+        assert (
+            abs(start[2] - SHAPE_BOX_BOTTOM_CENTRE_M[2]) < 1e-12
+        )  # every shape starts at the box's bottom
         assert abs(start[1] - SHAPE_BOX_BOTTOM_CENTRE_M[1]) <= SHAPE_SIZE_M / 2 + 1e-12
     core = RobotCore()
     bottom = np.array(SHAPE_BOX_BOTTOM_CENTRE_M)
     rotation = core.ik.tcp_pose(panda.HOME_Q).rotation
     for dy, dz in ((-0.15, 0.0), (0.15, 0.0), (-0.15, 0.3), (0.15, 0.3), (0.0, 0.3)):
-        q = core.ik.solve(panda.HOME_Q, bottom + (0.0, dy * SHAPE_SIZE_M / 0.3, dz * SHAPE_SIZE_M / 0.3), rotation)
+        q = core.ik.solve(
+            panda.HOME_Q, bottom + (0.0, dy * SHAPE_SIZE_M / 0.3, dz * SHAPE_SIZE_M / 0.3), rotation
+        )
         s = np.linalg.svd(core.ik.jacobian(q), compute_uv=False)
         assert s[0] / s[-1] < core.params.singularity_slowdown_cond
 

@@ -30,7 +30,9 @@ def test_quaternion_is_renormalised_within_tolerance():
     assert math.isclose(sum(c * c for c in msg.quaternion), 1.0)
 
 
-@pytest.mark.parametrize("q", [(0.0, 0.0, 0.0, 0.0), (2.0, 0, 0, 0), (math.nan, 0, 0, 1), (1, 0, 0)])
+@pytest.mark.parametrize(
+    "q", [(0.0, 0.0, 0.0, 0.0), (2.0, 0, 0, 0), (math.nan, 0, 0, 1), (1, 0, 0)]
+)
 def test_bad_quaternions_are_rejected(q):
     with pytest.raises(ValidationError):
         ImuSample(**HEADER, band="upper", quaternion=q)
@@ -44,8 +46,9 @@ def test_emg_frame_shape_and_range():
 
 
 def test_unknown_schema_version_and_fields_are_rejected():
-    good = RobotTarget(**HEADER, position_m=(0, 0, 0), quaternion=(1, 0, 0, 0), gripper_closed=False,
-                       engaged=True).model_dump()
+    good = RobotTarget(
+        **HEADER, position_m=(0, 0, 0), quaternion=(1, 0, 0, 0), gripper_closed=False, engaged=True
+    ).model_dump()
     with pytest.raises(ValidationError):
         RobotTarget.model_validate({**good, "schema_version": 2})
     with pytest.raises(ValidationError):
@@ -55,8 +58,14 @@ def test_unknown_schema_version_and_fields_are_rejected():
 
 
 def test_arm_increment_round_trips_through_json():
-    inc = ArmIncrement(**HEADER, delta_p_m=(0.001, 0, 0), delta_q=(1, 0, 0, 0), wrist_position_m=(0.4, 0, 0),
-                       forearm_quaternion=(1, 0, 0, 0), prev_seq=-1)
+    inc = ArmIncrement(
+        **HEADER,
+        delta_p_m=(0.001, 0, 0),
+        delta_q=(1, 0, 0, 0),
+        wrist_position_m=(0.4, 0, 0),
+        forearm_quaternion=(1, 0, 0, 0),
+        prev_seq=-1,
+    )
     assert ArmIncrement.model_validate_json(inc.model_dump_json()) == inc
 
 

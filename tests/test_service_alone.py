@@ -26,7 +26,10 @@ def write_recording(path: Path) -> np.ndarray:
     s = np.clip((t - 1.5) / 1.5, 0, 1)[:, None]
     wrist = arm.reference_wrist_position + s * np.array([-0.1, 0.08, -0.05])
     q_u, q_f = arm_orientations(arm, wrist)
-    yaw = {"upper": Rotation.from_euler("z", 25, degrees=True), "forearm": Rotation.from_euler("z", -8, degrees=True)}
+    yaw = {
+        "upper": Rotation.from_euler("z", 25, degrees=True),
+        "forearm": Rotation.from_euler("z", -8, degrees=True),
+    }
     t0 = time.time_ns()
     with open(path, "wb") as f:
         w = Writer(f)
@@ -35,10 +38,23 @@ def write_recording(path: Path) -> np.ndarray:
         for i, ti in enumerate(t):
             for band, q in (("upper", q_u[i]), ("forearm", q_f[i])):
                 ts = t0 + int(ti * 1e9)
-                meas = (yaw[band] * Rotation.from_quat(q, scalar_first=True)).as_quat(scalar_first=True)
-                msg = ImuSample(session=KEYS.session, seq=i, source_ts_ns=ts, publish_ts_ns=ts, band=band,
-                                quaternion=tuple(meas))
-                w.add_message(channels[band], log_time=ts, data=msg.model_dump_json().encode(), publish_time=ts)
+                meas = (yaw[band] * Rotation.from_quat(q, scalar_first=True)).as_quat(
+                    scalar_first=True
+                )
+                msg = ImuSample(
+                    session=KEYS.session,
+                    seq=i,
+                    source_ts_ns=ts,
+                    publish_ts_ns=ts,
+                    band=band,
+                    quaternion=tuple(meas),
+                )
+                w.add_message(
+                    channels[band],
+                    log_time=ts,
+                    data=msg.model_dump_json().encode(),
+                    publish_time=ts,
+                )
         w.finish()
     return wrist
 
@@ -51,10 +67,17 @@ def test_kinematics_alone_on_a_replayed_recording(router_endpoint, zsession, tmp
     kin = subprocess.Popen([TELEOP, "service", "kinematics", *flags, "--session", KEYS.session])
     try:
         deadline = time.monotonic() + 120
-        while not list(zsession.liveliness().get(KEYS.alive("kinematics"))) and time.monotonic() < deadline:
+        while (
+            not list(zsession.liveliness().get(KEYS.alive("kinematics")))
+            and time.monotonic() < deadline
+        ):
             time.sleep(0.2)
-        replay = subprocess.run([TELEOP, "replay", str(tmp_path / "bands.mcap"), *flags], capture_output=True,
-                                text=True, timeout=60)
+        replay = subprocess.run(
+            [TELEOP, "replay", str(tmp_path / "bands.mcap"), *flags],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert replay.returncode == 0, replay.stderr
         time.sleep(0.5)
     finally:
@@ -64,4 +87,6 @@ def test_kinematics_alone_on_a_replayed_recording(router_endpoint, zsession, tmp
     # Calibrated away the unknown yaw offsets: the last increment's absolute wrist is the recorded one.
     np.testing.assert_allclose(incs[-1].wrist_position_m, wrist[-1], atol=1e-3)
     total = np.sum([i.delta_p_m for i in incs], axis=0)
-    np.testing.assert_allclose(total, wrist[-1] - incs[0].wrist_position_m + incs[0].delta_p_m, atol=1e-6)
+    np.testing.assert_allclose(
+        total, wrist[-1] - incs[0].wrist_position_m + incs[0].delta_p_m, atol=1e-6
+    )

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from common.arm_model import ArmModel
-from schemas.messages import Band
 from services.kinematics.sample_clock import SampleClock
 from services.kinematics.shoulder import elevation_deg, shoulder_offset_m
 from sim.body import Body, true_arm
@@ -46,14 +45,19 @@ def test_ideal_body_is_the_estimators_arm_and_realistic_is_not():
     rng = np.random.default_rng(1)
     person = true_arm(ArmModel(), PROFILES["realistic"], rng)
     assert person != ArmModel()
-    profile = PROFILES["realistic"].with_changes(trunk_sway_mm=0.0, calibration_pose_deg=0.0, tremor_rms_mm=0.0)
+    profile = PROFILES["realistic"].with_changes(
+        trunk_sway_mm=0.0, calibration_pose_deg=0.0, tremor_rms_mm=0.0
+    )
     realistic = Body(make_script(person, "square"), profile, rng)
     pose = realistic.pose(t)
     # The shoulder rises with the upper arm's elevation (it has left the reference pose), at this person's rate.
     elevation = np.array([elevation_deg(q) for q in pose.q_upper])
     moved = np.abs(elevation - 90.0) > 10
-    np.testing.assert_allclose(pose.shoulder_m[moved, 2] / (elevation[moved] - 90.0), realistic.shoulder_rise_m_per_deg,
-                               rtol=0.1)
+    np.testing.assert_allclose(
+        pose.shoulder_m[moved, 2] / (elevation[moved] - 90.0),
+        realistic.shoulder_rise_m_per_deg,
+        rtol=0.1,
+    )
     assert 0.3e-3 <= realistic.shoulder_rise_m_per_deg <= 0.7e-3
 
 
@@ -92,7 +96,9 @@ def test_sample_clock_recovers_the_sampling_grid_from_arrivals():
     # What is left: the link's smallest delay (a constant), the few samples after each loss (one
     # period early until the window sees it) and a few ms; the arrivals scatter far more.
     assert np.std(settled) < 0.7 * np.std(raw[100:])
-    assert np.median(np.abs(settled - np.median(settled))) < 0.5 * np.median(np.abs(raw - np.median(raw)))
+    assert np.median(np.abs(settled - np.median(settled))) < 0.5 * np.median(
+        np.abs(raw - np.median(raw))
+    )
     assert np.all(np.diff(retimed) >= 0)
 
 
@@ -100,6 +106,8 @@ def test_shoulder_model_rises_with_elevation():
     forward = np.array([1.0, 0.0, 0.0, 0.0])
     assert elevation_deg(forward) == pytest.approx(90.0)
     np.testing.assert_allclose(shoulder_offset_m(forward), 0.0, atol=1e-15)
-    up10 = np.array([np.cos(np.radians(-5)), 0.0, np.sin(np.radians(-5)), 0.0])  # pitched up 10° about y
+    up10 = np.array(
+        [np.cos(np.radians(-5)), 0.0, np.sin(np.radians(-5)), 0.0]
+    )  # pitched up 10° about y
     assert elevation_deg(up10) == pytest.approx(100.0)
     np.testing.assert_allclose(shoulder_offset_m(up10, 0.5e-3), [0, 0, 5e-3], atol=1e-12)

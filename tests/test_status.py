@@ -3,7 +3,6 @@
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from rich.console import Console
@@ -11,7 +10,14 @@ from rich.console import Console
 from common.bus import BUS_COUNTERS
 from common.device_node import COUNTERS as DEVICE_NODE_COUNTERS
 from schemas.keys import SessionKeys
-from schemas.messages import CounterKind, GripState, LoopStats, RobotState, RobotStatus, ServiceStats
+from schemas.messages import (
+    CounterKind,
+    GripState,
+    LoopStats,
+    RobotState,
+    RobotStatus,
+    ServiceStats,
+)
 from services.emg.node import COUNTERS as EMG_COUNTERS
 from services.ingest.devices.myo import MyoDevice
 from services.kinematics.node import COUNTERS as KINEMATICS_COUNTERS
@@ -25,22 +31,50 @@ S = 1_000_000_000
 
 
 #: What the services declare, together (the robot's: tests/test_robot_node.py).
-DECLARED = (BUS_COUNTERS + DEVICE_NODE_COUNTERS + EMG_COUNTERS + KINEMATICS_COUNTERS + SYNC_COUNTERS
-            + MyoDevice.COUNTERS + VirtualOperator.COUNTERS)
+DECLARED = (
+    BUS_COUNTERS
+    + DEVICE_NODE_COUNTERS
+    + EMG_COUNTERS
+    + KINEMATICS_COUNTERS
+    + SYNC_COUNTERS
+    + MyoDevice.COUNTERS
+    + VirtualOperator.COUNTERS
+)
 
 
 def stats(service: str, counters: dict[str, int], status: str = "") -> ServiceStats:
     """As the service publishes them: each counter's declared kind beside it."""
-    loop = LoopStats(rate_hz=1000.0, period_p50_us=1000.0, jitter_p99_us=12.0, overruns=0, ticks=1000)
-    kinds = {k: kind for k in counters if (kind := DECLARED.kind(k)) not in (None, CounterKind.COUNT)}
-    return ServiceStats(session="b", seq=0, source_ts_ns=1, service=service, counters=counters, counter_kinds=kinds,
-                        loops={"control": loop}, status=status)
+    loop = LoopStats(
+        rate_hz=1000.0, period_p50_us=1000.0, jitter_p99_us=12.0, overruns=0, ticks=1000
+    )
+    kinds = {
+        k: kind for k in counters if (kind := DECLARED.kind(k)) not in (None, CounterKind.COUNT)
+    }
+    return ServiceStats(
+        session="b",
+        seq=0,
+        source_ts_ns=1,
+        service=service,
+        counters=counters,
+        counter_kinds=kinds,
+        loops={"control": loop},
+        status=status,
+    )
 
 
 def robot_state(status: RobotStatus) -> RobotState:
-    return RobotState(session="b", seq=0, source_ts_ns=1, measured_ts_ns=1, joint_positions_rad=[0.0] * 7,
-                      ee_position_m=(0.4, 0.0, 0.4), ee_quaternion=(0.0, 1.0, 0.0, 0.0), gripper_width_m=0.08,
-                      status=status, engaged=True)
+    return RobotState(
+        session="b",
+        seq=0,
+        source_ts_ns=1,
+        measured_ts_ns=1,
+        joint_positions_rad=[0.0] * 7,
+        ee_position_m=(0.4, 0.0, 0.4),
+        ee_quaternion=(0.0, 1.0, 0.0, 0.0),
+        gripper_width_m=0.08,
+        status=status,
+        engaged=True,
+    )
 
 
 def test_a_healthy_session_reports_no_problems():
@@ -48,7 +82,9 @@ def test_a_healthy_session_reports_no_problems():
     board.on_alive("sync", True)
     board.on_stats(stats("sync", {"increments_received": 500, "dropped:teleop/b/cmd": 0}), 10 * S)
     board.on_robot_state(robot_state(RobotStatus.OK), 10 * S)
-    board.on_grip(GripState(session="b", seq=0, source_ts_ns=1, probability=0.9, closed=True), 10 * S)
+    board.on_grip(
+        GripState(session="b", seq=0, source_ts_ns=1, probability=0.9, closed=True), 10 * S
+    )
     report = board.report(10 * S + S // 2)
     assert report["problems"] == []
     assert report["services"]["sync"]["loops"]["control"]["rate_hz"] == 1000.0
@@ -58,7 +94,10 @@ def test_a_healthy_session_reports_no_problems():
 def test_problems_name_the_service_and_what_went_wrong():
     board = StatusBoard("b")
     board.on_alive("emg", True)
-    board.on_stats(stats("emg", {"dropped:teleop/b/emg/raw": 3, "dropped_nonfinite": 0, "decisions": 40}), 10 * S)
+    board.on_stats(
+        stats("emg", {"dropped:teleop/b/emg/raw": 3, "dropped_nonfinite": 0, "decisions": 40}),
+        10 * S,
+    )
     board.on_alive("kinematics", True)
     board.on_stats(stats("kinematics", {}), 10 * S)
     board.on_alive("ingest", False)
@@ -84,22 +123,56 @@ def test_render_shows_every_service_and_the_problems():
     console = Console(record=True, width=160)
     console.print(render(board.report(S)))
     text = console.export_text()
-    assert "emg" in text and "emg/raw=3" in text and "teleop/b/" not in text.split("emg: dropped")[0]
+    assert (
+        "emg" in text and "emg/raw=3" in text and "teleop/b/" not in text.split("emg: dropped")[0]
+    )
     assert "robot: no state received" in text and "emg: dropped:teleop/b/emg/raw = 3" in text
 
 
 def run_status(endpoint: str, session: str, seconds: float = 2.0) -> subprocess.CompletedProcess:
-    return subprocess.run([TELEOP, "status", "-m", "client", "-e", endpoint, "--no-multicast-scouting",
-                           "--session", session, "--once", str(seconds), "--json"],
-                          capture_output=True, text=True, timeout=60)
+    return subprocess.run(
+        [
+            TELEOP,
+            "status",
+            "-m",
+            "client",
+            "-e",
+            endpoint,
+            "--no-multicast-scouting",
+            "--session",
+            session,
+            "--once",
+            str(seconds),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
-def test_status_of_a_real_service_shows_its_dropped_garbage_and_then_its_absence(router_endpoint, zsession):
+def test_status_of_a_real_service_shows_its_dropped_garbage_and_then_its_absence(
+    router_endpoint, zsession
+):
     keys = SessionKeys("st")
-    flags = ["-m", "client", "-e", router_endpoint, "--no-multicast-scouting", "--session", keys.session]
-    emg = subprocess.Popen([TELEOP, "service", "emg", *flags], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    flags = [
+        "-m",
+        "client",
+        "-e",
+        router_endpoint,
+        "--no-multicast-scouting",
+        "--session",
+        keys.session,
+    ]
+    emg = subprocess.Popen(
+        [TELEOP, "service", "emg", *flags], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     try:
-        wait_for(lambda: list(zsession.liveliness().get(keys.alive("emg"))), 120, "the emg service's token")
+        wait_for(
+            lambda: list(zsession.liveliness().get(keys.alive("emg"))),
+            120,
+            "the emg service's token",
+        )
         for payload in (b"{not json", b'{"session": "st"}', b"\x00" * 10):
             zsession.put(keys.emg_raw, payload)
         result = run_status(router_endpoint, keys.session, seconds=2.5)
@@ -109,9 +182,16 @@ def test_status_of_a_real_service_shows_its_dropped_garbage_and_then_its_absence
         assert emg_report["alive"] is True and emg_report["stats_age_s"] < STATS_STALE_S
         assert emg_report["fault_counters"] == {f"dropped:{keys.emg_raw}": 3}
         assert f"emg: dropped:{keys.emg_raw} = 3" in report["problems"]
-        expected = subprocess.run([TELEOP, "status", *flags, "--once", "1.5", "--expect", "emg", "--expect", "robot"],
-                                  capture_output=True, text=True, timeout=60)
-        assert expected.returncode == 1 and "not alive and reporting within 1.5 s: robot" in expected.stderr
+        expected = subprocess.run(
+            [TELEOP, "status", *flags, "--once", "1.5", "--expect", "emg", "--expect", "robot"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert (
+            expected.returncode == 1
+            and "not alive and reporting within 1.5 s: robot" in expected.stderr
+        )
     finally:
         emg.terminate()
         emg.wait(timeout=20)
@@ -122,28 +202,61 @@ def test_status_of_a_real_service_shows_its_dropped_garbage_and_then_its_absence
 
 def test_json_or_expect_without_once_is_refused():
     for flags in (["--json"], ["--expect", "emg"]):
-        result = subprocess.run([TELEOP, "status", *flags], capture_output=True, text=True, timeout=60)
+        result = subprocess.run(
+            [TELEOP, "status", *flags], capture_output=True, text=True, timeout=60
+        )
         assert result.returncode == 2 and f"{flags[0]} needs --once" in result.stderr
 
 
 def test_faults_are_told_from_link_quality_by_their_declarations():
-    faults = ["dropped:teleop/s/emg/raw", "dropped_nonfinite", "non_finite", "models_rejected", "grip_stale_episodes",
-              "myo_forearm_malformed_imu", "rezeros_refused", "dropped_stale_upper", "impair_send_errors:teleop/s/grip"]
-    links = ["paired_interpolated", "increments_late", "bt_lost_upper", "frames_lost", "myo_upper_drops",
-             "impair_lost:teleop/s/imu/upper"]
-    counts = ["received:teleop/s/grip", "decisions", "increments_received", "published_emg", "myo_upper_battery_pct"]
+    faults = [
+        "dropped:teleop/s/emg/raw",
+        "dropped_nonfinite",
+        "non_finite",
+        "models_rejected",
+        "grip_stale_episodes",
+        "myo_forearm_malformed_imu",
+        "rezeros_refused",
+        "dropped_stale_upper",
+        "impair_send_errors:teleop/s/grip",
+    ]
+    links = [
+        "paired_interpolated",
+        "increments_late",
+        "bt_lost_upper",
+        "frames_lost",
+        "myo_upper_drops",
+        "impair_lost:teleop/s/imu/upper",
+    ]
+    counts = [
+        "received:teleop/s/grip",
+        "decisions",
+        "increments_received",
+        "published_emg",
+        "myo_upper_battery_pct",
+    ]
     assert {c: DECLARED.kind(c) for c in faults + links + counts} == {
-        **dict.fromkeys(faults, CounterKind.FAULT), **dict.fromkeys(links, CounterKind.LINK),
-        **dict.fromkeys(counts, CounterKind.COUNT)}
+        **dict.fromkeys(faults, CounterKind.FAULT),
+        **dict.fromkeys(links, CounterKind.LINK),
+        **dict.fromkeys(counts, CounterKind.COUNT),
+    }
     assert DECLARED.kind("translated") is None  # nobody declared it
 
 
 def test_a_counter_counts_as_a_fault_by_its_declaration_not_its_name():
     board = StatusBoard("b")
     board.on_alive("x", True)
-    board.on_stats(ServiceStats(session="b", seq=0, source_ts_ns=1, service="x",
-                                counters={"dropped_harmless": 4, "oddly_named": 2},
-                                counter_kinds={"oddly_named": CounterKind.FAULT}), 10 * S)
+    board.on_stats(
+        ServiceStats(
+            session="b",
+            seq=0,
+            source_ts_ns=1,
+            service="x",
+            counters={"dropped_harmless": 4, "oddly_named": 2},
+            counter_kinds={"oddly_named": CounterKind.FAULT},
+        ),
+        10 * S,
+    )
     report = board.report(10 * S)
     assert report["services"]["x"]["fault_counters"] == {"oddly_named": 2}
     assert report["problems"] == ["x: oddly_named = 2"]
@@ -159,7 +272,10 @@ def test_a_service_status_is_shown_and_a_fault_status_is_a_problem():
         board.on_stats(stats(service, {}, status), 10 * S)
     report = board.report(10 * S)
     assert {n: (s["status"], s["status_fault"]) for n, s in report["services"].items()} == {
-        "emg": ("STALE", True), "kinematics": ("TRACKING", False), "sync": ("ESTOP", True)}
+        "emg": ("STALE", True),
+        "kinematics": ("TRACKING", False),
+        "sync": ("ESTOP", True),
+    }
     assert report["problems"] == ["emg: STALE", "sync: ESTOP"]
     console = Console(record=True, width=160)
     console.print(render(report))
@@ -169,4 +285,5 @@ def test_a_service_status_is_shown_and_a_fault_status_is_a_problem():
 
 def test_an_empty_board_says_where_to_look():
     assert StatusBoard("nobody").report(0)["problems"] == [
-        "no service of session 'nobody' seen: is the router reachable (-e) and the session id right (--session)?"]
+        "no service of session 'nobody' seen: is the router reachable (-e) and the session id right (--session)?"
+    ]

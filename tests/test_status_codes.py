@@ -30,7 +30,9 @@ def test_sync_status_follows_the_clutch_and_the_increments():
     assert sync.status(clock.now) is SyncStatus.DISENGAGED
     increments = line(20)
     clock.deliver(increments[:2])
-    engage = Command(session="t", seq=0, source_ts_ns=increments[4].source_ts_ns, kind=CommandKind.ENGAGE)
+    engage = Command(
+        session="t", seq=0, source_ts_ns=increments[4].source_ts_ns, kind=CommandKind.ENGAGE
+    )
     sync.push_command(engage, clock.now)  # given after the increments delivered so far were sampled
     clock.run(4)
     assert sync.status(clock.now) is SyncStatus.ENGAGING, "engaged, no increment sampled since"
@@ -42,7 +44,9 @@ def test_sync_status_follows_the_clutch_and_the_increments():
     clock.run(4)
     assert sync.status(clock.now) is SyncStatus.ESTOP
     clock.deliver([increments[3], increments[1]])  # a duplicate, out of order
-    assert [k for k in sync.counters() if SYNC_COUNTERS.kind(k) is None] == [], "every counter is declared"
+    assert [k for k in sync.counters() if SYNC_COUNTERS.kind(k) is None] == [], (
+        "every counter is declared"
+    )
 
 
 def test_kinematics_status_from_calibration_to_tracking_and_stale():
@@ -61,21 +65,31 @@ def test_kinematics_status_from_calibration_to_tracking_and_stale():
     pipeline.add_sample(Band.FOREARM, t, (2.0, 0.0, 0.0, 0.0))  # unusable, and old
     pipeline.add_sample(Band.UPPER, t, q)
     counters = {**pipeline.counters(), "published": 0, "dropped_wrong_band": 0, "dropped_future": 0}
-    assert [k for k in counters if KINEMATICS_COUNTERS.kind(k) is None] == [], "every counter is declared"
+    assert [k for k in counters if KINEMATICS_COUNTERS.kind(k) is None] == [], (
+        "every counter is declared"
+    )
 
 
 def test_a_service_publishes_its_status_and_its_counters_kinds(router_endpoint, zsession, caplog):
     keys = SessionKeys("codes")
     received: list[ServiceStats] = []
-    sub = zsession.declare_subscriber(keys.stats("emg"),
-                                      lambda s: received.append(ServiceStats.model_validate_json(s.payload.to_bytes())))
+    sub = zsession.declare_subscriber(
+        keys.stats("emg"),
+        lambda s: received.append(ServiceStats.model_validate_json(s.payload.to_bytes())),
+    )
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", f'["{router_endpoint}"]')
     conf.insert_json5("scouting/multicast/enabled", "false")
     counts = {"frames": 10, "dropped_rate": 2, "frames_lost": 1, "mystery": 3}
-    with caplog.at_level(logging.WARNING), ServiceContext("emg", conf, keys.session, install_signals=False) as ctx:
-        ctx.add_counters(lambda: dict(counts), Counters(fault=["dropped_*"], link=["frames_lost"], count=["frames"]))
+    with (
+        caplog.at_level(logging.WARNING),
+        ServiceContext("emg", conf, keys.session, install_signals=False) as ctx,
+    ):
+        ctx.add_counters(
+            lambda: dict(counts),
+            Counters(fault=["dropped_*"], link=["frames_lost"], count=["frames"]),
+        )
         ctx.report_status(lambda: EmgStatus.STALE)
         wait_for(lambda: received, 10, "the service's stats")
     sub.undeclare()

@@ -42,7 +42,9 @@ def drive(smoother, increments, latency_ns=LATENCY, tail_ns=500_000_000):
     """Engage on increments[0]; deliver the rest at source_ts + latency; tick at 1 kHz."""
     smoother.reset(P_R0, Q_R0, increments[0])
     todo = list(increments[1:])
-    ticks = np.arange(increments[0].source_ts_ns, increments[-1].source_ts_ns + latency_ns + tail_ns, 1_000_000)
+    ticks = np.arange(
+        increments[0].source_ts_ns, increments[-1].source_ts_ns + latency_ns + tail_ns, 1_000_000
+    )
     out_p, out_q = [], []
     for now in ticks.tolist():
         while todo and todo[0].source_ts_ns + latency_ns <= now:
@@ -85,7 +87,9 @@ def test_paper_filter_reproduces_eq_12_to_17():
         window_q = window_q[1:] + [np.array(inc.delta_q)]
         p_r = p_r + np.mean(window_p, axis=0)  # eq. (16)
         r_r = Rotation.from_quat(window_q, scalar_first=True).mean() * r_r  # eq. (17)
-        np.testing.assert_allclose(p_f, p_r, atol=1e-12, err_msg=f"position after increment {k + 1}")
+        np.testing.assert_allclose(
+            p_f, p_r, atol=1e-12, err_msg=f"position after increment {k + 1}"
+        )
         assert rotation_gap(q_f, from_rotation(r_r)) < 1e-12, f"orientation after increment {k + 1}"
         assert f.source_ts_ns == inc.source_ts_ns
 
@@ -97,7 +101,9 @@ def test_paper_steps_once_per_increment_and_holds_between():
     moved = np.flatnonzero(np.any(np.diff(out_p, axis=0) != 0, axis=1))
     assert len(moved) == len(increments) - 1, "one step per increment, at one tick each"
     last = moved[-1] + 1
-    assert np.all(out_p[last:] == out_p[last]) and np.all(out_q[last:] == out_q[last]), "holds without increments"
+    assert np.all(out_p[last:] == out_p[last]) and np.all(out_q[last:] == out_q[last]), (
+        "holds without increments"
+    )
 
 
 def test_bunched_increments_each_make_their_step():
@@ -110,7 +116,7 @@ def test_bunched_increments_each_make_their_step():
         one_by_one.add(inc)
         one_by_one.tick(0)
     for k in range(1, len(increments), 3):  # three arrive between two ticks
-        for inc in increments[k:k + 3]:
+        for inc in increments[k : k + 3]:
             bunched.add(inc)
         bunched.tick(0)
     np.testing.assert_allclose(bunched.tick(0)[0], one_by_one.tick(0)[0], atol=1e-12)
@@ -137,7 +143,9 @@ def test_paper_needs_the_rest_increments_to_flush_its_window():
     p, q, stamps = random_walk(np.random.default_rng(5), 30)
     _, out_p, _ = drive(PaperFilter(), make_increments(p, q, stamps))
     p_end, _ = expected_pose(p, q, 1.0)
-    assert np.linalg.norm(out_p[-1] - p_end) > 1e-3, "without N-1 rest increments the last steps are still missing"
+    assert np.linalg.norm(out_p[-1] - p_end) > 1e-3, (
+        "without N-1 rest increments the last steps are still missing"
+    )
 
 
 def test_a_lost_increment_offsets_paper_but_not_best():
@@ -167,7 +175,9 @@ def test_best_compensates_the_transport_delay_and_moves_continuously(lead_s):
     v = np.array([0.0, 0.2, 0.0])  # m/s
     p, q, stamps = constant_velocity(v, 80)
     increments = make_increments(p, q, stamps)
-    best = BestFilter(params=BestParams(robot_lead_s=lead_s, sensor_latency_s=0.0))  # stamps are the sampling instants
+    best = BestFilter(
+        params=BestParams(robot_lead_s=lead_s, sensor_latency_s=0.0)
+    )  # stamps are the sampling instants
     ticks, best_p, _ = drive(best, increments, latency_ns=30_000_000, tail_ns=0)
     truth = P_R0 + np.outer((ticks - T0) / 1e9 + lead_s, v)  # where the wrist is lead_s from now
     settled = (ticks - T0) > 800_000_000
@@ -188,7 +198,9 @@ def test_best_spreads_a_sudden_jump_over_the_blend_time():
     _, out_p, _ = drive(BestFilter(), make_increments(p, q, T0 + PERIOD * np.arange(230)))
     steps = np.linalg.norm(np.diff(out_p, axis=0), axis=1)
     assert np.linalg.norm(out_p[-1] - out_p[0] - jump) < 1e-6
-    assert steps.max() < 0.25 * np.linalg.norm(jump), "no single tick takes a large part of the jump"
+    assert steps.max() < 0.25 * np.linalg.norm(jump), (
+        "no single tick takes a large part of the jump"
+    )
 
 
 def test_best_prediction_is_bounded_and_holds_on_a_stale_stream():
@@ -223,7 +235,11 @@ def test_best_stays_finite_on_degenerate_timestamps():
 
 def test_tangent_maps_match_scipy():
     rng = np.random.default_rng(8)
-    for v in list(rng.normal(0, 1.0, (50, 3))) + [np.zeros(3), np.array([1e-12, 0, 0]), np.array([0, 3.1, 0])]:
+    for v in list(rng.normal(0, 1.0, (50, 3))) + [
+        np.zeros(3),
+        np.array([1e-12, 0, 0]),
+        np.array([0, 3.1, 0]),
+    ]:
         q = np.array(tangent.exp(v))
         assert rotation_gap(q, from_rotation(Rotation.from_rotvec(v))) < 1e-12
         expected = Rotation.from_quat(q, scalar_first=True).as_rotvec()
@@ -239,9 +255,22 @@ def kinematic_model(dt, q, order):
         F = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
         Q = q * np.array([[dt**3 / 3, dt**2 / 2, 0.0], [dt**2 / 2, dt, 0.0], [0.0, 0.0, 0.0]])
     else:
-        F = np.array([[1.0, dt, dt**2 / 2, 0.0], [0.0, 1.0, dt, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
-        Q = q * np.array([[dt**5 / 20, dt**4 / 8, dt**3 / 6, 0.0], [dt**4 / 8, dt**3 / 3, dt**2 / 2, 0.0],
-                          [dt**3 / 6, dt**2 / 2, dt, 0.0], [0.0, 0.0, 0.0, 0.0]])
+        F = np.array(
+            [
+                [1.0, dt, dt**2 / 2, 0.0],
+                [0.0, 1.0, dt, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+        Q = q * np.array(
+            [
+                [dt**5 / 20, dt**4 / 8, dt**3 / 6, 0.0],
+                [dt**4 / 8, dt**3 / 3, dt**2 / 2, 0.0],
+                [dt**3 / 6, dt**2 / 2, dt, 0.0],
+                [0.0, 0.0, 0.0, 0.0],
+            ]
+        )
     return F, Q
 
 
@@ -255,7 +284,15 @@ def test_kinematic_gain_matches_the_matrix_kalman_filter(initial_variances):
     P = np.diag([0.0, *initial_variances, 0.0])
     H = np.zeros((1, order + 1))
     H[0, 0] = 1.0
-    steps = [(0.02, 0.3), (0.02, 1e-4), (0.001, 0.3), (0.06, 3e-3), (0.02, 1e-5), (0.5, 0.3), (0.02, 0.01)]
+    steps = [
+        (0.02, 0.3),
+        (0.02, 1e-4),
+        (0.001, 0.3),
+        (0.06, 3e-3),
+        (0.02, 1e-5),
+        (0.5, 0.3),
+        (0.02, 0.01),
+    ]
     for k, (dt, q) in enumerate(steps):
         if k == 3:
             gain.latch()
@@ -281,8 +318,12 @@ def test_best_follows_a_constant_acceleration_without_lag():
     p = np.array([0.3, -0.2, 0.1]) + 0.5 * np.outer(t**2, a)
     q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
     params = BestParams(robot_lead_s=0.015, sensor_latency_s=0.0)
-    ticks, out_p, _ = drive(BestFilter(params=params), make_increments(p, q, T0 + PERIOD * np.arange(n)),
-                            latency_ns=30_000_000, tail_ns=0)
+    ticks, out_p, _ = drive(
+        BestFilter(params=params),
+        make_increments(p, q, T0 + PERIOD * np.arange(n)),
+        latency_ns=30_000_000,
+        tail_ns=0,
+    )
     ahead_s = (ticks - T0) / 1e9 + params.robot_lead_s
     truth = P_R0 + 0.5 * np.outer(ahead_s**2, a)  # where the wrist is lead_s from now
     settled = (ticks - T0) > 1_000_000_000
@@ -309,10 +350,10 @@ def test_best_filters_the_engage_reference():
     for seed in range(20):
         true_p, incs, ref = noisy_rest_then_stroke(np.random.default_rng(seed), noise, 40, 25)
         f = BestFilter()
-        for inc in incs[:ref + 1]:
+        for inc in incs[: ref + 1]:
             f.track(inc)
         f.reset(P_R0, Q_R0, incs[ref])
-        for inc in incs[ref + 1:]:
+        for inc in incs[ref + 1 :]:
             f.add(inc)
             f.tick(inc.source_ts_ns + LATENCY)
         errors.append(f.reference_position_m - true_p[ref])
@@ -326,11 +367,11 @@ def test_best_reference_is_fixed_after_reference_s():
     """Once the reference is fixed, the displacement counts exactly once relative to it."""
     _, incs, ref = noisy_rest_then_stroke(np.random.default_rng(1), 0.0015, 40, 60)
     f = BestFilter()
-    for inc in incs[:ref + 1]:
+    for inc in incs[: ref + 1]:
         f.track(inc)
     f.reset(P_R0, Q_R0, incs[ref])
     references = []
-    for inc in incs[ref + 1:]:
+    for inc in incs[ref + 1 :]:
         f.add(inc)
         references.append(f.reference_position_m.copy())
     fixed_from = int(BestParams().reference_s / (PERIOD / 1e9)) + 1

@@ -19,9 +19,18 @@ ROBOT_Q = (0.0, 1.0, 0.0, 0.0)
 
 
 def robot_state(p=ROBOT_P, q=ROBOT_Q) -> RobotState:
-    return RobotState(session="t", seq=0, source_ts_ns=T0, measured_ts_ns=T0, joint_positions_rad=[0.0] * 7,
-                      ee_position_m=p, ee_quaternion=q, gripper_width_m=0.08, status=RobotStatus.NOT_ENGAGED,
-                      engaged=False)
+    return RobotState(
+        session="t",
+        seq=0,
+        source_ts_ns=T0,
+        measured_ts_ns=T0,
+        joint_positions_rad=[0.0] * 7,
+        ee_position_m=p,
+        ee_quaternion=q,
+        gripper_width_m=0.08,
+        status=RobotStatus.NOT_ENGAGED,
+        engaged=False,
+    )
 
 
 def command(kind: CommandKind) -> Command:
@@ -86,7 +95,9 @@ def test_engage_waits_for_a_robot_pose_then_latches_it_without_a_jump(sync):
     assert target.engaged and target.position_m == ROBOT_P and target.quaternion == ROBOT_Q
     clock.deliver(increments[3:])
     p = np.array([t.position_m for t in clock.targets if t is not None and t.engaged])
-    assert np.linalg.norm(np.diff(p, axis=0), axis=1).max() < 0.0025, "no jump, only the 2 mm steps of the arm"
+    assert np.linalg.norm(np.diff(p, axis=0), axis=1).max() < 0.0025, (
+        "no jump, only the 2 mm steps of the arm"
+    )
     assert p[-1][1] - ROBOT_P[1] > 0.03, "the target follows the wrist along +y"
 
 
@@ -109,17 +120,23 @@ def test_motion_sampled_before_the_engage_instant_does_not_move_the_robot(sync):
     sync.set_robot_state(robot_state())
     moving_in = line(15, dy_m=0.004)  # sampled at T0 .. T0 + 280 ms
     engage_ts = T0 + 300 * MS
-    sync.push_command(Command(session="t", seq=0, source_ts_ns=engage_ts, kind=CommandKind.ENGAGE), clock.now)
+    sync.push_command(
+        Command(session="t", seq=0, source_ts_ns=engage_ts, kind=CommandKind.ENGAGE), clock.now
+    )
     clock.run(8)
     clock.deliver(moving_in)  # arriving late, after the engage
     assert sync.engaged
     engaged = [t for t in clock.targets if t is not None and t.engaged]
     assert engaged and all(t.position_m == ROBOT_P for t in engaged), "still at p_R0"
     y_in = 14 * 0.004
-    after = line(20, n_rest=100, first_seq=15, t0=engage_ts, x0_m=0.3)  # then moves 19 × 2 mm along +y
+    after = line(
+        20, n_rest=100, first_seq=15, t0=engage_ts, x0_m=0.3
+    )  # then moves 19 × 2 mm along +y
     for k, inc in enumerate(after):  # the chain continues from where the arm moved in to
         p = (inc.wrist_position_m[0], inc.wrist_position_m[1] + y_in, inc.wrist_position_m[2])
-        after[k] = inc.model_copy(update={"wrist_position_m": p, "prev_seq": 14 if k == 0 else inc.prev_seq})
+        after[k] = inc.model_copy(
+            update={"wrist_position_m": p, "prev_seq": 14 if k == 0 else inc.prev_seq}
+        )
     clock.deliver(after)
     moved = np.array(clock.run(300).position_m) - ROBOT_P
     # Not the 56 mm of moving in; best's reference is an estimate over the samples around the
@@ -130,7 +147,10 @@ def test_motion_sampled_before_the_engage_instant_does_not_move_the_robot(sync):
 def test_an_engage_from_a_clock_far_ahead_waits_at_most_engage_wait_s(sync):
     clock = Clock(sync)
     sync.set_robot_state(robot_state())
-    sync.push_command(Command(session="t", seq=0, source_ts_ns=T0 + 3600 * 10**9, kind=CommandKind.ENGAGE), clock.now)
+    sync.push_command(
+        Command(session="t", seq=0, source_ts_ns=T0 + 3600 * 10**9, kind=CommandKind.ENGAGE),
+        clock.now,
+    )
     clock.deliver(line(60, n_rest=120))  # 1.2 s of motion along +y, then rest
     moved = np.array(clock.run(300).position_m) - ROBOT_P
     assert 0.005 < moved[1] < 59 * 0.002, "engaged after the wait, on the motion since"
@@ -174,30 +194,46 @@ def test_gripper_follows_the_grip_state_and_holds_when_it_stops(sync, caplog):
     sync.set_robot_state(robot_state())
     increments = line(200)
     assert not clock.run(1).gripper_closed, "open before any grasp decision"
-    sync.set_grip(GripState(session="t", seq=0, source_ts_ns=T0, probability=0.9, closed=True), clock.now)
+    sync.set_grip(
+        GripState(session="t", seq=0, source_ts_ns=T0, probability=0.9, closed=True), clock.now
+    )
     clock.deliver(increments[:20])  # 400 ms of arm motion
     assert clock.targets[-1].gripper_closed
     assert sync.counters()["grip_stale_episodes"] == 0
     with caplog.at_level(logging.WARNING, logger="sync"):
         clock.deliver(increments[20:100])  # the grasp decisions stopped, the arm goes on
-        assert all(t.gripper_closed for t in clock.targets[-1600:]), "a stopped decision stream must not release"
-    assert sync.counters()["grip_stale_episodes"] == 1, "counted once, while the arm's increments came"
+        assert all(t.gripper_closed for t in clock.targets[-1600:]), (
+            "a stopped decision stream must not release"
+        )
+    assert sync.counters()["grip_stale_episodes"] == 1, (
+        "counted once, while the arm's increments came"
+    )
     assert "grasp decisions stopped" in caplog.text
-    sync.set_grip(GripState(session="t", seq=1, source_ts_ns=T0, probability=0.1, closed=False), clock.now)
+    sync.set_grip(
+        GripState(session="t", seq=1, source_ts_ns=T0, probability=0.1, closed=False), clock.now
+    )
     assert not clock.run(1).gripper_closed
     assert not clock.run(2000).gripper_closed, "both streams stopped: held open"
-    assert sync.counters()["grip_stale_episodes"] == 1, "the operator gone (no increments either) is no fault"
+    assert sync.counters()["grip_stale_episodes"] == 1, (
+        "the operator gone (no increments either) is no fault"
+    )
 
 
 def test_release_opens_a_held_gripper_until_the_next_grasp_decision(sync):
     clock = Clock(sync)
     sync.set_robot_state(robot_state())
-    sync.set_grip(GripState(session="t", seq=0, source_ts_ns=T0, probability=0.9, closed=True), clock.now)
+    sync.set_grip(
+        GripState(session="t", seq=0, source_ts_ns=T0, probability=0.9, closed=True), clock.now
+    )
     assert clock.run(1000).gripper_closed, "held closed: the decisions stopped"
     sync.push_command(command(CommandKind.RELEASE), clock.now)
     assert not clock.run(4).gripper_closed and not clock.run(2000).gripper_closed
-    assert sync.counters()["releases"] == 1 and sync.clutch.state is ClutchState.DISENGAGED  # the clutch untouched
-    sync.set_grip(GripState(session="t", seq=1, source_ts_ns=T0, probability=0.9, closed=True), clock.now)
+    assert (
+        sync.counters()["releases"] == 1 and sync.clutch.state is ClutchState.DISENGAGED
+    )  # the clutch untouched
+    sync.set_grip(
+        GripState(session="t", seq=1, source_ts_ns=T0, probability=0.9, closed=True), clock.now
+    )
     assert clock.run(1).gripper_closed, "the next grasp decision rules again"
 
 
@@ -209,10 +245,21 @@ def test_stream_bookkeeping_drops_duplicates_and_counts_gaps_and_lateness():
     clock.run(4)
     inc = line(12, n_rest=10)
     # (increment, ms since the previous arrival)
-    schedule = [(0, 0), (1, 20), (2, 20), (3, 20), (4, 20), (4, 1), (4, 1),  # two duplicates
-                (7, 20), (6, 1),  # 5 and 6 lost; 6 then arrives after 7: out of order
-                (8, 60),  # late
-                (9, 20), (10, 20), (11, 1)]  # 11 bunched with 10: early
+    schedule = [
+        (0, 0),
+        (1, 20),
+        (2, 20),
+        (3, 20),
+        (4, 20),
+        (4, 1),
+        (4, 1),  # two duplicates
+        (7, 20),
+        (6, 1),  # 5 and 6 lost; 6 then arrives after 7: out of order
+        (8, 60),  # late
+        (9, 20),
+        (10, 20),
+        (11, 1),
+    ]  # 11 bunched with 10: early
     for k, gap_ms in schedule:
         clock.run(gap_ms)
         sync.push_increment(inc[k], clock.now)
@@ -255,14 +302,24 @@ def test_a_non_finite_target_is_never_published(sync):
     clock.deliver(good)
     last_good = clock.run(200)
     # A corrupt increment that skipped validation (e.g. a bug upstream of the bus).
-    bad = ArmIncrement.model_construct(**{**good[-1].model_dump(), "seq": 5, "prev_seq": 4,
-                                          "delta_p_m": (float("nan"),) * 3,
-                                          "wrist_position_m": (float("nan"),) * 3})
+    bad = ArmIncrement.model_construct(
+        **{
+            **good[-1].model_dump(),
+            "seq": 5,
+            "prev_seq": 4,
+            "delta_p_m": (float("nan"),) * 3,
+            "wrist_position_m": (float("nan"),) * 3,
+        }
+    )
     clock.deliver([bad])
     targets = [t for t in clock.targets if t is not None]
     assert all(np.all(np.isfinite(t.position_m + t.quaternion)) for t in targets)
-    if isinstance(sync.smoother, PaperFilter):  # it sums the NaN Δp: the clutch opens, the target holds
-        assert not clock.targets[-1].engaged and clock.targets[-1].position_m == last_good.position_m
+    if isinstance(
+        sync.smoother, PaperFilter
+    ):  # it sums the NaN Δp: the clutch opens, the target holds
+        assert (
+            not clock.targets[-1].engaged and clock.targets[-1].position_m == last_good.position_m
+        )
         assert sync.counts["non_finite"] >= 1
     else:  # best ignores a non-finite pose and follows the next good one
         clock.deliver(line(8)[6:])
@@ -278,8 +335,9 @@ def test_best_filters_while_disengaged_and_references_the_filtered_pose():
     sync.set_robot_state(robot_state())
     true_p = np.array([0.3, -0.1, 0.05])
     measured = true_p + np.random.default_rng(3).normal(0.0, 0.0015, (60, 3))
-    increments = make_increments(measured, np.tile([1.0, 0.0, 0.0, 0.0], (60, 1)),
-                                 T0 + 20 * MS * np.arange(60), session="t")
+    increments = make_increments(
+        measured, np.tile([1.0, 0.0, 0.0, 0.0], (60, 1)), T0 + 20 * MS * np.arange(60), session="t"
+    )
     clock.deliver(increments)  # 1.2 s of a still arm, disengaged
     sync.push_command(command(CommandKind.ENGAGE), clock.now)
     assert clock.run(8).position_m == ROBOT_P

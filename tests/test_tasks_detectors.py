@@ -56,9 +56,13 @@ def test_a_waypoint_passed_5_cm_above_is_not_reached_and_free_motion_times_out()
     believed = real.waypoints_m.copy()
     believed[1] += [0.0, 0.0, 0.05]  # the operator aims 5 cm above the second waypoint
     plan = _plan(replace(real, waypoints_m=believed))
-    result = run_direct("free_motion", "armband", seed, plan=plan, time_limit_s=plan.duration_s + 1.0)
+    result = run_direct(
+        "free_motion", "armband", seed, plan=plan, time_limit_s=plan.duration_s + 1.0
+    )
     assert not result.success
-    assert result.detail.startswith("time-out") and "(1/3 waypoints)" in result.detail  # in order: not 2/3
+    assert (
+        result.detail.startswith("time-out") and "(1/3 waypoints)" in result.detail
+    )  # in order: not 2/3
     _assert_joints_within_limits(result)
 
 
@@ -66,8 +70,11 @@ def test_a_cube_let_go_beyond_the_table_edge_fails_the_handover_when_it_falls():
     seed = 5
     real = layout("handover", seed)
     beyond_edge = np.array([0.30, -0.545, real.palm.center_m[2]])  # the table ends at y = -0.50 m
-    wrong = replace(real, palm=Box(beyond_edge, real.palm.half_size_m),
-                    zone=Box(beyond_edge + [0.0, 0.0, 0.055], real.zone.half_size_m))
+    wrong = replace(
+        real,
+        palm=Box(beyond_edge, real.palm.half_size_m),
+        zone=Box(beyond_edge + [0.0, 0.0, 0.055], real.zone.half_size_m),
+    )
     plan = _plan(wrong, seed)
     result = run_direct("handover", "haptic", seed, plan=plan, time_limit_s=plan.duration_s + 1.5)
     assert not result.success
@@ -80,9 +87,13 @@ def test_a_cube_put_down_beside_the_receiver_is_a_handover_time_out():
     seed = 2
     real = layout("handover", seed)
     on_table = np.array([real.cube.position_m[0] + 0.02, -0.15, TABLE_TOP_Z_M + 0.005])
-    wrong = replace(real, palm=Box(on_table, real.palm.half_size_m), zone=Box(on_table, real.zone.half_size_m))
+    wrong = replace(
+        real, palm=Box(on_table, real.palm.half_size_m), zone=Box(on_table, real.zone.half_size_m)
+    )
     plan = _plan(wrong)
-    limit = plan.duration_s + 1.5  # the operator is done by then: a shorter time-out, a shorter test
+    limit = (
+        plan.duration_s + 1.5
+    )  # the operator is done by then: a shorter time-out, a shorter test
     result = run_direct("handover", "haptic", seed, plan=plan, time_limit_s=limit)
     assert not result.success
     assert result.detail.startswith("time-out") and "cube lifted" in result.detail
@@ -95,7 +106,9 @@ def test_a_cube_placed_4_cm_off_the_mark_fails_pick_and_place():
     real = layout("pick_and_place", seed)
     wrong = replace(real, target_m=real.target_m + [0.04, 0.0, 0.0])
     plan = _plan(wrong)
-    result = run_direct("pick_and_place", "haptic", seed, plan=plan, time_limit_s=plan.duration_s + 1.5)
+    result = run_direct(
+        "pick_and_place", "haptic", seed, plan=plan, time_limit_s=plan.duration_s + 1.5
+    )
     assert not result.success
     assert result.detail.startswith("time-out") and "cube lifted" in result.detail
     _assert_joints_within_limits(result)
@@ -106,7 +119,7 @@ def _settle_cube(task_layout, position, quaternion, lifted=True):
     core = RobotCore(scene=partial(BUILDERS["pick_and_place"], layout=task_layout))
     model, data = core.sim.model, core.sim.data
     qpos = model.jnt_qposadr[model.joint(CUBE).id]
-    data.qpos[qpos:qpos + 7] = [*position, *quaternion]
+    data.qpos[qpos : qpos + 7] = [*position, *quaternion]
     mujoco.mj_forward(model, data)
     monitor = make_monitor(model, task_layout)
     monitor.lifted = lifted  # as if the operator had carried it there

@@ -19,8 +19,13 @@ def _rotation_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _run(operator: ClosedLoopOperator, mapping: np.ndarray, start_m: np.ndarray, lag_s: float = 0.1,
-         duration_s: float = 20.0):
+def _run(
+    operator: ClosedLoopOperator,
+    mapping: np.ndarray,
+    start_m: np.ndarray,
+    lag_s: float = 0.1,
+    duration_s: float = 20.0,
+):
     """Step the toy loop at 100 Hz; the robot is where the mapped hand was ``lag_s`` ago, and
     stays where it was while the clutch is open. Returns the robot path."""
     path = operator.path
@@ -51,7 +56,9 @@ def _one_waypoint(target_m) -> FreeMotionLayout:
 def test_the_operator_reaches_a_target_through_a_mapping_they_do_not_know(seed):
     start = np.array([0.3, 0.0, 0.5])
     target = np.array([0.35, 0.25, 0.40])
-    operator = ClosedLoopOperator(_one_waypoint(target), wrist(), start, np.random.default_rng(seed))
+    operator = ClosedLoopOperator(
+        _one_waypoint(target), wrist(), start, np.random.default_rng(seed)
+    )
     mapping = 1.15 * _rotation_z(np.radians(8.0))  # the interface is not what they believe
     robot = _run(operator, mapping, start)
     assert operator.finished
@@ -63,9 +70,15 @@ def test_the_operator_reaches_a_target_through_a_mapping_they_do_not_know(seed):
 def test_the_belief_moves_towards_the_mapping_seen():
     start = np.array([0.3, 0.0, 0.5])
     mapping = 1.3 * _rotation_z(np.radians(10.0))
-    layout = FreeMotionLayout(np.array([[0.45, 0.2, 0.45], [0.3, -0.2, 0.5], [0.45, 0.0, 0.35]]), 0.025, ())
-    operator = ClosedLoopOperator(layout, wrist(OperatorParams(belief_gain_error=0.0, belief_rotation_error_rad=0.0)),
-                                  start, np.random.default_rng(4))
+    layout = FreeMotionLayout(
+        np.array([[0.45, 0.2, 0.45], [0.3, -0.2, 0.5], [0.45, 0.0, 0.35]]), 0.025, ()
+    )
+    operator = ClosedLoopOperator(
+        layout,
+        wrist(OperatorParams(belief_gain_error=0.0, belief_rotation_error_rad=0.0)),
+        start,
+        np.random.default_rng(4),
+    )
     _run(operator, mapping, start, duration_s=30.0)
     assert operator.finished
     assert operator.gain > 1.1 and operator.turn_rad > np.radians(3.0)
@@ -73,8 +86,12 @@ def test_the_belief_moves_towards_the_mapping_seen():
 
 def test_a_stylus_at_low_scale_indexes_when_the_target_is_beyond_its_workspace():
     start = np.array([0.3, 0.0, 0.5])
-    target = np.array([0.3, 0.35, 0.5])  # 35 cm at scale 2: 175 mm of stylus, more than its 80 mm radius
-    operator = ClosedLoopOperator(_one_waypoint(target), stylus(2.0), start, np.random.default_rng(0))
+    target = np.array(
+        [0.3, 0.35, 0.5]
+    )  # 35 cm at scale 2: 175 mm of stylus, more than its 80 mm radius
+    operator = ClosedLoopOperator(
+        _one_waypoint(target), stylus(2.0), start, np.random.default_rng(0)
+    )
     robot = _run(operator, 2.0 * np.eye(3), start, duration_s=30.0)
     assert operator.indexings >= 2
     assert [on for _, on in operator.path.clutch][:2] == [False, True]
@@ -84,7 +101,9 @@ def test_a_stylus_at_low_scale_indexes_when_the_target_is_beyond_its_workspace()
 
 def test_a_stylus_at_the_papers_scale_never_needs_to_index():
     start = np.array([0.3, 0.0, 0.5])
-    operator = ClosedLoopOperator(_one_waypoint([0.3, 0.35, 0.5]), stylus(100.0), start, np.random.default_rng(0))
+    operator = ClosedLoopOperator(
+        _one_waypoint([0.3, 0.35, 0.5]), stylus(100.0), start, np.random.default_rng(0)
+    )
     _run(operator, 100.0 * np.eye(3), start)
     assert operator.finished and operator.indexings == 0
 

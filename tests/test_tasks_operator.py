@@ -7,9 +7,16 @@ import pytest
 
 from common.arm_model import ArmModel
 from common.task_layout import TASKS, Box, layout
-from sim.haptic import HAPTIC_SCALE, HapticOperator, HapticParams, HandTremor
+from sim.haptic import HAPTIC_SCALE, HandTremor, HapticOperator, HapticParams
 from sim.script import ENGAGE_TIMES_S, PATH_START_S
-from sim.task_operator import GRASP_ABOVE_CENTRE_M, REACTION_S, armband_script, home_tcp_m, make_plan, over_walls
+from sim.task_operator import (
+    GRASP_ABOVE_CENTRE_M,
+    REACTION_S,
+    armband_script,
+    home_tcp_m,
+    make_plan,
+    over_walls,
+)
 
 SEEDS = range(10)
 
@@ -32,16 +39,23 @@ def test_plans_are_short_human_paced_and_reachable(task):
 
 def test_plans_depend_on_the_seed_only():
     t = np.linspace(0.0, 12.0, 200)
-    np.testing.assert_array_equal(make_plan("pick_and_place", 3).displacement(t),
-                                  make_plan("pick_and_place", 3).displacement(t))
-    assert not np.allclose(make_plan("pick_and_place", 3).displacement(t), make_plan("pick_and_place", 4).displacement(t))
-    assert not np.allclose(layout("pick_and_place", 3).cube.position_m, layout("pick_and_place", 4).cube.position_m)
+    np.testing.assert_array_equal(
+        make_plan("pick_and_place", 3).displacement(t),
+        make_plan("pick_and_place", 3).displacement(t),
+    )
+    assert not np.allclose(
+        make_plan("pick_and_place", 3).displacement(t),
+        make_plan("pick_and_place", 4).displacement(t),
+    )
+    assert not np.allclose(
+        layout("pick_and_place", 3).cube.position_m, layout("pick_and_place", 4).cube.position_m
+    )
 
 
 def test_the_pick_and_place_plan_squeezes_at_the_cube_and_lets_go_at_the_mark():
     task_layout = layout("pick_and_place", 5)
     plan = make_plan("pick_and_place", 5)
-    (on, off), = plan.grip_intervals
+    ((on, off),) = plan.grip_intervals
     tcp = home_tcp_m() + plan.displacement([on, off])  # displacements are from the home TCP
     np.testing.assert_allclose(tcp[0, :2], task_layout.cube.position_m[:2], atol=1e-9)
     np.testing.assert_allclose(tcp[1, :2], task_layout.target_m[:2], atol=1e-9)

@@ -22,11 +22,31 @@ def test_a_task_state_puts_the_scene_the_cube_and_the_verdict_in_the_recording(t
     rr.save(str(rrd))
     rec = ViewerRecorder()
     for i, outcome in enumerate((TaskOutcome.RUNNING, TaskOutcome.SUCCESS)):
-        rec.on_task(TaskState(session="v", seq=i, source_ts_ns=time.time_ns(), task="pick_and_place", scene_seed=2,
-                              outcome=outcome, steps_done=1 + i, steps_total=2, elapsed_s=5.0 + i, detail="x",
-                              object_position_m=(0.33, -0.2, 0.365), object_quaternion=(1.0, 0.0, 0.0, 0.0)))
+        rec.on_task(
+            TaskState(
+                session="v",
+                seq=i,
+                source_ts_ns=time.time_ns(),
+                task="pick_and_place",
+                scene_seed=2,
+                outcome=outcome,
+                steps_done=1 + i,
+                steps_total=2,
+                elapsed_s=5.0 + i,
+                detail="x",
+                object_position_m=(0.33, -0.2, 0.365),
+                object_quaternion=(1.0, 0.0, 0.0, 0.0),
+            )
+        )
         rec.flush()
     rr.disconnect()
-    printed = subprocess.run([str(RERUN), "rrd", "print", str(rrd)], capture_output=True, text=True, check=True).stdout
-    for entity in ("/world/task/scene/table", "/world/task/scene/target", "/world/task/cube", "/task"):
+    printed = subprocess.run(
+        [str(RERUN), "rrd", "print", str(rrd)], capture_output=True, text=True, check=True
+    ).stdout
+    for entity in (
+        "/world/task/scene/table",
+        "/world/task/scene/target",
+        "/world/task/cube",
+        "/task",
+    ):
         assert entity in printed, entity

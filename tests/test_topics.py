@@ -18,7 +18,9 @@ S = SessionKeys("s")
 def test_the_readme_key_table_is_the_registry():
     text = topics.README.read_text()
     assert topics.TABLE_START in text, "README.md lost its generated key table"
-    assert topics.with_table(text) == text, "README.md's key table is stale: run python -m schemas.topics"
+    assert topics.with_table(text) == text, (
+        "README.md's key table is stale: run python -m schemas.topics"
+    )
 
 
 def test_the_readme_table_names_what_the_registry_knows():
@@ -37,7 +39,11 @@ def test_every_topic_has_a_publisher_and_a_subscriber_among_known_names():
 
 
 def test_the_key_helpers_spell_the_registry():
-    assert S.emg_raw == "teleop/s/emg/raw" and S.command == "teleop/s/cmd" and S.task == "teleop/s/task"
+    assert (
+        S.emg_raw == "teleop/s/emg/raw"
+        and S.command == "teleop/s/cmd"
+        and S.task == "teleop/s/task"
+    )
     assert S.imu("upper") == S.imu_upper == "teleop/s/imu/upper"
     assert S.stats("robot") == "teleop/s/stats/robot" and S.stats_all == "teleop/s/stats/*"
     assert S.alive("sync") == "teleop/s/alive/sync" and S.alive_all == "teleop/s/alive/*"

@@ -26,7 +26,9 @@ def test_align_references_both_paths_at_the_engage_and_scores_at_robot_instants(
     engaged = np.arange(40) >= 2
     # The TCP starts at 0.3 (any start: only displacements count) and follows 10 ms late, at scale 2.
     t_s = (robot_t - T0) / 1e9
-    robot_p = np.column_stack([np.full(40, 0.4), 0.3 + 2 * np.maximum(t_s - 0.045 - 0.010, 0.0), np.zeros(40)])
+    robot_p = np.column_stack(
+        [np.full(40, 0.4), 0.3 + 2 * np.maximum(t_s - 0.045 - 0.010, 0.0), np.zeros(40)]
+    )
     result = align(truth_t, truth_p, robot_t, robot_p, engaged, scale=2.0)
     assert result.t_s[0] == 0.0 and len(result.t_s) == 38
     np.testing.assert_allclose(result.t_s, (robot_t[2:] - robot_t[2]) / 1e9)
@@ -48,7 +50,9 @@ def test_align_counts_every_sample_after_the_engage_and_reports_time_not_followi
     truth_t = T0 + np.arange(0, 11) * 10 * MS  # 0..100 ms
     truth_p = np.zeros((11, 3))
     robot_t = T0 + np.array([0, 20, 40, 60, 80, 120]) * MS  # the last is after the truth ends
-    engaged = np.array([False, True, True, False, True, True])  # a disengaged gap at 60 ms still counts
+    engaged = np.array(
+        [False, True, True, False, True, True]
+    )  # a disengaged gap at 60 ms still counts
     following = engaged.copy()
     robot_p = np.zeros((6, 3))
     result = align(truth_t, truth_p, robot_t, robot_p, engaged, following=following)
@@ -67,12 +71,32 @@ def test_align_scores_the_drawn_path_plus_the_measured_delay_and_the_orientation
     truth_q = np.column_stack([np.cos(angle / 2), 0 * angle, 0 * angle, np.sin(angle / 2)])
     lag = 50 * MS
     robot_p = np.column_stack([np.zeros(len(t)), bump(t - lag), np.zeros(len(t))])
-    robot_q = np.column_stack([np.cos(angle / 2), 0 * angle, 0 * angle, np.sin(angle / 2)])  # no lag
-    result = align(T0 + t, truth_p, T0 + t, robot_p, np.ones(len(t), dtype=bool), truth_q=truth_q, robot_q=robot_q,
-                   window_ns=(T0 + 1000 * MS, T0 + 3000 * MS))
+    robot_q = np.column_stack(
+        [np.cos(angle / 2), 0 * angle, 0 * angle, np.sin(angle / 2)]
+    )  # no lag
+    result = align(
+        T0 + t,
+        truth_p,
+        T0 + t,
+        robot_p,
+        np.ones(len(t), dtype=bool),
+        truth_q=truth_q,
+        robot_q=robot_q,
+        window_ns=(T0 + 1000 * MS, T0 + 3000 * MS),
+    )
     assert result.motion_delay_s == pytest.approx(0.05, abs=0.002)
     assert result.t_s[0] == pytest.approx(1.0) and result.t_s[-1] == pytest.approx(3.05, abs=0.011)
     assert result.metrics()["orientation_rmse_deg"] == pytest.approx(0.0, abs=1e-6)
-    turned = np.column_stack([np.ones(len(t)), 0 * angle, 0 * angle, 0 * angle])  # the TCP never turns
-    held = align(T0 + t, truth_p, T0 + t, robot_p, np.ones(len(t), dtype=bool), truth_q=truth_q, robot_q=turned)
+    turned = np.column_stack(
+        [np.ones(len(t)), 0 * angle, 0 * angle, 0 * angle]
+    )  # the TCP never turns
+    held = align(
+        T0 + t,
+        truth_p,
+        T0 + t,
+        robot_p,
+        np.ones(len(t), dtype=bool),
+        truth_q=truth_q,
+        robot_q=turned,
+    )
     assert np.max(held.orientation_error_deg) == pytest.approx(20.0, abs=0.01)

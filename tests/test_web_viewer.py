@@ -25,7 +25,9 @@ TELEOP = str(Path(sys.executable).with_name("teleop"))
 #: Where the 3D view sits in a 1400x900 window with the saved blueprint (left 3/5, below the top bar).
 VIEW_3D = (20, 60, 820, 700)
 
-pytestmark = pytest.mark.skipif(chromium_path() is None, reason="chromium is not installed (make test installs it as root)")
+pytestmark = pytest.mark.skipif(
+    chromium_path() is None, reason="chromium is not installed (make test installs it as root)"
+)
 
 
 def view_3d_fractions(png: Path) -> tuple[float, float]:
@@ -44,8 +46,24 @@ def rendered(light: float, mid: float) -> bool:
 
 def test_web_viewer_renders_the_robot(router_endpoint, zsession, tmp_path):
     web_port, grpc_port = free_tcp_port(), free_tcp_port()
-    proc = subprocess.Popen([TELEOP, "view", "--web", "--web-port", str(web_port), "--grpc-port", str(grpc_port),
-                             "-m", "client", "-e", router_endpoint, "--no-multicast-scouting", "--session", KEYS.session])
+    proc = subprocess.Popen(
+        [
+            TELEOP,
+            "view",
+            "--web",
+            "--web-port",
+            str(web_port),
+            "--grpc-port",
+            str(grpc_port),
+            "-m",
+            "client",
+            "-e",
+            router_endpoint,
+            "--no-multicast-scouting",
+            "--session",
+            KEYS.session,
+        ]
+    )
     try:
         deadline = time.monotonic() + 120
         while not list(zsession.liveliness().get(KEYS.alive("viewer"))):
@@ -60,9 +78,20 @@ def test_web_viewer_renders_the_robot(router_endpoint, zsession, tmp_path):
                 if stop.wait(0.05):
                     return
                 now = time.time_ns()
-                pub.put(RobotState(session=KEYS.session, seq=i, source_ts_ns=now, measured_ts_ns=now,
-                                   joint_positions_rad=list(HOME_Q), ee_position_m=(0.3, 0.0, 0.48),
-                                   ee_quaternion=(0, 1, 0, 0), gripper_width_m=0.08, status=0, engaged=True))
+                pub.put(
+                    RobotState(
+                        session=KEYS.session,
+                        seq=i,
+                        source_ts_ns=now,
+                        measured_ts_ns=now,
+                        joint_positions_rad=list(HOME_Q),
+                        ee_position_m=(0.3, 0.0, 0.48),
+                        ee_quaternion=(0, 1, 0, 0),
+                        gripper_width_m=0.08,
+                        status=0,
+                        engaged=True,
+                    )
+                )
 
         streamer = threading.Thread(target=stream_states, daemon=True)
         streamer.start()

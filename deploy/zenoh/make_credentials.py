@@ -47,12 +47,18 @@ def make(out: Path, tls: bool = False, force: bool = False) -> dict[str, str]:
     os.chmod(out, 0o700)
     dictionary = out / "credentials.txt"
     old = read_dictionary(dictionary) if dictionary.exists() and not force else {}
-    passwords = {user: old.get(user) or secrets.token_urlsafe(PASSWORD_BYTES) for user in policy.USERS}
+    passwords = {
+        user: old.get(user) or secrets.token_urlsafe(PASSWORD_BYTES) for user in policy.USERS
+    }
     _write_private(dictionary, "".join(f"{u}:{p}\n" for u, p in passwords.items()))
     tls_dir = policy.TLS_DIR if tls else None
     for user, password in passwords.items():
         conf = policy.client_config(user, password, tls_dir=tls_dir)
-        text = policy.render(conf, f"zenoh client for {user!r}: SECRET, do not commit.", "deploy.zenoh.make_credentials")
+        text = policy.render(
+            conf,
+            f"zenoh client for {user!r}: SECRET, do not commit.",
+            "deploy.zenoh.make_credentials",
+        )
         _write_private(out / f"{user}.json5", text)
     return passwords
 
@@ -66,8 +72,12 @@ def _write_private(path: Path, text: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"Output directory (default {DEFAULT_OUT}).")
-    parser.add_argument("--tls", action="store_true", help="Client configurations for the TLS variant.")
+    parser.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help=f"Output directory (default {DEFAULT_OUT})."
+    )
+    parser.add_argument(
+        "--tls", action="store_true", help="Client configurations for the TLS variant."
+    )
     parser.add_argument("--force", action="store_true", help="New passwords for every user.")
     args = parser.parse_args(argv)
     passwords = make(args.out, tls=args.tls, force=args.force)

@@ -33,9 +33,9 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from common.generated_files import write_or_check
 from schemas.keys import SessionKeys
 from schemas.topics import OWN_NAME, TOPICS, Topic, topic
-from common.generated_files import write_or_check
 
 HERE = Path(__file__).resolve().parent
 
@@ -101,11 +101,17 @@ LOCAL_ONLY = ("bench",)
 
 def _flow(t: Topic) -> Flow:
     """A registry topic as a flow between this deployment's users."""
+
     def users(names):
         return tuple(n for n in names if n not in LOCAL_ONLY)
 
-    return Flow(_K.key(t.key, _USER) if t.per_publisher else _K.key(t.key), t.model.__name__ if t.model else "liveliness",
-                users(t.publishers) or _EVERY_USER, users(t.subscribers), per_user=t.per_publisher)
+    return Flow(
+        _K.key(t.key, _USER) if t.per_publisher else _K.key(t.key),
+        t.model.__name__ if t.model else "liveliness",
+        users(t.publishers) or _EVERY_USER,
+        users(t.subscribers),
+        per_user=t.per_publisher,
+    )
 
 
 #: The matrix (publish → subscribe): the topic registry's (schemas/topics.py), liveliness apart.
@@ -114,15 +120,16 @@ FLOWS: tuple[Flow, ...] = tuple(_flow(t) for t in TOPICS if t.model is not None)
 ALIVE = _flow(topic(f"alive/{OWN_NAME}"))
 #: Services that watch one other service's token: sync opens the clutch the moment the robot's
 #: token goes (services/sync/node.py), before a restarted robot could follow the old engagement.
-WATCHED: tuple[Flow, ...] = (
-    Flow(_K.alive("robot"), "liveliness", ("robot",), ("sync",)),
-)
+WATCHED: tuple[Flow, ...] = (Flow(_K.alive("robot"), "liveliness", ("robot",), ("sync",)),)
 
 _PUBLISH = ((("put", "delete"), "ingress"),)
 _DISCOVER = ((("declare_subscriber",), "egress"),)
 _SUBSCRIBE = (("declare_subscriber",), "ingress"), (("put", "delete"), "egress")
 _TOKEN = ((("liveliness_token",), "ingress"),)
-_WATCH = (("declare_liveliness_subscriber", "liveliness_query"), "ingress"), (("liveliness_token", "reply"), "egress")
+_WATCH = (
+    (("declare_liveliness_subscriber", "liveliness_query"), "ingress"),
+    (("liveliness_token", "reply"), "egress"),
+)
 
 
 def access_control() -> dict:
@@ -134,10 +141,19 @@ def access_control() -> dict:
         ids = []
         for messages, flow in parts:
             rule_id = f"{name} {flow} {_any_session(key)}"
-            rules.append({"id": rule_id, "messages": list(messages), "flows": [flow],
-                          "permission": "allow", "key_exprs": [_any_session(key)]})
+            rules.append(
+                {
+                    "id": rule_id,
+                    "messages": list(messages),
+                    "flows": [flow],
+                    "permission": "allow",
+                    "key_exprs": [_any_session(key)],
+                }
+            )
             ids.append(rule_id)
-        policies.append({"id": f"{name} {_any_session(key)}", "rules": ids, "subjects": sorted(users)})
+        policies.append(
+            {"id": f"{name} {_any_session(key)}", "rules": ids, "subjects": sorted(users)}
+        )
 
     for flow in FLOWS:
         if flow.per_user:
@@ -164,14 +180,18 @@ def access_control() -> dict:
 
 def may_publish(user: str, key: str) -> bool:
     """Whether the table lets ``user`` publish on the concrete ``key`` (used by tests)."""
-    return any(user in f.publishers and _matches(f.publish_key(user), key) for f in FLOWS + (ALIVE,))
+    return any(
+        user in f.publishers and _matches(f.publish_key(user), key) for f in FLOWS + (ALIVE,)
+    )
 
 
 def may_subscribe(user: str, key: str) -> bool:
     """Whether the table lets ``user`` subscribe to the concrete ``key`` (used by tests)."""
     if user in WHOLE_SESSION_READERS:
         return True
-    return any(user in f.subscribers and _matches(f.subscribe_key, key) for f in FLOWS + (ALIVE,) + WATCHED)
+    return any(
+        user in f.subscribers and _matches(f.subscribe_key, key) for f in FLOWS + (ALIVE,) + WATCHED
+    )
 
 
 def _matches(pattern: str, key: str) -> bool:
@@ -194,18 +214,26 @@ TLS_DIR = "/deploy/zenoh/tls/certs"
 #: default the router waits up to 1 ms for room in its queue before dropping each droppable
 #: message, and with the 1 kHz targets queued behind those waits the robot's arrived over 100 ms
 #: late (STALE_TARGET). 100 µs: at 0 it dropped bursts of three to a subscriber that kept up.
-ROUTER_TRANSPORT = {"link": {"tx": {"queue": {"congestion_control": {"drop": {"wait_before_drop": 100}}}}}}
+ROUTER_TRANSPORT = {
+    "link": {"tx": {"queue": {"congestion_control": {"drop": {"wait_before_drop": 100}}}}}
+}
 
 
-def router_config(listen: list[str] | None = None, dictionary_file: str = DICTIONARY_FILE,
-                  tls_dir: str | None = None) -> dict:
+def router_config(
+    listen: list[str] | None = None,
+    dictionary_file: str = DICTIONARY_FILE,
+    tls_dir: str | None = None,
+) -> dict:
     """The router: authenticate every client by user/password, then apply the table."""
     proto = "tls" if tls_dir else "tcp"
     conf: dict = {
         "mode": "router",
         "listen": {"endpoints": listen or [f"{proto}/[::]:{PORT}"]},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"dictionary_file": dictionary_file}}, **copy.deepcopy(ROUTER_TRANSPORT)},
+        "transport": {
+            "auth": {"usrpwd": {"dictionary_file": dictionary_file}},
+            **copy.deepcopy(ROUTER_TRANSPORT),
+        },
         "access_control": access_control(),
     }
     if tls_dir:
@@ -217,8 +245,12 @@ def router_config(listen: list[str] | None = None, dictionary_file: str = DICTIO
     return conf
 
 
-def client_config(user: str, password: str = PASSWORD_PLACEHOLDER, connect: list[str] | None = None,
-                  tls_dir: str | None = None) -> dict:
+def client_config(
+    user: str,
+    password: str = PASSWORD_PLACEHOLDER,
+    connect: list[str] | None = None,
+    tls_dir: str | None = None,
+) -> dict:
     """One service's session: a client of the router, authenticated as ``user``."""
     if user not in USERS:
         raise ValueError(f"unknown user {user!r}; the policy knows {', '.join(USERS)}")
@@ -248,8 +280,10 @@ def _dump(value, indent: str = "") -> str:
 
 def render(conf: dict, what: str, tool: str = "deploy.zenoh.policy") -> str:
     """JSON (valid JSON5) with a header saying where it comes from."""
-    header = (f"// {what}\n// Generated by `python -m {tool}` from the table in deploy/zenoh/policy.py: "
-              "edit the table, not this file.\n")
+    header = (
+        f"// {what}\n// Generated by `python -m {tool}` from the table in deploy/zenoh/policy.py: "
+        "edit the table, not this file.\n"
+    )
     return header + _dump(conf) + "\n"
 
 
@@ -267,7 +301,9 @@ def markdown_table() -> str:
         key = flow.key.replace(_K.prefix + "/", "").replace(_USER, "<user>")
         publishers = "that user only" if flow.per_user else ", ".join(sorted(flow.publishers))
         liveliness = flow.message == "liveliness"
-        readers = set(flow.subscribers) | (set(ALIVE.subscribers) if liveliness else set(WHOLE_SESSION_READERS))
+        readers = set(flow.subscribers) | (
+            set(ALIVE.subscribers) if liveliness else set(WHOLE_SESSION_READERS)
+        )
         rows.append(f"| `{key}` | {flow.message} | {publishers} | {', '.join(sorted(readers))} |")
     return "\n".join(rows) + "\n"
 
@@ -284,18 +320,22 @@ def generated_files() -> dict[Path, str]:
     for tls_dir, sub in ((None, Path()), (TLS_DIR, Path("tls"))):
         variant = " over TLS" if tls_dir else ""
         files[sub / "router.json5"] = render(
-            router_config(tls_dir=tls_dir), f"zenoh router{variant}: user/password authentication, "
-            "default-deny access control.")
+            router_config(tls_dir=tls_dir),
+            f"zenoh router{variant}: user/password authentication, default-deny access control.",
+        )
         for user in USERS:
             files[sub / f"{user}.json5"] = render(
                 client_config(user, tls_dir=tls_dir),
                 f"zenoh client{variant} for user {user!r} ({USERS[user]}). The password is a "
-                "placeholder: make_credentials writes the real file.")
+                "placeholder: make_credentials writes the real file.",
+            )
     return files
 
 
 def main(argv: list[str] | None = None) -> int:
-    return write_or_check(generated_files(), HERE, "python -m deploy.zenoh.policy", __doc__.split("\n")[0], argv)
+    return write_or_check(
+        generated_files(), HERE, "python -m deploy.zenoh.policy", __doc__.split("\n")[0], argv
+    )
 
 
 if __name__ == "__main__":

@@ -27,8 +27,12 @@ from sim.virtual import VirtualOperator, make_script
 
 HERE = Path(__file__).parent
 #: (target displacement from the start [m], move duration [s], pause after it [s]).
-REACHES = [((0.08, 0.15, 0.05), 1.4, 0.6), ((0.06, -0.15, 0.15), 1.6, 0.6),
-           ((-0.12, 0.05, 0.20), 1.2, 0.6), ((0.0, 0.0, 0.0), 1.6, 0.5)]
+REACHES = [
+    ((0.08, 0.15, 0.05), 1.4, 0.6),
+    ((0.06, -0.15, 0.15), 1.6, 0.6),
+    ((-0.12, 0.05, 0.20), 1.2, 0.6),
+    ((0.0, 0.0, 0.0), 1.6, 0.5),
+]
 PATH_RATE_HZ = 100.0
 IMU_RATE_HZ = 50.0
 RECORDING_S = 20.0
@@ -62,9 +66,17 @@ def band_recording(path_csv: Path) -> np.ndarray:
 
 def main() -> None:
     path_csv = HERE / "reach_path.csv"
-    np.savetxt(path_csv, reach_path(), fmt="%.6f", delimiter=",", header=",".join(PATH_HEADER), comments="")
-    np.savetxt(HERE / "reach_imu.csv", band_recording(path_csv), fmt="%.8f", delimiter=",",
-               header=",".join(IMU_HEADER), comments="")
+    np.savetxt(
+        path_csv, reach_path(), fmt="%.6f", delimiter=",", header=",".join(PATH_HEADER), comments=""
+    )
+    np.savetxt(
+        HERE / "reach_imu.csv",
+        band_recording(path_csv),
+        fmt="%.8f",
+        delimiter=",",
+        header=",".join(IMU_HEADER),
+        comments="",
+    )
     print(f"wrote {path_csv} and {HERE / 'reach_imu.csv'}")
 
 

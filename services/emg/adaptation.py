@@ -38,7 +38,9 @@ def _balanced_weights(y: np.ndarray) -> np.ndarray:
     return (len(y) / (2.0 * counts))[y]
 
 
-def _fit(z: np.ndarray, y: np.ndarray, w_old: np.ndarray, b_old: float, l2: float) -> tuple[np.ndarray, float]:
+def _fit(
+    z: np.ndarray, y: np.ndarray, w_old: np.ndarray, b_old: float, l2: float
+) -> tuple[np.ndarray, float]:
     """MAP weights and intercept on standardised windows ``z`` (see the module docstring)."""
     c = _balanced_weights(y) / len(y)
 
@@ -65,20 +67,27 @@ def _logreg(like: LogisticRegression, w: np.ndarray, b: float) -> LogisticRegres
 
 
 def adapt(
-    model: GraspModel, segments: list[Segment], l2: float = ADAPT_L2, sources: list[str] | None = None,
+    model: GraspModel,
+    segments: list[Segment],
+    l2: float = ADAPT_L2,
+    sources: list[str] | None = None,
     cross_validate: bool = True,
 ) -> GraspModel:
     """``model`` adapted to the labelled ``segments`` of a new wearing (ModelError if unusable)."""
     if not segments:
         raise ModelError("no adaptation data")
-    if any(abs(s.sample_rate_hz - model.sample_rate_hz) > 0.01 * model.sample_rate_hz for s in segments):
+    if any(
+        abs(s.sample_rate_hz - model.sample_rate_hz) > 0.01 * model.sample_rate_hz for s in segments
+    ):
         raise ModelError(f"adaptation data is not at the model's {model.sample_rate_hz:g} Hz")
     if not l2 >= 0:
         raise ModelError(f"adaptation l2 must be >= 0, got {l2}")
     x, y, groups = labelled_windows(segments, model.features)
     counts = {"rest": int((y == 0).sum()), "fist": int((y == 1).sum())}
     if min(counts.values()) == 0:
-        raise ModelError(f"adaptation data has no scored {' or '.join(k for k, v in counts.items() if v == 0)} windows")
+        raise ModelError(
+            f"adaptation data has no scored {' or '.join(k for k, v in counts.items() if v == 0)} windows"
+        )
     scaler, logreg = model.pipeline[0], model.pipeline[-1]
     w_old, b_old = np.asarray(logreg.coef_[0], dtype=np.float64), float(logreg.intercept_[0])
     z = scaler.transform(x)
@@ -97,6 +106,15 @@ def adapt(
         "windows": counts,
         "adapted_from": model.metadata["training"]["sources"],
     }
-    metadata |= {"cv_balanced_accuracy": cv, "cv_folds": folds, "created_unix_s": round(time.time(), 3)}
-    pipeline = Pipeline([(model.pipeline.steps[0][0], copy.deepcopy(scaler)), (model.pipeline.steps[-1][0], _logreg(logreg, w, b))])
+    metadata |= {
+        "cv_balanced_accuracy": cv,
+        "cv_folds": folds,
+        "created_unix_s": round(time.time(), 3),
+    }
+    pipeline = Pipeline(
+        [
+            (model.pipeline.steps[0][0], copy.deepcopy(scaler)),
+            (model.pipeline.steps[-1][0], _logreg(logreg, w, b)),
+        ]
+    )
     return GraspModel(pipeline, model.features, metadata)

@@ -28,7 +28,9 @@ def parse_plan(text: str) -> list[tuple[str, float]]:
     for part in text.split(","):
         label, sep, seconds = part.strip().partition(":")
         if not sep or label not in PHASES:
-            raise ValueError(f"calibration phase must be rest:SECONDS or fist:SECONDS, got {part!r}")
+            raise ValueError(
+                f"calibration phase must be rest:SECONDS or fist:SECONDS, got {part!r}"
+            )
         try:
             duration = float(seconds)
         except ValueError:
@@ -50,7 +52,9 @@ class StreamCalibrator:
     def __init__(self, plan: list[tuple[str, float]], sample_rate_hz: float, channels: int = 8):
         self.sample_rate_hz = sample_rate_hz
         counts = [int(round(seconds * sample_rate_hz)) for _, seconds in plan]
-        self._grip = np.concatenate([np.full(n, label == "fist") for (label, _), n in zip(plan, counts)])
+        self._grip = np.concatenate(
+            [np.full(n, label == "fist") for (label, _), n in zip(plan, counts)]
+        )
         self._samples = np.zeros((len(self._grip), channels))
         self._filled = 0
 
@@ -64,13 +68,15 @@ class StreamCalibrator:
 
     def push(self, samples: np.ndarray) -> None:
         take = min(len(samples), self.needed - self._filled)
-        self._samples[self._filled:self._filled + take] = samples[:take]
+        self._samples[self._filled : self._filled + take] = samples[:take]
         self._filled += take
 
     def segment(self) -> Segment:
         if not self.done:
             raise ValueError(f"calibration incomplete: {self._filled}/{self.needed} samples")
-        return Segment("stream-calibration", self._samples.copy(), self._grip.copy(), self.sample_rate_hz)
+        return Segment(
+            "stream-calibration", self._samples.copy(), self._grip.copy(), self.sample_rate_hz
+        )
 
 
 @dataclass(frozen=True)
@@ -105,5 +111,7 @@ def label_by_schedule(
     which = np.searchsorted(starts, ts, side="right") - 1
     grip = np.array([p.label == "fist" for p in prompts])[which]
     # Prepending the opposite label makes sample 0 a change for the settle rule.
-    since = samples_since_change(np.r_[not grip[0], grip])[1:] if len(grip) else np.zeros(0, np.int64)
+    since = (
+        samples_since_change(np.r_[not grip[0], grip])[1:] if len(grip) else np.zeros(0, np.int64)
+    )
     return Segment("live-calibration", samples, grip, sample_rate_hz, since)

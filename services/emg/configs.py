@@ -25,8 +25,12 @@ class DetectorConfig:
         return 1.0 if self.l2_per_window is None else 1.0 / (self.l2_per_window * max(1, n_windows))
 
     def to_dict(self) -> dict:
-        return {"features": self.features.to_dict(), "decision": self.decision,
-                "l2_per_window": self.l2_per_window, "balanced": self.balanced}
+        return {
+            "features": self.features.to_dict(),
+            "decision": self.decision,
+            "l2_per_window": self.l2_per_window,
+            "balanced": self.balanced,
+        }
 
 
 #: Named configurations. ``paper``: eq. (5)-(11) as written. ``robust``: the same features in log
@@ -46,4 +50,6 @@ def detector_config(name: str) -> DetectorConfig:
     try:
         return CONFIGS[name]
     except KeyError:
-        raise ValueError(f"unknown configuration {name!r}: choose one of {', '.join(CONFIGS)}") from None
+        raise ValueError(
+            f"unknown configuration {name!r}: choose one of {', '.join(CONFIGS)}"
+        ) from None

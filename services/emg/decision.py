@@ -50,7 +50,9 @@ class HysteresisDecision:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.open_below <= self.close_above <= 1.0:
-            raise ValueError(f"need 0 <= open_below <= close_above <= 1, got {self.open_below}, {self.close_above}")
+            raise ValueError(
+                f"need 0 <= open_below <= close_above <= 1, got {self.open_below}, {self.close_above}"
+            )
         if self.min_dwell < 1:
             raise ValueError(f"min_dwell must be >= 1 decision, got {self.min_dwell}")
         self._held = self.min_dwell
@@ -62,7 +64,11 @@ class HysteresisDecision:
     def step(self, probability: float) -> bool:
         self._held += 1
         if self._held > self.min_dwell:
-            want = probability > self.close_above if not self.closed else probability >= self.open_below
+            want = (
+                probability > self.close_above
+                if not self.closed
+                else probability >= self.open_below
+            )
             if want != self.closed:
                 self.closed = want
                 self._held = 1
@@ -74,11 +80,15 @@ def make_decision(name: str, decision_period_s: float, min_dwell_s: float = 0.1)
     if name == "paper":
         return PaperDecision()
     if name == "hysteresis":
-        return HysteresisDecision(min_dwell=max(1, int(np.ceil(min_dwell_s / decision_period_s - 1e-9))))
+        return HysteresisDecision(
+            min_dwell=max(1, int(np.ceil(min_dwell_s / decision_period_s - 1e-9)))
+        )
     raise ValueError(f"unknown decision {name!r}: choose one of {', '.join(DECISIONS)}")
 
 
 def run(decision: Decision, probabilities: np.ndarray) -> np.ndarray:
     """Apply ``decision`` (from reset) to a time-ordered sequence of probabilities."""
     decision.reset()
-    return np.fromiter((decision.step(float(p)) for p in probabilities), dtype=bool, count=len(probabilities))
+    return np.fromiter(
+        (decision.step(float(p)) for p in probabilities), dtype=bool, count=len(probabilities)
+    )

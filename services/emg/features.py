@@ -40,7 +40,9 @@ class FeatureConfig:
             raise ValueError(f"hop must be >= 1 sample, got {self.hop}")
         unknown = set(self.features) - set(KNOWN_FEATURES)
         if unknown or not self.features:
-            raise ValueError(f"features must be a non-empty subset of {KNOWN_FEATURES}, got {self.features}")
+            raise ValueError(
+                f"features must be a non-empty subset of {KNOWN_FEATURES}, got {self.features}"
+            )
         object.__setattr__(self, "features", tuple(self.features))
 
     def names(self) -> list[str]:
@@ -52,7 +54,7 @@ class FeatureConfig:
         return asdict(self) | {"features": list(self.features)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "FeatureConfig":
+    def from_dict(cls, d: dict) -> FeatureConfig:
         return cls(**(d | {"features": tuple(d["features"])}))
 
 
@@ -95,5 +97,7 @@ def window_features(emg: np.ndarray, config: FeatureConfig = FeatureConfig()) ->
         diffs = np.abs(np.diff(x, axis=0)) if len(x) > 1 else np.zeros((0, x.shape[1]), x.dtype)
         per_feature["wl"] = _window_sums(diffs, starts, n_t - 1).astype(np.float64)
     # (n_windows, channels, features) -> channel-major rows as in eq. (8).
-    out = np.stack([per_feature[f] for f in config.features], axis=2).reshape(n_windows, len(config.features) * config.channels)
+    out = np.stack([per_feature[f] for f in config.features], axis=2).reshape(
+        n_windows, len(config.features) * config.channels
+    )
     return np.log1p(out) if config.log else out

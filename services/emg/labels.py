@@ -18,7 +18,11 @@ UNSCORED, REST, FIST = -1, 0, 1
 
 
 def window_labels(
-    grip: np.ndarray, since_change: np.ndarray, config: FeatureConfig, settle: int, usable: np.ndarray | None = None
+    grip: np.ndarray,
+    since_change: np.ndarray,
+    config: FeatureConfig,
+    settle: int,
+    usable: np.ndarray | None = None,
 ) -> np.ndarray:
     """Per window: FIST, REST or UNSCORED, from per-sample labels ``grip`` (True = fist), samples
     since the last change of those labels, ``settle`` [samples] and optionally a per-sample
@@ -36,6 +40,10 @@ def window_labels(
     return targets
 
 
-def window_targets(segment: Segment, config: FeatureConfig, settle_s: float = SETTLE_S) -> np.ndarray:
+def window_targets(
+    segment: Segment, config: FeatureConfig, settle_s: float = SETTLE_S
+) -> np.ndarray:
     """Per window of ``segment``, by its own (prompt) labels: FIST, REST or UNSCORED."""
-    return window_labels(segment.grip, segment.since_change, config, int(round(settle_s * segment.sample_rate_hz)))
+    return window_labels(
+        segment.grip, segment.since_change, config, int(round(settle_s * segment.sample_rate_hz))
+    )

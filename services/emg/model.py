@@ -11,9 +11,9 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import sklearn
@@ -106,13 +106,18 @@ class GraspModel:
         """Raise ModelError unless this model was trained for ``spec``'s stream."""
         if self.channels != spec.channels:
             raise ModelError(f"model expects {self.channels} channels, stream has {spec.channels}")
-        if abs(self.sample_rate_hz - spec.sample_rate_hz) > SAMPLE_RATE_TOLERANCE * spec.sample_rate_hz:
+        if (
+            abs(self.sample_rate_hz - spec.sample_rate_hz)
+            > SAMPLE_RATE_TOLERANCE * spec.sample_rate_hz
+        ):
             raise ModelError(
                 f"model was trained at {self.sample_rate_hz:g} Hz, stream runs at {spec.sample_rate_hz:g} Hz"
             )
 
 
-def labelled_windows(segments: list[Segment], config: FeatureConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def labelled_windows(
+    segments: list[Segment], config: FeatureConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Features X, labels y (1 = fist) and block ids of every scored window of ``segments``.
 
     Windows overlap, so cross-validation must split by block (a run of one label in one
@@ -138,16 +143,26 @@ def labelled_windows(segments: list[Segment], config: FeatureConfig) -> tuple[np
 
 
 def make_pipeline(config: DetectorConfig, n_windows: int) -> Pipeline:
-    return Pipeline([
-        ("scale", StandardScaler()),
-        ("logreg", LogisticRegression(
-            C=config.logreg_c(n_windows), class_weight="balanced" if config.balanced else None, max_iter=1000
-        )),
-    ])
+    return Pipeline(
+        [
+            ("scale", StandardScaler()),
+            (
+                "logreg",
+                LogisticRegression(
+                    C=config.logreg_c(n_windows),
+                    class_weight="balanced" if config.balanced else None,
+                    max_iter=1000,
+                ),
+            ),
+        ]
+    )
 
 
 def block_cv(
-    x: np.ndarray, y: np.ndarray, groups: np.ndarray, fit_predict: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+    x: np.ndarray,
+    y: np.ndarray,
+    groups: np.ndarray,
+    fit_predict: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
 ) -> tuple[float | None, int]:
     """Block-wise cross-validated balanced accuracy of ``fit_predict(x_train, y_train, x_test)``
     (predicted labels of x_test), and the number of folds; None with too few blocks per class."""
@@ -155,8 +170,10 @@ def block_cv(
     folds = min(MAX_CV_FOLDS, blocks_per_class)
     if folds < 2:
         return None, 0
-    scores = [balanced_accuracy_score(y[test], fit_predict(x[fit], y[fit], x[test]))
-              for fit, test in StratifiedGroupKFold(n_splits=folds).split(x, y, groups)]
+    scores = [
+        balanced_accuracy_score(y[test], fit_predict(x[fit], y[fit], x[test]))
+        for fit, test in StratifiedGroupKFold(n_splits=folds).split(x, y, groups)
+    ]
     return float(np.mean(scores)), folds
 
 
@@ -178,8 +195,13 @@ def train(
         missing = [k for k, v in counts.items() if v == 0]
         raise ModelError(f"training data has no scored {' or '.join(missing)} windows")
     pipeline = make_pipeline(config, len(y)).fit(x, y)
-    cv, folds = (block_cv(x, y, groups, lambda xf, yf, xt: make_pipeline(config, len(y)).fit(xf, yf).predict(xt))
-                 if cross_validate else (None, 0))
+    cv, folds = (
+        block_cv(
+            x, y, groups, lambda xf, yf, xt: make_pipeline(config, len(y)).fit(xf, yf).predict(xt)
+        )
+        if cross_validate
+        else (None, 0)
+    )
     fc = config.features
     metadata = {
         "format": FORMAT,
@@ -212,22 +234,32 @@ def _check_consistent(pipeline: object, features: FeatureConfig, metadata: dict)
     """Raise ModelError unless pipeline, feature configuration and metadata agree."""
     if metadata.get("format") != FORMAT or metadata.get("format_version") != FORMAT_VERSION:
         raise ModelError(f"not a {FORMAT} v{FORMAT_VERSION} model")
-    if not (isinstance(pipeline, Pipeline) and len(pipeline.steps) == 2
-            and isinstance(pipeline[0], StandardScaler) and isinstance(pipeline[-1], LogisticRegression)):
+    if not (
+        isinstance(pipeline, Pipeline)
+        and len(pipeline.steps) == 2
+        and isinstance(pipeline[0], StandardScaler)
+        and isinstance(pipeline[-1], LogisticRegression)
+    ):
         raise ModelError("pipeline must be StandardScaler + LogisticRegression")
     names = features.names()
     if metadata.get("feature_names") != names:
         raise ModelError("metadata feature_names do not match the feature configuration")
     if (metadata.get("window"), metadata.get("hop"), metadata.get("channels")) != (
-        features.window, features.hop, features.channels
+        features.window,
+        features.hop,
+        features.channels,
     ):
         raise ModelError("metadata window/hop/channels do not match the feature configuration")
     rate = metadata.get("sample_rate_hz")
     if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
         raise ModelError(f"invalid sample_rate_hz {rate!r}")
     logreg = pipeline[-1]
-    if getattr(logreg, "n_features_in_", None) != len(names) or list(getattr(logreg, "classes_", [])) != [0, 1]:
-        raise ModelError("fitted pipeline does not match the feature names or the classes (0 rest, 1 fist)")
+    if getattr(logreg, "n_features_in_", None) != len(names) or list(
+        getattr(logreg, "classes_", [])
+    ) != [0, 1]:
+        raise ModelError(
+            "fitted pipeline does not match the feature names or the classes (0 rest, 1 fist)"
+        )
     params = [pipeline[0].mean_, pipeline[0].scale_, logreg.coef_, logreg.intercept_]
     if not all(np.all(np.isfinite(p)) for p in params) or np.any(pipeline[0].scale_ <= 0):
         raise ModelError("model parameters are not finite")

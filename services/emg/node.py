@@ -13,7 +13,7 @@ import logging
 import threading
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -28,10 +28,10 @@ from common.service import ServiceContext
 from common.zenoh_args import zenoh_command
 from schemas.messages import EmgFrame, EmgModel, GripState
 from schemas.status import EmgStatus
-from services.emg.decision import DECISIONS
-from services.emg.configs import CONFIGS, detector_config
-from services.emg.model import GraspModel, ModelError, StreamSpec, dumps, load, loads, train
 from services.emg.calibration import StreamCalibrator, parse_plan
+from services.emg.configs import CONFIGS, detector_config
+from services.emg.decision import DECISIONS
+from services.emg.model import GraspModel, ModelError, StreamSpec, dumps, load, loads, train
 from services.emg.params import EmgParams
 from services.emg.stream import GraspStream, sample_times_ns
 
@@ -42,8 +42,11 @@ MODEL_STATE = "model.skops.b64"
 #: Relative deviation of a frame's sample rate from the expected one that is still accepted.
 RATE_TOLERANCE = 0.01
 #: The node's counters.
-COUNTERS = Counters(fault=["dropped_*", "models_rejected"], link=["frames_lost"],
-                    count=["frames", "samples", "decisions", "models_accepted"])
+COUNTERS = Counters(
+    fault=["dropped_*", "models_rejected"],
+    link=["frames_lost"],
+    count=["frames", "samples", "decisions", "models_accepted"],
+)
 
 
 def describe(model: GraspModel) -> str:
@@ -75,8 +78,20 @@ class EmgNode:
         self._config_name = config_name
         self._lock = threading.Lock()
         self._counts = dict.fromkeys(
-            ("frames", "samples", "dropped_rate", "dropped_channels", "dropped_nonfinite", "dropped_stale", "frames_lost",
-             "decisions", "models_accepted", "models_rejected"), 0)
+            (
+                "frames",
+                "samples",
+                "dropped_rate",
+                "dropped_channels",
+                "dropped_nonfinite",
+                "dropped_stale",
+                "frames_lost",
+                "decisions",
+                "models_accepted",
+                "models_rejected",
+            ),
+            0,
+        )
         self._last_seq: int | None = None
         self._newest: tuple[int, int] | None = None  # (source ns, seq) of the newest frame used
         self._seq = 0
@@ -89,8 +104,14 @@ class EmgNode:
             if restored is not None:  # a restarted process: the operator is no longer calibrating
                 model, calibrate_plan = restored, None
             if model is not None:
-                self._switch(model, "this run's previous process" if restored is not None else "file")
-        self._calibrator = StreamCalibrator(calibrate_plan, spec.sample_rate_hz, spec.channels) if calibrate_plan else None
+                self._switch(
+                    model, "this run's previous process" if restored is not None else "file"
+                )
+        self._calibrator = (
+            StreamCalibrator(calibrate_plan, spec.sample_rate_hz, spec.channels)
+            if calibrate_plan
+            else None
+        )
         self._grip_pub = ctx.bus.publisher(ctx.keys.grip)
         ctx.bus.subscribe(ctx.keys.emg_raw, EmgFrame, self._on_frame)
         ctx.bus.subscribe(ctx.keys.emg_model, EmgModel, self._on_model)
@@ -99,7 +120,11 @@ class EmgNode:
         ctx.report_status(lambda: self.status(receiving()))
         ctx.add_timing("decide", self._decide_us)
         if self.stream.model is None:
-            waiting = f"calibrating from the stream ({calibrate_plan})" if calibrate_plan else f"waiting for a model on {ctx.keys.emg_model}"
+            waiting = (
+                f"calibrating from the stream ({calibrate_plan})"
+                if calibrate_plan
+                else f"waiting for a model on {ctx.keys.emg_model}"
+            )
             log.info("no model yet: %s; publishing nothing until then", waiting)
 
     # -- bus callbacks -----------------------------------------------------------------------
@@ -108,11 +133,16 @@ class EmgNode:
         model = self.stream.model
         rate = model.sample_rate_hz if model else self.spec.sample_rate_hz
         if samples.ndim != 2 or samples.shape[1] != self.spec.channels:
-            return self._drop("dropped_channels", f"frame has shape {samples.shape}, expected (n, {self.spec.channels})")
+            return self._drop(
+                "dropped_channels",
+                f"frame has shape {samples.shape}, expected (n, {self.spec.channels})",
+            )
         if not np.all(np.isfinite(samples)):
             return self._drop("dropped_nonfinite", "frame has non-finite samples")
         if abs(frame.sample_rate_hz - rate) > RATE_TOLERANCE * rate:
-            return self._drop("dropped_rate", f"frame at {frame.sample_rate_hz:g} Hz, expected {rate:g} Hz")
+            return self._drop(
+                "dropped_rate", f"frame at {frame.sample_rate_hz:g} Hz, expected {rate:g} Hz"
+            )
         with self._lock:
             # A frame no newer than the newest one (replayed, reordered or duplicated on the way)
             # would put old samples behind new ones in the window. Frames delivered together share
@@ -121,7 +151,9 @@ class EmgNode:
             if not stale:
                 self._newest = (frame.source_ts_ns, frame.seq)
         if stale:
-            return self._drop("dropped_stale", f"frame seq {frame.seq} is not newer than the newest one received")
+            return self._drop(
+                "dropped_stale", f"frame seq {frame.seq} is not newer than the newest one received"
+            )
         with self._lock:
             self._counts["frames"] += 1
             self._counts["samples"] += len(samples)
@@ -135,24 +167,34 @@ class EmgNode:
         times = sample_times_ns(frame.source_ts_ns, len(samples), frame.sample_rate_hz)
         for d in self.stream.push(samples, times):
             self._decide_us.add(d.decide_ns / 1e3)
-            self._grip_pub.put(GripState(
-                session=self.ctx.keys.session, seq=self._seq, source_ts_ns=d.source_ts_ns,
-                probability=min(1.0, max(0.0, d.probability)), closed=d.closed,
-            ))
+            self._grip_pub.put(
+                GripState(
+                    session=self.ctx.keys.session,
+                    seq=self._seq,
+                    source_ts_ns=d.source_ts_ns,
+                    probability=min(1.0, max(0.0, d.probability)),
+                    closed=d.closed,
+                )
+            )
             self._seq += 1
             with self._lock:
                 self._counts["decisions"] += 1
 
     def _on_model(self, msg: EmgModel, _key: str) -> None:
-        with normal_priority():  # loading a model takes milliseconds: not at the zenoh threads' priority
+        with (
+            normal_priority()
+        ):  # loading a model takes milliseconds: not at the zenoh threads' priority
             try:
                 data = base64.b64decode(msg.skops_b64, validate=True)
                 model = loads(data, expect=self.spec)
             except (binascii.Error, ModelError) as exc:
                 with self._lock:
                     self._counts["models_rejected"] += 1
-                log.warning("rejected model from the bus (keeping the %s): %s",
-                            "current one" if self.stream.model else "gripper open", exc)
+                log.warning(
+                    "rejected model from the bus (keeping the %s): %s",
+                    "current one" if self.stream.model else "gripper open",
+                    exc,
+                )
                 return
             self._switch(model, "bus")
 
@@ -187,10 +229,15 @@ class EmgNode:
         with normal_priority():  # seconds of CPU: never ahead of the real-time path's threads
             segment = self._calibrator.segment()
             try:
-                model = train([segment], detector_config(self._config_name), sources=["stream calibration"])
+                model = train(
+                    [segment], detector_config(self._config_name), sources=["stream calibration"]
+                )
             except ModelError as exc:
-                log.error("calibration from the stream failed (%s); waiting for a model on %s", exc,
-                          self.ctx.keys.emg_model)
+                log.error(
+                    "calibration from the stream failed (%s); waiting for a model on %s",
+                    exc,
+                    self.ctx.keys.emg_model,
+                )
                 return
             self._switch(model, "stream calibration")
 
@@ -220,23 +267,46 @@ ConfigName = Enum("ConfigName", {c: c for c in CONFIGS}, type=str)
 def main(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    model: Annotated[Optional[Path], typer.Option("--model", help="skops model file (from `teleop emg train`).")] = None,
-    calibrate_stream: Annotated[Optional[str], typer.Option(
-        "--calibrate-stream", metavar="PLAN",
-        help="Train from the start of the stream, e.g. 'rest:2.5,fist:2.0' = the first 2.5 s are rest, the next 2 s fist.")] = None,
-    params: Annotated[Optional[Path], typer.Option(
-        "--params", metavar="FILE", help="JSON or YAML file overriding EmgParams fields (teleop params emg).")] = None,
-    decision: Annotated[Optional[DecisionName], typer.Option(
-        "--decision", help=param_help(EmgParams, "decision"))] = None,
-    detector: Annotated[Optional[ConfigName], typer.Option(
-        "--detector", help=param_help(EmgParams, "detector"))] = None,
-    sample_rate: Annotated[Optional[float], typer.Option("--sample-rate", help=param_help(EmgParams, "sample_rate_hz"))] = None,
+    model: Annotated[
+        Path | None, typer.Option("--model", help="skops model file (from `teleop emg train`).")
+    ] = None,
+    calibrate_stream: Annotated[
+        str | None,
+        typer.Option(
+            "--calibrate-stream",
+            metavar="PLAN",
+            help="Train from the start of the stream, e.g. 'rest:2.5,fist:2.0' = the first 2.5 s are rest, the next 2 s fist.",
+        ),
+    ] = None,
+    params: Annotated[
+        Path | None,
+        typer.Option(
+            "--params",
+            metavar="FILE",
+            help="JSON or YAML file overriding EmgParams fields (teleop params emg).",
+        ),
+    ] = None,
+    decision: Annotated[
+        DecisionName | None, typer.Option("--decision", help=param_help(EmgParams, "decision"))
+    ] = None,
+    detector: Annotated[
+        ConfigName | None, typer.Option("--detector", help=param_help(EmgParams, "detector"))
+    ] = None,
+    sample_rate: Annotated[
+        float | None, typer.Option("--sample-rate", help=param_help(EmgParams, "sample_rate_hz"))
+    ] = None,
 ) -> None:
     """Grasp recognition: EMG frames in, gripper state (eq. 9-11) out."""
     if model is not None and calibrate_stream is not None:
         raise typer.BadParameter("give either --model or --calibrate-stream, not both")
-    p = load_params(EmgParams, params, {"sample_rate_hz": "--sample-rate"}, sample_rate_hz=sample_rate,
-                    decision=decision.value if decision else None, detector=detector.value if detector else None)
+    p = load_params(
+        EmgParams,
+        params,
+        {"sample_rate_hz": "--sample-rate"},
+        sample_rate_hz=sample_rate,
+        decision=decision.value if decision else None,
+        detector=detector.value if detector else None,
+    )
     spec = p.spec()
     try:
         plan = parse_plan(calibrate_stream) if calibrate_stream else None

@@ -8,7 +8,7 @@ any subset from a JSON or YAML file: ``python -m services.emg --params my_params
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Optional
+from typing import Annotated, Literal
 
 from pydantic import Field
 
@@ -22,11 +22,17 @@ class EmgParams(Params):
     """Parameters of the emg service (units in each name)."""
 
     sample_rate_hz: Annotated[float, Field(gt=0, le=10_000, allow_inf_nan=False)] = Field(
-        StreamSpec.sample_rate_hz, description="expected EMG sample rate; frames at another rate are dropped [Hz]")
-    decision: Optional[Literal[DECISIONS]] = Field(
-        None, description=f"decision rule ({', '.join(DECISIONS)}); null: the one stored in the model")
+        StreamSpec.sample_rate_hz,
+        description="expected EMG sample rate; frames at another rate are dropped [Hz]",
+    )
+    decision: Literal[DECISIONS] | None = Field(
+        None,
+        description=f"decision rule ({', '.join(DECISIONS)}); null: the one stored in the model",
+    )
     detector: Literal[tuple(CONFIGS)] = Field(
-        "paper", description=f"detector configuration trained by --calibrate-stream ({', '.join(CONFIGS)})")
+        "paper",
+        description=f"detector configuration trained by --calibrate-stream ({', '.join(CONFIGS)})",
+    )
 
     def spec(self) -> StreamSpec:
         return StreamSpec(sample_rate_hz=self.sample_rate_hz)

@@ -33,7 +33,7 @@ class RingBuffer:
         self.count = 0  # samples held, at most capacity
 
     def push(self, samples: np.ndarray) -> None:
-        samples = samples[-self.capacity:]
+        samples = samples[-self.capacity :]
         rows = (self._next + np.arange(len(samples))) % self.capacity
         self._data[rows] = samples
         self._data[rows + self.capacity] = samples
@@ -45,7 +45,7 @@ class RingBuffer:
         if n > self.count:
             raise ValueError(f"only {self.count} samples buffered, {n} requested")
         end = self._next + self.capacity
-        return self._data[end - n:end]
+        return self._data[end - n : end]
 
     def clear(self) -> None:
         self.count = 0
@@ -75,7 +75,9 @@ class GraspStream:
     (so the new model can decide at its next hop if its window is already buffered).
     """
 
-    def __init__(self, channels: int = 8, capacity: int = 4096, decision_override: str | None = None):
+    def __init__(
+        self, channels: int = 8, capacity: int = 4096, decision_override: str | None = None
+    ):
         self.channels = channels
         self.buffer = RingBuffer(capacity, channels)
         self.decision_override = decision_override
@@ -90,7 +92,9 @@ class GraspStream:
 
     def set_model(self, model: GraspModel) -> None:
         if model.features.window > self.buffer.capacity:
-            raise ValueError(f"model window {model.features.window} exceeds the buffer ({self.buffer.capacity})")
+            raise ValueError(
+                f"model window {model.features.window} exceeds the buffer ({self.buffer.capacity})"
+            )
         decision = make_decision(self.decision_override or model.decision, model.decision_period_s)
         with self._lock:
             self._active = _Active(model, decision)
@@ -108,7 +112,7 @@ class GraspStream:
             start = 0
             while start < len(samples):
                 take = min(hop - self._since_decision, len(samples) - start)
-                self.buffer.push(samples[start:start + take])
+                self.buffer.push(samples[start : start + take])
                 self._since_decision += take
                 start += take
                 if self._since_decision == hop:

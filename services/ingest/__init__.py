@@ -9,7 +9,28 @@ from services.ingest.devices import assignment
 from services.ingest.devices.ble import make_radio
 from services.ingest.devices.lsl import DEFAULT_PREFIX, LslOutlets, stream_name
 from services.ingest.devices.myo import FirmwareError
-from services.ingest.devices.myo_tools import BAND_COLOURS, BandInfo, decide_upper, identify, rotation_rates, scan_myos
+from services.ingest.devices.myo_tools import (
+    BAND_COLOURS,
+    BandInfo,
+    decide_upper,
+    identify,
+    rotation_rates,
+    scan_myos,
+)
 
-__all__ = ["BAND_COLOURS", "BandInfo", "ClutchParams", "EmgClutch", "DEFAULT_PREFIX", "FirmwareError", "LslOutlets", "assignment", "decide_upper",
-           "identify", "make_radio", "rotation_rates", "scan_myos", "stream_name"]
+__all__ = [
+    "BAND_COLOURS",
+    "BandInfo",
+    "ClutchParams",
+    "EmgClutch",
+    "DEFAULT_PREFIX",
+    "FirmwareError",
+    "LslOutlets",
+    "assignment",
+    "decide_upper",
+    "identify",
+    "make_radio",
+    "rotation_rates",
+    "scan_myos",
+    "stream_name",
+]

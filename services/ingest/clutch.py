@@ -30,8 +30,12 @@ class ClutchParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    envelope_s: float = Field(0.1, gt=0, description="moving average of mean |EMG| over the channels [s]")
-    baseline_s: float = Field(10.0, gt=0, description="rest level: quantile of the envelope over this long [s]")
+    envelope_s: float = Field(
+        0.1, gt=0, description="moving average of mean |EMG| over the channels [s]"
+    )
+    baseline_s: float = Field(
+        10.0, gt=0, description="rest level: quantile of the envelope over this long [s]"
+    )
     baseline_quantile: float = Field(0.2, gt=0, lt=1, description="which quantile is rest")
     min_baseline_counts: float = Field(1.0, gt=0, description="floor of the rest level [counts]")
     on_ratio: float = Field(3.0, gt=1, description="a squeeze starts above this many times rest")
@@ -40,7 +44,9 @@ class ClutchParams(BaseModel):
     max_squeeze_s: float = Field(0.45, gt=0, description="longest squeeze; longer is a grasp [s]")
     window_s: float = Field(0.6, gt=0, description="both squeezes' onsets within this [s]")
     quiet_before_s: float = Field(0.5, ge=0, description="rest before the first squeeze [s]")
-    quiet_after_s: float = Field(0.3, ge=0, description="rest after the second squeeze before it counts [s]")
+    quiet_after_s: float = Field(
+        0.3, ge=0, description="rest after the second squeeze before it counts [s]"
+    )
 
 
 class _State(Enum):
@@ -61,7 +67,9 @@ class EmgClutch:
         self._window = max(1, int(round(p.envelope_s * rate_hz)))
         self._tail = np.zeros(0)  # the last window-1 channel means, for a causal moving average
         self._baseline_every = max(1, int(round(0.5 * rate_hz)))
-        self._history: deque[float] = deque(maxlen=max(1, int(p.baseline_s * rate_hz / 10)))  # every 10th sample
+        self._history: deque[float] = deque(
+            maxlen=max(1, int(p.baseline_s * rate_hz / 10))
+        )  # every 10th sample
         self._since_baseline = 0
         self._count = 0
         self.baseline = p.min_baseline_counts
@@ -82,7 +90,7 @@ class EmgClutch:
         idx = np.arange(n_prev, len(joined))
         lo = np.maximum(0, idx - self._window + 1)
         env = (csum[idx + 1] - csum[lo]) / (idx + 1 - lo)
-        self._tail = joined[-(self._window - 1):] if self._window > 1 else np.zeros(0)
+        self._tail = joined[-(self._window - 1) :] if self._window > 1 else np.zeros(0)
         return env
 
     def update(self, samples: np.ndarray, t_last_ns: int) -> list[int]:
@@ -103,7 +111,9 @@ class EmgClutch:
         self._since_baseline += 1
         if self._since_baseline >= self._baseline_every:
             self._since_baseline = 0
-            self.baseline = max(p.min_baseline_counts, float(np.quantile(self._history, p.baseline_quantile)))
+            self.baseline = max(
+                p.min_baseline_counts, float(np.quantile(self._history, p.baseline_quantile))
+            )
         on, off = p.on_ratio * self.baseline, p.off_ratio * self.baseline
         rate = 1e9 / self.dt_ns
         resting = e < off

@@ -7,7 +7,7 @@ lab.yaml`` (e.g. the lab's band addresses); ``teleop params ingest --yaml`` writ
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Literal
 
 from pydantic import Field
 
@@ -21,11 +21,23 @@ class IngestParams(Params):
     """Parameters of the ingest service."""
 
     source: Literal[SOURCES] = Field(
-        "myo", description="myo (two bands over Bluetooth LE), lsl (Lab Streaming Layer inlets) or csv (replay "
-        "--imu and/or --emg-csv); the virtual operator is python -m sim")
-    upper_address: Optional[str] = Field(
-        None, max_length=64, description="Bluetooth address of the upper-arm Myo (source myo: needed)")
-    forearm_address: Optional[str] = Field(
-        None, max_length=64, description="Bluetooth address of the forearm Myo, which also streams EMG (source myo: needed)")
-    lsl_prefix: str = Field(DEFAULT_PREFIX, min_length=1, max_length=64,
-                            description="LSL stream names <prefix>-upper, -forearm, -emg (source lsl)")
+        "myo",
+        description="myo (two bands over Bluetooth LE), lsl (Lab Streaming Layer inlets) or csv (replay "
+        "--imu and/or --emg-csv); the virtual operator is python -m sim",
+    )
+    upper_address: str | None = Field(
+        None,
+        max_length=64,
+        description="Bluetooth address of the upper-arm Myo (source myo: needed)",
+    )
+    forearm_address: str | None = Field(
+        None,
+        max_length=64,
+        description="Bluetooth address of the forearm Myo, which also streams EMG (source myo: needed)",
+    )
+    lsl_prefix: str = Field(
+        DEFAULT_PREFIX,
+        min_length=1,
+        max_length=64,
+        description="LSL stream names <prefix>-upper, -forearm, -emg (source lsl)",
+    )

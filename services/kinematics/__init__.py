@@ -13,6 +13,19 @@ from services.kinematics.procedure import PROMPTS, GuidedCalibration, Step
 from services.kinematics.rezero import RezeroWindow
 from services.kinematics.shoulder import DEFAULT_RISE_M_PER_DEG
 
-__all__ = ["DEFAULT_PAIR_WAIT_S", "DEFAULT_RISE_M_PER_DEG", "PROMPTS", "ArmAlignment", "BandAlignment", "GuidedCalibration", "ImuPairer",
-           "KinematicsPipeline", "ReferencePoseCalibration", "RezeroWindow", "Step", "calibration_file",
-           "estimate_two_pose", "yaw_quaternion"]
+__all__ = [
+    "DEFAULT_PAIR_WAIT_S",
+    "DEFAULT_RISE_M_PER_DEG",
+    "PROMPTS",
+    "ArmAlignment",
+    "BandAlignment",
+    "GuidedCalibration",
+    "ImuPairer",
+    "KinematicsPipeline",
+    "ReferencePoseCalibration",
+    "RezeroWindow",
+    "Step",
+    "calibration_file",
+    "estimate_two_pose",
+    "yaw_quaternion",
+]

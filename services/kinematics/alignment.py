@@ -72,7 +72,7 @@ class BandAlignment:
         """The limb's axis (its x) in Σ_S for a measurement."""
         return rotation_matrix(self.correct(q_meas))[:, 0]
 
-    def with_heading_correction(self, delta_deg: float) -> "BandAlignment":
+    def with_heading_correction(self, delta_deg: float) -> BandAlignment:
         """The alignment after turning Σ_S's estimate by -delta about the vertical (re-zero)."""
         return BandAlignment(multiply(yaw_quaternion(-delta_deg), self.frame), self.mount)
 
@@ -107,6 +107,10 @@ class ArmAlignment:
         """(Q_U, Q_F) in Σ_S from the two measurements."""
         return self.upper.correct(q_upper), self.forearm.correct(q_forearm)
 
-    def with_heading_corrections(self, delta_upper_deg: float, delta_forearm_deg: float) -> "ArmAlignment":
-        return ArmAlignment(self.upper.with_heading_correction(delta_upper_deg),
-                            self.forearm.with_heading_correction(delta_forearm_deg))
+    def with_heading_corrections(
+        self, delta_upper_deg: float, delta_forearm_deg: float
+    ) -> ArmAlignment:
+        return ArmAlignment(
+            self.upper.with_heading_correction(delta_upper_deg),
+            self.forearm.with_heading_correction(delta_forearm_deg),
+        )

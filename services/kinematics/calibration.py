@@ -43,7 +43,15 @@ from scipy.spatial.transform import Rotation
 
 from common.arm_model import REFERENCE_QUATERNION
 from common.quaternion import IDENTITY, from_rotation, to_rotation
-from services.kinematics.alignment import X_AXIS, Z_AXIS, ArmAlignment, BandAlignment, elevation_deg, heading_deg, yaw_quaternion
+from services.kinematics.alignment import (
+    X_AXIS,
+    Z_AXIS,
+    ArmAlignment,
+    BandAlignment,
+    elevation_deg,
+    heading_deg,
+    yaw_quaternion,
+)
 
 #: Spread of the calibration samples above which the operator evidently moved [deg].
 MAX_STILL_SPREAD_DEG = 5.0
@@ -105,7 +113,10 @@ class CalibrationResult:
     @property
     def yaw_deg(self) -> tuple[float, float]:
         """Heading part of F_U and F_F [deg] (Z-Y-X Euler yaw), for logs."""
-        return tuple(float(r.as_euler("ZYX", degrees=True)[0]) for r in (self.offset_upper, self.offset_forearm))
+        return tuple(
+            float(r.as_euler("ZYX", degrees=True)[0])
+            for r in (self.offset_upper, self.offset_forearm)
+        )
 
     @property
     def still(self) -> bool:
@@ -113,27 +124,42 @@ class CalibrationResult:
 
     @property
     def alignment(self) -> ArmAlignment:
-        return ArmAlignment(BandAlignment(from_rotation(self.offset_upper), self.mount_upper),
-                            BandAlignment(from_rotation(self.offset_forearm), self.mount_forearm))
+        return ArmAlignment(
+            BandAlignment(from_rotation(self.offset_upper), self.mount_upper),
+            BandAlignment(from_rotation(self.offset_forearm), self.mount_forearm),
+        )
 
     @classmethod
-    def from_alignment(cls, alignment: ArmAlignment, samples: int, spread_deg: float) -> "CalibrationResult":
+    def from_alignment(
+        cls, alignment: ArmAlignment, samples: int, spread_deg: float
+    ) -> CalibrationResult:
         """The alignment in use (e.g. after a re-zero) as a result, so it can be saved and restored."""
-        return cls(samples, to_rotation(alignment.upper.frame), to_rotation(alignment.forearm.frame), spread_deg,
-                   alignment.upper.mount, alignment.forearm.mount)
+        return cls(
+            samples,
+            to_rotation(alignment.upper.frame),
+            to_rotation(alignment.forearm.frame),
+            spread_deg,
+            alignment.upper.mount,
+            alignment.forearm.mount,
+        )
 
     def to_json(self) -> dict:
-        return {"samples": self.samples, "spread_deg": self.spread_deg,
-                "offset_upper": from_rotation(self.offset_upper).tolist(),
-                "offset_forearm": from_rotation(self.offset_forearm).tolist(),
-                "mount_upper": np.asarray(self.mount_upper).tolist(),
-                "mount_forearm": np.asarray(self.mount_forearm).tolist()}
+        return {
+            "samples": self.samples,
+            "spread_deg": self.spread_deg,
+            "offset_upper": from_rotation(self.offset_upper).tolist(),
+            "offset_forearm": from_rotation(self.offset_forearm).tolist(),
+            "mount_upper": np.asarray(self.mount_upper).tolist(),
+            "mount_forearm": np.asarray(self.mount_forearm).tolist(),
+        }
 
     @classmethod
-    def from_json(cls, data: dict) -> "CalibrationResult":
+    def from_json(cls, data: dict) -> CalibrationResult:
         """Inverse of :meth:`to_json`; KeyError, TypeError or ValueError for anything else."""
-        alignment = ArmAlignment(BandAlignment(data["offset_upper"], data.get("mount_upper", IDENTITY)),
-                                 BandAlignment(data["offset_forearm"], data.get("mount_forearm", IDENTITY)))
+        alignment = ArmAlignment(
+            BandAlignment(data["offset_upper"], data.get("mount_upper", IDENTITY)),
+            BandAlignment(data["offset_forearm"], data.get("mount_forearm", IDENTITY)),
+        )
         return cls.from_alignment(alignment, int(data["samples"]), float(data["spread_deg"]))
 
 
@@ -144,8 +170,12 @@ class ReferencePoseCalibration:
     first calibration completes :meth:`correct` is unavailable (:attr:`calibrated` False).
     """
 
-    def __init__(self, duration_s: float = 1.0, reference_q=REFERENCE_QUATERNION,
-                 mounts: tuple[np.ndarray, np.ndarray] | None = None):
+    def __init__(
+        self,
+        duration_s: float = 1.0,
+        reference_q=REFERENCE_QUATERNION,
+        mounts: tuple[np.ndarray, np.ndarray] | None = None,
+    ):
         self._window = PoseWindow(duration_s)
         self.duration_ns = self._window.duration_ns
         self._reference = to_rotation(reference_q)
@@ -203,12 +233,19 @@ class TwoPoseBand:
 
     def problems(self, band: str) -> list[str]:
         out = []
-        for pose, spread in (("hanging", self.hang_spread_deg), ("forward", self.forward_spread_deg)):
+        for pose, spread in (
+            ("hanging", self.hang_spread_deg),
+            ("forward", self.forward_spread_deg),
+        ):
             if spread > MAX_STILL_SPREAD_DEG:
-                out.append(f"{band} band moved during the {pose} pose ({spread:.1f}° > {MAX_STILL_SPREAD_DEG:g}°)")
+                out.append(
+                    f"{band} band moved during the {pose} pose ({spread:.1f}° > {MAX_STILL_SPREAD_DEG:g}°)"
+                )
         if abs(self.forward_elevation_deg) > MAX_ELEVATION_DEG:
-            out.append(f"{band} segment was {self.forward_elevation_deg:+.0f}° from horizontal in the forward pose "
-                       f"(more than {MAX_ELEVATION_DEG:g}°): was the arm straight forward, and hanging before?")
+            out.append(
+                f"{band} segment was {self.forward_elevation_deg:+.0f}° from horizontal in the forward pose "
+                f"(more than {MAX_ELEVATION_DEG:g}°): was the arm straight forward, and hanging before?"
+            )
         return out
 
 
@@ -230,15 +267,23 @@ def estimate_band(hang_q, forward_q) -> TwoPoseBand:
     """One band's mount and heading offset from its (n, 4) hanging and (m, 4) forward samples."""
     hang, hang_spread = mean_and_spread(hang_q)
     forward, forward_spread = mean_and_spread(forward_q)
-    limb_axis = -hang.inv().apply(Z_AXIS)  # the limb's x in band coordinates: it hangs along gravity
+    limb_axis = -hang.inv().apply(
+        Z_AXIS
+    )  # the limb's x in band coordinates: it hangs along gravity
     limb_up = forward.inv().apply(Z_AXIS)  # the limb's z in band coordinates, forward and level
     # align_vectors(a, b) finds R with a ≈ R b: here R maps limb coordinates to band ones, = M⁻¹.
-    mount_inv, _ = Rotation.align_vectors([limb_axis, limb_up], [X_AXIS, Z_AXIS], weights=[np.inf, 1.0])
+    mount_inv, _ = Rotation.align_vectors(
+        [limb_axis, limb_up], [X_AXIS, Z_AXIS], weights=[np.inf, 1.0]
+    )
     direction = forward.apply(limb_axis)  # the limb's axis in Σ_I, forward pose
-    alignment = BandAlignment(yaw_quaternion(-heading_deg(direction)), from_rotation(mount_inv.inv()))
+    alignment = BandAlignment(
+        yaw_quaternion(-heading_deg(direction)), from_rotation(mount_inv.inv())
+    )
     return TwoPoseBand(alignment, hang_spread, forward_spread, elevation_deg(direction))
 
 
 def estimate_two_pose(hang_upper, hang_forearm, forward_upper, forward_forearm) -> TwoPoseResult:
     """Both bands' alignments from the hanging and forward windows (each (n, 4) measured quaternions)."""
-    return TwoPoseResult(estimate_band(hang_upper, forward_upper), estimate_band(hang_forearm, forward_forearm))
+    return TwoPoseResult(
+        estimate_band(hang_upper, forward_upper), estimate_band(hang_forearm, forward_forearm)
+    )

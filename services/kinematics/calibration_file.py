@@ -43,8 +43,12 @@ class BandCalibration(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     frame: Quaternion = Field(description="F_b: Σ_I -> Σ_S correction, applied on the left")
-    mount: Quaternion = Field(description="M_b: the band's axes in its limb's frame; its inverse applied on the right")
-    heading_offset_deg: Finite = Field(description="heading the band reports for a limb pointing forward")
+    mount: Quaternion = Field(
+        description="M_b: the band's axes in its limb's frame; its inverse applied on the right"
+    )
+    heading_offset_deg: Finite = Field(
+        description="heading the band reports for a limb pointing forward"
+    )
     mount_roll_deg: Finite = Field(description="band turned about the limb axis")
     mount_tilt_deg: Finite = Field(description="band x axis from the limb axis")
     hang_spread_deg: Finite
@@ -52,12 +56,18 @@ class BandCalibration(BaseModel):
     forward_elevation_deg: Finite
 
     @classmethod
-    def from_estimate(cls, band: TwoPoseBand) -> "BandCalibration":
+    def from_estimate(cls, band: TwoPoseBand) -> BandCalibration:
         a = band.alignment
-        return cls(frame=tuple(a.frame), mount=tuple(a.mount), heading_offset_deg=a.heading_offset_deg,
-                   mount_roll_deg=a.mount_roll_deg, mount_tilt_deg=a.mount_tilt_deg,
-                   hang_spread_deg=band.hang_spread_deg, forward_spread_deg=band.forward_spread_deg,
-                   forward_elevation_deg=band.forward_elevation_deg)
+        return cls(
+            frame=tuple(a.frame),
+            mount=tuple(a.mount),
+            heading_offset_deg=a.heading_offset_deg,
+            mount_roll_deg=a.mount_roll_deg,
+            mount_tilt_deg=a.mount_tilt_deg,
+            hang_spread_deg=band.hang_spread_deg,
+            forward_spread_deg=band.forward_spread_deg,
+            forward_elevation_deg=band.forward_elevation_deg,
+        )
 
     def alignment(self) -> BandAlignment:
         return BandAlignment(self.frame, self.mount)
@@ -75,10 +85,14 @@ class CalibrationFile(BaseModel):
     forearm: BandCalibration
 
     @classmethod
-    def from_result(cls, person: str, result: TwoPoseResult) -> "CalibrationFile":
-        now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
-        return cls(person=person, created_utc=now, upper=BandCalibration.from_estimate(result.upper),
-                   forearm=BandCalibration.from_estimate(result.forearm))
+    def from_result(cls, person: str, result: TwoPoseResult) -> CalibrationFile:
+        now = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+        return cls(
+            person=person,
+            created_utc=now,
+            upper=BandCalibration.from_estimate(result.upper),
+            forearm=BandCalibration.from_estimate(result.forearm),
+        )
 
     def alignment(self) -> ArmAlignment:
         return ArmAlignment(self.upper.alignment(), self.forearm.alignment())
@@ -105,4 +119,6 @@ def load(path: Path) -> CalibrationFile:
     except ValidationError as exc:
         first = exc.errors()[0]
         where = ".".join(str(p) for p in first.get("loc", ())) or "file"
-        raise ValueError(f"{path}: not a valid calibration file: {where}: {first.get('msg')}") from exc
+        raise ValueError(
+            f"{path}: not a valid calibration file: {where}: {first.get('msg')}"
+        ) from exc

@@ -6,7 +6,7 @@ import json
 import threading
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 import zenoh
@@ -34,8 +34,19 @@ MAX_FUTURE_NS = 1_000_000_000
 COUNTERS = Counters(
     fault=["dropped_*", "rezeros_refused"],
     link=["paired_interpolated", "paired_held"],
-    count=["paired_exact", "increments", "published", "calibrations", "calibrations_restored", "calibration_requests",
-           "rezeros", "rezero_requests", "rezeros_ignored", "last_rezero_*_mdeg"])
+    count=[
+        "paired_exact",
+        "increments",
+        "published",
+        "calibrations",
+        "calibrations_restored",
+        "calibration_requests",
+        "rezeros",
+        "rezero_requests",
+        "rezeros_ignored",
+        "last_rezero_*_mdeg",
+    ],
+)
 
 
 class KinematicsNode:
@@ -53,14 +64,21 @@ class KinematicsNode:
         if self._saved is None and pipeline.alignment is not None:
             ctx.log.info("band alignment from the calibration file: no start-up calibration")
         elif self._saved is None:
-            ctx.log.info("calibrating from the first %.2f s of samples: hold the reference pose (arm straight "
-                         "forward)", pipeline.calibration.duration_ns / 1e9)
+            ctx.log.info(
+                "calibrating from the first %.2f s of samples: hold the reference pose (arm straight "
+                "forward)",
+                pipeline.calibration.duration_ns / 1e9,
+            )
         self._pub = ctx.bus.publisher(ctx.keys.arm_increment)
         ctx.bus.subscribe(ctx.keys.imu_upper, ImuSample, lambda m, _k: self._on_imu(Band.UPPER, m))
-        ctx.bus.subscribe(ctx.keys.imu_forearm, ImuSample, lambda m, _k: self._on_imu(Band.FOREARM, m))
+        ctx.bus.subscribe(
+            ctx.keys.imu_forearm, ImuSample, lambda m, _k: self._on_imu(Band.FOREARM, m)
+        )
         ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
         ctx.add_counters(self.counters, COUNTERS)
-        receiving = Growth(lambda: ctx.bus.received[ctx.keys.imu_upper] + ctx.bus.received[ctx.keys.imu_forearm])
+        receiving = Growth(
+            lambda: ctx.bus.received[ctx.keys.imu_upper] + ctx.bus.received[ctx.keys.imu_forearm]
+        )
         ctx.report_status(lambda: kinematics_status(pipeline, receiving()))
         ctx.add_timing("process_sample", self._process_us)
 
@@ -77,7 +95,9 @@ class KinematicsNode:
             return None
         self.pipeline.restore_calibration(result)
         yaw_u, yaw_f = result.yaw_deg
-        self.ctx.log.info("restored this run's calibration: yaw offset upper %.1f°, forearm %.1f°", yaw_u, yaw_f)
+        self.ctx.log.info(
+            "restored this run's calibration: yaw offset upper %.1f°, forearm %.1f°", yaw_u, yaw_f
+        )
         return result
 
     def _on_imu(self, band: Band, msg: ImuSample) -> None:
@@ -109,7 +129,9 @@ class KinematicsNode:
             with self._lock:
                 started = self.pipeline.request_rezero()
             if started:
-                self.ctx.log.info("re-zero command from %s: hold the arm straight forward", msg.issuer)
+                self.ctx.log.info(
+                    "re-zero command from %s: hold the arm straight forward", msg.issuer
+                )
 
     def counters(self) -> dict[str, int]:
         with self._lock:
@@ -124,20 +146,50 @@ class KinematicsNode:
 def main(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    params: Annotated[Optional[Path], typer.Option(
-        "--params", metavar="FILE", help="JSON or YAML file overriding KinematicsParams fields (teleop params kinematics).")] = None,
-    upper_arm_m: Annotated[Optional[float], typer.Option(help=param_help(KinematicsParams, "upper_arm_m"))] = None,
-    forearm_m: Annotated[Optional[float], typer.Option(help=param_help(KinematicsParams, "forearm_m"))] = None,
-    calibration_s: Annotated[Optional[float], typer.Option(help=param_help(KinematicsParams, "calibration_s"))] = None,
-    pair_wait_s: Annotated[Optional[float], typer.Option(help=param_help(KinematicsParams, "pair_wait_s"))] = None,
-    calibration: Annotated[Optional[Path], typer.Option(help="Band calibration of `teleop calibrate` (mount and heading of each band); then no start-up calibration window.")] = None,
-    rezero_s: Annotated[Optional[float], typer.Option(help=param_help(KinematicsParams, "rezero_s"))] = None,
-    shoulder_rise_m_per_deg: Annotated[Optional[float], typer.Option(help=param_help(KinematicsParams, "shoulder_rise_m_per_deg"))] = None,
+    params: Annotated[
+        Path | None,
+        typer.Option(
+            "--params",
+            metavar="FILE",
+            help="JSON or YAML file overriding KinematicsParams fields (teleop params kinematics).",
+        ),
+    ] = None,
+    upper_arm_m: Annotated[
+        float | None, typer.Option(help=param_help(KinematicsParams, "upper_arm_m"))
+    ] = None,
+    forearm_m: Annotated[
+        float | None, typer.Option(help=param_help(KinematicsParams, "forearm_m"))
+    ] = None,
+    calibration_s: Annotated[
+        float | None, typer.Option(help=param_help(KinematicsParams, "calibration_s"))
+    ] = None,
+    pair_wait_s: Annotated[
+        float | None, typer.Option(help=param_help(KinematicsParams, "pair_wait_s"))
+    ] = None,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            help="Band calibration of `teleop calibrate` (mount and heading of each band); then no start-up calibration window."
+        ),
+    ] = None,
+    rezero_s: Annotated[
+        float | None, typer.Option(help=param_help(KinematicsParams, "rezero_s"))
+    ] = None,
+    shoulder_rise_m_per_deg: Annotated[
+        float | None, typer.Option(help=param_help(KinematicsParams, "shoulder_rise_m_per_deg"))
+    ] = None,
 ) -> None:
     """Kinematics: pairs the two bands' IMU samples, calibrates their offsets, publishes arm increments."""
-    p = load_params(KinematicsParams, params, upper_arm_m=upper_arm_m, forearm_m=forearm_m,
-                    calibration_s=calibration_s, pair_wait_s=pair_wait_s, rezero_s=rezero_s,
-                    shoulder_rise_m_per_deg=shoulder_rise_m_per_deg)
+    p = load_params(
+        KinematicsParams,
+        params,
+        upper_arm_m=upper_arm_m,
+        forearm_m=forearm_m,
+        calibration_s=calibration_s,
+        pair_wait_s=pair_wait_s,
+        rezero_s=rezero_s,
+        shoulder_rise_m_per_deg=shoulder_rise_m_per_deg,
+    )
     try:
         alignment = None if calibration is None else calibration_file.load(calibration).alignment()
         pipeline = p.pipeline(alignment)

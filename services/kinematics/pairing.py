@@ -75,7 +75,9 @@ class ImuPairer:
         self.max_gap_ns = int(max_gap_s * 1e9)
         self._upper_ts: list[int] = []
         self._upper_q: list[np.ndarray] = []
-        self._pending: list[tuple[int, np.ndarray]] = []  # forearm samples waiting for the upper arm
+        self._pending: list[
+            tuple[int, np.ndarray]
+        ] = []  # forearm samples waiting for the upper arm
         self._last_forearm_ts: int | None = None
         self.counts: Counter[str] = Counter()
 
@@ -99,7 +101,9 @@ class ImuPairer:
         return self._resolve()
 
     def _count_old(self, band: str, ts_ns: int, newest_ns: int) -> None:
-        self.counts[f"dropped_duplicate_{band}" if ts_ns == newest_ns else f"dropped_stale_{band}"] += 1
+        self.counts[
+            f"dropped_duplicate_{band}" if ts_ns == newest_ns else f"dropped_stale_{band}"
+        ] += 1
 
     def _resolve(self) -> list[ImuPair]:
         out: list[ImuPair] = []

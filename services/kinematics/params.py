@@ -26,24 +26,44 @@ Duration = Annotated[float, Field(gt=0, le=60, allow_inf_nan=False)]
 class KinematicsParams(Params):
     """Parameters of the kinematics service (units in each name)."""
 
-    upper_arm_m: Segment = Field(DEFAULT_UPPER_ARM_M, description="upper arm length l_U, shoulder to elbow [m]")
-    forearm_m: Segment = Field(DEFAULT_FOREARM_M, description="forearm length l_F, elbow to wrist [m]")
+    upper_arm_m: Segment = Field(
+        DEFAULT_UPPER_ARM_M, description="upper arm length l_U, shoulder to elbow [m]"
+    )
+    forearm_m: Segment = Field(
+        DEFAULT_FOREARM_M, description="forearm length l_F, elbow to wrist [m]"
+    )
     calibration_s: Duration = Field(
-        1.0, description="reference-pose samples averaged for the band offsets at start-up and on CALIBRATE [s]")
-    rezero_s: Duration = Field(0.5, description="reference-pose samples averaged by a re-zero (Command REZERO) [s]")
+        1.0,
+        description="reference-pose samples averaged for the band offsets at start-up and on CALIBRATE [s]",
+    )
+    rezero_s: Duration = Field(
+        0.5, description="reference-pose samples averaged by a re-zero (Command REZERO) [s]"
+    )
     pair_wait_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = Field(
-        DEFAULT_PAIR_WAIT_S, description="longest wait for the upper-arm sample of a forearm sample, in source "
-        "time [s]; 0: never wait (hold the newest)")
+        DEFAULT_PAIR_WAIT_S,
+        description="longest wait for the upper-arm sample of a forearm sample, in source "
+        "time [s]; 0: never wait (hold the newest)",
+    )
     shoulder_rise_m_per_deg: Annotated[float, Field(ge=0, le=3e-3, allow_inf_nan=False)] = Field(
-        0.0, description="the shoulder model's rise per degree of upper-arm elevation "
+        0.0,
+        description="the shoulder model's rise per degree of upper-arm elevation "
         "(services.kinematics.shoulder; a population figure: DEFAULT_RISE_M_PER_DEG) [m/deg]; 0: the "
-        "paper's fixed shoulder (teleop up turns the model on with the best filter)")
+        "paper's fixed shoulder (teleop up turns the model on with the best filter)",
+    )
     max_gap_s: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = Field(
-        0.1, description="the upper-arm samples that pair a forearm sample lie within this of its time [s] "
-        "(none: it is dropped as unpaired)")
+        0.1,
+        description="the upper-arm samples that pair a forearm sample lie within this of its time [s] "
+        "(none: it is dropped as unpaired)",
+    )
 
     def pipeline(self, alignment: ArmAlignment | None = None) -> KinematicsPipeline:
         """The pipeline these parameters describe (``alignment``: from a calibration file)."""
-        return KinematicsPipeline(ArmModel(self.upper_arm_m, self.forearm_m), calibration_s=self.calibration_s,
-                                  pair_wait_s=self.pair_wait_s, max_gap_s=self.max_gap_s, alignment=alignment,
-                                  rezero_s=self.rezero_s, shoulder_rise_m_per_deg=self.shoulder_rise_m_per_deg)
+        return KinematicsPipeline(
+            ArmModel(self.upper_arm_m, self.forearm_m),
+            calibration_s=self.calibration_s,
+            pair_wait_s=self.pair_wait_s,
+            max_gap_s=self.max_gap_s,
+            alignment=alignment,
+            rezero_s=self.rezero_s,
+            shoulder_rise_m_per_deg=self.shoulder_rise_m_per_deg,
+        )

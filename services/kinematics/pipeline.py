@@ -118,7 +118,9 @@ class KinematicsPipeline:
             if result is None:
                 return None
             self._on_calibrated(result)
-        elif self.rezero.collecting and self.rezero.add(pair.source_ts_ns, pair.q_upper, pair.q_forearm):
+        elif self.rezero.collecting and self.rezero.add(
+            pair.source_ts_ns, pair.q_upper, pair.q_forearm
+        ):
             self._on_rezero(self.rezero.estimate(self.alignment))
         q_u, q_f = self.alignment.correct(pair.q_upper, pair.q_forearm)
         p = self.arm.wrist_position(q_u, q_f)
@@ -139,17 +141,29 @@ class KinematicsPipeline:
         self.last_rezero = result
         if not result.applied:
             self.counts["rezeros_refused"] += 1
-            log.warning("re-zero refused: %s; hold the arm straight forward and try again", result.refused)
+            log.warning(
+                "re-zero refused: %s; hold the arm straight forward and try again", result.refused
+            )
             return
-        self.alignment = self.alignment.with_heading_corrections(result.delta_upper_deg, result.delta_forearm_deg)
+        self.alignment = self.alignment.with_heading_corrections(
+            result.delta_upper_deg, result.delta_forearm_deg
+        )
         # The alignment in use is what a restarted process must restore (node state file).
-        self.last_calibration = CalibrationResult.from_alignment(self.alignment, result.samples, result.spread_deg)
+        self.last_calibration = CalibrationResult.from_alignment(
+            self.alignment, result.samples, result.spread_deg
+        )
         self.tracker.reset()
         self.counts["rezeros"] += 1
-        self.counts["last_rezero_upper_mdeg"] = round(result.delta_upper_deg * 1000)  # for `teleop rezero`
+        self.counts["last_rezero_upper_mdeg"] = round(
+            result.delta_upper_deg * 1000
+        )  # for `teleop rezero`
         self.counts["last_rezero_forearm_mdeg"] = round(result.delta_forearm_deg * 1000)
-        log.info("re-zeroed from %d samples: heading drift upper %+.2f°, forearm %+.2f° removed (new increment chain)",
-                 result.samples, result.delta_upper_deg, result.delta_forearm_deg)
+        log.info(
+            "re-zeroed from %d samples: heading drift upper %+.2f°, forearm %+.2f° removed (new increment chain)",
+            result.samples,
+            result.delta_upper_deg,
+            result.delta_forearm_deg,
+        )
 
     def _on_calibrated(self, result: CalibrationResult) -> None:
         self.last_calibration = result
@@ -160,12 +174,16 @@ class KinematicsPipeline:
         yaw_u, yaw_f = result.yaw_deg
         log.info(
             "calibrated from %d samples: yaw offset upper %.1f°, forearm %.1f° (spread %.2f°)",
-            result.samples, yaw_u, yaw_f, result.spread_deg,
+            result.samples,
+            yaw_u,
+            yaw_f,
+            result.spread_deg,
         )
         if not result.still:
             log.warning(
                 "calibration samples spread %.1f° (> %.1f°): was the operator still in the reference pose?",
-                result.spread_deg, MAX_STILL_SPREAD_DEG,
+                result.spread_deg,
+                MAX_STILL_SPREAD_DEG,
             )
 
     def counters(self) -> dict[str, int]:

@@ -48,7 +48,9 @@ class GuidedCalibration:
         self._window: deque[tuple[int, np.ndarray, np.ndarray]] = deque()
         self._since_check = 0
         self._hang: tuple[np.ndarray, np.ndarray] | None = None
-        self._hang_up: tuple[np.ndarray, np.ndarray] | None = None  # up direction in each band's frame
+        self._hang_up: tuple[np.ndarray, np.ndarray] | None = (
+            None  # up direction in each band's frame
+        )
         self.result: TwoPoseResult | None = None
         self.last_spread_deg = float("nan")  # of the newest full window, for progress displays
 
@@ -56,7 +58,9 @@ class GuidedCalibration:
         """Feed one pair; returns the new step when a pose has just been captured."""
         if self.step is Step.DONE:
             return None
-        self._window.append((ts_ns, np.asarray(q_upper, dtype=float), np.asarray(q_forearm, dtype=float)))
+        self._window.append(
+            (ts_ns, np.asarray(q_upper, dtype=float), np.asarray(q_forearm, dtype=float))
+        )
         while ts_ns - self._window[0][0] > self.hold_ns:
             self._window.popleft()
         self._since_check += 1
@@ -74,7 +78,10 @@ class GuidedCalibration:
             self._hang, self._hang_up = (upper, forearm), up
             self.step = Step.FORWARD
         else:
-            turned = [np.degrees(np.arccos(np.clip(np.dot(a, b), -1.0, 1.0))) for a, b in zip(up, self._hang_up)]
+            turned = [
+                np.degrees(np.arccos(np.clip(np.dot(a, b), -1.0, 1.0)))
+                for a, b in zip(up, self._hang_up)
+            ]
             if min(turned) < MIN_POSE_CHANGE_DEG:
                 return None  # still (or again) hanging
             self.result = estimate_two_pose(self._hang[0], self._hang[1], upper, forearm)

@@ -25,7 +25,12 @@ from dataclasses import dataclass
 
 from common.quaternion import from_rotation
 from services.kinematics.alignment import ArmAlignment, elevation_deg, heading_deg
-from services.kinematics.calibration import MAX_ELEVATION_DEG, MAX_STILL_SPREAD_DEG, PoseWindow, mean_and_spread
+from services.kinematics.calibration import (
+    MAX_ELEVATION_DEG,
+    MAX_STILL_SPREAD_DEG,
+    PoseWindow,
+    mean_and_spread,
+)
 
 #: Largest heading correction a re-zero accepts [deg].
 MAX_REZERO_DEG = 45.0
@@ -66,7 +71,10 @@ class RezeroWindow:
 
     def estimate(self, alignment: ArmAlignment) -> RezeroResult:
         deltas, elevations, spread = [], [], 0.0
-        for quats, band in ((self._window.upper, alignment.upper), (self._window.forearm, alignment.forearm)):
+        for quats, band in (
+            (self._window.upper, alignment.upper),
+            (self._window.forearm, alignment.forearm),
+        ):
             mean, band_spread = mean_and_spread(quats)
             direction = band.limb_direction(from_rotation(mean))
             deltas.append(heading_deg(direction))
@@ -76,9 +84,15 @@ class RezeroWindow:
         if spread > MAX_STILL_SPREAD_DEG:
             refused = f"the arm moved ({spread:.1f}° > {MAX_STILL_SPREAD_DEG:g}°)"
         elif max(map(abs, elevations)) > MAX_ELEVATION_DEG:
-            refused = (f"the arm was not level (segments at {elevations[0]:+.0f}° and {elevations[1]:+.0f}°; "
-                       f"limit {MAX_ELEVATION_DEG:g}°)")
+            refused = (
+                f"the arm was not level (segments at {elevations[0]:+.0f}° and {elevations[1]:+.0f}°; "
+                f"limit {MAX_ELEVATION_DEG:g}°)"
+            )
         elif max(map(abs, deltas)) > MAX_REZERO_DEG:
-            refused = (f"heading errors {deltas[0]:+.0f}° / {deltas[1]:+.0f}° exceed {MAX_REZERO_DEG:g}°: "
-                       "was the arm straight forward?")
-        return RezeroResult(len(self._window), deltas[0], deltas[1], elevations[0], elevations[1], spread, refused)
+            refused = (
+                f"heading errors {deltas[0]:+.0f}° / {deltas[1]:+.0f}° exceed {MAX_REZERO_DEG:g}°: "
+                "was the arm straight forward?"
+            )
+        return RezeroResult(
+            len(self._window), deltas[0], deltas[1], elevations[0], elevations[1], spread, refused
+        )

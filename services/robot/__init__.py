@@ -11,4 +11,14 @@ from services.robot.safety import Goal, goal_from_target
 from services.robot.scenes import scene
 from services.robot.tasks.detectors import make_monitor
 
-__all__ = ["BACKENDS", "CONTROL_PERIOD_S", "Goal", "RobotCore", "RobotParams", "goal_from_target", "make_backend", "make_monitor", "scene"]
+__all__ = [
+    "BACKENDS",
+    "CONTROL_PERIOD_S",
+    "Goal",
+    "RobotCore",
+    "RobotParams",
+    "goal_from_target",
+    "make_backend",
+    "make_monitor",
+    "scene",
+]

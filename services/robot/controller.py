@@ -32,8 +32,14 @@ class JointPdController:
         """Gravity torques of the arm joints [Nm] at the full configuration (arm + fingers)."""
         return pin.computeGeneralizedGravity(self.model, self.data, q_full)[:7]
 
-    def torque(self, q_full: np.ndarray, dq_arm: np.ndarray, q_cmd: np.ndarray, dq_cmd: np.ndarray,
-               ddq_cmd: np.ndarray) -> np.ndarray:
+    def torque(
+        self,
+        q_full: np.ndarray,
+        dq_arm: np.ndarray,
+        q_cmd: np.ndarray,
+        dq_cmd: np.ndarray,
+        ddq_cmd: np.ndarray,
+    ) -> np.ndarray:
         """Arm torques [Nm] for measured (q_full, dq_arm) and commanded (q_cmd, dq_cmd, ddq_cmd)."""
         self._v[:7] = dq_arm
         self._a[:7] = ddq_cmd

@@ -43,7 +43,9 @@ class RobotSnapshot:
             session=session,
             seq=seq,
             # without a target in use the state derives from nothing but its own sample
-            source_ts_ns=self.source_ts_ns if self.source_ts_ns is not None else self.measured_ts_ns,
+            source_ts_ns=self.source_ts_ns
+            if self.source_ts_ns is not None
+            else self.measured_ts_ns,
             measured_ts_ns=self.measured_ts_ns,
             source_applied_ts_ns=applied_ns,
             joint_positions_rad=[float(v) for v in self.joint_positions_rad],
@@ -62,27 +64,38 @@ class RobotCore:
     ROBOT_FAULT; only RESET recovers the arm, and it then holds disengaged where it stopped.
     """
 
-    def __init__(self, params: RobotParams | None = None, scene: panda.SceneFn | None = None,
-                 q_arm: np.ndarray | None = None, backend: RobotBackend | None = None):
+    def __init__(
+        self,
+        params: RobotParams | None = None,
+        scene: panda.SceneFn | None = None,
+        q_arm: np.ndarray | None = None,
+        backend: RobotBackend | None = None,
+    ):
         self.params = params or RobotParams()
         self.backend = backend or MujocoBackend(self.params, scene)
         self.ik = make_ik(self.backend.arm_model, self.params)
         if q_arm is None and self.params.start_tcp_position_m is not None:
             ready = self.ik.tcp_pose(panda.HOME_Q)
-            q_arm = self.ik.solve(panda.HOME_Q, np.array(self.params.start_tcp_position_m), ready.rotation)
+            q_arm = self.ik.solve(
+                panda.HOME_Q, np.array(self.params.start_tcp_position_m), ready.rotation
+            )
         self.backend.start(q_arm)
         self.q_cmd = self.backend.q_arm if q_arm is None else np.array(q_arm, dtype=float)
         self.ik.q_home = self.q_cmd.copy()  # the posture task keeps the start's elbow
         self.ik.update_kinematics(self.q_cmd)
         self._dq_cmd = np.zeros(7)  # commanded joint velocity of the last tick [rad/s]
-        self.governor = TargetGovernor(self.params, self.ik.tcp_position, self.ik.tcp_rotation)  # it copies them
+        self.governor = TargetGovernor(
+            self.params, self.ik.tcp_position, self.ik.tcp_rotation
+        )  # it copies them
         self._limited = False  # the last IK step was cut short
         self.last_output: GovernorOutput | None = None
         self.last_ik: IkStep | None = None
         self.status = RobotStatus.NOT_ENGAGED
         self.ik_ns = 0  # duration of this tick's IK iteration [ns]; 0 if none ran
         self._worst = RobotStatus.OK
-        self.fault: BackendFault | None = None  # the arm's own stop, latched until a RESET recovers it
+        self.fault: BackendFault | None = (
+            None  # the arm's own stop, latched until a RESET recovers it
+        )
 
     @property
     def sim(self):
@@ -119,10 +132,14 @@ class RobotCore:
         """One control period; ``now_s`` is the caller's monotonic time [s]."""
         # The IK holds the kinematics of the joint command (its last step computed them): the TCP
         # pose that step reached (for the governor) and the Jacobian this tick's step starts from.
-        achieved = AchievedPose(self.ik.tcp_position.copy(), self.ik.tcp_rotation.copy(), self._limited)
+        achieved = AchievedPose(
+            self.ik.tcp_position.copy(), self.ik.tcp_rotation.copy(), self._limited
+        )
         if self.fault is None and (fault := self.backend.fault) is not None:
             self.fault = fault
-            self.governor.command(CommandKind.ESTOP)  # hold and refuse to engage until RESET recovers it
+            self.governor.command(
+                CommandKind.ESTOP
+            )  # hold and refuse to engage until RESET recovers it
         out = self.governor.update(now_s, achieved)
         if out.status is RobotStatus.ESTOP:  # every joint holds its command, not only the TCP
             dq_cmd = np.zeros(7)
@@ -131,14 +148,20 @@ class RobotCore:
             self._limited = False
         else:
             start = time.perf_counter_ns()
-            ik = self.ik.step(self.q_cmd, out.position, out.rotation, out.twist, kinematics_of_q=True)
+            ik = self.ik.step(
+                self.q_cmd, out.position, out.rotation, out.twist, kinematics_of_q=True
+            )
             self.ik_ns = time.perf_counter_ns() - start
             self.last_ik = ik
             dq_cmd = (ik.q - self.q_cmd) / CONTROL_PERIOD_S
             self.q_cmd = ik.q
             self._limited = ik.limited
         # an e-stop stops the command at once: the PD brakes, no feedforward of that step
-        ddq_cmd = np.zeros(7) if out.status is RobotStatus.ESTOP else (dq_cmd - self._dq_cmd) / CONTROL_PERIOD_S
+        ddq_cmd = (
+            np.zeros(7)
+            if out.status is RobotStatus.ESTOP
+            else (dq_cmd - self._dq_cmd) / CONTROL_PERIOD_S
+        )
         self._dq_cmd = dq_cmd
         self.backend.command(self.q_cmd, dq_cmd, ddq_cmd, out.gripper_closed)
         self.last_output = out
@@ -155,7 +178,12 @@ class RobotCore:
         worst, self._worst = self._worst, RobotStatus.OK
         arm = self.backend.read()
         return RobotSnapshot(
-            time.time_ns() if measured_ts_ns is None else measured_ts_ns, arm.joint_positions_rad, arm.tcp_position_m,
-            arm.tcp_quaternion, arm.gripper_width_m, max(worst, self.status), bool(out and out.engaged),
+            time.time_ns() if measured_ts_ns is None else measured_ts_ns,
+            arm.joint_positions_rad,
+            arm.tcp_position_m,
+            arm.tcp_quaternion,
+            arm.gripper_width_m,
+            max(worst, self.status),
+            bool(out and out.engaged),
             out.source_ts_ns if out else None,
         )

@@ -35,7 +35,9 @@ NOT_FINITE = 16  # the step came out NaN or infinite (a non-finite input): not t
 #: rows of the ``limits`` array (per joint, rad or rad per tick)
 LOWER, UPPER, FREE_LOWER, FREE_UPPER, ACCEL_STEP, INV_ACCEL_STEP, INV_STEP_CAP, HOME = range(8)
 #: entries of the ``gains`` array
-GAIN, POSTURE_GAIN, DAMPING_SQ, MAX_TCP_STEP, MAX_TCP_ROTATION, SLOWDOWN_COND, HALT_COND, PERIOD = range(8)
+GAIN, POSTURE_GAIN, DAMPING_SQ, MAX_TCP_STEP, MAX_TCP_ROTATION, SLOWDOWN_COND, HALT_COND, PERIOD = (
+    range(8)
+)
 #: entries of the ``report`` array
 CONDITION, POSITION_ERROR, ORIENTATION_ERROR = range(3)
 
@@ -77,7 +79,12 @@ def matvec(A, x):
 # matrices are), and any layout at all, which is slower to call (numba converts the arguments).
 #: numba types of row-major float64 vectors, matrices and 3-D arrays (for :func:`signatures`)
 VECTOR, MATRIX, ARRAY3 = "float64[::1]", "float64[:, ::1]", "float64[:, :, ::1]"
-_ANY = {VECTOR: "float64[:]", MATRIX: "float64[:, :]", ARRAY3: "float64[:, :, :]", "rotation": "float64[:, :]"}
+_ANY = {
+    VECTOR: "float64[:]",
+    MATRIX: "float64[:, :]",
+    ARRAY3: "float64[:, :, :]",
+    "rotation": "float64[:, :]",
+}
 _COLUMN_MAJOR = "float64[::1, :]"
 
 
@@ -225,16 +232,36 @@ def rotation_log(R, out):
     trace = R[0, 0] + R[1, 1] + R[2, 2]
     if trace > R[0, 0] and trace > R[1, 1] and trace > R[2, 2]:
         s = 2.0 * math.sqrt(1.0 + trace)
-        w, x, y, z = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
+        w, x, y, z = (
+            0.25 * s,
+            (R[2, 1] - R[1, 2]) / s,
+            (R[0, 2] - R[2, 0]) / s,
+            (R[1, 0] - R[0, 1]) / s,
+        )
     elif R[0, 0] >= R[1, 1] and R[0, 0] >= R[2, 2]:
         s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        w, x, y, z = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
+        w, x, y, z = (
+            (R[2, 1] - R[1, 2]) / s,
+            0.25 * s,
+            (R[0, 1] + R[1, 0]) / s,
+            (R[0, 2] + R[2, 0]) / s,
+        )
     elif R[1, 1] >= R[2, 2]:
         s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        w, x, y, z = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
+        w, x, y, z = (
+            (R[0, 2] - R[2, 0]) / s,
+            (R[0, 1] + R[1, 0]) / s,
+            0.25 * s,
+            (R[1, 2] + R[2, 1]) / s,
+        )
     else:
         s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
+        w, x, y, z = (
+            (R[1, 0] - R[0, 1]) / s,
+            (R[0, 2] + R[2, 0]) / s,
+            (R[1, 2] + R[2, 1]) / s,
+            0.25 * s,
+        )
     if w < 0.0:  # the shorter way round
         w, x, y, z = -w, -x, -y, -z
     norm = math.sqrt(x * x + y * y + z * z)
@@ -285,14 +312,50 @@ def resolve_blocked(J, task, dq_clipped, blocked, damping_sq):
         if blocked[j]:
             J_free[:, j] = 0.0
             residual -= J[:, j] * dq_clipped[j]
-    dq_free = matvec(J_free.T, solve_spd(matmul(J_free, J_free.T) + damping_sq * np.eye(J.shape[0]), residual))
+    dq_free = matvec(
+        J_free.T, solve_spd(matmul(J_free, J_free.T) + damping_sq * np.eye(J.shape[0]), residual)
+    )
     return np.where(blocked, dq_clipped, dq_free)
 
 
-@njit(signatures("int64", VECTOR, MATRIX, VECTOR, MATRIX, VECTOR, "rotation", VECTOR, MATRIX, VECTOR, ARRAY3, MATRIX,
-                 VECTOR, MATRIX, VECTOR, VECTOR), cache=True)
-def ik_step(q, J, tcp_position, tcp_rotation, target_position, target_rotation, target_twist,
-            limits, gains, rotations, translations, previous_dq, eigenvectors, q_next, report):
+@njit(
+    signatures(
+        "int64",
+        VECTOR,
+        MATRIX,
+        VECTOR,
+        MATRIX,
+        VECTOR,
+        "rotation",
+        VECTOR,
+        MATRIX,
+        VECTOR,
+        ARRAY3,
+        MATRIX,
+        VECTOR,
+        MATRIX,
+        VECTOR,
+        VECTOR,
+    ),
+    cache=True,
+)
+def ik_step(
+    q,
+    J,
+    tcp_position,
+    tcp_rotation,
+    target_position,
+    target_rotation,
+    target_twist,
+    limits,
+    gains,
+    rotations,
+    translations,
+    previous_dq,
+    eigenvectors,
+    q_next,
+    report,
+):
     """One bounded DLS step from ``q`` (whose kinematics are ``J``, ``tcp_*``) towards the target.
 
     ``target_twist`` (6: [m/s], [rad/s]) is fed forward over one period. Writes the new command into
@@ -346,7 +409,9 @@ def ik_step(q, J, tcp_position, tcp_rotation, target_position, target_rotation, 
             blocked[j] = dq[j] > up[j] or dq[j] < down[j]
         if np.any(blocked):
             flags |= JOINT_LIMIT | LIMITED
-            dq = resolve_blocked(J, scale * task, np.minimum(np.maximum(dq, down), up), blocked, gains[DAMPING_SQ])
+            dq = resolve_blocked(
+                J, scale * task, np.minimum(np.maximum(dq, down), up), blocked, gains[DAMPING_SQ]
+            )
             dq *= step_scale(J, dq, limits, gains)
 
     if cond > gains[SLOWDOWN_COND]:

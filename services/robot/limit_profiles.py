@@ -49,7 +49,11 @@ def over_ceiling(values: dict[str, object]) -> list[str]:
     for name, ceiling in DATASHEET.items():
         value = values[name]
         if isinstance(ceiling, tuple):
-            over = [f"joint {j + 1}: {v:g} > {c:g}" for j, (v, c) in enumerate(zip(value, ceiling)) if v > c]
+            over = [
+                f"joint {j + 1}: {v:g} > {c:g}"
+                for j, (v, c) in enumerate(zip(value, ceiling))
+                if v > c
+            ]
             problems += [f"{name} {o}" for o in over]
         elif value > ceiling:
             problems.append(f"{name} {value:g} > {ceiling:g}")

@@ -50,8 +50,14 @@ def stopping_speed(distance: float, a_max: float, dt: float) -> float:
 
 
 @njit(cache=True)
-def approach_velocity(error: np.ndarray, velocity: np.ndarray, goal_velocity: np.ndarray, v_max: float,
-                      a_max: float, dt: float) -> np.ndarray:
+def approach_velocity(
+    error: np.ndarray,
+    velocity: np.ndarray,
+    goal_velocity: np.ndarray,
+    v_max: float,
+    a_max: float,
+    dt: float,
+) -> np.ndarray:
     """Next velocity towards a goal ``error`` away moving at ``goal_velocity``, from ``velocity``,
     within v_max and a_max.
 
@@ -67,7 +73,11 @@ def approach_velocity(error: np.ndarray, velocity: np.ndarray, goal_velocity: np
     gain = 0.0  # desired velocity = goal velocity + gain · error
     if distance > 1e-12:
         gain = min(v_max, stopping_speed(distance, a_max, dt), distance / dt) / distance
-    dx, dy, dz = goal_velocity[0] + gain * ex, goal_velocity[1] + gain * ey, goal_velocity[2] + gain * ez
+    dx, dy, dz = (
+        goal_velocity[0] + gain * ex,
+        goal_velocity[1] + gain * ey,
+        goal_velocity[2] + gain * ez,
+    )
     speed = math.sqrt(dx * dx + dy * dy + dz * dz)
     if speed > v_max:
         dx, dy, dz = dx * v_max / speed, dy * v_max / speed, dz * v_max / speed
@@ -112,10 +122,36 @@ def integrate(position, rotation, velocity, angular_velocity, dt):
     return out
 
 
-@njit(signatures(MATRIX, VECTOR, "rotation", VECTOR, VECTOR, VECTOR, "rotation", VECTOR, VECTOR, *["float64"] * 5),
-      cache=True)
-def approach_step(position, rotation, velocity, angular_velocity, goal_position, goal_rotation, goal_velocity,
-                  goal_angular_velocity, v_max, a_max, w_max, alpha_max, dt):
+@njit(
+    signatures(
+        MATRIX,
+        VECTOR,
+        "rotation",
+        VECTOR,
+        VECTOR,
+        VECTOR,
+        "rotation",
+        VECTOR,
+        VECTOR,
+        *["float64"] * 5,
+    ),
+    cache=True,
+)
+def approach_step(
+    position,
+    rotation,
+    velocity,
+    angular_velocity,
+    goal_position,
+    goal_rotation,
+    goal_velocity,
+    goal_angular_velocity,
+    v_max,
+    a_max,
+    w_max,
+    alpha_max,
+    dt,
+):
     """One tick of :meth:`LimitedPose.approach`, compiled (the same reason as the IK's,
     services/robot/dls_kernel.py): a new (7, 3) array, rows position, velocity, angular velocity,
     the three rows of the rotation, then [distance to the goal position [m], angle to the goal
@@ -129,7 +165,9 @@ def approach_step(position, rotation, velocity, angular_velocity, goal_position,
     out[0], out[3:6] = pose[0], pose[1:4]
     lag = goal_position - out[0]
     out[6, 0] = math.sqrt(lag[0] ** 2 + lag[1] ** 2 + lag[2] ** 2)
-    cos_angle = (np.sum(goal_rotation * out[3:6]) - 1.0) / 2.0  # from the trace of the relative rotation
+    cos_angle = (
+        np.sum(goal_rotation * out[3:6]) - 1.0
+    ) / 2.0  # from the trace of the relative rotation
     out[6, 1] = math.acos(max(-1.0, min(1.0, cos_angle)))
     out[6, 2] = 0.0
     return out
@@ -149,9 +187,23 @@ def braking_velocity(velocity: np.ndarray, decel: float, dt: float) -> np.ndarra
 class LimitedPose:
     """The commanded TCP pose and its velocity (linear [m/s], angular [rad/s], world frame)."""
 
-    def __init__(self, position: np.ndarray, rotation: np.ndarray, v_max: float, a_max: float,
-                 w_max: float, alpha_max: float, dt: float):
-        self.v_max, self.a_max, self.w_max, self.alpha_max, self.dt = v_max, a_max, w_max, alpha_max, dt
+    def __init__(
+        self,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        v_max: float,
+        a_max: float,
+        w_max: float,
+        alpha_max: float,
+        dt: float,
+    ):
+        self.v_max, self.a_max, self.w_max, self.alpha_max, self.dt = (
+            v_max,
+            a_max,
+            w_max,
+            alpha_max,
+            dt,
+        )
         self.position = np.array(position, dtype=float)
         self.rotation = np.array(rotation, dtype=float)
         self.velocity = np.zeros(3)
@@ -164,15 +216,36 @@ class LimitedPose:
         self.velocity = np.zeros(3)
         self.angular_velocity = np.zeros(3)
 
-    def approach(self, goal_position: np.ndarray, goal_rotation: np.ndarray, goal_velocity: np.ndarray | None = None,
-                 goal_angular_velocity: np.ndarray | None = None) -> tuple[float, float]:
+    def approach(
+        self,
+        goal_position: np.ndarray,
+        goal_rotation: np.ndarray,
+        goal_velocity: np.ndarray | None = None,
+        goal_angular_velocity: np.ndarray | None = None,
+    ) -> tuple[float, float]:
         """One tick towards the goal pose, moving at ``goal_velocity`` [m/s] / ``goal_angular_velocity``
         [rad/s] (fed forward; None: at rest); then how far the pose is from it: [m], [rad]."""
-        out = approach_step(self.position, self.rotation, self.velocity, self.angular_velocity, goal_position,
-                            goal_rotation, _ZERO3 if goal_velocity is None else goal_velocity,
-                            _ZERO3 if goal_angular_velocity is None else goal_angular_velocity,
-                            self.v_max, self.a_max, self.w_max, self.alpha_max, self.dt)
-        self.position, self.velocity, self.angular_velocity, self.rotation = out[0], out[1], out[2], out[3:6]
+        out = approach_step(
+            self.position,
+            self.rotation,
+            self.velocity,
+            self.angular_velocity,
+            goal_position,
+            goal_rotation,
+            _ZERO3 if goal_velocity is None else goal_velocity,
+            _ZERO3 if goal_angular_velocity is None else goal_angular_velocity,
+            self.v_max,
+            self.a_max,
+            self.w_max,
+            self.alpha_max,
+            self.dt,
+        )
+        self.position, self.velocity, self.angular_velocity, self.rotation = (
+            out[0],
+            out[1],
+            out[2],
+            out[3:6],
+        )
         distance, angle, _ = out[6].tolist()
         return distance, angle
 
@@ -195,5 +268,7 @@ class LimitedPose:
         self.rotation = np.array(achieved.rotation, dtype=float)
 
     def _integrate(self) -> None:
-        pose = integrate(self.position, self.rotation, self.velocity, self.angular_velocity, self.dt)
+        pose = integrate(
+            self.position, self.rotation, self.velocity, self.angular_velocity, self.dt
+        )
         self.position, self.rotation = pose[0], pose[1:4]

@@ -15,7 +15,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 import zenoh
@@ -33,7 +33,8 @@ from services.robot.ik import UnreachablePose
 from services.robot.limit_profiles import PROFILES
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
 from services.robot.safety import TargetStream, goal_from_target
-from services.robot.scenes import BUILDERS as SCENES, scene as task_scene
+from services.robot.scenes import BUILDERS as SCENES
+from services.robot.scenes import scene as task_scene
 from services.robot.tasks.report import TaskReporter
 
 CONTROL_LOOP = "robot"
@@ -45,15 +46,25 @@ SNAPSHOT_WAIT_S = 0.1
 #: that must be counted (issue 7). 256 = a quarter second of targets.
 TARGET_QUEUE = 256
 #: The node's counters, and the target stream's (``targets_dropped_<reason>``: safety.TargetStream).
-COUNTERS = Counters(fault=["targets_rejected", "targets_dropped_*", "robot_faults", "gripper_errors"],
-                    count=["targets_used", "commands", "status_changes", "ticks"])
+COUNTERS = Counters(
+    fault=["targets_rejected", "targets_dropped_*", "robot_faults", "gripper_errors"],
+    count=["targets_used", "commands", "status_changes", "ticks"],
+)
 
 
 class RobotNode:
     """Runs the control loop and the state publisher of one arm (a backend: services/robot/backends)."""
 
-    def __init__(self, ctx: ServiceContext, params: RobotParams, scene: str | None = None, scene_seed: int = 0,
-                 backend: str = "mujoco", robot_ip: str | None = None, allow_non_realtime: bool = False):
+    def __init__(
+        self,
+        ctx: ServiceContext,
+        params: RobotParams,
+        scene: str | None = None,
+        scene_seed: int = 0,
+        backend: str = "mujoco",
+        robot_ip: str | None = None,
+        allow_non_realtime: bool = False,
+    ):
         self.ctx = ctx
         self.params = params
         scene_fn, layout = task_scene(scene, scene_seed) if scene else (None, None)
@@ -71,33 +82,59 @@ class RobotNode:
         self._snapshot_applied: tuple[int, int] = (-1, 0)  # self._applied at the snapshot's tick
         self._ik_us = PercentileWindow()
         self._tick_us = PercentileWindow()
-        self._counts = {"targets_used": 0, "targets_rejected": 0, "commands": 0, "status_changes": 0, "ticks": 0}
+        self._counts = {
+            "targets_used": 0,
+            "targets_rejected": 0,
+            "commands": 0,
+            "status_changes": 0,
+            "ticks": 0,
+        }
         self._pub = ctx.bus.publisher(ctx.keys.robot_state)
         self._seq = 0
-        self._applied: tuple[int, int] = (-1, 0)  # newest target's source_ts_ns, when first used [ns]
+        self._applied: tuple[int, int] = (
+            -1,
+            0,
+        )  # newest target's source_ts_ns, when first used [ns]
         start = self.core.snapshot()
-        ctx.log.info("start pose: q = %s rad, tcp = %s m (base frame)",
-                     [round(float(v), 3) for v in start.joint_positions_rad],
-                     [round(float(v), 4) for v in start.tcp_position_m])
+        ctx.log.info(
+            "start pose: q = %s rad, tcp = %s m (base frame)",
+            [round(float(v), 3) for v in start.joint_positions_rad],
+            [round(float(v), 4) for v in start.tcp_position_m],
+        )
         self._targets = ctx.bus.polled(ctx.keys.robot_target, RobotTarget, capacity=TARGET_QUEUE)
         ctx.bus.subscribe(ctx.keys.command, Command, self._on_command)
-        ctx.add_counters(lambda: {**self._counts, **self._stream.counters(), **self._backend_counters()}, COUNTERS)
-        ctx.report_status(lambda: self._snapshot.status if self._snapshot is not None else RobotStatus.NOT_ENGAGED)
+        ctx.add_counters(
+            lambda: {**self._counts, **self._stream.counters(), **self._backend_counters()},
+            COUNTERS,
+        )
+        ctx.report_status(
+            lambda: self._snapshot.status if self._snapshot is not None else RobotStatus.NOT_ENGAGED
+        )
         ctx.add_timing("ik", self._ik_us)
         ctx.add_timing("control_tick", self._tick_us)
-        self._loop = ctx.rate_loop(CONTROL_LOOP, 1.0 / CONTROL_PERIOD_S, realtime=True, phase_s=params.control_phase_s)
+        self._loop = ctx.rate_loop(
+            CONTROL_LOOP, 1.0 / CONTROL_PERIOD_S, realtime=True, phase_s=params.control_phase_s
+        )
         ctx.spawn("control", self._control_loop)
         ctx.spawn("state", self._state_loop)
 
     def _backend_counters(self) -> dict[str, int]:
         """The arm's own faults (franka: libfranka's reflexes and errors; its gripper's failed commands)."""
-        return {name: getattr(self.backend, attr) for name, attr in
-                (("robot_faults", "faults"), ("gripper_errors", "gripper_errors")) if hasattr(self.backend, attr)}
+        return {
+            name: getattr(self.backend, attr)
+            for name, attr in (("robot_faults", "faults"), ("gripper_errors", "gripper_errors"))
+            if hasattr(self.backend, attr)
+        }
 
     # -- zenoh threads -------------------------------------------------------------------------
     def _on_command(self, msg: Command, _key: str) -> None:
-        if msg.kind in (CommandKind.ESTOP, CommandKind.RESET, CommandKind.ENGAGE, CommandKind.DISENGAGE,
-                        CommandKind.RELEASE):
+        if msg.kind in (
+            CommandKind.ESTOP,
+            CommandKind.RESET,
+            CommandKind.ENGAGE,
+            CommandKind.DISENGAGE,
+            CommandKind.RELEASE,
+        ):
             self._commands.append(msg.kind)
             self.ctx.log.info("command %s from %s", msg.kind.value, msg.issuer)
 
@@ -110,8 +147,13 @@ class RobotNode:
             if dropped is not None:
                 n = self._stream.counts[dropped]
                 if n <= 5 or n % 1000 == 0:  # a bad stream must not flood the log
-                    self.ctx.bus.warn_later("dropped target seq %d on %s: %s (#%d)", msg.seq, self._targets.key,
-                                            dropped, n)
+                    self.ctx.bus.warn_later(
+                        "dropped target seq %d on %s: %s (#%d)",
+                        msg.seq,
+                        self._targets.key,
+                        dropped,
+                        n,
+                    )
                 continue
             goal = goal_from_target(msg, time.monotonic(), self.params.max_target_distance_m)
             counts["targets_used"] += 1
@@ -161,16 +203,30 @@ class RobotNode:
                 self.task.publish()
             if snap.status != status:
                 self._counts["status_changes"] += 1
-                self.ctx.log.info("status %s (engaged %s, tcp %s m)", snap.status.name, snap.engaged,
-                                  [round(float(v), 4) for v in snap.tcp_position_m])
-                if snap.status is RobotStatus.ROBOT_FAULT and (fault := self.core.fault) is not None:
-                    self.ctx.log.error("the arm stopped itself: %s; `teleop reset` recovers it", fault.reason)
+                self.ctx.log.info(
+                    "status %s (engaged %s, tcp %s m)",
+                    snap.status.name,
+                    snap.engaged,
+                    [round(float(v), 4) for v in snap.tcp_position_m],
+                )
+                if (
+                    snap.status is RobotStatus.ROBOT_FAULT
+                    and (fault := self.core.fault) is not None
+                ):
+                    self.ctx.log.error(
+                        "the arm stopped itself: %s; `teleop reset` recovers it", fault.reason
+                    )
                 status = snap.status
 
     def _publish(self, snap: RobotSnapshot, applied: tuple[int, int]) -> None:
         source_ts, applied_ns = applied
-        self._pub.put(snap.message(self.ctx.keys.session, self._seq,
-                                   applied_ns if source_ts == snap.source_ts_ns else 0))
+        self._pub.put(
+            snap.message(
+                self.ctx.keys.session,
+                self._seq,
+                applied_ns if source_ts == snap.source_ts_ns else 0,
+            )
+        )
         self._seq += 1
 
 
@@ -178,58 +234,124 @@ class RobotNode:
 def main(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    params: Annotated[Optional[Path], typer.Option(
-        "--params", metavar="FILE", help="JSON or YAML file overriding RobotParams fields.")] = None,
-    scene: Annotated[Optional[str], typer.Option(
-        help=f"Task scene ({', '.join(SCENES)}): table and objects, and TaskState on teleop/<s>/task.")] = None,
-    scene_seed: Annotated[int, typer.Option(help="Trial seed of the scene's layout (object positions).")] = 0,
-    start_tcp: Annotated[Optional[str], typer.Option(
-        metavar="X,Y,Z", help="Start with the TCP here [m, base frame] (RobotParams.start_tcp_position_m); "
-        "a real arm moves there first, slowly.")] = None,
-    backend: Annotated[str, typer.Option(
-        help=f"The arm ({', '.join(BACKENDS)}): the simulated Panda here, or a Franka over libfranka.")] = "mujoco",
-    robot_ip: Annotated[Optional[str], typer.Option(
-        metavar="HOST", help="FCI address of the Franka arm (franka backend), or of a franky-sim server.")] = None,
-    allow_non_realtime: Annotated[bool, typer.Option(
-        help="Let libfranka run without a real-time kernel (RealtimeConfig.Ignore) on a non-loopback "
-        "address: for trying a real arm from an ordinary kernel, at the risk of its communication reflexes.")] = False,
-    limits: Annotated[str, typer.Option(help="Motion limits: sim (the defaults, above the datasheet: simulation "
-                                             "only), datasheet (a real arm's ceiling) or conservative "
-                                             "(services/robot/limit_profiles.py).")] = "sim",
-    ik: Annotated[Optional[str], typer.Option(help="IK step: qp or dls (RobotParams.ik_solver).")] = None,
-    orientation: Annotated[Optional[str], typer.Option(
-        help="Orientation mapping: full, yaw or none (RobotParams.orientation_mode).")] = None,
-    rotation_scale: Annotated[Optional[float], typer.Option(
-        help="Scale of the mapped rotation (RobotParams.orientation_scale).")] = None,
+    params: Annotated[
+        Path | None,
+        typer.Option(
+            "--params", metavar="FILE", help="JSON or YAML file overriding RobotParams fields."
+        ),
+    ] = None,
+    scene: Annotated[
+        str | None,
+        typer.Option(
+            help=f"Task scene ({', '.join(SCENES)}): table and objects, and TaskState on teleop/<s>/task."
+        ),
+    ] = None,
+    scene_seed: Annotated[
+        int, typer.Option(help="Trial seed of the scene's layout (object positions).")
+    ] = 0,
+    start_tcp: Annotated[
+        str | None,
+        typer.Option(
+            metavar="X,Y,Z",
+            help="Start with the TCP here [m, base frame] (RobotParams.start_tcp_position_m); "
+            "a real arm moves there first, slowly.",
+        ),
+    ] = None,
+    backend: Annotated[
+        str,
+        typer.Option(
+            help=f"The arm ({', '.join(BACKENDS)}): the simulated Panda here, or a Franka over libfranka."
+        ),
+    ] = "mujoco",
+    robot_ip: Annotated[
+        str | None,
+        typer.Option(
+            metavar="HOST",
+            help="FCI address of the Franka arm (franka backend), or of a franky-sim server.",
+        ),
+    ] = None,
+    allow_non_realtime: Annotated[
+        bool,
+        typer.Option(
+            help="Let libfranka run without a real-time kernel (RealtimeConfig.Ignore) on a non-loopback "
+            "address: for trying a real arm from an ordinary kernel, at the risk of its communication reflexes."
+        ),
+    ] = False,
+    limits: Annotated[
+        str,
+        typer.Option(
+            help="Motion limits: sim (the defaults, above the datasheet: simulation "
+            "only), datasheet (a real arm's ceiling) or conservative "
+            "(services/robot/limit_profiles.py)."
+        ),
+    ] = "sim",
+    ik: Annotated[
+        str | None, typer.Option(help="IK step: qp or dls (RobotParams.ik_solver).")
+    ] = None,
+    orientation: Annotated[
+        str | None,
+        typer.Option(help="Orientation mapping: full, yaw or none (RobotParams.orientation_mode)."),
+    ] = None,
+    rotation_scale: Annotated[
+        float | None,
+        typer.Option(help="Scale of the mapped rotation (RobotParams.orientation_scale)."),
+    ] = None,
 ) -> None:
     """Robot bridge: RobotTarget -> safety governor -> IK -> the arm (MuJoCo Panda or Franka, 1 kHz) -> RobotState."""
     try:
         start_tcp_m = None if start_tcp is None else [float(v) for v in start_tcp.split(",")]
     except ValueError as exc:
-        raise typer.BadParameter(f"want three numbers X,Y,Z in metres: {exc}", param_hint="--start-tcp") from exc
+        raise typer.BadParameter(
+            f"want three numbers X,Y,Z in metres: {exc}", param_hint="--start-tcp"
+        ) from exc
     if limits not in PROFILES:
-        raise typer.BadParameter(f"unknown limits profile {limits!r}; choose from {', '.join(PROFILES)}",
-                                 param_hint="--limits")
-    robot_params = load_params(RobotParams, params, {"start_tcp_position_m": "--start-tcp"}, base=PROFILES[limits],
-                               start_tcp_position_m=start_tcp_m, ik_solver=ik, orientation_mode=orientation,
-                               orientation_scale=rotation_scale)
+        raise typer.BadParameter(
+            f"unknown limits profile {limits!r}; choose from {', '.join(PROFILES)}",
+            param_hint="--limits",
+        )
+    robot_params = load_params(
+        RobotParams,
+        params,
+        {"start_tcp_position_m": "--start-tcp"},
+        base=PROFILES[limits],
+        start_tcp_position_m=start_tcp_m,
+        ik_solver=ik,
+        orientation_mode=orientation,
+        orientation_scale=rotation_scale,
+    )
     if scene is not None and scene not in SCENES:
-        raise typer.BadParameter(f"unknown scene {scene!r}; choose from {', '.join(SCENES)}", param_hint="--scene")
+        raise typer.BadParameter(
+            f"unknown scene {scene!r}; choose from {', '.join(SCENES)}", param_hint="--scene"
+        )
     if scene_seed < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--scene-seed")
     if backend not in BACKENDS:
-        raise typer.BadParameter(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}", param_hint="--backend")
+        raise typer.BadParameter(
+            f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}",
+            param_hint="--backend",
+        )
     if backend == "franka" and robot_ip is None:
-        raise typer.BadParameter("the franka backend needs the arm's address", param_hint="--robot-ip")
+        raise typer.BadParameter(
+            "the franka backend needs the arm's address", param_hint="--robot-ip"
+        )
     if backend == "franka" and scene is not None:
-        raise typer.BadParameter("task scenes exist only in the MuJoCo backend's world", param_hint="--scene")
+        raise typer.BadParameter(
+            "task scenes exist only in the MuJoCo backend's world", param_hint="--scene"
+        )
     with ServiceContext("robot", zconf, session, realtime_io=True) as ctx:
         if above := robot_params.above_datasheet:
-            ctx.log.warning("limits above the Panda's datasheet (for the simulated arm only; a real one takes "
-                            "--limits datasheet): %s", "; ".join(above))
+            ctx.log.warning(
+                "limits above the Panda's datasheet (for the simulated arm only; a real one takes "
+                "--limits datasheet): %s",
+                "; ".join(above),
+            )
         try:
-            node = RobotNode(ctx, robot_params, scene, scene_seed, backend, robot_ip, allow_non_realtime)
+            node = RobotNode(
+                ctx, robot_params, scene, scene_seed, backend, robot_ip, allow_non_realtime
+            )
         except UnreachablePose as exc:
-            raise typer.BadParameter(str(exc), param_hint="--start-tcp or start_tcp_position_m") from exc
+            raise typer.BadParameter(
+                str(exc), param_hint="--start-tcp or start_tcp_position_m"
+            ) from exc
         ctx.run_until_stopped()
     node.backend.close()  # after the control loop has stopped

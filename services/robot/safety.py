@@ -37,8 +37,8 @@ import numpy as np
 
 from common.quaternion import rotation_matrix
 from schemas.messages import QUATERNION_NORM_TOLERANCE, CommandKind, RobotStatus, RobotTarget
-from services.robot.motion import LimitedPose, AchievedPose
 from services.robot.goal_velocity import GoalVelocity
+from services.robot.motion import AchievedPose, LimitedPose
 from services.robot.orientation_mapping import OrientationMapping
 from services.robot.params import CONTROL_PERIOD_S, RobotParams
 
@@ -66,8 +66,14 @@ def goal_from_target(target: RobotTarget, received_s: float, max_distance_m: flo
         return None
     if math.sqrt(sum(c * c for c in position)) > max_distance_m:
         return None
-    return Goal(np.array(position, dtype=float), rotation_matrix([c / norm for c in q]),
-                bool(target.gripper_closed), bool(target.engaged), int(target.source_ts_ns), received_s)
+    return Goal(
+        np.array(position, dtype=float),
+        rotation_matrix([c / norm for c in q]),
+        bool(target.gripper_closed),
+        bool(target.engaged),
+        int(target.source_ts_ns),
+        received_s,
+    )
 
 
 @dataclass(slots=True)
@@ -87,13 +93,22 @@ class TargetGovernor:
     def __init__(self, params: RobotParams, position: np.ndarray, rotation: np.ndarray):
         self.params = params
         self.pose = LimitedPose(
-            position, rotation, params.ee_speed_limit_m_s, params.ee_accel_limit_m_s2,
-            params.ee_angular_speed_limit_rad_s, params.ee_angular_accel_limit_rad_s2, CONTROL_PERIOD_S,
+            position,
+            rotation,
+            params.ee_speed_limit_m_s,
+            params.ee_accel_limit_m_s2,
+            params.ee_angular_speed_limit_rad_s,
+            params.ee_angular_accel_limit_rad_s2,
+            CONTROL_PERIOD_S,
         )
         self._box_min = np.array(params.workspace_min_m)
         self._box_max = np.array(params.workspace_max_m)
         self.orientation = OrientationMapping(params.orientation_mode, params.orientation_scale)
-        self.goal_velocity = GoalVelocity(params.goal_velocity_time_constant_s) if params.goal_velocity_feedforward else None
+        self.goal_velocity = (
+            GoalVelocity(params.goal_velocity_time_constant_s)
+            if params.goal_velocity_feedforward
+            else None
+        )
         self.goal: Goal | None = None
         self.estopped = False
         self.needs_engage = False  # after RESET or DISENGAGE: wait for a new engage
@@ -176,8 +191,12 @@ class TargetGovernor:
             status = max(status, RobotStatus.INVALID_TARGET)
         pose = self.pose
         return GovernorOutput(
-            pose.position, pose.rotation, np.concatenate([pose.velocity, pose.angular_velocity]),
-            self.gripper_closed, status, following,
+            pose.position,
+            pose.rotation,
+            np.concatenate([pose.velocity, pose.angular_velocity]),
+            self.gripper_closed,
+            status,
+            following,
             self.goal.source_ts_ns if self.goal is not None else None,
         )
 
@@ -198,9 +217,13 @@ class TargetGovernor:
             lag_m, lag_rad = self.pose.approach(position, rotation)
         else:
             velocity.update(position, rotation, goal.received_s)
-            lag_m, lag_rad = self.pose.approach(position, rotation, velocity.linear, velocity.angular)
+            lag_m, lag_rad = self.pose.approach(
+                position, rotation, velocity.linear, velocity.angular
+            )
         self.gripper_closed = goal.gripper_closed
-        if status is RobotStatus.OK and (lag_m > self.params.lag_tolerance_m or lag_rad > self.params.lag_tolerance_rad):
+        if status is RobotStatus.OK and (
+            lag_m > self.params.lag_tolerance_m or lag_rad > self.params.lag_tolerance_rad
+        ):
             status = RobotStatus.SPEED_LIMITED
         return status
 
@@ -236,7 +259,11 @@ class TargetStream:
         """None if ``target``, arriving at ``now_ns`` [epoch ns], may be used; else why it is dropped."""
         if now_ns - target.publish_ts_ns > self._max_age_ns:
             reason = "stale"
-        elif target.engaged and target.source_ts_ns and now_ns - target.source_ts_ns > self._max_source_age_ns:
+        elif (
+            target.engaged
+            and target.source_ts_ns
+            and now_ns - target.source_ts_ns > self._max_source_age_ns
+        ):
             reason = "stale_source"
         elif target.seq <= self._seq and target.publish_ts_ns <= self._publish_ns:
             reason = "out_of_order"

@@ -18,8 +18,12 @@ from services.robot.params import RobotParams
 class PandaSim:
     """MuJoCo model and state of one Panda (plus whatever the scene adds)."""
 
-    def __init__(self, params: RobotParams, scene: panda.SceneFn | None = None,
-                 q_arm: np.ndarray | None = None):
+    def __init__(
+        self,
+        params: RobotParams,
+        scene: panda.SceneFn | None = None,
+        q_arm: np.ndarray | None = None,
+    ):
         self.model = panda.load_mujoco(scene)
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -30,7 +34,10 @@ class PandaSim:
         self._gripper_act = m.actuator(panda.GRIPPER_ACTUATOR).id
         self._tcp = m.site(panda.TCP_FRAME).id
         self._tendon = m.tendon(panda.GRIPPER_TENDON).id
-        m.actuator_forcerange[self._gripper_act] = [-params.gripper_force_limit_n, params.gripper_force_limit_n]
+        m.actuator_forcerange[self._gripper_act] = [
+            -params.gripper_force_limit_n,
+            params.gripper_force_limit_n,
+        ]
         self._open_width = params.gripper_open_width_m
         self._closed_width = params.gripper_closed_width_m
         self._width_step = params.gripper_speed_m_s * m.opt.timestep

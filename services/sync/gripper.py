@@ -20,7 +20,9 @@ class GripperLatch:
     def __init__(self, timeout_s: float = GRIP_TIMEOUT_S):
         self._timeout_ns = int(timeout_s * 1e9)
         self._state: tuple[bool, int] | None = None  # (closed, receive time [ns])
-        self._stale_recv_ns: int | None = None  # receive time of the state whose staleness was counted
+        self._stale_recv_ns: int | None = (
+            None  # receive time of the state whose staleness was counted
+        )
         self.stale_episodes = 0  # times the stream went stale while the operator was operating
 
     def update(self, closed: bool, recv_ns: int) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 import zenoh
@@ -30,9 +30,11 @@ CONTROL_PHASE_S = 0.0
 #: a link stall must not overwrite (uncounted) increments the stream bookkeeping has to see.
 INPUT_QUEUE = 256
 #: The synchroniser's counters (``increments_<verdict>`` of its stream) and the node's.
-COUNTERS = Counters(fault=["non_finite", "grip_stale_episodes"],
-                    link=["increments_lost", "increments_late", "increments_early"],
-                    count=["increments_*", "commands", "releases", "engages", "engaged", "targets_published"])
+COUNTERS = Counters(
+    fault=["non_finite", "grip_stale_episodes"],
+    link=["increments_lost", "increments_late", "increments_early"],
+    count=["increments_*", "commands", "releases", "engages", "engaged", "targets_published"],
+)
 
 
 class SyncNode:
@@ -60,7 +62,9 @@ class SyncNode:
         self._grips = bus.polled(keys.grip, GripState, capacity=INPUT_QUEUE)
         # Liveliness sees the robot process die at once (the seq check in set_robot_state only
         # when a new one publishes): the clutch opens before a restarted robot can follow.
-        self._robot_token = ctx.session.liveliness().declare_subscriber(keys.alive("robot"), self._on_robot_token)
+        self._robot_token = ctx.session.liveliness().declare_subscriber(
+            keys.alive("robot"), self._on_robot_token
+        )
         ctx.add_counters(self._counters, COUNTERS)
         ctx.report_status(lambda: synchroniser.status(time.time_ns()))
         ctx.add_timing("control_tick", self._control_us)
@@ -110,8 +114,15 @@ class SyncNode:
         # tick: validating a new RobotTarget costs about as much as the rest of the tick, and the
         # fields are already checked (finite floats, from the Synchroniser); put encodes at once.
         sync, put, timings = self.sync, self._pub.put, self._control_us
-        msg = RobotTarget(session=self._session, seq=0, source_ts_ns=0, position_m=(0.0, 0.0, 0.0),
-                          quaternion=(1.0, 0.0, 0.0, 0.0), gripper_closed=False, engaged=False)
+        msg = RobotTarget(
+            session=self._session,
+            seq=0,
+            source_ts_ns=0,
+            position_m=(0.0, 0.0, 0.0),
+            quaternion=(1.0, 0.0, 0.0, 0.0),
+            gripper_closed=False,
+            engaged=False,
+        )
         while self._ctx.running:
             loop.sleep()
             t0 = time.perf_counter_ns()
@@ -131,19 +142,34 @@ class SyncNode:
 def main(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    params: Annotated[Optional[Path], typer.Option(
-        "--params", metavar="FILE", help="JSON or YAML file overriding SyncParams fields (teleop params sync).")] = None,
-    filter: Annotated[Optional[str], typer.Option("--filter", help=param_help(SyncParams, "filter"))] = None,
-    scale: Annotated[Optional[float], typer.Option(help=param_help(SyncParams, "scale"))] = None,
-    window: Annotated[Optional[int], typer.Option(help=param_help(SyncParams, "window"))] = None,
+    params: Annotated[
+        Path | None,
+        typer.Option(
+            "--params",
+            metavar="FILE",
+            help="JSON or YAML file overriding SyncParams fields (teleop params sync).",
+        ),
+    ] = None,
+    filter: Annotated[
+        str | None, typer.Option("--filter", help=param_help(SyncParams, "filter"))
+    ] = None,
+    scale: Annotated[float | None, typer.Option(help=param_help(SyncParams, "scale"))] = None,
+    window: Annotated[int | None, typer.Option(help=param_help(SyncParams, "window"))] = None,
 ) -> None:
     """Synchronise the 50 Hz arm increments into a 1 kHz robot target (paper Host 2)."""
     if filter is not None and filter not in FILTERS:
-        raise typer.BadParameter(f"unknown filter {filter!r}: choose {' or '.join(FILTERS)}",
-                                 param_hint="--filter")
+        raise typer.BadParameter(
+            f"unknown filter {filter!r}: choose {' or '.join(FILTERS)}", param_hint="--filter"
+        )
     p = load_params(SyncParams, params, filter=filter, scale=scale, window=window)
     with ServiceContext("sync", zconf, session, realtime_io=True) as ctx:
         SyncNode(ctx, p.synchroniser())
-        ctx.log.info("filter %s, scale %g, window %d: publishing %s at %.0f Hz",
-                     p.filter, p.scale, p.window, ctx.keys.robot_target, CONTROL_RATE_HZ)
+        ctx.log.info(
+            "filter %s, scale %g, window %d: publishing %s at %.0f Hz",
+            p.filter,
+            p.scale,
+            p.window,
+            ctx.keys.robot_target,
+            CONTROL_RATE_HZ,
+        )
         ctx.run_until_stopped()

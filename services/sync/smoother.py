@@ -51,7 +51,9 @@ class Smoother(ABC):
 FILTERS = ("paper", "best")
 
 
-def make_smoother(name: str, scale: float = 1.0, window: int = 10, best=None, stylus: bool = False) -> Smoother:
+def make_smoother(
+    name: str, scale: float = 1.0, window: int = 10, best=None, stylus: bool = False
+) -> Smoother:
     """``--filter``: 'paper' (eq. 12-17, window N) or 'best' (absolute pose, Kalman, prediction;
     ``best``: its BestParams, default its defaults; ``stylus``: tuned for a haptic stylus' motion at
     ``scale`` instead of the wrist's)."""

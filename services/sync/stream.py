@@ -14,9 +14,13 @@ _RECENT = 64
 class Verdict(Enum):
     NEXT = "next"  # the expected one (or the first ever)
     GAP = "gap"  # newer than expected: increments were lost in between
-    RESTART = "restart"  # prev_seq == -1: the publisher started a new chain (restart, recalibration)
+    RESTART = (
+        "restart"  # prev_seq == -1: the publisher started a new chain (restart, recalibration)
+    )
     DUPLICATE = "duplicate"  # seen before: drop
-    OUT_OF_ORDER = "out_of_order"  # older than the newest accepted one: drop (its moment has passed)
+    OUT_OF_ORDER = (
+        "out_of_order"  # older than the newest accepted one: drop (its moment has passed)
+    )
 
     @property
     def accepted(self) -> bool:

@@ -64,17 +64,26 @@ class Synchroniser:
     #: two 50 Hz periods and a Bluetooth bunch.
     ARM_ALIVE_S = 0.1
 
-    def __init__(self, smoother: Smoother, grip: GripperLatch | None = None,
-                 stream: IncrementStream | None = None, engage_wait_s: float = ENGAGE_WAIT_S):
+    def __init__(
+        self,
+        smoother: Smoother,
+        grip: GripperLatch | None = None,
+        stream: IncrementStream | None = None,
+        engage_wait_s: float = ENGAGE_WAIT_S,
+    ):
         self.smoother = smoother
         self._engage_wait_ns = int(engage_wait_s * 1e9)
         self.clutch = Clutch()
         self.grip = grip or GripperLatch()
         self.stream = stream or IncrementStream()
         self.counts: Counter[str] = Counter()
-        self._queue: deque[tuple[ArmIncrement | Command, int]] = deque()  # thread-safe append/popleft
+        self._queue: deque[tuple[ArmIncrement | Command, int]] = (
+            deque()
+        )  # thread-safe append/popleft
         self._robot_pose: Pose | None = None
-        self._robot_seq: int | None = None  # seq of the newest RobotState: a drop means a new robot process
+        self._robot_seq: int | None = (
+            None  # seq of the newest RobotState: a drop means a new robot process
+        )
         self._lock = threading.Lock()
         self._newest: ArmIncrement | None = None  # newest accepted increment: the engage reference
         self._awaiting_reference = False  # engaged, no increment sampled since the engage yet
@@ -109,8 +118,18 @@ class Synchroniser:
         starts at its home pose); following them would send it straight to the old target.
         Holding is the only safe move until the operator engages again.
         """
-        self._queue.append((Command(session="sync", seq=0, source_ts_ns=now_ns, kind=CommandKind.DISENGAGE,
-                                    issuer=f"sync ({reason})"), now_ns))
+        self._queue.append(
+            (
+                Command(
+                    session="sync",
+                    seq=0,
+                    source_ts_ns=now_ns,
+                    kind=CommandKind.DISENGAGE,
+                    issuer=f"sync ({reason})",
+                ),
+                now_ns,
+            )
+        )
 
     def set_grip(self, grip: GripState, recv_ns: int) -> None:
         self.grip.update(grip.closed, recv_ns)
@@ -126,7 +145,9 @@ class Synchroniser:
             return SyncStatus.ESTOP
         if self._robot_pose is None:
             return SyncStatus.WAITING
-        if state is ClutchState.PENDING or (state is ClutchState.ENGAGED and self._awaiting_reference):
+        if state is ClutchState.PENDING or (
+            state is ClutchState.ENGAGED and self._awaiting_reference
+        ):
             return SyncStatus.ENGAGING
         if state is ClutchState.ENGAGED:
             alive = last is not None and now_ns - last <= self._arm_alive_ns
@@ -143,8 +164,11 @@ class Synchroniser:
             if self.grip.stale_episodes != self._grip_stale_reported:
                 self._grip_stale_reported = self.grip.stale_episodes
                 if _log_sparsely(self._grip_stale_reported):
-                    log.warning("grasp decisions stopped while the arm's increments keep coming: the gripper "
-                                "holds its last state (stale episode %d)", self._grip_stale_reported)
+                    log.warning(
+                        "grasp decisions stopped while the arm's increments keep coming: the gripper "
+                        "holds its last state (stale episode %d)",
+                        self._grip_stale_reported,
+                    )
             while self._queue:
                 item, recv_ns = self._queue.popleft()
                 if isinstance(item, Command):
@@ -156,7 +180,9 @@ class Synchroniser:
     def _on_command(self, command: Command, recv_ns: int) -> None:
         self.counts["commands"] += 1
         if command.kind is CommandKind.RELEASE:  # the gripper's, not the clutch's
-            self.grip.update(False, recv_ns)  # as if a decision 'open' had come: the next real one rules
+            self.grip.update(
+                False, recv_ns
+            )  # as if a decision 'open' had come: the next real one rules
             self.counts["releases"] += 1
             log.info("release from %s: gripper open until the next grasp decision", command.issuer)
             return
@@ -170,7 +196,13 @@ class Synchroniser:
         elif command.kind is CommandKind.ENGAGE and after is ClutchState.ESTOPPED:
             log.warning("engage from %s refused: e-stop latched, send reset first", command.issuer)
         elif before is not after:
-            log.info("%s from %s: %s -> %s", command.kind.value, command.issuer, before.value, after.value)
+            log.info(
+                "%s from %s: %s -> %s",
+                command.kind.value,
+                command.issuer,
+                before.value,
+                after.value,
+            )
         self._try_latch()
 
     def _hold_last(self) -> None:
@@ -184,17 +216,25 @@ class Synchroniser:
         self._latched = self._robot_pose
         self.clutch.latch()
         self.counts["engages"] += 1
-        self._awaiting_reference = self._newest is None or self._newest.source_ts_ns < self._engage_source_ns
+        self._awaiting_reference = (
+            self._newest is None or self._newest.source_ts_ns < self._engage_source_ns
+        )
         if not self._awaiting_reference:
             self.smoother.reset(*self._latched, self._newest)
         p, q = self._latched
-        log.info("engaged at p_R0 = [%.4f %.4f %.4f] m, Q_R0 = [%.4f %.4f %.4f %.4f]%s", *p, *q,
-                 " (waiting for the first increment sampled since)" if self._awaiting_reference else "")
+        log.info(
+            "engaged at p_R0 = [%.4f %.4f %.4f] m, Q_R0 = [%.4f %.4f %.4f %.4f]%s",
+            *p,
+            *q,
+            " (waiting for the first increment sampled since)" if self._awaiting_reference else "",
+        )
 
     def _sampled_before_engage(self, increment: ArmIncrement, recv_ns: int) -> bool:
         """Sampled before the engage instant, and still worth waiting for a later one."""
-        return (increment.source_ts_ns < self._engage_source_ns
-                and recv_ns - self._engage_recv_ns < self._engage_wait_ns)
+        return (
+            increment.source_ts_ns < self._engage_source_ns
+            and recv_ns - self._engage_recv_ns < self._engage_wait_ns
+        )
 
     def _on_increment(self, increment: ArmIncrement, recv_ns: int) -> None:
         verdict = self.stream.classify(increment.seq, increment.prev_seq, recv_ns)
@@ -204,10 +244,15 @@ class Synchroniser:
                 log.warning("dropped increment seq %d (%s, #%d)", increment.seq, verdict.value, n)
             return
         if verdict is Verdict.GAP and _log_sparsely(self.stream.counts["gap"]):
-            log.warning("gap before increment seq %d: %d lost so far", increment.seq,
-                        self.stream.counts["lost"])
+            log.warning(
+                "gap before increment seq %d: %d lost so far",
+                increment.seq,
+                self.stream.counts["lost"],
+            )
         self._newest = increment
-        if not self.clutch.engaged or (self._awaiting_reference and self._sampled_before_engage(increment, recv_ns)):
+        if not self.clutch.engaged or (
+            self._awaiting_reference and self._sampled_before_engage(increment, recv_ns)
+        ):
             self.smoother.track(increment)
             return
         if self._awaiting_reference or verdict is Verdict.RESTART:
@@ -257,7 +302,9 @@ class Synchroniser:
 
     def _gripper(self, now_ns: int) -> bool:
         last = self.stream.last_recv_ns
-        return self.grip.closed(now_ns, operating=last is not None and now_ns - last <= self._arm_alive_ns)
+        return self.grip.closed(
+            now_ns, operating=last is not None and now_ns - last <= self._arm_alive_ns
+        )
 
     def counters(self) -> dict[str, int]:
         """For ServiceStats: increments received/applied/late/…, commands, engages."""

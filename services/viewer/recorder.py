@@ -14,8 +14,19 @@ import numpy as np
 import rerun as rr
 
 from schemas.keys import SessionKeys
-from schemas.messages import (ArmIncrement, Command, CounterKind, EmgFrame, GripState, OperatorTruth, RobotState,
-                             RobotStatus, RobotTarget, ServiceStats, TaskState)
+from schemas.messages import (
+    ArmIncrement,
+    Command,
+    CounterKind,
+    EmgFrame,
+    GripState,
+    OperatorTruth,
+    RobotState,
+    RobotStatus,
+    RobotTarget,
+    ServiceStats,
+    TaskState,
+)
 from schemas.status import FAULTS, is_fault_status
 from services.viewer import layout, task_scene
 from services.viewer.robot_model import RobotModel
@@ -43,8 +54,12 @@ class ViewerRecorder:
         self._last_state: RobotState | None = None
         self._dirty = False
         self._task: TaskState | None = None  # newest, not yet logged
-        self._task_logged: tuple | None = None  # (task, seed, outcome, steps) of the last verdict logged
-        self._health: list[tuple[int, str, str]] = []  # (time [ns], text, rerun level), not yet logged
+        self._task_logged: tuple | None = (
+            None  # (task, seed, outcome, steps) of the last verdict logged
+        )
+        self._health: list[
+            tuple[int, str, str]
+        ] = []  # (time [ns], text, rerun level), not yet logged
         self._fault_totals: dict[tuple[str, str], int] = {}  # (service, counter) -> last total seen
         self._status: RobotStatus | None = None
         self._service_status: dict[str, str] = {}  # service -> status code last reported
@@ -57,7 +72,11 @@ class ViewerRecorder:
 
     def _latency(self, hop: str, msg) -> None:
         if msg.publish_ts_ns and msg.source_ts_ns:
-            self._scalar(f"{layout.LATENCY}/{hop}", msg.publish_ts_ns, (msg.publish_ts_ns - msg.source_ts_ns) / 1e6)
+            self._scalar(
+                f"{layout.LATENCY}/{hop}",
+                msg.publish_ts_ns,
+                (msg.publish_ts_ns - msg.source_ts_ns) / 1e6,
+            )
 
     def on_emg(self, msg: EmgFrame, _key: str = "") -> None:
         period_ns = int(1e9 / msg.sample_rate_hz)
@@ -114,37 +133,68 @@ class ViewerRecorder:
         """Entering or leaving a fault status is logged; limits (speed, workspace, ...) are plotted only."""
         before, self._status = self._status, msg.status
         if msg.status in FAULTS:
-            self._health.append((msg.measured_ts_ns, f"robot: {msg.status.name}", rr.TextLogLevel.WARN))
+            self._health.append(
+                (msg.measured_ts_ns, f"robot: {msg.status.name}", rr.TextLogLevel.WARN)
+            )
         elif before in FAULTS:
-            self._health.append((msg.measured_ts_ns, f"robot: {before.name} over, now {msg.status.name}",
-                                 rr.TextLogLevel.INFO))
+            self._health.append(
+                (
+                    msg.measured_ts_ns,
+                    f"robot: {before.name} over, now {msg.status.name}",
+                    rr.TextLogLevel.INFO,
+                )
+            )
 
     def on_command(self, msg: Command, _key: str = "") -> None:
         """Clutch and operator commands in the health log, with who gave them (the script, the
         EMG gesture ``emg-clutch``, the ``pedal`` key, ``teleop engage``...)."""
         with self._lock:
-            self._health.append((msg.source_ts_ns, f"clutch: {msg.kind.value} from {msg.issuer}", rr.TextLogLevel.INFO))
+            self._health.append(
+                (
+                    msg.source_ts_ns,
+                    f"clutch: {msg.kind.value} from {msg.issuer}",
+                    rr.TextLogLevel.INFO,
+                )
+            )
 
     def on_stats(self, msg: ServiceStats, _key: str = "") -> None:
         """A line for every counter declared a fault that grew since the service's last report, and
         for a service's fault status entered and left (the robot's come from its RobotState)."""
         prefix = SessionKeys(msg.session).prefix + "/"  # per-key bus counters name whole keys
         with self._lock:
-            before, self._service_status[msg.service] = self._service_status.get(msg.service, ""), msg.status
+            before, self._service_status[msg.service] = (
+                self._service_status.get(msg.service, ""),
+                msg.status,
+            )
             if msg.service != "robot" and msg.status != before:
                 if is_fault_status(msg.service, msg.status):
-                    self._health.append((msg.source_ts_ns, f"{msg.service}: {msg.status}", rr.TextLogLevel.WARN))
+                    self._health.append(
+                        (msg.source_ts_ns, f"{msg.service}: {msg.status}", rr.TextLogLevel.WARN)
+                    )
                 elif is_fault_status(msg.service, before):
-                    self._health.append((msg.source_ts_ns, f"{msg.service}: {before} over, now {msg.status}",
-                                         rr.TextLogLevel.INFO))
+                    self._health.append(
+                        (
+                            msg.source_ts_ns,
+                            f"{msg.service}: {before} over, now {msg.status}",
+                            rr.TextLogLevel.INFO,
+                        )
+                    )
             for name, total in msg.counters.items():
                 if msg.counter_kinds.get(name) is not CounterKind.FAULT:
                     continue
                 before = self._fault_totals.get((msg.service, name), 0)
-                self._fault_totals[(msg.service, name)] = total  # lower: the service restarted, counts anew
+                self._fault_totals[(msg.service, name)] = (
+                    total  # lower: the service restarted, counts anew
+                )
                 if total > before:
-                    self._health.append((msg.source_ts_ns, f"{msg.service}: {name.replace(prefix, '')} "
-                                         f"+{total - before} (total {total})", rr.TextLogLevel.WARN))
+                    self._health.append(
+                        (
+                            msg.source_ts_ns,
+                            f"{msg.service}: {name.replace(prefix, '')} "
+                            f"+{total - before} (total {total})",
+                            rr.TextLogLevel.WARN,
+                        )
+                    )
 
     def on_task(self, msg: TaskState, _key: str = "") -> None:
         with self._lock:
@@ -168,17 +218,27 @@ class ViewerRecorder:
             rr.set_time(layout.TIMELINE, timestamp=t_ns / 1e9)
             rr.log(layout.HEALTH, rr.TextLog(text, level=level))
         for path, (ts, vs) in series.items():
-            rr.send_columns(path, indexes=[rr.TimeColumn(layout.TIMELINE, timestamp=np.asarray(ts) / 1e9)],
-                            columns=rr.Scalars.columns(scalars=vs))
+            rr.send_columns(
+                path,
+                indexes=[rr.TimeColumn(layout.TIMELINE, timestamp=np.asarray(ts) / 1e9)],
+                columns=rr.Scalars.columns(scalars=vs),
+            )
         if not dirty or state is None:
             return
         rr.set_time(layout.TIMELINE, timestamp=state.measured_ts_ns / 1e9)
-        rr.log(layout.ROBOT_TCP, rr.Points3D([state.ee_position_m], radii=0.01, colors=[[230, 80, 40]]))
+        rr.log(
+            layout.ROBOT_TCP, rr.Points3D([state.ee_position_m], radii=0.01, colors=[[230, 80, 40]])
+        )
         if len(robot_trail) > 1:
-            rr.log(layout.ROBOT_TCP_TRAIL, rr.LineStrips3D([robot_trail], radii=0.002, colors=[[230, 80, 40]]))
+            rr.log(
+                layout.ROBOT_TCP_TRAIL,
+                rr.LineStrips3D([robot_trail], radii=0.002, colors=[[230, 80, 40]]),
+            )
         if len(wrist_trail) > 1:
-            rr.log(layout.OPERATOR_WRIST_TRAIL, rr.LineStrips3D([np.asarray(wrist_trail)], radii=0.002,
-                                                                  colors=[[40, 140, 230]]))
+            rr.log(
+                layout.OPERATOR_WRIST_TRAIL,
+                rr.LineStrips3D([np.asarray(wrist_trail)], radii=0.002, colors=[[40, 140, 230]]),
+            )
         if robot is not None:
             robot.log_pose(state.joint_positions_rad, state.gripper_width_m)
 

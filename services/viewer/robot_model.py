@@ -14,7 +14,9 @@ class RobotModel:
     """Logs the robot's URDF once (meshes + static transforms), then one transform per joint."""
 
     def __init__(self) -> None:
-        self._tree = rr.urdf.UrdfTree.from_file_path(panda.viewer_urdf_path(), entity_path_prefix=layout.WORLD)
+        self._tree = rr.urdf.UrdfTree.from_file_path(
+            panda.viewer_urdf_path(), entity_path_prefix=layout.WORLD
+        )
         self._tree.log_urdf_to_recording()
         by_name = {j.name: j for j in self._tree.joints()}
         self._arm = [by_name[name] for name in panda.ARM_JOINTS]

@@ -43,7 +43,14 @@ from scipy.spatial.transform import Rotation
 from common.arm_model import ArmModel
 from common.quaternion import from_rotation, to_rotation
 from schemas.messages import Band
-from services.kinematics import ArmAlignment, BandAlignment, ReferencePoseCalibration, RezeroWindow, estimate_two_pose, yaw_quaternion
+from services.kinematics import (
+    ArmAlignment,
+    BandAlignment,
+    ReferencePoseCalibration,
+    RezeroWindow,
+    estimate_two_pose,
+    yaw_quaternion,
+)
 from sim.arm_ik import arm_orientations
 from sim.script import PATH_START_S
 from sim.sensor_model import BandImu, get_profile
@@ -62,18 +69,28 @@ _HANG = Rotation.from_euler("y", 90, degrees=True)  # the straight segment point
 
 def _stats(values) -> dict[str, float]:
     v = np.abs(np.asarray(values, dtype=float))
-    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(np.max(v))}
+    return {
+        "median": float(np.median(v)),
+        "p95": float(np.percentile(v, 95)),
+        "max": float(np.max(v)),
+    }
 
 
 def _wrap_deg(a):
     return (np.asarray(a) + 180.0) % 360.0 - 180.0
 
 
-def _held_forward(rng: np.random.Generator, sigma_deg: float, n_segments: int = 2) -> list[Rotation]:
+def _held_forward(
+    rng: np.random.Generator, sigma_deg: float, n_segments: int = 2
+) -> list[Rotation]:
     """The reference pose as a person holds it: common heading error, per-segment elevation and twist."""
     heading = rng.normal(0.0, sigma_deg)
-    return [Rotation.from_euler("ZYX", [heading, rng.normal(0.0, sigma_deg), rng.normal(0.0, sigma_deg)], degrees=True)
-            for _ in range(n_segments)]
+    return [
+        Rotation.from_euler(
+            "ZYX", [heading, rng.normal(0.0, sigma_deg), rng.normal(0.0, sigma_deg)], degrees=True
+        )
+        for _ in range(n_segments)
+    ]
 
 
 def _square_poses(arm: ArmModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -90,8 +107,14 @@ def _wrist(arm: ArmModel, r_u: Rotation, r_f: Rotation) -> np.ndarray:
     return arm.upper_arm_m * r_u.as_matrix()[:, :, 0] + arm.forearm_m * r_f.as_matrix()[:, :, 0]
 
 
-def _path_errors(arm: ArmModel, alignment: ArmAlignment, truth: dict[Band, Rotation], heading: dict[Band, float],
-                 mount: dict[Band, Rotation], wrist_true: np.ndarray) -> tuple[float, float]:
+def _path_errors(
+    arm: ArmModel,
+    alignment: ArmAlignment,
+    truth: dict[Band, Rotation],
+    heading: dict[Band, float],
+    mount: dict[Band, Rotation],
+    wrist_true: np.ndarray,
+) -> tuple[float, float]:
     """RMS orientation error [deg] (both bands) and RMS wrist error [mm] of noise-free measurements."""
     corrected, errors = {}, []
     for band in Band:
@@ -105,8 +128,13 @@ def _path_errors(arm: ArmModel, alignment: ArmAlignment, truth: dict[Band, Rotat
     return rms_deg, rms_mm
 
 
-def calibration_accuracy(trials: int = 20, seed: int = 0, pose_sigma_deg: float = 0.0,
-                         mount_roll_deg: float = 30.0, arm: ArmModel | None = None) -> dict:
+def calibration_accuracy(
+    trials: int = 20,
+    seed: int = 0,
+    pose_sigma_deg: float = 0.0,
+    mount_roll_deg: float = 30.0,
+    arm: ArmModel | None = None,
+) -> dict:
     """Section 1 of the module docstring, one scenario."""
     arm = arm or ArmModel()
     profile = get_profile("paper", max_mount_roll_deg=mount_roll_deg)
@@ -114,41 +142,72 @@ def calibration_accuracy(trials: int = 20, seed: int = 0, pose_sigma_deg: float 
     truth = {Band.UPPER: to_rotation(q_u), Band.FOREARM: to_rotation(q_f)}
     t_hang = HANG_AT_S + np.arange(0.0, HOLD_S, 1.0 / RATE_HZ)
     t_fwd = FORWARD_AT_S + np.arange(0.0, HOLD_S, 1.0 / RATE_HZ)
-    out = {k: [] for k in ("heading_error_deg", "mount_error_deg", "two_pose_orientation_deg",
-                           "two_pose_wrist_mm", "one_pose_orientation_deg", "one_pose_wrist_mm")}
+    out = {
+        k: []
+        for k in (
+            "heading_error_deg",
+            "mount_error_deg",
+            "two_pose_orientation_deg",
+            "two_pose_wrist_mm",
+            "one_pose_orientation_deg",
+            "one_pose_wrist_mm",
+        )
+    }
     for trial in range(trials):
         rngs = [np.random.default_rng(s) for s in np.random.SeedSequence([seed, trial]).spawn(3)]
         imus = {Band.UPPER: BandImu(profile, rngs[0]), Band.FOREARM: BandImu(profile, rngs[1])}
         forward = _held_forward(rngs[2], pose_sigma_deg)
         windows = {}
         for i, band in enumerate(Band):
-            tilt = Rotation.from_rotvec(np.radians(np.append(rngs[2].normal(0.0, pose_sigma_deg, 2), 0.0)))
+            tilt = Rotation.from_rotvec(
+                np.radians(np.append(rngs[2].normal(0.0, pose_sigma_deg, 2), 0.0))
+            )
             hang = imus[band].measure(t_hang, from_rotation(tilt * _HANG))
             fwd = imus[band].measure(t_fwd, np.tile(from_rotation(forward[i]), (len(t_fwd), 1)))
             windows[band] = (hang, fwd)
-        two_pose = estimate_two_pose(windows[Band.UPPER][0], windows[Band.FOREARM][0],
-                                     windows[Band.UPPER][1], windows[Band.FOREARM][1]).alignment
+        two_pose = estimate_two_pose(
+            windows[Band.UPPER][0],
+            windows[Band.FOREARM][0],
+            windows[Band.UPPER][1],
+            windows[Band.FOREARM][1],
+        ).alignment
         one_pose = ReferencePoseCalibration(HOLD_S)
         for k in range(len(t_fwd)):
-            one_pose.add(int(k * 1e9 / RATE_HZ), windows[Band.UPPER][1][k], windows[Band.FOREARM][1][k])
+            one_pose.add(
+                int(k * 1e9 / RATE_HZ), windows[Band.UPPER][1][k], windows[Band.FOREARM][1][k]
+            )
         one_pose.add(int(HOLD_S * 1e9), windows[Band.UPPER][1][-1], windows[Band.FOREARM][1][-1])
         t_mid = FORWARD_AT_S + HOLD_S / 2
         heading = {b: imus[b].yaw_offset_deg + imus[b].drift_rate_deg_per_s * t_mid for b in Band}
         mount = {b: Rotation.from_euler("x", imus[b].mount_roll_deg, degrees=True) for b in Band}
         for band in Band:
             est = two_pose.band(band)
-            out["heading_error_deg"].append(float(_wrap_deg(est.heading_offset_deg - heading[band])))
-            out["mount_error_deg"].append(float(np.degrees((to_rotation(est.mount) * mount[band].inv()).magnitude())))
+            out["heading_error_deg"].append(
+                float(_wrap_deg(est.heading_offset_deg - heading[band]))
+            )
+            out["mount_error_deg"].append(
+                float(np.degrees((to_rotation(est.mount) * mount[band].inv()).magnitude()))
+            )
         for name, alignment in (("two_pose", two_pose), ("one_pose", one_pose.result.alignment)):
             deg, mm = _path_errors(arm, alignment, truth, heading, mount, wrist_true)
             out[f"{name}_orientation_deg"].append(deg)
             out[f"{name}_wrist_mm"].append(mm)
-    return {"trials": trials, "pose_sigma_deg": pose_sigma_deg, "mount_roll_max_deg": mount_roll_deg,
-            **{k: _stats(v) for k, v in out.items()}}
+    return {
+        "trials": trials,
+        "pose_sigma_deg": pose_sigma_deg,
+        "mount_roll_max_deg": mount_roll_deg,
+        **{k: _stats(v) for k, v in out.items()},
+    }
 
 
-def drift_over_time(duration_min: float = 10.0, rezero_every_min: float = 2.0, pose_sigma_deg: float = 2.0,
-                    trials: int = 10, seed: int = 0, arm: ArmModel | None = None) -> dict:
+def drift_over_time(
+    duration_min: float = 10.0,
+    rezero_every_min: float = 2.0,
+    pose_sigma_deg: float = 2.0,
+    trials: int = 10,
+    seed: int = 0,
+    arm: ArmModel | None = None,
+) -> dict:
     """Section 2 of the module docstring: wrist error near the end, per drift case and policy."""
     arm = arm or ArmModel()
     profile = get_profile("paper")
@@ -166,7 +225,9 @@ def drift_over_time(duration_min: float = 10.0, rezero_every_min: float = 2.0, p
         results = {"no_rezero": [], "rezero_exact_pose": [], "rezero_held_pose": []}
         final_heading = {k: [] for k in results}
         for trial in range(trials):
-            rngs = [np.random.default_rng(s) for s in np.random.SeedSequence([seed, trial]).spawn(3)]
+            rngs = [
+                np.random.default_rng(s) for s in np.random.SeedSequence([seed, trial]).spawn(3)
+            ]
             imus = {b: BandImu(profile, rngs[i]) for i, b in enumerate(Band)}
             for sign, band in zip(signs, Band):
                 imus[band].drift_rate_deg_per_s = sign * abs(imus[band].drift_rate_deg_per_s)
@@ -174,44 +235,70 @@ def drift_over_time(duration_min: float = 10.0, rezero_every_min: float = 2.0, p
             all_t = np.union1d(t, (rezero_at[:, None] + window_t[None, :]).ravel())
             heading = {b: imus[b].heading_deg(all_t) for b in Band}
             at = {b: (lambda times, h=heading[b]: np.interp(times, all_t, h)) for b in Band}
-            exact = ArmAlignment(*(BandAlignment(yaw_quaternion(-at[b](np.array([0.0]))[0]), (1.0, 0.0, 0.0, 0.0))
-                                   for b in Band))
+            exact = ArmAlignment(
+                *(
+                    BandAlignment(yaw_quaternion(-at[b](np.array([0.0]))[0]), (1.0, 0.0, 0.0, 0.0))
+                    for b in Band
+                )
+            )
             for policy in results:
                 sigma = pose_sigma_deg if policy == "rezero_held_pose" else 0.0
                 rezeros = [] if policy == "no_rezero" else list(rezero_at)
                 frames = _frames_over_time(t, exact, rezeros, at, window_t, sigma, rngs[2])
-                corrected = {b: Rotation.from_quat(frames[b], scalar_first=True)
-                             * Rotation.from_euler("z", at[b](t)[:, None], degrees=True) * truth[b] for b in Band}
+                corrected = {
+                    b: Rotation.from_quat(frames[b], scalar_first=True)
+                    * Rotation.from_euler("z", at[b](t)[:, None], degrees=True)
+                    * truth[b]
+                    for b in Band
+                }
                 wrist = _wrist(arm, corrected[Band.UPPER], corrected[Band.FOREARM])
                 error_mm = np.linalg.norm(wrist - wrist_true, axis=1)[last] * 1e3
-                results[policy].append(float(np.sqrt(np.mean(error_mm ** 2))))
+                results[policy].append(float(np.sqrt(np.mean(error_mm**2))))
                 for b in Band:
-                    r = Rotation.from_quat(frames[b][-1], scalar_first=True) * Rotation.from_euler("z", at[b](t[-1:])[:, None], degrees=True)
+                    r = Rotation.from_quat(frames[b][-1], scalar_first=True) * Rotation.from_euler(
+                        "z", at[b](t[-1:])[:, None], degrees=True
+                    )
                     final_heading[policy].append(float(np.degrees(r.magnitude()[0])))
-        cases[case] = {p: {"wrist_rms_mm": _stats(v), "heading_error_deg": _stats(final_heading[p])}
-                       for p, v in results.items()}
-    return {"duration_min": duration_min, "drift_deg_per_min": profile.yaw_drift_deg_per_min,
-            "random_walk_deg_per_sqrt_min": profile.yaw_random_walk_deg_per_sqrt_min,
-            "rezero_every_min": rezero_every_min, "pose_sigma_deg": pose_sigma_deg, "trials": trials,
-            "window_s": LAST_WINDOW_S, "cases": cases}
+        cases[case] = {
+            p: {"wrist_rms_mm": _stats(v), "heading_error_deg": _stats(final_heading[p])}
+            for p, v in results.items()
+        }
+    return {
+        "duration_min": duration_min,
+        "drift_deg_per_min": profile.yaw_drift_deg_per_min,
+        "random_walk_deg_per_sqrt_min": profile.yaw_random_walk_deg_per_sqrt_min,
+        "rezero_every_min": rezero_every_min,
+        "pose_sigma_deg": pose_sigma_deg,
+        "trials": trials,
+        "window_s": LAST_WINDOW_S,
+        "cases": cases,
+    }
 
 
-def _frames_over_time(t, alignment: ArmAlignment, rezero_at, heading_at, window_t, sigma_deg,
-                      rng: np.random.Generator) -> dict[Band, np.ndarray]:
+def _frames_over_time(
+    t, alignment: ArmAlignment, rezero_at, heading_at, window_t, sigma_deg, rng: np.random.Generator
+) -> dict[Band, np.ndarray]:
     """F_b (w, x, y, z) in use at each time of ``t``, updated by a re-zero at each of ``rezero_at``."""
     frames = {b: np.tile(alignment.band(b).frame, (len(t), 1)) for b in Band}
     for t_k in rezero_at:
         held = _held_forward(rng, sigma_deg)
         window = RezeroWindow(REZERO_S)
         window.start()
-        measured = {b: from_rotation(Rotation.from_euler("z", heading_at[b](t_k + window_t)[:, None], degrees=True) * held[i])
-                    for i, b in enumerate(Band)}
+        measured = {
+            b: from_rotation(
+                Rotation.from_euler("z", heading_at[b](t_k + window_t)[:, None], degrees=True)
+                * held[i]
+            )
+            for i, b in enumerate(Band)
+        }
         for k, tk in enumerate(window_t):
             window.add(int(tk * 1e9), measured[Band.UPPER][k], measured[Band.FOREARM][k])
         window.add(int(REZERO_S * 1e9), measured[Band.UPPER][-1], measured[Band.FOREARM][-1])
         result = window.estimate(alignment)
         if result.applied:
-            alignment = alignment.with_heading_corrections(result.delta_upper_deg, result.delta_forearm_deg)
+            alignment = alignment.with_heading_corrections(
+                result.delta_upper_deg, result.delta_forearm_deg
+            )
         after = t >= t_k + REZERO_S
         for b in Band:
             frames[b][after] = alignment.band(b).frame
@@ -225,44 +312,70 @@ def _row(stats: dict[str, float], fmt: str = "{:.2f}") -> str:
 def calibration(
     trials: Annotated[int, typer.Option(help="Simulated operators per scenario.")] = 20,
     seed: Annotated[int, typer.Option(help="Seed of the simulated operators.")] = 0,
-    mount_roll_deg: Annotated[float, typer.Option(help="Each band turned about its limb by up to this [deg].")] = 30.0,
-    pose_sigma_deg: Annotated[float, typer.Option(help="How precisely a person holds a pose: std of each pose error [deg].")] = 2.0,
-    duration_min: Annotated[float, typer.Option(help="Simulated session length of the drift part [min].")] = 10.0,
-    rezero_every_min: Annotated[float, typer.Option(help="Re-zero period in the drift part [min].")] = 2.0,
+    mount_roll_deg: Annotated[
+        float, typer.Option(help="Each band turned about its limb by up to this [deg].")
+    ] = 30.0,
+    pose_sigma_deg: Annotated[
+        float,
+        typer.Option(help="How precisely a person holds a pose: std of each pose error [deg]."),
+    ] = 2.0,
+    duration_min: Annotated[
+        float, typer.Option(help="Simulated session length of the drift part [min].")
+    ] = 10.0,
+    rezero_every_min: Annotated[
+        float, typer.Option(help="Re-zero period in the drift part [min].")
+    ] = 2.0,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
 ) -> None:
     """Two-pose band calibration error (vs the one-pose default) and wrist error from heading drift, with and without re-zeroing."""
     if trials < 1 or not duration_min > 0 or not rezero_every_min > 0:
         raise typer.BadParameter("trials, duration and re-zero period must be positive")
     report = {
-        "calibration": {"exact_poses": calibration_accuracy(trials, seed, 0.0, mount_roll_deg),
-                        "held_poses": calibration_accuracy(trials, seed, pose_sigma_deg, mount_roll_deg)},
-        "drift": drift_over_time(duration_min, rezero_every_min, pose_sigma_deg, max(1, trials // 2), seed),
+        "calibration": {
+            "exact_poses": calibration_accuracy(trials, seed, 0.0, mount_roll_deg),
+            "held_poses": calibration_accuracy(trials, seed, pose_sigma_deg, mount_roll_deg),
+        },
+        "drift": drift_over_time(
+            duration_min, rezero_every_min, pose_sigma_deg, max(1, trials // 2), seed
+        ),
     }
     if json_out:
         print(json.dumps(report, indent=2))
         return
     console = Console()
-    table = Table(title=f"Calibration error, bands turned up to ±{mount_roll_deg:g}° on the limb "
-                        f"({trials} operators; median / p95 / max)")
+    table = Table(
+        title=f"Calibration error, bands turned up to ±{mount_roll_deg:g}° on the limb "
+        f"({trials} operators; median / p95 / max)"
+    )
     table.add_column("")
     for scenario in report["calibration"]:
-        table.add_column("exact poses" if scenario == "exact_poses" else f"poses held ±{pose_sigma_deg:g}° (1σ)",
-                         justify="right")
-    rows = [("heading offset error [deg]", "heading_error_deg"), ("mount error [deg]", "mount_error_deg"),
-            ("two-pose: orientation RMS [deg]", "two_pose_orientation_deg"), ("two-pose: wrist RMS [mm]", "two_pose_wrist_mm"),
-            ("one-pose: orientation RMS [deg]", "one_pose_orientation_deg"), ("one-pose: wrist RMS [mm]", "one_pose_wrist_mm")]
+        table.add_column(
+            "exact poses" if scenario == "exact_poses" else f"poses held ±{pose_sigma_deg:g}° (1σ)",
+            justify="right",
+        )
+    rows = [
+        ("heading offset error [deg]", "heading_error_deg"),
+        ("mount error [deg]", "mount_error_deg"),
+        ("two-pose: orientation RMS [deg]", "two_pose_orientation_deg"),
+        ("two-pose: wrist RMS [mm]", "two_pose_wrist_mm"),
+        ("one-pose: orientation RMS [deg]", "one_pose_orientation_deg"),
+        ("one-pose: wrist RMS [mm]", "one_pose_wrist_mm"),
+    ]
     for label, key in rows:
         table.add_row(label, *(_row(s[key]) for s in report["calibration"].values()))
     console.print(table)
     drift = report["drift"]
-    table = Table(title=f"Wrist error over the last {LAST_WINDOW_S:g} s of {duration_min:g} min, drift "
-                        f"{drift['drift_deg_per_min']:g}°/min + {drift['random_walk_deg_per_sqrt_min']:g}°/√min "
-                        f"(RMS mm; median / p95 / max of {drift['trials']} runs)")
+    table = Table(
+        title=f"Wrist error over the last {LAST_WINDOW_S:g} s of {duration_min:g} min, drift "
+        f"{drift['drift_deg_per_min']:g}°/min + {drift['random_walk_deg_per_sqrt_min']:g}°/√min "
+        f"(RMS mm; median / p95 / max of {drift['trials']} runs)"
+    )
     table.add_column("bands drift")
     table.add_column("never re-zeroed", justify="right")
     table.add_column(f"re-zero every {rezero_every_min:g} min, exact pose", justify="right")
     table.add_column(f"… pose held ±{pose_sigma_deg:g}°", justify="right")
     for case, policies in drift["cases"].items():
-        table.add_row(case.replace("_", " "), *(_row(p["wrist_rms_mm"], "{:.1f}") for p in policies.values()))
+        table.add_row(
+            case.replace("_", " "), *(_row(p["wrist_rms_mm"], "{:.1f}") for p in policies.values())
+        )
     console.print(table)

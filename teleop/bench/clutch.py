@@ -32,8 +32,8 @@ from rich.console import Console
 from rich.table import Table
 
 from common.myo_readings import find_sessions, load_session
-from teleop.emg.splits import DEVELOPMENT_PARTICIPANTS
 from services.ingest import ClutchParams, EmgClutch
+from teleop.emg.splits import DEVELOPMENT_PARTICIPANTS
 
 #: Development participants (for tuning): every other participant in sorted order, starting with
 #: the first, until the emg branch's ``teleop/emg/splits.py`` declares the split.
@@ -56,21 +56,40 @@ class Figures:
     false_synthetic: int = 0
     latency_s: list | None = None
 
-    def add(self, other: "Figures") -> None:
-        for name in ("rest_min", "fist_min", "false_rest", "false_fist", "inserted", "detected", "false_synthetic"):
+    def add(self, other: Figures) -> None:
+        for name in (
+            "rest_min",
+            "fist_min",
+            "false_rest",
+            "false_fist",
+            "inserted",
+            "detected",
+            "false_synthetic",
+        ):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         self.latency_s = (self.latency_s or []) + (other.latency_s or [])
 
     def summary(self) -> dict:
         lat = np.asarray(self.latency_s or [np.nan])
-        return {"rest_minutes": round(self.rest_min, 2), "fist_minutes": round(self.fist_min, 2),
-                "false_engages_rest": self.false_rest, "false_engages_fist": self.false_fist,
-                "false_per_min_rest": round(self.false_rest / self.rest_min, 3) if self.rest_min else None,
-                "false_per_min_fist": round(self.false_fist / self.fist_min, 3) if self.fist_min else None,
-                "double_squeezes": self.inserted, "detected": self.detected,
-                "detection_rate": round(self.detected / self.inserted, 3) if self.inserted else None,
-                "false_engages_synthetic": self.false_synthetic,
-                "latency_after_second_squeeze_s_median": None if np.isnan(lat).all() else round(float(np.nanmedian(lat)), 3)}
+        return {
+            "rest_minutes": round(self.rest_min, 2),
+            "fist_minutes": round(self.fist_min, 2),
+            "false_engages_rest": self.false_rest,
+            "false_engages_fist": self.false_fist,
+            "false_per_min_rest": round(self.false_rest / self.rest_min, 3)
+            if self.rest_min
+            else None,
+            "false_per_min_fist": round(self.false_fist / self.fist_min, 3)
+            if self.fist_min
+            else None,
+            "double_squeezes": self.inserted,
+            "detected": self.detected,
+            "detection_rate": round(self.detected / self.inserted, 3) if self.inserted else None,
+            "false_engages_synthetic": self.false_synthetic,
+            "latency_after_second_squeeze_s_median": None
+            if np.isnan(lat).all()
+            else round(float(np.nanmedian(lat)), 3),
+        }
 
 
 def _detect(params: ClutchParams, emg: np.ndarray) -> np.ndarray:
@@ -78,11 +97,15 @@ def _detect(params: ClutchParams, emg: np.ndarray) -> np.ndarray:
     clutch = EmgClutch(params, RATE_HZ)
     hits = []
     for start in range(0, len(emg) - 1, 2):
-        hits += clutch.update(emg[start:start + 2], (start + 1) * clutch.dt_ns)  # time 0: the first sample
+        hits += clutch.update(
+            emg[start : start + 2], (start + 1) * clutch.dt_ns
+        )  # time 0: the first sample
     return np.asarray(hits, dtype=np.int64) // clutch.dt_ns
 
 
-def _spliced(rest: np.ndarray, fist_blocks: list[np.ndarray], rng: np.random.Generator) -> tuple[np.ndarray, list[int]]:
+def _spliced(
+    rest: np.ndarray, fist_blocks: list[np.ndarray], rng: np.random.Generator
+) -> tuple[np.ndarray, list[int]]:
     """Rest with double squeezes made of fist excerpts; returns the signal and each second excerpt's end."""
     x = rest.astype(float).copy()
     ends = []
@@ -93,12 +116,18 @@ def _spliced(rest: np.ndarray, fist_blocks: list[np.ndarray], rng: np.random.Gen
         for _ in range(2):
             length = int(rng.uniform(0.15, 0.30) * RATE_HZ)
             block = fist_blocks[rng.integers(len(fist_blocks))]
-            mid = block[int(0.5 * RATE_HZ):-int(0.5 * RATE_HZ)] if len(block) > RATE_HZ + length else block
+            mid = (
+                block[int(0.5 * RATE_HZ) : -int(0.5 * RATE_HZ)]
+                if len(block) > RATE_HZ + length
+                else block
+            )
             s0 = rng.integers(0, max(1, len(mid) - length))
-            piece = mid[s0:s0 + length].astype(float)
+            piece = mid[s0 : s0 + length].astype(float)
             w = np.ones(len(piece))
             w[:fade], w[-fade:] = np.linspace(0, 1, fade), np.linspace(1, 0, fade)
-            x[pos:pos + len(piece)] = x[pos:pos + len(piece)] * (1 - w[:, None]) + piece * w[:, None]
+            x[pos : pos + len(piece)] = (
+                x[pos : pos + len(piece)] * (1 - w[:, None]) + piece * w[:, None]
+            )
             pos += len(piece)
             end = pos
             pos += int(rng.uniform(0.10, 0.25) * RATE_HZ)
@@ -117,14 +146,21 @@ def session_figures(params: ClutchParams, folder: Path, seed: int = 0) -> Figure
     rest_seg, fist_seg = session.segments
     emg = np.concatenate([rest_seg.emg, fist_seg.emg])
     fist = np.concatenate([np.zeros(len(rest_seg.emg), bool), fist_seg.grip])
-    f = Figures(rest_min=float((~fist).sum()) / RATE_HZ / 60, fist_min=float(fist.sum()) / RATE_HZ / 60)
+    f = Figures(
+        rest_min=float((~fist).sum()) / RATE_HZ / 60, fist_min=float(fist.sum()) / RATE_HZ / 60
+    )
     hits = _detect(params, emg)
     f.false_fist = int(fist[hits].sum()) if len(hits) else 0
     f.false_rest = len(hits) - f.false_fist
     blocks = [fist_seg.emg[s] for s in _blocks(fist_seg.grip)]
     if blocks:
-        rng = np.random.default_rng([seed, int(session.participant) if session.participant.isdigit() else 0,
-                                     int(session.session) if str(session.session).isdigit() else 0])
+        rng = np.random.default_rng(
+            [
+                seed,
+                int(session.participant) if session.participant.isdigit() else 0,
+                int(session.session) if str(session.session).isdigit() else 0,
+            ]
+        )
         spliced, ends = _spliced(rest_seg.emg, blocks, rng)
         hits = _detect(params, spliced)
         f.inserted = len(ends)
@@ -160,7 +196,9 @@ def tune(dev: list[Path]) -> tuple[ClutchParams, list[dict]]:
         params = ClutchParams(**dict(zip(TUNE_GRID, values)))
         s = evaluate(params, dev).summary()
         false = s["false_engages_rest"] + s["false_engages_fist"] + s["false_engages_synthetic"]
-        rows.append({**dict(zip(TUNE_GRID, values)), "false": false, "detection_rate": s["detection_rate"]})
+        rows.append(
+            {**dict(zip(TUNE_GRID, values)), "false": false, "detection_rate": s["detection_rate"]}
+        )
         key = (false == 0, s["detection_rate"] or 0.0)
         if best_key is None or key > best_key:
             best, best_key = params, key
@@ -168,8 +206,12 @@ def tune(dev: list[Path]) -> tuple[ClutchParams, list[dict]]:
 
 
 def clutch(
-    data: Annotated[Path, typer.Option(help="The myo-readings right_hand folder.")] = Path("../shared/data/emg/myo-readings/right_hand"),
-    tune_grid: Annotated[bool, typer.Option("--tune", help="Search TUNE_GRID on the development participants first.")] = False,
+    data: Annotated[Path, typer.Option(help="The myo-readings right_hand folder.")] = Path(
+        "../shared/data/emg/myo-readings/right_hand"
+    ),
+    tune_grid: Annotated[
+        bool, typer.Option("--tune", help="Search TUNE_GRID on the development participants first.")
+    ] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """False engages per minute (rest and fist blocks) and detection rate of the double-squeeze clutch."""
@@ -180,16 +222,21 @@ def clutch(
     grid = None
     if tune_grid:
         params, grid = tune(dev)
-    out = {"params": params.model_dump(), "development": evaluate(params, dev).summary(),
-           "evaluation": evaluate(params, test).summary(),
-           "development_participants": sorted(DEVELOPMENT_PARTICIPANTS),
-           "sessions": {"development": len(dev), "evaluation": len(test)}}
+    out = {
+        "params": params.model_dump(),
+        "development": evaluate(params, dev).summary(),
+        "evaluation": evaluate(params, test).summary(),
+        "development_participants": sorted(DEVELOPMENT_PARTICIPANTS),
+        "sessions": {"development": len(dev), "evaluation": len(test)},
+    }
     if grid is not None:
         out["grid"] = grid
     if json_out:
         print(json.dumps(out, indent=2))
         return
-    table = Table(title="Double-squeeze clutch on the myo-readings recordings (tuned on development only)")
+    table = Table(
+        title="Double-squeeze clutch on the myo-readings recordings (tuned on development only)"
+    )
     table.add_column("figure")
     for name in ("development", "evaluation"):
         table.add_column(f"{name} ({out['sessions'][name]} sessions)", justify="right")

@@ -21,7 +21,7 @@ import json
 import logging
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -37,8 +37,12 @@ log = logging.getLogger("faults")
 MAX_OPERATOR_LAG_MS = 100.0
 
 
-def run_scenarios(log_dir: Path, scenarios: tuple[str, ...] = SCENARIOS, filter_name: str = "best",
-                  console: Console | None = None) -> dict:
+def run_scenarios(
+    log_dir: Path,
+    scenarios: tuple[str, ...] = SCENARIOS,
+    filter_name: str = "best",
+    console: Console | None = None,
+) -> dict:
     """Run the scenarios in order on one stack; the report (what ``--json`` prints)."""
     console = console or Console(stderr=True)
     unknown = set(scenarios) - set(SCENARIOS)
@@ -47,7 +51,10 @@ def run_scenarios(log_dir: Path, scenarios: tuple[str, ...] = SCENARIOS, filter_
     start = time.monotonic()
     results: dict[str, dict] = {}
     lags: dict[str, float] = {}
-    with console.status("starting the stack") as status, FaultHarness(log_dir, filter_name=filter_name) as h:
+    with (
+        console.status("starting the stack") as status,
+        FaultHarness(log_dir, filter_name=filter_name) as h,
+    ):
         runners = {
             "impairment": lambda: impairment.run(h),
             "bad_input": lambda: bad_input.run(h),
@@ -60,17 +67,26 @@ def run_scenarios(log_dir: Path, scenarios: tuple[str, ...] = SCENARIOS, filter_
             h.probe.take_lag_ms()
             try:
                 results[name] = runners[name]()
-            except Exception as exc:  # one broken scenario is a failure to report, not the end of the bench
+            except (
+                Exception
+            ) as exc:  # one broken scenario is a failure to report, not the end of the bench
                 log.exception("scenario %s failed", name)
                 results[name] = {"pass": False, "error": f"{type(exc).__name__}: {exc}"}
             lags[name] = round(h.probe.take_lag_ms(), 1)
         lag_ms = h.probe.max_truth_lag_ns / 1e6
-    report = {"pass": _all_passed(results), "duration_s": round(time.monotonic() - start, 1),
-              "filter": filter_name, "operator_max_lag_ms": round(lag_ms, 1), "operator_max_lag_ms_per_scenario": lags,
-              "scenarios": results}
+    report = {
+        "pass": _all_passed(results),
+        "duration_s": round(time.monotonic() - start, 1),
+        "filter": filter_name,
+        "operator_max_lag_ms": round(lag_ms, 1),
+        "operator_max_lag_ms_per_scenario": lags,
+        "scenarios": results,
+    }
     if lag_ms > MAX_OPERATOR_LAG_MS:
-        report["warning"] = (f"the operator's samples arrived up to {lag_ms:.0f} ms late: this machine could not "
-                             "run the stack in real time, so timing figures are not representative")
+        report["warning"] = (
+            f"the operator's samples arrived up to {lag_ms:.0f} ms late: this machine could not "
+            "run the stack in real time, so timing figures are not representative"
+        )
     return report
 
 
@@ -88,15 +104,21 @@ def _passed(result: dict) -> bool:
 
 def faults(
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
-    only: Annotated[Optional[str], typer.Option(help=f"Comma-separated subset of: {', '.join(SCENARIOS)}.")] = None,
-    filter: Annotated[str, typer.Option("--filter", help="Sync filter of the live stack: paper or best.")] = "best",
+    only: Annotated[
+        str | None, typer.Option(help=f"Comma-separated subset of: {', '.join(SCENARIOS)}.")
+    ] = None,
+    filter: Annotated[
+        str, typer.Option("--filter", help="Sync filter of the live stack: paper or best.")
+    ] = "best",
     log_dir: Annotated[Path, typer.Option(help="Per-process logs.")] = Path("out/bench-faults"),
 ) -> None:
     """Fault injection on the real processes: per scenario pass/fail with figures (a few minutes)."""
     scenarios = tuple(s.strip() for s in only.split(",")) if only else SCENARIOS
     unknown = sorted(set(scenarios) - set(SCENARIOS))
     if unknown:
-        raise typer.BadParameter(f"unknown scenarios {unknown}; choose from {', '.join(SCENARIOS)}", param_hint="--only")
+        raise typer.BadParameter(
+            f"unknown scenarios {unknown}; choose from {', '.join(SCENARIOS)}", param_hint="--only"
+        )
     report = run_scenarios(log_dir, scenarios, filter)
     if json_out:
         print(json.dumps(report, indent=2))
@@ -107,7 +129,9 @@ def faults(
 
 def _print_tables(report: dict) -> None:
     console = Console()
-    table = Table(title=f"teleop bench faults ({report['filter']} filter, {report['duration_s']:.0f} s)")
+    table = Table(
+        title=f"teleop bench faults ({report['filter']} filter, {report['duration_s']:.0f} s)"
+    )
     table.add_column("scenario")
     table.add_column("case")
     table.add_column("result")
@@ -115,7 +139,11 @@ def _print_tables(report: dict) -> None:
     for name, result in report["scenarios"].items():
         cases = {"": result} if "pass" in result else result
         for case, figures in cases.items():
-            shown = ", ".join(f"{k}={v}" for k, v in figures.items() if k != "pass" and not isinstance(v, (dict, list)))
+            shown = ", ".join(
+                f"{k}={v}"
+                for k, v in figures.items()
+                if k != "pass" and not isinstance(v, (dict, list))
+            )
             table.add_row(name, case, "pass" if figures["pass"] else "FAIL", shown)
     console.print(table)
     if "warning" in report:

@@ -54,11 +54,15 @@ class SensorConditions:
     loss_probability: float = 0.02  # a packet never arrives
 
 
-def wrist_path(t_s: np.ndarray, shape: str, side_m: float = 0.3, period_s: float = 6.0) -> np.ndarray:
+def wrist_path(
+    t_s: np.ndarray, shape: str, side_m: float = 0.3, period_s: float = 6.0
+) -> np.ndarray:
     """Wrist displacement [m] (n, 3) drawing ``shape`` in the y-z plane once per period."""
     if shape == "circle":
         phase = 2 * np.pi * t_s / period_s
-        return np.stack([np.zeros_like(t_s), side_m / 2 * np.sin(phase), side_m / 2 * (1 - np.cos(phase))], 1)
+        return np.stack(
+            [np.zeros_like(t_s), side_m / 2 * np.sin(phase), side_m / 2 * (1 - np.cos(phase))], 1
+        )
     n, step = {"square": (4, 1), "triangle": (3, 1), "pentagram": (5, 2)}[shape]
     angles = np.pi / 2 + np.arange(n) * step * 2 * np.pi / n
     corners = np.stack([np.zeros(n), side_m / 2 * np.cos(angles), side_m / 2 * np.sin(angles)], 1)
@@ -73,7 +77,9 @@ def wrist_path(t_s: np.ndarray, shape: str, side_m: float = 0.3, period_s: float
 def forearm_path(t_s: np.ndarray, period_s: float = 6.0) -> Rotation:
     """Forearm orientation in Σ_S: ±40° pronation about x, ±15° flexion about y."""
     phase = 2 * np.pi * t_s / period_s
-    return Rotation.from_euler("xy", np.stack([40 * np.sin(phase), 15 * np.sin(2 * phase)], 1), degrees=True)
+    return Rotation.from_euler(
+        "xy", np.stack([40 * np.sin(phase), 15 * np.sin(2 * phase)], 1), degrees=True
+    )
 
 
 @dataclass
@@ -86,16 +92,22 @@ class Run:
     deliveries: list[tuple[int, ArmIncrement]]  # (arrival ns, increment), in arrival order
 
 
-def make_increments(p_sw: np.ndarray, q_f: np.ndarray, source_ts_ns, session: str = "bench",
-                    first_seq: int = 0) -> list[ArmIncrement]:
+def make_increments(
+    p_sw: np.ndarray, q_f: np.ndarray, source_ts_ns, session: str = "bench", first_seq: int = 0
+) -> list[ArmIncrement]:
     """One increment chain (eq. 3-4) from absolute poses p_SW (n, 3) [m], Q_F (n, 4), as the
     kinematics service publishes it: seq first_seq.., prev_seq −1 on the first (zero) increment."""
     out = []
     for k in range(len(p_sw)):
         first = k == 0
         value = ArmIncrementValue(
-            int(source_ts_ns[k]), np.zeros(3) if first else p_sw[k] - p_sw[k - 1],
-            IDENTITY if first else multiply(q_f[k], conjugate(q_f[k - 1])), p_sw[k], q_f[k], first)
+            int(source_ts_ns[k]),
+            np.zeros(3) if first else p_sw[k] - p_sw[k - 1],
+            IDENTITY if first else multiply(q_f[k], conjugate(q_f[k - 1])),
+            p_sw[k],
+            q_f[k],
+            first,
+        )
         out.append(value.message(session, first_seq + k))
     return out
 
@@ -103,12 +115,23 @@ def make_increments(p_sw: np.ndarray, q_f: np.ndarray, source_ts_ns, session: st
 def robot_at_rest(tcp_position_m, tcp_quaternion, t_ns: int) -> RobotState:
     """The RobotState an offline synchroniser starts from: a robot holding its TCP at this pose
     (Σ_MB [m], (w, x, y, z)), not engaged; the synchroniser reads only the pose."""
-    return RobotState(session="offline", seq=0, source_ts_ns=t_ns, measured_ts_ns=t_ns, joint_positions_rad=[0.0],
-                      ee_position_m=tuple(tcp_position_m), ee_quaternion=tuple(tcp_quaternion), gripper_width_m=0.0,
-                      status=RobotStatus.NOT_ENGAGED, engaged=False)
+    return RobotState(
+        session="offline",
+        seq=0,
+        source_ts_ns=t_ns,
+        measured_ts_ns=t_ns,
+        joint_positions_rad=[0.0],
+        ee_position_m=tuple(tcp_position_m),
+        ee_quaternion=tuple(tcp_quaternion),
+        gripper_width_m=0.0,
+        status=RobotStatus.NOT_ENGAGED,
+        engaged=False,
+    )
 
 
-def simulate(shape: str, conditions: SensorConditions, seed: int, duration_s: float, period_s: float) -> Run:
+def simulate(
+    shape: str, conditions: SensorConditions, seed: int, duration_s: float, period_s: float
+) -> Run:
     rng = np.random.default_rng(seed)
     c = conditions
     tick_ns = T0_NS + np.arange(0, int(duration_s * 1000)) * 1_000_000
@@ -150,7 +173,9 @@ def replay(run: Run, filter_name: str, scale: float, engage_s: float) -> dict[st
             sync.push_increment(run.deliveries[next_delivery][1], run.deliveries[next_delivery][0])
             next_delivery += 1
         if not commanded and now >= engage_ns:
-            sync.push_command(Command(session="bench", seq=0, source_ts_ns=now, kind=CommandKind.ENGAGE), now)
+            sync.push_command(
+                Command(session="bench", seq=0, source_ts_ns=now, kind=CommandKind.ENGAGE), now
+            )
             commanded = True
         if i % 4 == 0:  # the 250 Hz check loop
             sync.check()
@@ -170,7 +195,9 @@ def replay(run: Run, filter_name: str, scale: float, engage_s: float) -> dict[st
     out["rmse_3d_m"] = float(np.sqrt(np.mean(np.sum(error**2, axis=1))))
     out["rmse_orientation_deg"] = float(np.degrees(np.sqrt(np.mean(angle**2))))
     out["accel_rms_m_s2"] = float(np.sqrt(np.mean(accel**2)))
-    out["tick_p50_us"], out["tick_p99_us"] = (float(v) / 1e3 for v in np.percentile(cost_ns, [50, 99]))
+    out["tick_p50_us"], out["tick_p99_us"] = (
+        float(v) / 1e3 for v in np.percentile(cost_ns, [50, 99])
+    )
     return out
 
 
@@ -178,10 +205,16 @@ def benchmark(
     shape: Annotated[str, typer.Option(help=f"{', '.join(SHAPES)} or all.")] = "all",
     seeds: Annotated[int, typer.Option(help="Runs per shape (different noise).")] = 3,
     duration: Annotated[float, typer.Option(help="Length of each run [s].")] = 12.0,
-    period: Annotated[float, typer.Option(help="Time to draw the shape once [s] (smaller: faster).")] = 6.0,
+    period: Annotated[
+        float, typer.Option(help="Time to draw the shape once [s] (smaller: faster).")
+    ] = 6.0,
     scale: Annotated[float, typer.Option(help="Mapping scale human -> robot.")] = 1.0,
-    loss: Annotated[float, typer.Option(help="Packet loss probability.")] = SensorConditions.loss_probability,
-    json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    loss: Annotated[
+        float, typer.Option(help="Packet loss probability.")
+    ] = SensorConditions.loss_probability,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print JSON instead of a table.")
+    ] = False,
 ) -> None:
     """Score the paper and best filters on the same simulated runs (see the module docstring)."""
     logging.getLogger("sync").setLevel(logging.ERROR)  # the simulated losses are expected
@@ -197,16 +230,26 @@ def benchmark(
             scores = [replay(run, f, scale, engage_s=1.0) for run in runs]
             results[name][f] = {k: float(np.mean([s[k] for s in scores])) for k in scores[0]}
     if json_out:
-        print(json.dumps({"conditions": asdict(conditions), "period_s": period, "results": results}, indent=2))
+        print(
+            json.dumps(
+                {"conditions": asdict(conditions), "period_s": period, "results": results}, indent=2
+            )
+        )
         return
     cols = ("rmse_x_m", "rmse_y_m", "rmse_z_m", "mae_x_m", "mae_y_m", "mae_z_m", "rmse_3d_m")
-    print(f"{'shape':10} {'filter':6} " + " ".join(f"{c[:-2]:>9}" for c in cols)
-          + f" {'ori_deg':>8} {'acc_m/s2':>9} {'tick_us p50/p99':>16}")
+    print(
+        f"{'shape':10} {'filter':6} "
+        + " ".join(f"{c[:-2]:>9}" for c in cols)
+        + f" {'ori_deg':>8} {'acc_m/s2':>9} {'tick_us p50/p99':>16}"
+    )
     for name, by_filter in results.items():
         for f, r in by_filter.items():
-            print(f"{name:10} {f:6} " + " ".join(f"{r[c] * 1000:9.2f}" for c in cols)
-                  + f" {r['rmse_orientation_deg']:8.2f} {r['accel_rms_m_s2']:9.0f}"
-                  + f" {r['tick_p50_us']:7.1f}/{r['tick_p99_us']:<7.1f}")
+            print(
+                f"{name:10} {f:6} "
+                + " ".join(f"{r[c] * 1000:9.2f}" for c in cols)
+                + f" {r['rmse_orientation_deg']:8.2f} {r['accel_rms_m_s2']:9.0f}"
+                + f" {r['tick_p50_us']:7.1f}/{r['tick_p99_us']:<7.1f}"
+            )
     print("(positions in mm; errors against the true wrist pose at the same instant)")
 
 

@@ -10,10 +10,25 @@ import numpy as np
 
 from common.bus import Bus
 from schemas.keys import SessionKeys
-from schemas.messages import ArmIncrement, EmgFrame, GripState, ImuSample, LoopStats, RobotState, RobotTarget, ServiceStats
+from schemas.messages import (
+    ArmIncrement,
+    EmgFrame,
+    GripState,
+    ImuSample,
+    LoopStats,
+    RobotState,
+    RobotTarget,
+    ServiceStats,
+)
 from schemas.topics import OWN_NAME
 from services.kinematics import DEFAULT_PAIR_WAIT_S
-from teleop.bench.loop_reports import reports_within, second_within, summarise_loop, summarise_timing, with_baseline
+from teleop.bench.loop_reports import (
+    reports_within,
+    second_within,
+    summarise_loop,
+    summarise_timing,
+    with_baseline,
+)
 
 #: The kinematics' default --pair-wait-s [ns]: how far the forearm stream may run ahead of a
 #: forearm sample before it is paired without a newer upper-arm sample.
@@ -31,19 +46,33 @@ class LatencyProbe:
         self.increment_publish: dict[int, int] = {}
         self.target_first_publish: dict[int, int] = {}
         self.applied: dict[int, int] = {}
-        self.emg_publish: dict[int, int] = {}  # EmgFrame source time (its newest sample) → publish time
+        self.emg_publish: dict[
+            int, int
+        ] = {}  # EmgFrame source time (its newest sample) → publish time
         self.grip_publish: dict[int, int] = {}
         self.grip_flips: list[tuple[int, bool]] = []
         self.target_grip: list[tuple[int, bool]] = []
         self.stats: dict[str, list[ServiceStats]] = {}
         self._last_grip: bool | None = None
         self._last_target_grip: bool | None = None
-        self._first_engaged_ns: int | None = None  # publish times of the first and last engaged target
+        self._first_engaged_ns: int | None = (
+            None  # publish times of the first and last engaged target
+        )
         self._last_engaged_ns: int | None = None
-        bus.subscribe_registered(keys, "bench", {
-            "imu/forearm": self._on_imu, "imu/upper": self._on_upper, "arm/increment": self._on_increment,
-            "robot/target": self._on_target, "robot/state": self._on_state, "grip": self._on_grip,
-            "emg/raw": self._on_emg, f"stats/{OWN_NAME}": self._on_stats})
+        bus.subscribe_registered(
+            keys,
+            "bench",
+            {
+                "imu/forearm": self._on_imu,
+                "imu/upper": self._on_upper,
+                "arm/increment": self._on_increment,
+                "robot/target": self._on_target,
+                "robot/state": self._on_state,
+                "grip": self._on_grip,
+                "emg/raw": self._on_emg,
+                f"stats/{OWN_NAME}": self._on_stats,
+            },
+        )
 
     def _on_imu(self, m: ImuSample, _k: str) -> None:
         with self._lock:
@@ -94,9 +123,13 @@ class LatencyProbe:
     # -- summaries ----------------------------------------------------------------------------
     def hops_ns(self) -> dict[str, np.ndarray]:
         with self._lock:
-            imu, upper, inc, tgt, app = (dict(self.imu_publish), dict(self.upper_publish),
-                                         dict(self.increment_publish), dict(self.target_first_publish),
-                                         dict(self.applied))
+            imu, upper, inc, tgt, app = (
+                dict(self.imu_publish),
+                dict(self.upper_publish),
+                dict(self.increment_publish),
+                dict(self.target_first_publish),
+                dict(self.applied),
+            )
             flips, tgrip = list(self.grip_flips), list(self.target_grip)
             emg_frames, grips = dict(self.emg_publish), dict(self.grip_publish)
             s2h = np.array(self.imu_source_to_host, dtype=float)
@@ -142,15 +175,24 @@ class LatencyProbe:
             reports = list(self.stats.get(service, []))
         return reports_within(reports, self.judged_span_ns()) if judged else reports
 
-    def loop_seconds(self, service: str, loop: str, judged: bool = True) -> list[tuple[int, LoopStats]]:
+    def loop_seconds(
+        self, service: str, loop: str, judged: bool = True
+    ) -> list[tuple[int, LoopStats]]:
         """A loop's :meth:`reports` with their publish times [epoch ns]."""
-        return [(s.publish_ts_ns, s.loops[loop]) for s in self.reports(service, judged) if loop in s.loops]
+        return [
+            (s.publish_ts_ns, s.loops[loop])
+            for s in self.reports(service, judged)
+            if loop in s.loops
+        ]
 
     def loops(self, service: str, loop: str) -> dict[str, float]:
         """Rate, worst p99 jitter and overruns of a loop over the judged seconds (from ServiceStats)."""
         span = self.judged_span_ns()
-        return summarise_loop(with_baseline(self.loop_seconds(service, loop, judged=False),
-                                            lambda t: second_within(t, span)))
+        return summarise_loop(
+            with_baseline(
+                self.loop_seconds(service, loop, judged=False), lambda t: second_within(t, span)
+            )
+        )
 
     def loop_span_ns(self, service: str, loop: str) -> tuple[int, int] | None:
         """Publish times [epoch ns] of a loop's first and last judged report (the seconds :meth:`loops` summarises)."""
@@ -182,8 +224,10 @@ def pair_ready_ns(forearm: dict[int, int], upper: dict[int, int]) -> dict[int, i
     for ts, published in forearm.items():
         i = int(np.searchsorted(up_src, ts))
         j = int(np.searchsorted(fa_src, ts + PAIR_WAIT_NS))
-        release = min(int(up_first[i]) if i < up_src.size else never,
-                      int(fa_first[j]) if j < fa_src.size else never)
+        release = min(
+            int(up_first[i]) if i < up_src.size else never,
+            int(fa_first[j]) if j < fa_src.size else never,
+        )
         if release != never:
             out[ts] = max(published, release)
     return out

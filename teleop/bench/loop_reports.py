@@ -9,7 +9,7 @@ import signal
 import subprocess
 import sys
 import tempfile
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -29,11 +29,17 @@ def summarise_timing(reports: list[ServiceStats], name: str) -> dict[str, float]
         return {}
     counts = merge_histograms(s.histograms_us[name] for s in reports if name in s.histograms_us)
     p99s = [t["p99"] for t in timings]
-    return {"p50": histogram_percentile(counts, 50), "p99": histogram_percentile(counts, 99),
-            "p99_worst_second": float(max(p99s)), "p99_median_second": float(np.median(p99s))}
+    return {
+        "p50": histogram_percentile(counts, 50),
+        "p99": histogram_percentile(counts, 99),
+        "p99_worst_second": float(max(p99s)),
+        "p99_median_second": float(np.median(p99s)),
+    }
 
 
-def reports_within(reports: list[ServiceStats], span_ns: tuple[int, int] | None) -> list[ServiceStats]:
+def reports_within(
+    reports: list[ServiceStats], span_ns: tuple[int, int] | None
+) -> list[ServiceStats]:
     """The ~1 s reports whose second lies wholly within ``span_ns`` [epoch ns] (none without a span).
 
     The loops and timings are judged while the robot follows the operator: the seconds before,
@@ -47,13 +53,15 @@ def second_within(report_ns: int, span_ns: tuple[int, int] | None) -> bool:
     return span_ns is not None and span_ns[0] + int(STATS_PERIOD_S * 1e9) <= report_ns <= span_ns[1]
 
 
-def with_baseline(seconds: list[tuple[int, LoopStats]], selected: Callable[[int], bool]) -> list[LoopStats]:
+def with_baseline(
+    seconds: list[tuple[int, LoopStats]], selected: Callable[[int], bool]
+) -> list[LoopStats]:
     """The reports (time [epoch ns], stats) whose time is ``selected`` (one span of them), preceded
     by the report before the first of them, the baseline :func:`summarise_loop` counts ticks from."""
     chosen = [i for i, (t, _) in enumerate(seconds) if selected(t)]
     if not chosen:
         return []
-    return [r for _, r in seconds[max(chosen[0] - 1, 0):chosen[-1] + 1]]
+    return [r for _, r in seconds[max(chosen[0] - 1, 0) : chosen[-1] + 1]]
 
 
 def summarise_loop(reports: list[LoopStats]) -> dict[str, float]:
@@ -68,7 +76,9 @@ def summarise_loop(reports: list[LoopStats]) -> dict[str, float]:
     overruns = sum(r.overruns for r in counted)
     return {
         "rate_hz": float(np.median([r.rate_hz for r in counted])),
-        "jitter_p99_us": histogram_percentile(merge_histograms(r.jitter_histogram_us for r in counted), 99),
+        "jitter_p99_us": histogram_percentile(
+            merge_histograms(r.jitter_histogram_us for r in counted), 99
+        ),
         "jitter_p99_worst_second_us": float(max(r.jitter_p99_us for r in counted)),
         "overruns": int(overruns),
         "ticks": int(ticks),
@@ -84,12 +94,15 @@ class ReferenceLoop:
         self._args = [str(max_duration_s)] + ([] if cpu is None else [str(cpu)])
         self._seconds: list[tuple[int, LoopStats]] = []  # (end of the second [epoch ns], its stats)
 
-    def __enter__(self) -> "ReferenceLoop":
+    def __enter__(self) -> ReferenceLoop:
         # A file, not a pipe read at the end: a full pipe (64 KiB, half a minute of lines with
         # their histograms) would block the loop's writes, its ticks with them.
         self._out = tempfile.TemporaryFile(mode="w+")
-        self._proc = subprocess.Popen([sys.executable, "-m", "teleop.bench.reference_loop", *self._args],
-                                      stdout=self._out, text=True)
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "teleop.bench.reference_loop", *self._args],
+            stdout=self._out,
+            text=True,
+        )
         return self
 
     def __exit__(self, *exc) -> None:
@@ -109,8 +122,11 @@ class ReferenceLoop:
         return summarise_loop(with_baseline(self.seconds(None), lambda t: _ends_in(t, span_ns)))
 
 
-def count_bad_seconds(seconds: list[tuple[int, LoopStats]], references: list[list[tuple[int, LoopStats]]],
-                      limit_us: float) -> dict[str, int]:
+def count_bad_seconds(
+    seconds: list[tuple[int, LoopStats]],
+    references: list[list[tuple[int, LoopStats]]],
+    limit_us: float,
+) -> dict[str, int]:
     """How many of a loop's ``seconds`` (report time [epoch ns], stats of the second before it)
     had jitter p99 above ``limit_us``, and how many of those overlap a second of some
     ``references`` loop (same form) above it too: the host's; the same for its overruns (those in
@@ -123,8 +139,13 @@ def count_bad_seconds(seconds: list[tuple[int, LoopStats]], references: list[lis
     host_bad = [t for ref in references for t, r in ref if r.jitter_p99_us > limit_us]
     host_overran = [t for ref in references for t, r in ref if r.overruns]
     bad = [t for t, r in seconds if r.jitter_p99_us > limit_us]
-    return {"bad_seconds": len(bad), "bad_seconds_host": sum(overlaps(t, host_bad) for t in bad),
-            "overruns_host": sum(r.overruns for t, r in seconds if r.overruns and overlaps(t, host_overran))}
+    return {
+        "bad_seconds": len(bad),
+        "bad_seconds_host": sum(overlaps(t, host_bad) for t in bad),
+        "overruns_host": sum(
+            r.overruns for t, r in seconds if r.overruns and overlaps(t, host_overran)
+        ),
+    }
 
 
 def _ends_in(t_ns: int, span_ns: tuple[int, int] | None) -> bool:

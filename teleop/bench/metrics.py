@@ -19,8 +19,14 @@ MAX_DELAY_S = 0.4
 MAX_LEAD_S = 0.1
 
 
-def motion_delay_s(t_s: np.ndarray, human_m: np.ndarray, robot_m: np.ndarray,
-                   max_delay_s: float = MAX_DELAY_S, step_s: float = DELAY_STEP_S, max_lead_s: float = MAX_LEAD_S) -> float:
+def motion_delay_s(
+    t_s: np.ndarray,
+    human_m: np.ndarray,
+    robot_m: np.ndarray,
+    max_delay_s: float = MAX_DELAY_S,
+    step_s: float = DELAY_STEP_S,
+    max_lead_s: float = MAX_LEAD_S,
+) -> float:
     """Lag d in [−max_lead, max_delay] maximising Σ v_H(t)·v_R(t + d) / (|v_H| |v_R|) over the overlap [s].
 
     ``t_s`` (n,) increasing sample times, ``human_m`` and ``robot_m`` (n, 3) positions at them.
@@ -29,16 +35,20 @@ def motion_delay_s(t_s: np.ndarray, human_m: np.ndarray, robot_m: np.ndarray,
     if len(t_s) < 4 or t_s[-1] - t_s[0] < 2 * (max_delay_s + max_lead_s):
         return float("nan")
     grid = np.arange(t_s[0], t_s[-1], step_s)
-    v = [np.gradient(np.column_stack([np.interp(grid, t_s, p[:, i]) for i in range(3)]), step_s, axis=0)
-         for p in (np.asarray(human_m), np.asarray(robot_m))]
+    v = [
+        np.gradient(
+            np.column_stack([np.interp(grid, t_s, p[:, i]) for i in range(3)]), step_s, axis=0
+        )
+        for p in (np.asarray(human_m), np.asarray(robot_m))
+    ]
     vh, vr = v
     lead = int(round(max_lead_s / step_s))
     lags = np.arange(-lead, int(round(max_delay_s / step_s)) + 1)
     n = len(grid) - lags[-1] - lead
-    a = vh[lead:lead + n]
+    a = vh[lead : lead + n]
     scores = []
     for k in lags:
-        b = vr[lead + k:lead + k + n]
+        b = vr[lead + k : lead + k + n]
         denominator = np.sqrt(np.sum(a * a) * np.sum(b * b))
         scores.append(np.sum(a * b) / denominator if denominator > 0 else -np.inf)
     scores = np.asarray(scores)
@@ -46,7 +56,7 @@ def motion_delay_s(t_s: np.ndarray, human_m: np.ndarray, robot_m: np.ndarray,
         return float("nan")
     best = int(np.argmax(scores))
     if 0 < best < len(lags) - 1:  # parabolic refinement between grid steps
-        y0, y1, y2 = scores[best - 1:best + 2]
+        y0, y1, y2 = scores[best - 1 : best + 2]
         curvature = y0 - 2 * y1 + y2
         offset = 0.5 * (y0 - y2) / curvature if curvature < 0 else 0.0
         return float((lags[best] + offset) * step_s)

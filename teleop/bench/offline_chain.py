@@ -45,16 +45,26 @@ class OfflineOptions:
     scale: float = 1.0
     seed: int = 0
     duration_s: float = 24.0
-    shoulder_rise_m_per_deg: float | None = None  # the kinematics' shoulder model; None: the filter's own
+    shoulder_rise_m_per_deg: float | None = (
+        None  # the kinematics' shoulder model; None: the filter's own
+    )
     hop_ms: float = 1.0  # bus delay of each hop (kinematics -> sync -> robot, robot -> sync)
 
 
-def run_offline(opts: OfflineOptions, robot_params: RobotParams | None = None) -> dict[str, TrackingResult]:
+def run_offline(
+    opts: OfflineOptions, robot_params: RobotParams | None = None
+) -> dict[str, TrackingResult]:
     """Run the chain for ``opts.duration_s`` of simulated time; "target" and "tcp" results."""
     now = [1_700_000_000_000_000_000]
     arm = ArmModel()
-    operator = VirtualOperator(make_script(arm, opts.shape, opts.path), opts.profile, opts.seed, clock=lambda: now[0])
-    rise = shoulder_rise_m_per_deg(opts.filter) if opts.shoulder_rise_m_per_deg is None else opts.shoulder_rise_m_per_deg
+    operator = VirtualOperator(
+        make_script(arm, opts.shape, opts.path), opts.profile, opts.seed, clock=lambda: now[0]
+    )
+    rise = (
+        shoulder_rise_m_per_deg(opts.filter)
+        if opts.shoulder_rise_m_per_deg is None
+        else opts.shoulder_rise_m_per_deg
+    )
     kinematics = KinematicsPipeline(arm, shoulder_rise_m_per_deg=rise)
     sync = Synchroniser(make_smoother(opts.filter, scale=opts.scale))
     if robot_params is None and opts.path is None:  # placed as `teleop up` places a shape's robot
@@ -77,23 +87,48 @@ def run_offline(opts: OfflineOptions, robot_params: RobotParams | None = None) -
             truth_p.append(truth.wrist_position_m)
             truth_q.append(truth.forearm_quaternion)
         for command in reading.commands:
-            msg = Command(session=SESSION, seq=0, source_ts_ns=t, kind=command.kind, issuer="virtual-operator")
+            msg = Command(
+                session=SESSION, seq=0, source_ts_ns=t, kind=command.kind, issuer="virtual-operator"
+            )
             sync.push_command(msg, t)
             robot.command(command.kind)
         target = bus.tick(tick, t)
         if target is not None:
-            target_log.append((t, target.position_m, target.quaternion, target.engaged, target.engaged, None))
+            target_log.append(
+                (t, target.position_m, target.quaternion, target.engaged, target.engaged, None)
+            )
         robot.tick(t / 1e9)
         if tick % STATE_EVERY_TICKS == 0:
             engaged = bool(robot.last_output and robot.last_output.engaged)
             status = robot.snapshot().status
-            tcp_log.append((t, robot.sim.tcp_position.copy(), robot.sim.tcp_quaternion.copy(), engaged,
-                            engaged and status is RobotStatus.OK, status))
+            tcp_log.append(
+                (
+                    t,
+                    robot.sim.tcp_position.copy(),
+                    robot.sim.tcp_quaternion.copy(),
+                    engaged,
+                    engaged and status is RobotStatus.OK,
+                    status,
+                )
+            )
     truth_t, truth_p = np.array(truth_t, dtype=np.int64), np.array(truth_p)
-    window = (operator.t0_ns + int(PATH_START_S * 1e9), operator.t0_ns + int(operator.script.path_end_s * 1e9))
-    return {name: align(truth_t, truth_p, np.array([r[0] for r in log], dtype=np.int64),
-                        np.array([r[1] for r in log]), np.array([r[3] for r in log]), scale=opts.scale,
-                        truth_q=np.array(truth_q), robot_q=np.array([r[2] for r in log]),
-                        following=np.array([r[4] for r in log]), window_ns=window,
-                        statuses=[r[5] for r in log] if name == "tcp" else None)
-            for name, log in (("target", target_log), ("tcp", tcp_log))}
+    window = (
+        operator.t0_ns + int(PATH_START_S * 1e9),
+        operator.t0_ns + int(operator.script.path_end_s * 1e9),
+    )
+    return {
+        name: align(
+            truth_t,
+            truth_p,
+            np.array([r[0] for r in log], dtype=np.int64),
+            np.array([r[1] for r in log]),
+            np.array([r[3] for r in log]),
+            scale=opts.scale,
+            truth_q=np.array(truth_q),
+            robot_q=np.array([r[2] for r in log]),
+            following=np.array([r[4] for r in log]),
+            window_ns=window,
+            statuses=[r[5] for r in log] if name == "tcp" else None,
+        )
+        for name, log in (("target", target_log), ("tcp", tcp_log))
+    }

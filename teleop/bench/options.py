@@ -3,16 +3,23 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
 from sim.profile import PROFILES, SensorProfile, resolve_profile
 
-ProfileOpt = Annotated[str, typer.Option(help=f"Sensor profile of the virtual operator: {', '.join(PROFILES)}.")]
-SensorProfileFileOpt = Annotated[Optional[Path], typer.Option(
-    "--sensor-profile", help="Sensor profile file (YAML or JSON of sim.profile.SensorProfile fields, optional "
-                             "base: NAME); wins over --profile.")]
+ProfileOpt = Annotated[
+    str, typer.Option(help=f"Sensor profile of the virtual operator: {', '.join(PROFILES)}.")
+]
+SensorProfileFileOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--sensor-profile",
+        help="Sensor profile file (YAML or JSON of sim.profile.SensorProfile fields, optional "
+        "base: NAME); wins over --profile.",
+    ),
+]
 
 
 def check_profile(profile: str, file: Path | None) -> SensorProfile:
@@ -20,7 +27,9 @@ def check_profile(profile: str, file: Path | None) -> SensorProfile:
     try:
         return resolve_profile(profile, file)
     except ValueError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--sensor-profile" if file else "--profile") from exc
+        raise typer.BadParameter(
+            str(exc), param_hint="--sensor-profile" if file else "--profile"
+        ) from exc
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -35,5 +44,7 @@ def parse_seeds(text: str) -> list[int]:
                 raise ValueError(part)
             seeds += [s for s in range(first, last + 1) if s not in seeds]
     except ValueError:
-        raise typer.BadParameter(f"expected seeds like 3, 0-9 or 0,5,100-102, got {text!r}", param_hint="--seeds") from None
+        raise typer.BadParameter(
+            f"expected seeds like 3, 0-9 or 0,5,100-102, got {text!r}", param_hint="--seeds"
+        ) from None
     return seeds

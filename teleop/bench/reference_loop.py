@@ -44,7 +44,9 @@ def run(duration_s: float, cpu: int | None = None, out=sys.stdout) -> None:
     while time.monotonic() < end and not stop:
         loop.sleep()
         ticks += 1
-        if ticks % int(RATE_HZ) == 0:  # in the loop's own thread: one period a second ~50 µs longer, 0.1 % of them
+        if (
+            ticks % int(RATE_HZ) == 0
+        ):  # in the loop's own thread: one period a second ~50 µs longer, 0.1 % of them
             out.write(json.dumps({"t_ns": time.time_ns(), **loop.stats().model_dump()}) + "\n")
             out.flush()
 

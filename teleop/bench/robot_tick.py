@@ -31,8 +31,9 @@ from schemas.messages import RobotTarget
 from services.robot import CONTROL_PERIOD_S, RobotCore, RobotParams, goal_from_target
 
 
-def measure(seconds: float = 3.0, paced: bool = False, warm_twin: bool = False,
-            ik: str = "qp") -> tuple[dict[str, np.ndarray], float]:
+def measure(
+    seconds: float = 3.0, paced: bool = False, warm_twin: bool = False, ik: str = "qp"
+) -> tuple[dict[str, np.ndarray], float]:
     """Per-tick durations [µs] of the tick and its parts, following a circle for ``seconds``, and
     the mean CPU time of one conversion + tick [µs]; ``paced``: one tick per 1 kHz period; ``warm_twin``: a
     second core ticks on the same target just before each measured tick (its time not counted);
@@ -42,7 +43,9 @@ def measure(seconds: float = 3.0, paced: bool = False, warm_twin: bool = False,
     twin = RobotCore(params) if warm_twin else None
     start = core.sim.tcp_position
     quaternion = tuple(core.sim.tcp_quaternion)
-    parts = {name: [] for name in ("convert target", "tick", "governor", "ik", "controller", "mj_step")}
+    parts = {
+        name: [] for name in ("convert target", "tick", "governor", "ik", "controller", "mj_step")
+    }
     clock = time.perf_counter_ns
 
     def timed(name, fn):
@@ -51,6 +54,7 @@ def measure(seconds: float = 3.0, paced: bool = False, warm_twin: bool = False,
             out = fn(*args, **kwargs)
             parts[name].append(clock() - t0)
             return out
+
         return wrapper
 
     core.governor.update = timed("governor", core.governor.update)
@@ -63,8 +67,15 @@ def measure(seconds: float = 3.0, paced: bool = False, warm_twin: bool = False,
     for k in range(ticks):
         now = k * CONTROL_PERIOD_S
         p = start + 0.08 * np.array([np.cos(3.75 * now) - 1.0, np.sin(3.75 * now), 0.0])
-        msg = RobotTarget(session="bench", seq=k, source_ts_ns=k, position_m=tuple(p), quaternion=quaternion,
-                          gripper_closed=False, engaged=True)
+        msg = RobotTarget(
+            session="bench",
+            seq=k,
+            source_ts_ns=k,
+            position_m=tuple(p),
+            quaternion=quaternion,
+            gripper_closed=False,
+            engaged=True,
+        )
         if twin is not None:
             twin.accept(goal_from_target(msg, now, twin.params.max_target_distance_m))
             twin.tick(now)
@@ -83,12 +94,20 @@ def measure(seconds: float = 3.0, paced: bool = False, warm_twin: bool = False,
     return {name: np.array(v) / 1e3 for name, v in parts.items()}, cpu_us
 
 
-def main(seconds: Annotated[float, typer.Option(help="Simulated seconds to run.")] = 3.0,
-         paced: Annotated[bool, typer.Option(help="One tick per 1 kHz period, as the node runs them.")] = False,
-         warm_twin: Annotated[bool, typer.Option(
-             help="Tick an identical second core just before each measured tick (untimed): the measured "
-                  "one then runs with warm caches.")] = False,
-         ik: Annotated[str, typer.Option(help="The IK step: qp or dls.")] = "qp") -> None:
+def main(
+    seconds: Annotated[float, typer.Option(help="Simulated seconds to run.")] = 3.0,
+    paced: Annotated[
+        bool, typer.Option(help="One tick per 1 kHz period, as the node runs them.")
+    ] = False,
+    warm_twin: Annotated[
+        bool,
+        typer.Option(
+            help="Tick an identical second core just before each measured tick (untimed): the measured "
+            "one then runs with warm caches."
+        ),
+    ] = False,
+    ik: Annotated[str, typer.Option(help="The IK step: qp or dls.")] = "qp",
+) -> None:
     """Print the cost of the control tick and its parts."""
     parts, cpu_us = measure(seconds, paced, warm_twin, ik)
     for name, us in parts.items():

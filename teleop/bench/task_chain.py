@@ -30,8 +30,15 @@ from common.increments import IncrementTracker
 from common.panda import load_pinocchio_arm
 from common.task_layout import CUBE, TASKS, TIME_LIMIT_S
 from schemas.messages import ArmIncrement, Command, CommandKind, GripState, TaskOutcome
-from services.emg import (GraspStream, ModelError, StreamCalibrator, detector_config, parse_plan, sample_times_ns,
-                          train)
+from services.emg import (
+    GraspStream,
+    ModelError,
+    StreamCalibrator,
+    detector_config,
+    parse_plan,
+    sample_times_ns,
+    train,
+)
 from services.kinematics import KinematicsPipeline
 from services.robot import RobotCore, make_monitor, scene
 from services.sync import Synchroniser, make_smoother
@@ -94,7 +101,9 @@ def _yaw(quaternion_wxyz, axis: int) -> float:
     return float(np.arctan2(m[1, axis], m[0, axis]))
 
 
-def classify(task: str, outcome: TaskOutcome, detail: str, monitor, data: mujoco.MjData, attempts: int) -> str | None:
+def classify(
+    task: str, outcome: TaskOutcome, detail: str, monitor, data: mujoco.MjData, attempts: int
+) -> str | None:
     """The kind of a failure: collision, drop, tilt, missed_grasp or timeout (None: success)."""
     if outcome is TaskOutcome.SUCCESS:
         return None
@@ -128,21 +137,42 @@ class _Emg:
             self.calibrator.push(samples)
             if self.calibrator.done:
                 try:
-                    self.stream.set_model(train([self.calibrator.segment()], detector_config(EMG_DETECTOR),
-                                                sources=["stream calibration"]))
-                except ModelError:  # as the service: no model, no decisions (the gripper stays open)
+                    self.stream.set_model(
+                        train(
+                            [self.calibrator.segment()],
+                            detector_config(EMG_DETECTOR),
+                            sources=["stream calibration"],
+                        )
+                    )
+                except (
+                    ModelError
+                ):  # as the service: no model, no decisions (the gripper stays open)
                     pass
         out = []
         for d in self.stream.push(samples, sample_times_ns(source_ts_ns, len(samples), rate_hz)):
-            out.append(GripState(session=SESSION, seq=self.seq, source_ts_ns=d.source_ts_ns,
-                                 probability=min(1.0, max(0.0, d.probability)), closed=d.closed))
+            out.append(
+                GripState(
+                    session=SESSION,
+                    seq=self.seq,
+                    source_ts_ns=d.source_ts_ns,
+                    probability=min(1.0, max(0.0, d.probability)),
+                    closed=d.closed,
+                )
+            )
             self.seq += 1
         return out
 
 
-def run_closed_loop(task: str, interface: str, seed: int, filter: str = "best", profile: str = "paper",
-                    params: OperatorParams = OperatorParams(), time_limit_s: float = TIME_LIMIT_S,
-                    hop_ms: float = 1.0) -> ChainResult:
+def run_closed_loop(
+    task: str,
+    interface: str,
+    seed: int,
+    filter: str = "best",
+    profile: str = "paper",
+    params: OperatorParams = OperatorParams(),
+    time_limit_s: float = TIME_LIMIT_S,
+    hop_ms: float = 1.0,
+) -> ChainResult:
     """Trial ``seed`` of ``task`` with the person on ``interface``; stops at the detector's verdict."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}")
@@ -171,14 +201,23 @@ def run_closed_loop(task: str, interface: str, seed: int, filter: str = "best", 
     device.connect()
 
     def increment(source_ts_ns, inc) -> ArmIncrement:
-        msg = ArmIncrement(session=SESSION, seq=seq["inc"], prev_seq=-1 if inc.first else seq["inc"] - 1,
-                           source_ts_ns=source_ts_ns, delta_p_m=tuple(inc.delta_p_m), delta_q=tuple(inc.delta_q),
-                           wrist_position_m=tuple(inc.wrist_position_m), forearm_quaternion=tuple(inc.forearm_quaternion))
+        msg = ArmIncrement(
+            session=SESSION,
+            seq=seq["inc"],
+            prev_seq=-1 if inc.first else seq["inc"] - 1,
+            source_ts_ns=source_ts_ns,
+            delta_p_m=tuple(inc.delta_p_m),
+            delta_q=tuple(inc.delta_q),
+            wrist_position_m=tuple(inc.wrist_position_m),
+            forearm_quaternion=tuple(inc.forearm_quaternion),
+        )
         seq["inc"] += 1
         return msg
 
     def command(kind: CommandKind, t: int) -> None:
-        sync.push_command(Command(session=SESSION, seq=0, source_ts_ns=t, kind=kind, issuer="person"), t)
+        sync.push_command(
+            Command(session=SESSION, seq=0, source_ts_ns=t, kind=kind, issuer="person"), t
+        )
         robot.command(kind)
 
     robot_from_ns = t0 + int((ENGAGE_TIMES_S[0] - ROBOT_WARMUP_S) * 1e9)
@@ -194,17 +233,40 @@ def run_closed_loop(task: str, interface: str, seed: int, filter: str = "best", 
             for grip in emg.push(chunk.samples, chunk.source_ts_ns, chunk.sample_rate_hz):
                 bus.send(t, "grip", grip)
         for pose in reading.poses:
-            bus.send(t, "increment", increment(pose.source_ts_ns,
-                                               tracker.update(pose.source_ts_ns, pose.position_m, pose.quaternion)))
+            bus.send(
+                t,
+                "increment",
+                increment(
+                    pose.source_ts_ns,
+                    tracker.update(pose.source_ts_ns, pose.position_m, pose.quaternion),
+                ),
+            )
         for g in reading.grips:
-            bus.send(t, "grip", GripState(session=SESSION, seq=seq["grip"], source_ts_ns=g.source_ts_ns,
-                                          probability=float(g.closed), closed=g.closed))
+            bus.send(
+                t,
+                "grip",
+                GripState(
+                    session=SESSION,
+                    seq=seq["grip"],
+                    source_ts_ns=g.source_ts_ns,
+                    probability=float(g.closed),
+                    closed=g.closed,
+                ),
+            )
             seq["grip"] += 1
         for c in reading.commands:
             command(c.kind, t)
         path_t = (t - t0) / 1e9 - PATH_START_S
-        while clutch_sent < len(operator.path.clutch) and operator.path.clutch[clutch_sent][0] <= path_t:
-            command(CommandKind.ENGAGE if operator.path.clutch[clutch_sent][1] else CommandKind.DISENGAGE, t)
+        while (
+            clutch_sent < len(operator.path.clutch)
+            and operator.path.clutch[clutch_sent][0] <= path_t
+        ):
+            command(
+                CommandKind.ENGAGE
+                if operator.path.clutch[clutch_sent][1]
+                else CommandKind.DISENGAGE,
+                t,
+            )
             clutch_sent += 1
         bus.tick(tick, t)
         if t >= robot_from_ns:  # before, nothing moves the robot (it holds its home pose)
@@ -219,19 +281,37 @@ def run_closed_loop(task: str, interface: str, seed: int, filter: str = "best", 
             break
         if path_t >= 0.0:
             tcp = robot.sim.tcp_position.copy()
-            cube = (data.xpos[cube_body].copy(), _yaw(data.xquat[cube_body], 0)) if cube_body is not None else (None, None)
-            operator.see(View(path_t, tcp, _yaw(robot.sim.tcp_quaternion, 1), robot.sim.gripper_width_m, *cube))
+            cube = (
+                (data.xpos[cube_body].copy(), _yaw(data.xquat[cube_body], 0))
+                if cube_body is not None
+                else (None, None)
+            )
+            operator.see(
+                View(
+                    path_t, tcp, _yaw(robot.sim.tcp_quaternion, 1), robot.sim.gripper_width_m, *cube
+                )
+            )
             operator.think(path_t + LOOKAHEAD_S)
             trace.t_s.append(path_t)
             trace.tcp_m.append(tcp)
-    trace.strokes, trace.grip_changes = list(operator.path.strokes), list(operator.path.grip_changes)
+    trace.strokes, trace.grip_changes = (
+        list(operator.path.strokes),
+        list(operator.path.grip_changes),
+    )
     outcome = progress.outcome if progress is not None else TaskOutcome.FAILURE
     detail = progress.detail if progress is not None else "no verdict"
     if progress is not None and not progress.final:
         outcome, detail = TaskOutcome.FAILURE, f"time-out ({detail})"
     success = outcome is TaskOutcome.SUCCESS
-    return ChainResult(success, progress.completion_time_s if success else None, detail,
-                       classify(task, outcome, detail, monitor, data, operator.grasp_attempts), margin,
-                       operator.grasp_attempts, operator.indexings, len(operator.path.strokes),
-                       time.monotonic() - wall, trace)
-
+    return ChainResult(
+        success,
+        progress.completion_time_s if success else None,
+        detail,
+        classify(task, outcome, detail, monitor, data, operator.grasp_attempts),
+        margin,
+        operator.grasp_attempts,
+        operator.indexings,
+        len(operator.path.strokes),
+        time.monotonic() - wall,
+        trace,
+    )

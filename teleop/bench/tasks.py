@@ -34,7 +34,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -53,8 +53,8 @@ from sim.haptic import HAPTIC_SCALE, HapticOperator
 from sim.script import ENGAGE_TIMES_S
 from sim.task_operator import armband_script, make_plan
 from sim.virtual import VirtualOperator
-from teleop.bench.task_chain import joint_limits, joint_margin, run_closed_loop
 from teleop.bench.options import ProfileOpt, SensorProfileFileOpt, check_profile
+from teleop.bench.task_chain import joint_limits, joint_margin, run_closed_loop
 from teleop.up import StackOptions, run_stack
 
 INTERFACES = ("armband", "haptic")
@@ -75,9 +75,11 @@ OPERATORS = ("closed-loop", "scripted")
 #: Failure kinds (teleop.bench.task_chain.classify).
 FAILURES = ("missed_grasp", "drop", "collision", "tilt", "timeout")
 #: The paper's Table II (armbands, Omega.7): average time [s], success rate.
-PAPER_TABLE_II = {"free_motion": {"armband": (11.3, 0.93), "haptic": (10.4, 0.84)},
-                  "handover": {"armband": (16.6, 0.89), "haptic": (17.9, 0.85)},
-                  "pick_and_place": {"armband": (20.8, 0.82), "haptic": (19.4, 0.83)}}
+PAPER_TABLE_II = {
+    "free_motion": {"armband": (11.3, 0.93), "haptic": (10.4, 0.84)},
+    "handover": {"armband": (16.6, 0.89), "haptic": (17.9, 0.85)},
+    "pick_and_place": {"armband": (20.8, 0.82), "haptic": (19.4, 0.83)},
+}
 
 
 @dataclass
@@ -88,7 +90,9 @@ class TrialResult:
     success: bool
     completion_time_s: float | None  # engage to the verdict [s]; None without one
     detail: str
-    joint_limit_margin_rad: float  # smallest distance of any arm joint to its limits (< 0: exceeded)
+    joint_limit_margin_rad: (
+        float  # smallest distance of any arm joint to its limits (< 0: exceeded)
+    )
     wall_s: float
     host_stall_ms: float = 0.0  # longest stall of the ingest or robot process (processes only)
     retries: int = 0  # earlier attempts discarded for a host stall
@@ -99,17 +103,40 @@ class TrialResult:
     submovements: int = 0
 
 
-def closed_loop_trial(task: str, interface: str, seed: int, filter: str, profile: str = "paper",
-                      plot_dir: str | None = None) -> TrialResult:
+def closed_loop_trial(
+    task: str,
+    interface: str,
+    seed: int,
+    filter: str,
+    profile: str = "paper",
+    plot_dir: str | None = None,
+) -> TrialResult:
     """One closed-loop trial (teleop.bench.task_chain); draws its path when ``plot_dir`` is given."""
     r = run_closed_loop(task, interface, seed, filter, profile)
     if plot_dir is not None:
-        plot_task_trial(task, seed, r.trace, f"{task}, {interface}, filter {filter}, seed {seed}: "
-                        f"{'success' if r.success else r.failure} ({r.detail})",
-                        Path(plot_dir) / f"tasks-{task}-{interface}-{filter}-{seed}.png")
-    return TrialResult(task, interface, seed, r.success, r.completion_time_s, r.detail, r.joint_limit_margin_rad,
-                       r.wall_s, filter=filter, failure=r.failure, grasp_attempts=r.grasp_attempts,
-                       indexings=r.indexings, submovements=r.submovements)
+        plot_task_trial(
+            task,
+            seed,
+            r.trace,
+            f"{task}, {interface}, filter {filter}, seed {seed}: "
+            f"{'success' if r.success else r.failure} ({r.detail})",
+            Path(plot_dir) / f"tasks-{task}-{interface}-{filter}-{seed}.png",
+        )
+    return TrialResult(
+        task,
+        interface,
+        seed,
+        r.success,
+        r.completion_time_s,
+        r.detail,
+        r.joint_limit_margin_rad,
+        r.wall_s,
+        filter=filter,
+        failure=r.failure,
+        grasp_attempts=r.grasp_attempts,
+        indexings=r.indexings,
+        submovements=r.submovements,
+    )
 
 
 def _closed_loop_star(args) -> TrialResult:
@@ -117,8 +144,14 @@ def _closed_loop_star(args) -> TrialResult:
 
 
 # -- without processes --------------------------------------------------------------------------
-def run_direct(task: str, interface: str, seed: int, profile: str = "paper", plan=None,
-               time_limit_s: float = TIME_LIMIT_S) -> TrialResult:
+def run_direct(
+    task: str,
+    interface: str,
+    seed: int,
+    profile: str = "paper",
+    plan=None,
+    time_limit_s: float = TIME_LIMIT_S,
+) -> TrialResult:
     """One trial with the operator's true pose as the target: p_R = p_R0 + k·(p(t) − p(t_e)),
     Q_R = Q(t) Q(t_e)⁻¹ Q_R0 from the engage at t_e (the sync's mapping, unfiltered), at 1 kHz
     into the robot core with the task's scene and detector. ``plan`` overrides the operator's
@@ -141,7 +174,10 @@ def run_direct(task: str, interface: str, seed: int, profile: str = "paper", pla
         closed = device.button(t)
     p_r0, q_r0 = core.sim.tcp_position, core.sim.tcp_quaternion
     targets = p_r0 + scale * (position - position[0])
-    turn = Rotation.from_quat(quaternion, scalar_first=True) * Rotation.from_quat(quaternion[0], scalar_first=True).inv()
+    turn = (
+        Rotation.from_quat(quaternion, scalar_first=True)
+        * Rotation.from_quat(quaternion[0], scalar_first=True).inv()
+    )
     rotations = (turn * Rotation.from_quat(q_r0, scalar_first=True)).as_matrix()
     lower, upper = joint_limits()
     margin = np.inf
@@ -159,8 +195,16 @@ def run_direct(task: str, interface: str, seed: int, profile: str = "paper", pla
             if progress.final:
                 break
     success = progress is not None and progress.outcome is TaskOutcome.SUCCESS
-    return TrialResult(task, interface, seed, success, progress.completion_time_s if progress else None,
-                       progress.detail if progress else "no verdict", margin, time.monotonic() - wall)
+    return TrialResult(
+        task,
+        interface,
+        seed,
+        success,
+        progress.completion_time_s if progress else None,
+        progress.detail if progress else "no verdict",
+        margin,
+        time.monotonic() - wall,
+    )
 
 
 # -- summary ------------------------------------------------------------------------------------
@@ -200,7 +244,9 @@ def summarise_filters(results: list[TrialResult]) -> dict:
 def _time_cell(s: dict) -> str:
     if s["mean_time_s"] is None:
         return "-"
-    return f"{s['mean_time_s']:.1f}" + ("" if s["time_sd_s"] is None else f" ± {s['time_sd_s']:.1f}")
+    return f"{s['mean_time_s']:.1f}" + (
+        "" if s["time_sd_s"] is None else f" ± {s['time_sd_s']:.1f}"
+    )
 
 
 def results_table(summary: dict, title: str) -> Table:
@@ -209,8 +255,15 @@ def results_table(summary: dict, title: str) -> Table:
     table = Table(title=title)
     table.add_column("")
     per_filter = summary.get("by_filter", {summary.get("filter", ""): summary})
-    columns = sorted({(task, interface) for s in per_filter.values() for task, per in s["tasks"].items()
-                      for interface in per}, key=lambda c: (TASKS.index(c[0]), INTERFACES.index(c[1])))
+    columns = sorted(
+        {
+            (task, interface)
+            for s in per_filter.values()
+            for task, per in s["tasks"].items()
+            for interface in per
+        },
+        key=lambda c: (TASKS.index(c[0]), INTERFACES.index(c[1])),
+    )
     for task, interface in columns:
         table.add_column(f"{task}\n{interface}", justify="right")
 
@@ -218,15 +271,25 @@ def results_table(summary: dict, title: str) -> Table:
         stats = s["tasks"].get(task, {}).get(interface)
         return fn(stats) if stats else ""
 
-    rows = {"Average time (s)": _time_cell, "Success rate": lambda s: f"{s['success_rate']:.0%}",
-            "Trials": lambda s: str(s["trials"]),
-            "Failures": lambda s: ", ".join(f"{k} {v}" for k, v in s["failures"].items()) or "-"}
+    rows = {
+        "Average time (s)": _time_cell,
+        "Success rate": lambda s: f"{s['success_rate']:.0%}",
+        "Trials": lambda s: str(s["trials"]),
+        "Failures": lambda s: ", ".join(f"{k} {v}" for k, v in s["failures"].items()) or "-",
+    }
     for name, s in per_filter.items():
         for label, fn in rows.items():
-            table.add_row(f"{label}, filter {name}" if name else label, *(cell(s, t, i, fn) for t, i in columns))
+            table.add_row(
+                f"{label}, filter {name}" if name else label,
+                *(cell(s, t, i, fn) for t, i in columns),
+            )
         table.add_section()
-    table.add_row("Paper Table II: time (s)", *(f"{PAPER_TABLE_II[t][i][0]:.1f}" for t, i in columns))
-    table.add_row("Paper Table II: success", *(f"{PAPER_TABLE_II[t][i][1]:.0%}" for t, i in columns))
+    table.add_row(
+        "Paper Table II: time (s)", *(f"{PAPER_TABLE_II[t][i][0]:.1f}" for t, i in columns)
+    )
+    table.add_row(
+        "Paper Table II: success", *(f"{PAPER_TABLE_II[t][i][1]:.0%}" for t, i in columns)
+    )
     return table
 
 
@@ -242,14 +305,26 @@ def plot_task_trial(task: str, seed: int, trace, title: str, path: Path) -> Path
     t = np.array(trace.t_s)
     tcp = np.array(trace.tcp_m)
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
-    colours = {"primary": "tab:blue", "correction": "tab:orange", "via": "tab:green", "index": "tab:red"}
+    colours = {
+        "primary": "tab:blue",
+        "correction": "tab:orange",
+        "via": "tab:green",
+        "index": "tab:red",
+    }
     for ax, (i, j, names) in zip(axes, ((1, 0, ("y [m]", "x [m]")), (1, 2, ("y [m]", "z [m]")))):
         ax.plot(tcp[:, i], tcp[:, j], color="0.3", lw=1.0, label="TCP")
         for kind, colour in colours.items():
             starts = [s.start_s for s in trace.strokes if s.kind == kind]
             if starts:
                 at = tcp[np.clip(np.searchsorted(t, starts), 0, len(t) - 1)]
-                ax.scatter(at[:, i], at[:, j], s=18, color=colour, label=f"{kind} submovement start", zorder=3)
+                ax.scatter(
+                    at[:, i],
+                    at[:, j],
+                    s=18,
+                    color=colour,
+                    label=f"{kind} submovement start",
+                    zorder=3,
+                )
         for at_s, squeeze in trace.grip_changes:
             p = tcp[min(np.searchsorted(t, at_s), len(t) - 1)]
             ax.scatter(p[i], p[j], marker="v" if squeeze else "^", s=60, color="k", zorder=4)
@@ -275,8 +350,16 @@ def _draw_scene(ax, scene, i: int, j: int) -> None:
 
     def box(b, colour, fill):
         c, h = b.center_m, b.half_size_m  # (yaw ignored: the projection of a box's extent)
-        ax.add_patch(Rectangle((c[i] - h[i], c[j] - h[j]), 2 * h[i], 2 * h[j], color=colour, alpha=0.35 if fill else 1,
-                               fill=fill))
+        ax.add_patch(
+            Rectangle(
+                (c[i] - h[i], c[j] - h[j]),
+                2 * h[i],
+                2 * h[j],
+                color=colour,
+                alpha=0.35 if fill else 1,
+                fill=fill,
+            )
+        )
 
     def ring(p, r, colour):
         ax.add_patch(Circle((p[i], p[j]), r, color=colour, fill=False, lw=1.5))
@@ -351,14 +434,34 @@ def _rerun_target(rerun: str, task: str, interface: str, seed: int, many: bool) 
     return f"save:{path.with_name(f'{path.stem}-{task}-{interface}-{seed}{suffix}')}"
 
 
-def run_trial(task: str, interface: str, seed: int, console: Console, profile: str = "paper",
-              filter: str = "best", rerun: str = "none", log_dir: Path | None = None, impair=None,
-              sensor_profile: Path | None = None) -> TrialResult:
+def run_trial(
+    task: str,
+    interface: str,
+    seed: int,
+    console: Console,
+    profile: str = "paper",
+    filter: str = "best",
+    rerun: str = "none",
+    log_dir: Path | None = None,
+    impair=None,
+    sensor_profile: Path | None = None,
+) -> TrialResult:
     """One trial through every process; stops as soon as the robot reports its verdict."""
     wall = time.monotonic()
-    opts = StackOptions(session="tasks", task=task, interface=interface, scale=SCALES[interface], seed=seed,
-                        profile=profile, sensor_profile=sensor_profile, filter=filter, duration_s=TRIAL_DURATION_S,
-                        rerun=rerun, log_dir=log_dir, impair=impair)
+    opts = StackOptions(
+        session="tasks",
+        task=task,
+        interface=interface,
+        scale=SCALES[interface],
+        seed=seed,
+        profile=profile,
+        sensor_profile=sensor_profile,
+        filter=filter,
+        duration_s=TRIAL_DURATION_S,
+        rerun=rerun,
+        log_dir=log_dir,
+        impair=impair,
+    )
     probes: list[TaskProbe] = []
 
     def attach(bus: Bus, keys: SessionKeys) -> TaskProbe:
@@ -366,101 +469,227 @@ def run_trial(task: str, interface: str, seed: int, console: Console, profile: s
         return probes[-1]
 
     try:
-        run_stack(opts, console=console, probe=attach, until=lambda: bool(probes) and probes[0].finished())
-    except (RuntimeError, TimeoutError, ValueError) as exc:  # a broken run is a failed trial, with why
+        run_stack(
+            opts, console=console, probe=attach, until=lambda: bool(probes) and probes[0].finished()
+        )
+    except (
+        RuntimeError,
+        TimeoutError,
+        ValueError,
+    ) as exc:  # a broken run is a failed trial, with why
         console.print(f"  [red]trial error[/red]: {exc}")
-        if not probes:  # the stack did not even start (router or services too slow): the host's fault
-            return TrialResult(task, interface, seed, False, None, f"the stack did not start: {exc}", np.inf,
-                               time.monotonic() - wall, host_stall_ms=np.inf)
+        if (
+            not probes
+        ):  # the stack did not even start (router or services too slow): the host's fault
+            return TrialResult(
+                task,
+                interface,
+                seed,
+                False,
+                None,
+                f"the stack did not start: {exc}",
+                np.inf,
+                time.monotonic() - wall,
+                host_stall_ms=np.inf,
+            )
     probe = probes[0]
     state = probe.state
     success = state is not None and state.outcome is TaskOutcome.SUCCESS
     final = state is not None and state.outcome in (TaskOutcome.SUCCESS, TaskOutcome.FAILURE)
-    detail = state.detail if final else f"no verdict ({state.outcome.value if state else 'no task state'})"
-    return TrialResult(task, interface, seed, success, state.completion_time_s if final else None, detail,
-                       float(probe.margin), time.monotonic() - wall, probe.stall_ms)
+    detail = (
+        state.detail
+        if final
+        else f"no verdict ({state.outcome.value if state else 'no task state'})"
+    )
+    return TrialResult(
+        task,
+        interface,
+        seed,
+        success,
+        state.completion_time_s if final else None,
+        detail,
+        float(probe.margin),
+        time.monotonic() - wall,
+        probe.stall_ms,
+    )
 
 
 # -- the command --------------------------------------------------------------------------------
-def _scripted_trial(name: str, kind: str, trial_seed: int, filter: str, console: Console, direct: bool, profile: str,
-                    rerun: str, many: bool, log_dir: Path, impair) -> TrialResult:
+def _scripted_trial(
+    name: str,
+    kind: str,
+    trial_seed: int,
+    filter: str,
+    console: Console,
+    direct: bool,
+    profile: str,
+    rerun: str,
+    many: bool,
+    log_dir: Path,
+    impair,
+) -> TrialResult:
     """One scripted trial: direct, or through the processes with the host-stall retries."""
     if direct:
         return run_direct(name, kind, trial_seed, profile)
     for attempt in range(HOST_STALL_RETRIES + 1):
-        result = run_trial(name, kind, trial_seed, console, profile, filter, _rerun_target(rerun, name, kind, trial_seed, many),
-                           log_dir / f"{name}-{kind}-{trial_seed}-{attempt}", parse_impair(impair))
+        result = run_trial(
+            name,
+            kind,
+            trial_seed,
+            console,
+            profile,
+            filter,
+            _rerun_target(rerun, name, kind, trial_seed, many),
+            log_dir / f"{name}-{kind}-{trial_seed}-{attempt}",
+            parse_impair(impair),
+        )
         result.retries, result.filter = attempt, filter
         if result.host_stall_ms <= HOST_STALL_MS:
             break
-        console.print(f"  [yellow]host stall of {result.host_stall_ms:.0f} ms[/yellow] "
-                      f"({'repeating the trial' if attempt < HOST_STALL_RETRIES else 'kept'}): "
-                      f"{'success' if result.success else result.detail}")
+        console.print(
+            f"  [yellow]host stall of {result.host_stall_ms:.0f} ms[/yellow] "
+            f"({'repeating the trial' if attempt < HOST_STALL_RETRIES else 'kept'}): "
+            f"{'success' if result.success else result.detail}"
+        )
     return result
 
 
 def tasks(
     task: Annotated[str, typer.Option(help=f"{', '.join(TASKS)} or all.")] = "all",
     interface: Annotated[str, typer.Option(help="armband, haptic or all.")] = "all",
-    trials: Annotated[int, typer.Option(help="Trials per task, interface and filter (seeds seed .. seed+trials-1).")] = 30,
+    trials: Annotated[
+        int,
+        typer.Option(help="Trials per task, interface and filter (seeds seed .. seed+trials-1)."),
+    ] = 30,
     seed: Annotated[int, typer.Option(help="Seed of the first trial.")] = 0,
-    json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
-    operator: Annotated[str, typer.Option(help="closed-loop (a person who sees the robot; virtual time) or scripted (the open-loop plan through the processes; regression tests only).")] = "closed-loop",
-    direct: Annotated[bool, typer.Option(help="Scripted only: without processes or sensors, the operator's true pose as the target.")] = False,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print JSON instead of a table.")
+    ] = False,
+    operator: Annotated[
+        str,
+        typer.Option(
+            help="closed-loop (a person who sees the robot; virtual time) or scripted (the open-loop plan through the processes; regression tests only)."
+        ),
+    ] = "closed-loop",
+    direct: Annotated[
+        bool,
+        typer.Option(
+            help="Scripted only: without processes or sensors, the operator's true pose as the target."
+        ),
+    ] = False,
     profile: ProfileOpt = "paper",
     sensor_profile: SensorProfileFileOpt = None,
-    filter: Annotated[str, typer.Option("--filter", help="Sync filter: paper, best or both (the haptic device's best is tuned for the stylus).")] = "both",
+    filter: Annotated[
+        str,
+        typer.Option(
+            "--filter",
+            help="Sync filter: paper, best or both (the haptic device's best is tuned for the stylus).",
+        ),
+    ] = "both",
     jobs: Annotated[int, typer.Option(help="Closed loop: trials run at once (processes).")] = 1,
-    plot: Annotated[Optional[Path], typer.Option(help="Closed loop: draw the first trial of each task and interface here (PNG).")] = None,
-    rerun: Annotated[str, typer.Option(help="none, or save:FILE.rrd (one recording per trial when several).")] = "none",
-    trials_out: Annotated[Optional[Path], typer.Option("--trials-out", help="Also write every trial's result (JSON lines) here.")] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            help="Closed loop: draw the first trial of each task and interface here (PNG)."
+        ),
+    ] = None,
+    rerun: Annotated[
+        str, typer.Option(help="none, or save:FILE.rrd (one recording per trial when several).")
+    ] = "none",
+    trials_out: Annotated[
+        Path | None,
+        typer.Option("--trials-out", help="Also write every trial's result (JSON lines) here."),
+    ] = None,
     impair: ImpairOpt = None,
-    log_dir: Annotated[Path, typer.Option(help="Per-process logs, one folder per trial.")] = Path("out/bench-tasks"),
-    from_trials: Annotated[Optional[Path], typer.Option("--from-trials", help="Run nothing: the table (or --json) of the trials in this --trials-out file.")] = None,
+    log_dir: Annotated[Path, typer.Option(help="Per-process logs, one folder per trial.")] = Path(
+        "out/bench-tasks"
+    ),
+    from_trials: Annotated[
+        Path | None,
+        typer.Option(
+            "--from-trials",
+            help="Run nothing: the table (or --json) of the trials in this --trials-out file.",
+        ),
+    ] = None,
 ) -> None:
     """Table II: success rate and mean ± sd completion time per task, interface and filter."""
     if from_trials is not None:
-        rows = [TrialResult(**json.loads(line)) for line in from_trials.read_text().splitlines() if line.strip()]
+        rows = [
+            TrialResult(**json.loads(line))
+            for line in from_trials.read_text().splitlines()
+            if line.strip()
+        ]
         summary = summarise_filters(rows)
         if json_out:
             print(json.dumps(summary, indent=2))
         else:
-            Console().print(results_table(summary, f"Tasks (Table II form): {len(rows)} trials from {from_trials}"))
+            Console().print(
+                results_table(
+                    summary, f"Tasks (Table II form): {len(rows)} trials from {from_trials}"
+                )
+            )
         return
     task_names = TASKS if task == "all" else (task,)
     interfaces = INTERFACES if interface == "all" else (interface,)
-    filters = ("best",) if direct else ("paper", "best") if filter == "both" else (filter,)  # direct: no filter
+    filters = (
+        ("best",) if direct else ("paper", "best") if filter == "both" else (filter,)
+    )  # direct: no filter
     if not set(task_names) <= set(TASKS):
-        raise typer.BadParameter(f"unknown task {task!r}; choose from {', '.join(TASKS)} or all", param_hint="--task")
+        raise typer.BadParameter(
+            f"unknown task {task!r}; choose from {', '.join(TASKS)} or all", param_hint="--task"
+        )
     if not set(interfaces) <= set(INTERFACES):
-        raise typer.BadParameter(f"unknown interface {interface!r}; choose armband, haptic or all", param_hint="--interface")
+        raise typer.BadParameter(
+            f"unknown interface {interface!r}; choose armband, haptic or all",
+            param_hint="--interface",
+        )
     if not set(filters) <= {"paper", "best"}:
-        raise typer.BadParameter(f"unknown filter {filter!r}; choose paper, best or both", param_hint="--filter")
+        raise typer.BadParameter(
+            f"unknown filter {filter!r}; choose paper, best or both", param_hint="--filter"
+        )
     if operator not in OPERATORS:
-        raise typer.BadParameter(f"unknown operator {operator!r}; choose {' or '.join(OPERATORS)}", param_hint="--operator")
+        raise typer.BadParameter(
+            f"unknown operator {operator!r}; choose {' or '.join(OPERATORS)}",
+            param_hint="--operator",
+        )
     if trials < 1 or jobs < 1:
         raise typer.BadParameter("--trials and --jobs must be >= 1")
     closed_loop = operator == "closed-loop"
     if closed_loop and (direct or rerun != "none"):
-        raise typer.BadParameter("--direct and --rerun are for --operator scripted", param_hint="--operator")
+        raise typer.BadParameter(
+            "--direct and --rerun are for --operator scripted", param_hint="--operator"
+        )
     if rerun != "none" and (direct or not rerun.startswith("save:")):
         raise typer.BadParameter("only save:FILE, and not with --direct", param_hint="--rerun")
-    check_profile(profile, sensor_profile)  # the trials take the profile by name: a file's values are checked, not yet used
+    check_profile(
+        profile, sensor_profile
+    )  # the trials take the profile by name: a file's values are checked, not yet used
     console = Console(stderr=True)
     # seed by seed, so that a run cut short has as many trials of every task, interface and filter
-    cells = [(name, kind, f, trial_seed) for trial_seed in range(seed, seed + trials) for name in task_names
-             for kind in interfaces for f in filters]
+    cells = [
+        (name, kind, f, trial_seed)
+        for trial_seed in range(seed, seed + trials)
+        for name in task_names
+        for kind in interfaces
+        for f in filters
+    ]
     many = len(cells) > 1
     results = []
     started = time.monotonic()
 
     def report(result: TrialResult) -> None:
         results.append(result)
-        verdict = "[green]success[/green]" if result.success else f"[red]failure[/red] ({result.failure or '?'})"
+        verdict = (
+            "[green]success[/green]"
+            if result.success
+            else f"[red]failure[/red] ({result.failure or '?'})"
+        )
         when = "" if result.completion_time_s is None else f" at {result.completion_time_s:.1f} s"
-        console.print(f"{result.task} {result.interface} [{result.filter}] seed {result.seed}: {verdict}{when} "
-                      f"({result.detail}); joint margin {result.joint_limit_margin_rad:.3f} rad; "
-                      f"longest stall {result.host_stall_ms:.0f} ms; {result.wall_s:.0f} s")
+        console.print(
+            f"{result.task} {result.interface} [{result.filter}] seed {result.seed}: {verdict}{when} "
+            f"({result.detail}); joint margin {result.joint_limit_margin_rad:.3f} rad; "
+            f"longest stall {result.host_stall_ms:.0f} ms; {result.wall_s:.0f} s"
+        )
         if trials_out is not None:
             trials_out.parent.mkdir(parents=True, exist_ok=True)
             with trials_out.open("a") as f:
@@ -484,7 +713,21 @@ def tasks(
                     report(result)
     else:
         for name, kind, f, trial_seed in cells:
-            report(_scripted_trial(name, kind, trial_seed, f, console, direct, profile, rerun, many, log_dir, impair))
+            report(
+                _scripted_trial(
+                    name,
+                    kind,
+                    trial_seed,
+                    f,
+                    console,
+                    direct,
+                    profile,
+                    rerun,
+                    many,
+                    log_dir,
+                    impair,
+                )
+            )
     console.print(f"{len(results)} trials in {time.monotonic() - started:.0f} s")
     exceeded = [r for r in results if r.joint_limit_margin_rad < 0]
     if exceeded:
@@ -493,6 +736,11 @@ def tasks(
     if json_out:
         print(json.dumps(summary, indent=2))
     else:
-        mode = ("closed-loop operator, virtual time" if closed_loop else
-                "scripted, direct (no processes, ideal sensing)" if direct else "scripted, processes")
+        mode = (
+            "closed-loop operator, virtual time"
+            if closed_loop
+            else "scripted, direct (no processes, ideal sensing)"
+            if direct
+            else "scripted, processes"
+        )
         Console().print(results_table(summary, f"Tasks (Table II form): {mode}, profile {profile}"))

@@ -25,7 +25,9 @@ class VirtualBus:
     def __init__(self, sync: Synchroniser, robot: RobotCore, session: str, hop_ms: float = 1.0):
         self.sync, self.robot, self.session = sync, robot, session
         self.hop_ns = int(hop_ms * 1e6)
-        self._in_flight: deque[tuple[int, str, object]] = deque()  # (delivery ns, kind, message), FIFO
+        self._in_flight: deque[tuple[int, str, object]] = (
+            deque()
+        )  # (delivery ns, kind, message), FIFO
 
     def send(self, t_ns: int, kind: str, msg) -> None:
         """``kind``: increment, grip (to the sync), state (robot -> sync) or target (sync -> robot)."""
@@ -53,7 +55,17 @@ class VirtualBus:
             sync.check()
         target = sync.control(t_ns)
         if target is not None:
-            self.send(t_ns, "target", RobotTarget(
-                session=self.session, seq=tick, source_ts_ns=target.source_ts_ns, position_m=target.position_m,
-                quaternion=target.quaternion, gripper_closed=target.gripper_closed, engaged=target.engaged))
+            self.send(
+                t_ns,
+                "target",
+                RobotTarget(
+                    session=self.session,
+                    seq=tick,
+                    source_ts_ns=target.source_ts_ns,
+                    position_m=target.position_m,
+                    quaternion=target.quaternion,
+                    gripper_closed=target.gripper_closed,
+                    engaged=target.engaged,
+                ),
+            )
         return target

@@ -23,15 +23,32 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from common.myo_readings import Segment, Session, session_key
-from services.emg import (ADAPT_L2, DetectorConfig, GraspModel, ModelError, adapt, make_decision, run, train,
-                          window_features)
-from teleop.emg.scoring import CEILING, PROTOCOLS, SCORINGS, SessionScore, score_session, session_labels, session_levels
+from services.emg import (
+    ADAPT_L2,
+    DetectorConfig,
+    GraspModel,
+    ModelError,
+    adapt,
+    make_decision,
+    run,
+    train,
+    window_features,
+)
+from teleop.emg.scoring import (
+    CEILING,
+    PROTOCOLS,
+    SCORINGS,
+    SessionScore,
+    score_session,
+    session_labels,
+    session_levels,
+)
 from teleop.emg.splits import SPLITS, split_of_session
 
 DEFAULT_CALIBRATION_FRACTION = 0.4
@@ -44,27 +61,37 @@ Progress = Callable[[str], None]
 Parts = list[tuple[int, int]]
 
 
-def decisions(model: GraspModel, probabilities: np.ndarray, decision: str | None = None) -> np.ndarray:
+def decisions(
+    model: GraspModel, probabilities: np.ndarray, decision: str | None = None
+) -> np.ndarray:
     """Causal decisions of ``model``'s rule (or ``decision``), from reset, over time-ordered probabilities."""
     return run(make_decision(decision or model.decision, model.decision_period_s), probabilities)
 
 
 def decide(model: GraspModel, segment: Segment, decision: str | None = None) -> np.ndarray:
     """Causal per-window decisions of ``model`` over one segment (decision rule from reset)."""
-    return decisions(model, model.probabilities(window_features(segment.emg, model.features)), decision)
+    return decisions(
+        model, model.probabilities(window_features(segment.emg, model.features)), decision
+    )
 
 
 def _cut(segment: Segment, start: int, stop: int) -> Segment:
-    return Segment(f"{segment.name}[{start}:{stop}]", segment.emg[start:stop], segment.grip[start:stop],
-                   segment.sample_rate_hz, segment.since_change[start:stop])
+    return Segment(
+        f"{segment.name}[{start}:{stop}]",
+        segment.emg[start:stop],
+        segment.grip[start:stop],
+        segment.sample_rate_hz,
+        segment.since_change[start:stop],
+    )
 
 
 def whole(session: Session) -> Parts:
     return [(0, len(s)) for s in session.segments]
 
 
-def evaluate(model: GraspModel, session: Session, parts: Parts | None = None,
-             decision: str | None = None) -> dict[str, SessionScore]:
+def evaluate(
+    model: GraspModel, session: Session, parts: Parts | None = None, decision: str | None = None
+) -> dict[str, SessionScore]:
     """Score ``model`` on ``parts`` of ``session`` (default: all of it), by every scoring."""
     parts = parts or whole(session)
     segments = [_cut(s, a, b) for s, (a, b) in zip(session.segments, parts)]
@@ -74,7 +101,9 @@ def evaluate(model: GraspModel, session: Session, parts: Parts | None = None,
     out = {}
     for scoring in SCORINGS:
         labels = [lb.part(a, b) for lb, (a, b) in zip(session_labels(full, scoring), parts)]
-        out[scoring] = score_session(session.name, segments, closed, model.features, labels, midpoint)
+        out[scoring] = score_session(
+            session.name, segments, closed, model.features, labels, midpoint
+        )
     return out
 
 
@@ -99,7 +128,9 @@ def summarise(scores: list[SessionScore]) -> dict:
         # p90 over every onset of the sessions (pooled), the median over the sessions' medians.
         "p90_onset_latency_ms": _percentile([v for s in scores for v in s.onset_latencies_ms], 90),
         "false_activations_per_min": _median([s.false_activations_per_min for s in scores]),
-        "false_activations_per_min_p90": _percentile([s.false_activations_per_min for s in scores], 90),
+        "false_activations_per_min_p90": _percentile(
+            [s.false_activations_per_min for s in scores], 90
+        ),
         "unscorable_blocks": sum(s.unscorable_blocks for s in scores),
         "labelled_by_prompts": sum(s.labelled_by == "prompts" for s in scores),
         "blocks": sum(s.blocks for s in scores),
@@ -123,12 +154,18 @@ class BenchResult:
         for scoring, score in by_scoring.items():
             self.scores[scoring].append(score)
 
-    def sessions(self, split: str | None = "evaluation", scoring: str = "aligned") -> list[SessionScore]:
+    def sessions(
+        self, split: str | None = "evaluation", scoring: str = "aligned"
+    ) -> list[SessionScore]:
         """The tested sessions of ``split`` (None: all) under ``scoring``."""
-        return [s for s in self.scores[scoring] if split is None or split_of_session(s.session) == split]
+        return [
+            s for s in self.scores[scoring] if split is None or split_of_session(s.session) == split
+        ]
 
     def summary(self, split: str | None = "evaluation", scoring: str = "aligned") -> dict:
-        skipped = [s for s in self.skipped if split is None or split_of_session(s["session"]) == split]
+        skipped = [
+            s for s in self.skipped if split is None or split_of_session(s["session"]) == split
+        ]
         return summarise(self.sessions(split, scoring)) | {"skipped": skipped}
 
     def to_dict(self) -> dict:
@@ -139,22 +176,41 @@ class BenchResult:
 
         prompt = {s.session: s for s in self.scores["prompt"]}
         return {
-            "protocol": self.protocol, "config": self.config, "scoring": "aligned", "split": "evaluation",
+            "protocol": self.protocol,
+            "config": self.config,
+            "scoring": "aligned",
+            "split": "evaluation",
             **both("evaluation"),
             "by_split": {split: both(split) for split in SPLITS},
-            "sessions": [s.to_dict() | {"split": split_of_session(s.session),
-                                        "prompt_aligned": prompt[s.session].to_dict()} for s in self.scores["aligned"]],
+            "sessions": [
+                s.to_dict()
+                | {
+                    "split": split_of_session(s.session),
+                    "prompt_aligned": prompt[s.session].to_dict(),
+                }
+                for s in self.scores["aligned"]
+            ],
         }
 
 
-def within_session_model(session: Session, config: DetectorConfig, fraction: float = DEFAULT_CALIBRATION_FRACTION,
-                         ceiling: bool = False) -> tuple[GraspModel, list[Segment], Parts]:
+def within_session_model(
+    session: Session,
+    config: DetectorConfig,
+    fraction: float = DEFAULT_CALIBRATION_FRACTION,
+    ceiling: bool = False,
+) -> tuple[GraspModel, list[Segment], Parts]:
     """The within-session protocol's model of ``session`` (fitted on its calibration part, or with
     ``ceiling`` on its test part), the test part and where it lies in the session's files;
     ModelError if the model cannot be fitted."""
     calibration, test = session.split(fraction)
     parts = [(len(c), len(c) + len(t)) for c, t in zip(calibration, test)]
-    return train(test if ceiling else calibration, config, sources=[session.name], cross_validate=False), test, parts
+    return (
+        train(
+            test if ceiling else calibration, config, sources=[session.name], cross_validate=False
+        ),
+        test,
+        parts,
+    )
 
 
 def within_session(
@@ -171,7 +227,12 @@ def within_session(
         try:
             model, _, parts = within_session_model(session, config, fraction, ceiling)
         except ModelError as exc:
-            result.skipped.append({"session": session.name, "reason": f"{'test' if ceiling else 'calibration'} part: {exc}"})
+            result.skipped.append(
+                {
+                    "session": session.name,
+                    "reason": f"{'test' if ceiling else 'calibration'} part: {exc}",
+                }
+            )
         else:
             result.add(evaluate(model, session, parts))
         if progress:
@@ -187,14 +248,20 @@ def recalibration_part(session: Session) -> tuple[Segment, Parts]:
     falls = np.flatnonzero(squeezes.grip[:-1] & ~squeezes.grip[1:]) + 1
     limit = int(RECALIBRATION_MAX_S * squeezes.sample_rate_hz)
     if len(falls) < RECALIBRATION_SQUEEZES or falls[RECALIBRATION_SQUEEZES - 1] > limit:
-        raise ModelError(f"{squeezes.name}: fewer than {RECALIBRATION_SQUEEZES} squeezes in its first {RECALIBRATION_MAX_S:g} s")
+        raise ModelError(
+            f"{squeezes.name}: fewer than {RECALIBRATION_SQUEEZES} squeezes in its first {RECALIBRATION_MAX_S:g} s"
+        )
     cut = int(falls[RECALIBRATION_SQUEEZES - 1])
     return _cut(squeezes, 0, cut), [*whole(session)[:-1], (cut, len(squeezes))]
 
 
 def cross_session(
-    sessions: list[Session], config: DetectorConfig, config_name: str, progress: Progress | None = None,
-    recalibrate: bool = False, adapt_l2: float = ADAPT_L2,
+    sessions: list[Session],
+    config: DetectorConfig,
+    config_name: str,
+    progress: Progress | None = None,
+    recalibrate: bool = False,
+    adapt_l2: float = ADAPT_L2,
 ) -> BenchResult:
     """Train on each participant's first session, test on the others (``recalibrate``: adapted first)."""
     result = BenchResult("recalibrated" if recalibrate else "cross-session", config_name)
@@ -205,13 +272,18 @@ def cross_session(
         own = sorted(own, key=lambda s: session_key(s.name))
         first, others = own[0], own[1:]
         if not others:
-            result.skipped.append({"session": first.name, "reason": "participant has a single session"})
+            result.skipped.append(
+                {"session": first.name, "reason": "participant has a single session"}
+            )
         else:
             try:
-                model = train(list(first.segments), config, sources=[first.name], cross_validate=False)
+                model = train(
+                    list(first.segments), config, sources=[first.name], cross_validate=False
+                )
             except ModelError as exc:
                 result.skipped.extend(
-                    {"session": s.name, "reason": f"training session {first.name}: {exc}"} for s in others
+                    {"session": s.name, "reason": f"training session {first.name}: {exc}"}
+                    for s in others
                 )
             else:
                 for s in others:
@@ -219,9 +291,17 @@ def cross_session(
                         tested, parts = model, whole(s)
                         if recalibrate:
                             calibration, parts = recalibration_part(s)
-                            tested = adapt(model, [calibration], adapt_l2, sources=[s.name], cross_validate=False)
+                            tested = adapt(
+                                model,
+                                [calibration],
+                                adapt_l2,
+                                sources=[s.name],
+                                cross_validate=False,
+                            )
                     except ModelError as exc:
-                        result.skipped.append({"session": s.name, "reason": f"recalibration: {exc}"})
+                        result.skipped.append(
+                            {"session": s.name, "reason": f"recalibration: {exc}"}
+                        )
                     else:
                         result.add(evaluate(tested, s, parts))
         if progress:
@@ -241,8 +321,11 @@ def run_protocol(
     if protocol == "within-session":
         return within_session(sessions, config, config_name, fraction, progress)
     if protocol in ("cross-session", "recalibrated"):
-        return cross_session(sessions, config, config_name, progress, recalibrate=protocol == "recalibrated")
+        return cross_session(
+            sessions, config, config_name, progress, recalibrate=protocol == "recalibrated"
+        )
     if protocol == CEILING:
         return within_session(sessions, config, config_name, fraction, progress, ceiling=True)
-    raise ValueError(f"unknown protocol {protocol!r}: choose one of {', '.join(PROTOCOLS + (CEILING,))}")
-
+    raise ValueError(
+        f"unknown protocol {protocol!r}: choose one of {', '.join(PROTOCOLS + (CEILING,))}"
+    )

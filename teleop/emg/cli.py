@@ -14,7 +14,7 @@ import threading
 import time
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 import zenoh
@@ -27,8 +27,12 @@ from common.zenoh_args import zenoh_command
 from services.emg import CONFIGS, DECISIONS, detector_config
 from teleop.emg.scoring import CEILING, PROTOCOLS
 
-emg_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, pretty_exceptions_enable=False,
-                      help="Grasp recognition from forearm sEMG: train, evaluate, bench, calibrate.")
+emg_app = typer.Typer(
+    no_args_is_help=True,
+    rich_markup_mode=None,
+    pretty_exceptions_enable=False,
+    help="Grasp recognition from forearm sEMG: train, evaluate, bench, calibrate.",
+)
 out = Console(width=None if sys.stdout.isatty() else 150)  # tables stay readable in logs and pipes
 err = Console(stderr=True)
 
@@ -36,19 +40,40 @@ Protocol = Enum("Protocol", {p: p for p in PROTOCOLS + (CEILING,)}, type=str)
 Decision = Enum("Decision", {d: d for d in DECISIONS}, type=str)
 Detector = Enum("Detector", {d: d for d in CONFIGS}, type=str)
 
-DataOpt = Annotated[list[Path], typer.Option(
-    "--data", metavar="SESSION_DIR", help="Session folder(s) with 0.txt and 7.txt (several may follow one --data).")]
-DetectorOpt = Annotated[Detector, typer.Option("--detector", help="Detector configuration (see docs/emg.md).")]
+DataOpt = Annotated[
+    list[Path],
+    typer.Option(
+        "--data",
+        metavar="SESSION_DIR",
+        help="Session folder(s) with 0.txt and 7.txt (several may follow one --data).",
+    ),
+]
+DetectorOpt = Annotated[
+    Detector, typer.Option("--detector", help="Detector configuration (see docs/emg.md).")
+]
 _EXTRA = {"allow_extra_args": True}  # lets `--data A B C` take several folders, as documented
-PlotOpt = Annotated[Optional[Path], typer.Option(
-    "--plot", metavar="DIR", help="Write pictures here: scores per session, and each session over time.")]
+PlotOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--plot",
+        metavar="DIR",
+        help="Write pictures here: scores per session, and each session over time.",
+    ),
+]
 #: With bench --plot: timelines of this many of the lowest-scoring within-session sessions.
 PLOTTED_SESSIONS = 4
 
 
 def _progress() -> Progress:
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TextColumn("{task.fields[item]}"), TimeElapsedColumn(), console=err, transient=True)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[item]}"),
+        TimeElapsedColumn(),
+        console=err,
+        transient=True,
+    )
 
 
 def _load_sessions(folders: list[Path], skipped: list[dict] | None = None):
@@ -80,40 +105,87 @@ def _session_dirs(ctx: typer.Context, data: list[Path]) -> list[Path]:
 
 
 def _fmt(value: float | None, spec: str) -> str:
-    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, spec)
+    return (
+        "-"
+        if value is None or (isinstance(value, float) and math.isnan(value))
+        else format(value, spec)
+    )
 
 
 def _summary_table(title: str, rows: list[tuple[str, str, str, dict]]) -> Table:
     """One row per run and split (dev: development participants, eval: evaluation participants)."""
-    table = Table(title=title, caption="BA balanced accuracy; FCR false-close rate; FA/min false activations (closing "
-                  "decisions) per minute at rest, median/p90 over sessions; latency: onset latency (ms), median over "
-                  "sessions/p90 over onsets; unscored: blocks not scored/blocks; by prompts: sessions whose muscle envelope does "
-                  "not separate squeeze from rest, scored by the prompts; switches: decision toggles/label changes")
-    for col in ("protocol", "detector", "split", "tested", "med BA", "p10 BA", "med FCR", "FA/min", "latency",
-                "unscored", "by prompts", "missed", "switches", "skipped"):
-        table.add_column(col, justify="left" if col in ("protocol", "detector", "split") else "right", no_wrap=True)
+    table = Table(
+        title=title,
+        caption="BA balanced accuracy; FCR false-close rate; FA/min false activations (closing "
+        "decisions) per minute at rest, median/p90 over sessions; latency: onset latency (ms), median over "
+        "sessions/p90 over onsets; unscored: blocks not scored/blocks; by prompts: sessions whose muscle envelope does "
+        "not separate squeeze from rest, scored by the prompts; switches: decision toggles/label changes",
+    )
+    for col in (
+        "protocol",
+        "detector",
+        "split",
+        "tested",
+        "med BA",
+        "p10 BA",
+        "med FCR",
+        "FA/min",
+        "latency",
+        "unscored",
+        "by prompts",
+        "missed",
+        "switches",
+        "skipped",
+    ):
+        table.add_column(
+            col,
+            justify="left" if col in ("protocol", "detector", "split") else "right",
+            no_wrap=True,
+        )
     for protocol, name, split, s in rows:
-        table.add_row(protocol, name, split[:4] if split == "evaluation" else split[:3], str(s["tested"]),
-                      _fmt(s["median_balanced_accuracy"], ".4f"), _fmt(s["p10_balanced_accuracy"], ".4f"),
-                      _fmt(s["median_false_close_rate"], ".4f"),
-                      f"{_fmt(s['false_activations_per_min'], '.2f')}/{_fmt(s['false_activations_per_min_p90'], '.2f')}",
-                      f"{_fmt(s['median_onset_latency_ms'], '.0f')}/{_fmt(s['p90_onset_latency_ms'], '.0f')}",
-                      f"{s['unscorable_blocks']}/{s['blocks']}", str(s["labelled_by_prompts"]),
-                      f"{s['missed_onsets']}/{s['onsets']}",
-                      f"{s['decision_switches']}/{s['label_switches']}", str(len(s["skipped"])))
+        table.add_row(
+            protocol,
+            name,
+            split[:4] if split == "evaluation" else split[:3],
+            str(s["tested"]),
+            _fmt(s["median_balanced_accuracy"], ".4f"),
+            _fmt(s["p10_balanced_accuracy"], ".4f"),
+            _fmt(s["median_false_close_rate"], ".4f"),
+            f"{_fmt(s['false_activations_per_min'], '.2f')}/{_fmt(s['false_activations_per_min_p90'], '.2f')}",
+            f"{_fmt(s['median_onset_latency_ms'], '.0f')}/{_fmt(s['p90_onset_latency_ms'], '.0f')}",
+            f"{s['unscorable_blocks']}/{s['blocks']}",
+            str(s["labelled_by_prompts"]),
+            f"{s['missed_onsets']}/{s['onsets']}",
+            f"{s['decision_switches']}/{s['label_switches']}",
+            str(len(s["skipped"])),
+        )
     return table
 
 
 def _sessions_table(title: str, scores) -> Table:
     table = Table(title=title)
-    for col in ("session", "balanced accuracy", "false-close rate", "FA/min", "onset latency [ms]", "unscorable",
-                "missed onsets", "switches"):
+    for col in (
+        "session",
+        "balanced accuracy",
+        "false-close rate",
+        "FA/min",
+        "onset latency [ms]",
+        "unscorable",
+        "missed onsets",
+        "switches",
+    ):
         table.add_column(col, justify="left" if col == "session" else "right")
     for s in scores:
-        table.add_row(s.session, _fmt(s.balanced_accuracy, ".4f"), _fmt(s.false_close_rate, ".4f"),
-                      _fmt(s.false_activations_per_min, ".2f"), _fmt(s.onset_latency_ms, ".1f"),
-                      f"{s.unscorable_blocks}/{s.blocks}", f"{s.missed_onsets}/{s.onsets}",
-                      f"{s.decision_switches}/{s.label_switches}")
+        table.add_row(
+            s.session,
+            _fmt(s.balanced_accuracy, ".4f"),
+            _fmt(s.false_close_rate, ".4f"),
+            _fmt(s.false_activations_per_min, ".2f"),
+            _fmt(s.onset_latency_ms, ".1f"),
+            f"{s.unscorable_blocks}/{s.blocks}",
+            f"{s.missed_onsets}/{s.onsets}",
+            f"{s.decision_switches}/{s.label_switches}",
+        )
     return table
 
 
@@ -121,9 +193,18 @@ def _sessions_table(title: str, scores) -> Table:
 def train(
     ctx: typer.Context,
     data: DataOpt,
-    out_path: Annotated[Path, typer.Option("--out", metavar="MODEL", help="Where to write the skops model.")],
-    calibration_fraction: Annotated[float, typer.Option(
-        "--calibration-fraction", min=0.01, max=1.0, help="Train on the first F (time order) of every file.")] = 1.0,
+    out_path: Annotated[
+        Path, typer.Option("--out", metavar="MODEL", help="Where to write the skops model.")
+    ],
+    calibration_fraction: Annotated[
+        float,
+        typer.Option(
+            "--calibration-fraction",
+            min=0.01,
+            max=1.0,
+            help="Train on the first F (time order) of every file.",
+        ),
+    ] = 1.0,
     detector: DetectorOpt = Detector("paper"),
 ) -> None:
     """Train a grasp model on labelled session folders and save it with skops."""
@@ -131,20 +212,30 @@ def train(
     from services.emg import train as fit
 
     sessions = _load_sessions(_session_dirs(ctx, data))
-    segments = [seg for s in sessions for seg in (s.split(calibration_fraction)[0] if calibration_fraction < 1 else s.segments)]
+    segments = [
+        seg
+        for s in sessions
+        for seg in (s.split(calibration_fraction)[0] if calibration_fraction < 1 else s.segments)
+    ]
     try:
         with err.status("training"):
-            model = fit(segments, detector_config(detector.value), sources=[s.name for s in sessions])
+            model = fit(
+                segments, detector_config(detector.value), sources=[s.name for s in sessions]
+            )
     except ModelError as exc:
         raise typer.BadParameter(str(exc), param_hint="--data") from exc
     save(model, out_path)
     m = model.metadata
     cv = m["cv_balanced_accuracy"]
-    out.print(f"model: {out_path} ({detector.value}: window {m['window']}, hop {m['hop']}, {m['sample_rate_hz']:g} Hz, "
-              f"{len(m['feature_names'])} features, decision {m['decision']})")
-    out.print(f"trained on {m['training']['duration_s']:.1f} s of {len(sessions)} session(s): "
-              f"{m['training']['windows']['rest']} rest + {m['training']['windows']['fist']} fist windows; "
-              f"cross-validated balanced accuracy {_fmt(cv, '.4f')} ({m['cv_folds']} block folds)")
+    out.print(
+        f"model: {out_path} ({detector.value}: window {m['window']}, hop {m['hop']}, {m['sample_rate_hz']:g} Hz, "
+        f"{len(m['feature_names'])} features, decision {m['decision']})"
+    )
+    out.print(
+        f"trained on {m['training']['duration_s']:.1f} s of {len(sessions)} session(s): "
+        f"{m['training']['windows']['rest']} rest + {m['training']['windows']['fist']} fist windows; "
+        f"cross-validated balanced accuracy {_fmt(cv, '.4f')} ({m['cv_folds']} block folds)"
+    )
 
 
 @emg_app.command(context_settings=_EXTRA)
@@ -152,18 +243,23 @@ def evaluate(
     ctx: typer.Context,
     model_path: Annotated[Path, typer.Option("--model", metavar="MODEL", help="skops model file.")],
     data: DataOpt,
-    decision: Annotated[Optional[Decision], typer.Option("--decision", help="Override the model's decision rule.")] = None,
+    decision: Annotated[
+        Decision | None, typer.Option("--decision", help="Override the model's decision rule.")
+    ] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
     plot: PlotOpt = None,
 ) -> None:
     """Score a saved model on whole session folders (scoring as in the bench: aligned, and by the prompts)."""
     from services.emg import ModelError, StreamSpec, load
-    from teleop.emg.bench import evaluate as score, summarise
+    from teleop.emg.bench import evaluate as score
+    from teleop.emg.bench import summarise
     from teleop.emg.scoring import session_labels
 
     sessions = _load_sessions(_session_dirs(ctx, data))
     try:
-        model = load(model_path, expect=StreamSpec(sample_rate_hz=sessions[0].segments[0].sample_rate_hz))
+        model = load(
+            model_path, expect=StreamSpec(sample_rate_hz=sessions[0].segments[0].sample_rate_hz)
+        )
     except ModelError as exc:
         raise typer.BadParameter(str(exc), param_hint="--model") from exc
     scores = []
@@ -178,31 +274,85 @@ def evaluate(
 
         plot.mkdir(parents=True, exist_ok=True)
         for s in sessions:
-            path = plot_timeline(f"{model_path.name} on {s.name}", list(s.segments), model, plot / f"emg_{s.name}.png",
-                                 decision.value if decision else None, session_labels(list(s.segments), "aligned"))
+            path = plot_timeline(
+                f"{model_path.name} on {s.name}",
+                list(s.segments),
+                model,
+                plot / f"emg_{s.name}.png",
+                decision.value if decision else None,
+                session_labels(list(s.segments), "aligned"),
+            )
             err.print(f"plot: {path}")
     aligned, prompt = [sc["aligned"] for sc in scores], [sc["prompt"] for sc in scores]
-    summary = summarise(aligned) | {"skipped": [], "prompt_aligned": summarise(prompt) | {"skipped": []}}
+    summary = summarise(aligned) | {
+        "skipped": [],
+        "prompt_aligned": summarise(prompt) | {"skipped": []},
+    }
     if json_out:
-        print(json.dumps(summary | {"model": str(model_path), "sessions": [
-            a.to_dict() | {"prompt_aligned": p.to_dict()} for a, p in zip(aligned, prompt)]}, indent=2))
+        print(
+            json.dumps(
+                summary
+                | {
+                    "model": str(model_path),
+                    "sessions": [
+                        a.to_dict() | {"prompt_aligned": p.to_dict()}
+                        for a, p in zip(aligned, prompt)
+                    ],
+                },
+                indent=2,
+            )
+        )
         return
-    out.print(_sessions_table(f"{model_path.name} on {len(scores)} session(s), against the muscle", aligned))
-    out.print(_summary_table("summary", [("evaluate", model_path.name, "aligned", summary),
-                                         ("evaluate", model_path.name, "prompt", summary["prompt_aligned"])]))
+    out.print(
+        _sessions_table(
+            f"{model_path.name} on {len(scores)} session(s), against the muscle", aligned
+        )
+    )
+    out.print(
+        _summary_table(
+            "summary",
+            [
+                ("evaluate", model_path.name, "aligned", summary),
+                ("evaluate", model_path.name, "prompt", summary["prompt_aligned"]),
+            ],
+        )
+    )
 
 
 @emg_app.command()
 def bench(
-    data: Annotated[Path, typer.Option("--data", metavar="ROOT", help="Folder holding session folders (searched recursively).")],
-    protocol: Annotated[Optional[list[Protocol]], typer.Option(
-        "--protocol", help="within-session, cross-session or recalibrated (repeatable; default all three); "
-        "within-session-ceiling: diagnostic, the within-session test parts scored by a model fitted on them.")] = None,
-    detector: Annotated[Optional[list[Detector]], typer.Option(
-        "--detector", help="Configuration(s) to run (repeatable; default: paper, then robust).")] = None,
-    calibration_fraction: Annotated[float, typer.Option(
-        "--calibration-fraction", min=0.01, max=0.99, help="Within-session: calibrate on the first F of every file.")] = 0.4,
-    json_out: Annotated[bool, typer.Option("--json", help="Print JSON: one object per run (a list if several).")] = False,
+    data: Annotated[
+        Path,
+        typer.Option(
+            "--data", metavar="ROOT", help="Folder holding session folders (searched recursively)."
+        ),
+    ],
+    protocol: Annotated[
+        list[Protocol] | None,
+        typer.Option(
+            "--protocol",
+            help="within-session, cross-session or recalibrated (repeatable; default all three); "
+            "within-session-ceiling: diagnostic, the within-session test parts scored by a model fitted on them.",
+        ),
+    ] = None,
+    detector: Annotated[
+        list[Detector] | None,
+        typer.Option(
+            "--detector", help="Configuration(s) to run (repeatable; default: paper, then robust)."
+        ),
+    ] = None,
+    calibration_fraction: Annotated[
+        float,
+        typer.Option(
+            "--calibration-fraction",
+            min=0.01,
+            max=0.99,
+            help="Within-session: calibrate on the first F of every file.",
+        ),
+    ] = 0.4,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print JSON: one object per run (a list if several).")
+    ] = False,
     plot: PlotOpt = None,
 ) -> None:
     """Benchmark configurations on every participant under ROOT, scored against the muscle.
@@ -228,8 +378,14 @@ def bench(
         for prot in protocols:
             for name in detectors:
                 task = progress.add_task(f"{prot} {name}", total=len(sessions), item="")
-                result = run_protocol(prot, sessions, detector_config(name), name, calibration_fraction,
-                                      progress=lambda item, t=task: progress.update(t, advance=1, item=item))
+                result = run_protocol(
+                    prot,
+                    sessions,
+                    detector_config(name),
+                    name,
+                    calibration_fraction,
+                    progress=lambda item, t=task: progress.update(t, advance=1, item=item),
+                )
                 result.skipped[:0] = not_loaded
                 results.append(result)
     if plot:
@@ -238,9 +394,20 @@ def bench(
         dicts = [r.to_dict() for r in results]
         print(json.dumps(dicts[0] if len(dicts) == 1 else dicts, indent=2))
         return
-    for scoring, label in (("aligned", "against the muscle (the goals: evaluation)"), ("prompt", "against the prompts")):
-        rows = [(r.protocol, r.config, split, r.summary(split, scoring)) for r in results for split in SPLITS]
-        out.print(_summary_table(f"Grasp recognition on {len(sessions)} sessions under {data}, {label}", rows))
+    for scoring, label in (
+        ("aligned", "against the muscle (the goals: evaluation)"),
+        ("prompt", "against the prompts"),
+    ):
+        rows = [
+            (r.protocol, r.config, split, r.summary(split, scoring))
+            for r in results
+            for split in SPLITS
+        ]
+        out.print(
+            _summary_table(
+                f"Grasp recognition on {len(sessions)} sessions under {data}, {label}", rows
+            )
+        )
     for r in results:
         for s in r.skipped:
             out.print(f"[yellow]skipped[/] {r.protocol}/{r.config} {s['session']}: {s['reason']}")
@@ -262,9 +429,14 @@ def _plot_bench(folder: Path, results: list, sessions: list, fraction: float) ->
     for score in sorted(run.sessions(None), key=lambda s: s.balanced_accuracy)[:PLOTTED_SESSIONS]:
         session = by_name[score.session]
         model, test, parts = within_session_model(session, detector_config(run.config), fraction)
-        labels = [lb.part(a, b) for lb, (a, b) in zip(session_labels(list(session.segments), "aligned"), parts)]
+        labels = [
+            lb.part(a, b)
+            for lb, (a, b) in zip(session_labels(list(session.segments), "aligned"), parts)
+        ]
         title = f"within-session, {run.config}: {score.session} test part (BA {score.balanced_accuracy:.3f} against the muscle)"
-        err.print(f"plot: {plot_timeline(title, test, model, folder / f'emg_within_{score.session}.png', labels=labels)}")
+        err.print(
+            f"plot: {plot_timeline(title, test, model, folder / f'emg_within_{score.session}.png', labels=labels)}"
+        )
 
 
 @emg_app.command()
@@ -272,17 +444,36 @@ def _plot_bench(folder: Path, results: list, sessions: list, fraction: float) ->
 def calibrate(
     zconf: zenoh.Config,
     session: SessionOpt = DEFAULT,
-    out_path: Annotated[Optional[Path], typer.Option("--out", metavar="MODEL", help="Also save the model here.")] = None,
+    out_path: Annotated[
+        Path | None, typer.Option("--out", metavar="MODEL", help="Also save the model here.")
+    ] = None,
     detector: DetectorOpt = Detector("paper"),
     relax_s: Annotated[float, typer.Option(min=1.0, help="Length of each relax prompt [s].")] = 5.0,
-    squeeze_s: Annotated[float, typer.Option(min=1.0, help="Length of each squeeze prompt [s].")] = 5.0,
+    squeeze_s: Annotated[
+        float, typer.Option(min=1.0, help="Length of each squeeze prompt [s].")
+    ] = 5.0,
     repeats: Annotated[int, typer.Option(min=1, help="Relax/squeeze pairs.")] = 2,
-    sample_rate: Annotated[float, typer.Option("--sample-rate", help="Expected EMG sample rate [Hz].")] = 200.0,
-    min_cv: Annotated[float, typer.Option(
-        "--min-cv", min=0.0, max=1.0, help="Hand over the model only if its cross-validated balanced accuracy reaches this.")] = 0.9,
-    adapt_from: Annotated[Optional[Path], typer.Option(
-        "--adapt", metavar="MODEL", help="Adapt this model (of an earlier wearing) to the recording instead of training "
-        "a new one (--detector is then the model's).")] = None,
+    sample_rate: Annotated[
+        float, typer.Option("--sample-rate", help="Expected EMG sample rate [Hz].")
+    ] = 200.0,
+    min_cv: Annotated[
+        float,
+        typer.Option(
+            "--min-cv",
+            min=0.0,
+            max=1.0,
+            help="Hand over the model only if its cross-validated balanced accuracy reaches this.",
+        ),
+    ] = 0.9,
+    adapt_from: Annotated[
+        Path | None,
+        typer.Option(
+            "--adapt",
+            metavar="MODEL",
+            help="Adapt this model (of an earlier wearing) to the recording instead of training "
+            "a new one (--detector is then the model's).",
+        ),
+    ] = None,
 ) -> None:
     """Record from the EMG stream while prompting relax/squeeze, train (or adapt a model), hand it to the emg service."""
     import numpy as np
@@ -290,8 +481,18 @@ def calibrate(
     from common.bus import Bus
     from schemas.keys import SessionKeys
     from schemas.messages import EmgFrame, EmgModel, ServiceStats
-    from services.emg import (ModelError, StreamSpec, adapt, dumps, label_by_schedule, load, prompt_schedule,
-                              sample_times_ns, save, train as fit)
+    from services.emg import (
+        ModelError,
+        StreamSpec,
+        adapt,
+        dumps,
+        label_by_schedule,
+        load,
+        prompt_schedule,
+        sample_times_ns,
+        save,
+    )
+    from services.emg import train as fit
 
     earlier = None
     if adapt_from is not None:
@@ -311,7 +512,9 @@ def calibrate(
             return
         samples = np.asarray(frame.samples, dtype=np.float64)
         with lock:
-            chunks.append((samples, sample_times_ns(frame.source_ts_ns, len(samples), frame.sample_rate_hz)))
+            chunks.append(
+                (samples, sample_times_ns(frame.source_ts_ns, len(samples), frame.sample_rate_hz))
+            )
         first_frame.set()
 
     def on_stats(stats: ServiceStats, _key: str) -> None:
@@ -334,7 +537,11 @@ def calibrate(
                 if current is None:
                     status.update(f"get ready... {(prompts[0].start_ns - now) / 1e9:.1f} s")
                 else:
-                    word = "[bold green]RELAX[/]" if current.label == "rest" else "[bold red]SQUEEZE[/]"
+                    word = (
+                        "[bold green]RELAX[/]"
+                        if current.label == "rest"
+                        else "[bold red]SQUEEZE[/]"
+                    )
                     status.update(f"{word}  {(current.end_ns - now) / 1e9:.1f} s")
                 time.sleep(0.05)
         time.sleep(0.2)  # the last frames are still on their way
@@ -343,28 +550,43 @@ def calibrate(
             stamps = np.concatenate([c[1] for c in chunks])
         segment = label_by_schedule(samples, stamps, prompts, sample_rate)
         try:
-            model = (adapt(earlier, [segment], sources=["live calibration"]) if earlier is not None
-                     else fit([segment], detector_config(detector.value), sources=["live calibration"]))
+            model = (
+                adapt(earlier, [segment], sources=["live calibration"])
+                if earlier is not None
+                else fit([segment], detector_config(detector.value), sources=["live calibration"])
+            )
             model.check_stream(StreamSpec(sample_rate_hz=sample_rate))
         except ModelError as exc:
             err.print(f"[red]calibration failed: {exc}[/]")
             raise typer.Exit(1) from exc
         cv = model.metadata["cv_balanced_accuracy"]
         how = f"adapted {adapt_from.name}" if earlier is not None else "trained"
-        out.print(f"recorded {segment.duration_s:.1f} s, {how}; cross-validated balanced accuracy {_fmt(cv, '.3f')}")
+        out.print(
+            f"recorded {segment.duration_s:.1f} s, {how}; cross-validated balanced accuracy {_fmt(cv, '.3f')}"
+        )
         if cv is not None and cv < min_cv:
-            err.print(f"[red]calibration too poor (cv {cv:.3f} < --min-cv {min_cv}): the running model is kept; "
-                      "try again, relaxing fully and squeezing firmly on the prompts[/]")
+            err.print(
+                f"[red]calibration too poor (cv {cv:.3f} < --min-cv {min_cv}): the running model is kept; "
+                "try again, relaxing fully and squeezing firmly on the prompts[/]"
+            )
             raise typer.Exit(1)
         if out_path:
             save(model, out_path)
             out.print(f"saved {out_path}")
         with lock:
             before = accepted[-1] if accepted else None
-        model_pub.put(EmgModel(session=session, seq=0, source_ts_ns=time.time_ns(),
-                               skops_b64=base64.b64encode(dumps(model)).decode()))
+        model_pub.put(
+            EmgModel(
+                session=session,
+                seq=0,
+                source_ts_ns=time.time_ns(),
+                skops_b64=base64.b64encode(dumps(model)).decode(),
+            )
+        )
         if before is None:
-            err.print(f"[yellow]published the model on {keys.emg_model}, but no emg service reports on {keys.stats('emg')}[/]")
+            err.print(
+                f"[yellow]published the model on {keys.emg_model}, but no emg service reports on {keys.stats('emg')}[/]"
+            )
             return
         deadline = time.monotonic() + 3.0
         while time.monotonic() < deadline:
@@ -373,4 +595,6 @@ def calibrate(
                     out.print("the emg service switched to the new model")
                     return
             time.sleep(0.1)
-        err.print("[yellow]published the model, but the emg service did not report accepting it within 3 s[/]")
+        err.print(
+            "[yellow]published the model, but the emg service did not report accepting it within 3 s[/]"
+        )

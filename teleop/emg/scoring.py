@@ -60,12 +60,32 @@ SUSTAIN_SHARE = 1.0
 MIN_CONTRAST = 1.5
 ONSET_SMOOTH_S = 0.05
 REACTION_S = 1.5
-__all__ = ["ALIGNED_SETTLE_S", "CEILING", "FIST", "PROTOCOLS", "REST", "SCORINGS", "SETTLE_S", "UNSCORED", "Labels",
-           "Onset", "SessionScore", "activation", "aligned_labels", "onsets", "prompt_labels", "score_session",
-           "session_labels", "session_levels", "window_targets"]
+__all__ = [
+    "ALIGNED_SETTLE_S",
+    "CEILING",
+    "FIST",
+    "PROTOCOLS",
+    "REST",
+    "SCORINGS",
+    "SETTLE_S",
+    "UNSCORED",
+    "Labels",
+    "Onset",
+    "SessionScore",
+    "activation",
+    "aligned_labels",
+    "onsets",
+    "prompt_labels",
+    "score_session",
+    "session_labels",
+    "session_levels",
+    "window_targets",
+]
 
 
-def activation(emg: np.ndarray, sample_rate_hz: float, smooth_s: float = ONSET_SMOOTH_S) -> np.ndarray:
+def activation(
+    emg: np.ndarray, sample_rate_hz: float, smooth_s: float = ONSET_SMOOTH_S
+) -> np.ndarray:
     """Mean |x| over channels, trailing mean over ``smooth_s`` (shorter at the very start)."""
     level = np.abs(emg.astype(np.float64)).mean(axis=1)
     n = max(1, int(round(smooth_s * sample_rate_hz)))
@@ -97,7 +117,9 @@ class Labels:
     rises: np.ndarray
     rise_ends: np.ndarray
     settle: int
-    since_change: np.ndarray = field(default=None)  # computed from grip unless given (kept by part())
+    since_change: np.ndarray = field(
+        default=None
+    )  # computed from grip unless given (kept by part())
     labelled_by: str = "prompts"  # or "muscle"
 
     def __post_init__(self) -> None:
@@ -108,14 +130,22 @@ class Labels:
     def __len__(self) -> int:
         return len(self.grip)
 
-    def part(self, start: int, stop: int | None = None) -> "Labels":
+    def part(self, start: int, stop: int | None = None) -> Labels:
         """The labels of samples [start, stop), as :meth:`Segment.split` cuts them."""
         stop = len(self) if stop is None else stop
         keep = (self.rises >= start) & (self.rises < stop)
         rows = slice(start, stop)
-        return Labels(self.grip[rows], self.usable[rows], self.block[rows], self.unscorable,
-                      self.rises[keep] - start, np.minimum(self.rise_ends[keep], stop) - start, self.settle,
-                      self.since_change[rows], self.labelled_by)
+        return Labels(
+            self.grip[rows],
+            self.usable[rows],
+            self.block[rows],
+            self.unscorable,
+            self.rises[keep] - start,
+            np.minimum(self.rise_ends[keep], stop) - start,
+            self.settle,
+            self.since_change[rows],
+            self.labelled_by,
+        )
 
     @property
     def blocks(self) -> int:
@@ -131,7 +161,12 @@ class Labels:
 
     def rest_time(self) -> np.ndarray:
         """Samples where a closing decision is a false activation (see the module docstring)."""
-        return self.usable & ~self.grip & (self.since_change >= self.settle) & (self._until_change > self.settle)
+        return (
+            self.usable
+            & ~self.grip
+            & (self.since_change >= self.settle)
+            & (self._until_change > self.settle)
+        )
 
 
 def prompt_labels(segment: Segment, settle_s: float = SETTLE_S) -> Labels:
@@ -144,11 +179,21 @@ def prompt_labels(segment: Segment, settle_s: float = SETTLE_S) -> Labels:
     rises = changes[grip[changes]]
     falls = changes[~grip[changes]]
     ends = np.array([next((f for f in falls if f > r), len(grip)) for r in rises], dtype=np.int64)
-    return Labels(grip, np.ones(len(grip), bool), block, frozenset(), rises, ends,
-                  int(round(settle_s * segment.sample_rate_hz)), segment.since_change)
+    return Labels(
+        grip,
+        np.ones(len(grip), bool),
+        block,
+        frozenset(),
+        rises,
+        ends,
+        int(round(settle_s * segment.sample_rate_hz)),
+        segment.since_change,
+    )
 
 
-def _crossing(level: np.ndarray, midpoint: float, rising: bool, change: int, lo: int, hi: int, sustain: int) -> int | None:
+def _crossing(
+    level: np.ndarray, midpoint: float, rising: bool, change: int, lo: int, hi: int, sustain: int
+) -> int | None:
     """The sample in [lo, hi) nearest to ``change`` where ``level`` crosses ``midpoint`` in the
     given direction and then stays on the new side for ``SUSTAIN_SHARE`` of the next ``sustain``
     samples (a flicker across the midpoint is no change); None if there is none."""
@@ -161,8 +206,14 @@ def _crossing(level: np.ndarray, midpoint: float, rising: bool, change: int, lo:
     return int(starts[np.argmin(np.abs(starts - change))]) if len(starts) else None
 
 
-def aligned_labels(segment: Segment, level: np.ndarray, midpoint: float, settle_s: float = ALIGNED_SETTLE_S,
-                   search_s: float = ALIGN_SEARCH_S, sustain_s: float = SUSTAIN_S) -> Labels:
+def aligned_labels(
+    segment: Segment,
+    level: np.ndarray,
+    midpoint: float,
+    settle_s: float = ALIGNED_SETTLE_S,
+    search_s: float = ALIGN_SEARCH_S,
+    sustain_s: float = SUSTAIN_S,
+) -> Labels:
     """Labels that change where the muscle does (see the module docstring)."""
     grip, n, rate = segment.grip, len(segment), segment.sample_rate_hz
     changes = np.flatnonzero(grip[1:] != grip[:-1]) + 1
@@ -187,11 +238,21 @@ def aligned_labels(segment: Segment, level: np.ndarray, midpoint: float, settle_
         usable[start:stop] = ok
         if not ok:
             unscorable.add(i)
-    rises = [(aligned[i], aligned[i + 1] if aligned[i + 1] is not None else bounds[i + 1])
-             for i in range(1, len(bounds) - 1) if grip[bounds[i]] and aligned[i] is not None]
-    return Labels(new_grip, usable, block, frozenset(unscorable),
-                  np.array([r for r, _ in rises], dtype=np.int64), np.array([e for _, e in rises], dtype=np.int64),
-                  int(round(settle_s * rate)), labelled_by="muscle")
+    rises = [
+        (aligned[i], aligned[i + 1] if aligned[i + 1] is not None else bounds[i + 1])
+        for i in range(1, len(bounds) - 1)
+        if grip[bounds[i]] and aligned[i] is not None
+    ]
+    return Labels(
+        new_grip,
+        usable,
+        block,
+        frozenset(unscorable),
+        np.array([r for r, _ in rises], dtype=np.int64),
+        np.array([e for _, e in rises], dtype=np.int64),
+        int(round(settle_s * rate)),
+        labelled_by="muscle",
+    )
 
 
 def _levels(segments: list[Segment]) -> tuple[list[np.ndarray], float, float]:
@@ -221,7 +282,9 @@ def session_labels(segments: list[Segment], scoring: str) -> list[Labels]:
     return [aligned_labels(s, lv, midpoint) for s, lv in zip(segments, levels)]
 
 
-def window_targets(segment: Segment, config: FeatureConfig, labels: Labels | None = None) -> np.ndarray:
+def window_targets(
+    segment: Segment, config: FeatureConfig, labels: Labels | None = None
+) -> np.ndarray:
     """Per window of ``segment``: FIST, REST or UNSCORED (by its prompts unless ``labels``)."""
     return (labels or prompt_labels(segment)).window_targets(config)
 
@@ -233,8 +296,14 @@ class Onset:
     latency_ms: float | None  # None: no onset, or no closed decision before the block ends
 
 
-def onsets(labels: Labels, level: np.ndarray, closed: np.ndarray, config: FeatureConfig, midpoint: float,
-           sample_rate_hz: float) -> list[Onset]:
+def onsets(
+    labels: Labels,
+    level: np.ndarray,
+    closed: np.ndarray,
+    config: FeatureConfig,
+    midpoint: float,
+    sample_rate_hz: float,
+) -> list[Onset]:
     """Onset latency of every rest-to-fist change of ``labels`` (``closed``: per-window decisions)."""
     closed_at = window_ends(len(labels), config)[np.asarray(closed, dtype=bool)]
     out = []
@@ -283,8 +352,12 @@ def _share(flags: np.ndarray) -> float | None:
 
 
 def score_session(
-    name: str, segments: list[Segment], closed: list[np.ndarray], config: FeatureConfig,
-    labels: list[Labels] | None = None, midpoint: float | None = None,
+    name: str,
+    segments: list[Segment],
+    closed: list[np.ndarray],
+    config: FeatureConfig,
+    labels: list[Labels] | None = None,
+    midpoint: float | None = None,
 ) -> SessionScore:
     """Score per-window decisions (``closed[i]`` for ``segments[i]``) of one session against
     ``labels`` (default: the segments' prompts); ``midpoint``: the session's muscle midpoint
@@ -296,15 +369,21 @@ def score_session(
     t = np.concatenate(targets)
     d = np.concatenate([np.asarray(c, dtype=bool) for c in closed])
     rest, fist = t == REST, t == FIST
-    soon = np.concatenate([  # window starts less than REACTION_S after a label change
-        lb.since_change[np.arange(len(tg)) * config.hop] < round(REACTION_S * s.sample_rate_hz)
-        for s, lb, tg in zip(segments, labels, targets)
-    ])
+    soon = np.concatenate(
+        [  # window starts less than REACTION_S after a label change
+            lb.since_change[np.arange(len(tg)) * config.hop] < round(REACTION_S * s.sample_rate_hz)
+            for s, lb, tg in zip(segments, labels, targets)
+        ]
+    )
     scored, wrong = rest | fist, d != fist
     recalls = [np.mean(~d[rest])] if rest.any() else []
     recalls += [np.mean(d[fist])] if fist.any() else []
-    found = [o for s, lb, lv, c in zip(segments, labels, levels, closed)
-             for o in onsets(lb, lv, c, config, midpoint, s.sample_rate_hz) if o.onset is not None]
+    found = [
+        o
+        for s, lb, lv, c in zip(segments, labels, levels, closed)
+        for o in onsets(lb, lv, c, config, midpoint, s.sample_rate_hz)
+        if o.onset is not None
+    ]
     latencies = [o.latency_ms for o in found if o.latency_ms is not None]
     activations, rest_samples, rest_minutes = 0, 0, 0.0
     for s, lb, c in zip(segments, labels, closed):
@@ -329,7 +408,9 @@ def score_session(
         unscorable_blocks=sum(lb.unscorable_blocks for lb in labels),
         onsets=len(found),
         missed_onsets=sum(o.latency_ms is None for o in found),
-        decision_switches=sum(int(np.count_nonzero(np.diff(np.asarray(c, dtype=np.int8)))) for c in closed),
+        decision_switches=sum(
+            int(np.count_nonzero(np.diff(np.asarray(c, dtype=np.int8)))) for c in closed
+        ),
         label_switches=sum(int(np.count_nonzero(lb.grip[1:] != lb.grip[:-1])) for lb in labels),
         reaction_error_rate=_share(wrong[scored & soon]),
         steady_error_rate=_share(wrong[scored & ~soon]),

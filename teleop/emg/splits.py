@@ -12,7 +12,8 @@ from __future__ import annotations
 from common.myo_readings import session_key
 
 DEVELOPMENT_PARTICIPANTS = frozenset(
-    {"10000", "12548", "22222", "40052", "45678", "51425", "64917", "75489", "78945", "99998"})
+    {"10000", "12548", "22222", "40052", "45678", "51425", "64917", "75489", "78945", "99998"}
+)
 SPLITS = ("development", "evaluation")
 
 

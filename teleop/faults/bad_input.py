@@ -24,15 +24,23 @@ from teleop.up import PIPELINE
 
 #: Who subscribes to what (key suffix after teleop/<s>/ -> services), for the expected counts.
 SUBSCRIBERS: dict[str, tuple[str, ...]] = {
-    "imu/upper": ("kinematics",), "imu/forearm": ("kinematics",), "emg/raw": ("emg",), "emg/model": ("emg",),
-    "grip": ("sync",), "arm/increment": ("sync",), "robot/state": ("sync",), "robot/target": ("robot",),
+    "imu/upper": ("kinematics",),
+    "imu/forearm": ("kinematics",),
+    "emg/raw": ("emg",),
+    "emg/model": ("emg",),
+    "grip": ("sync",),
+    "arm/increment": ("sync",),
+    "robot/state": ("sync",),
+    "robot/target": ("robot",),
     "cmd": ("sync", "robot", "kinematics"),
 }
 #: Stale messages are valid JSON: the service's own bookkeeping counts them (counter per key).
-STALE_COUNTERS = {"imu/upper": ("kinematics", "dropped_stale_upper"),
-                  "imu/forearm": ("kinematics", "dropped_stale_forearm"),
-                  "arm/increment": ("sync", "increments_out_of_order"),
-                  "emg/raw": ("emg", "dropped_stale")}
+STALE_COUNTERS = {
+    "imu/upper": ("kinematics", "dropped_stale_upper"),
+    "imu/forearm": ("kinematics", "dropped_stale_forearm"),
+    "arm/increment": ("sync", "increments_out_of_order"),
+    "emg/raw": ("emg", "dropped_stale"),
+}
 #: How long the services' counters may take to show every payload [s].
 COUNT_TIMEOUT_S = 5.0
 #: The robot must stay within this while the garbage flows [m].
@@ -46,7 +54,13 @@ WATCH_S = 0.5
 
 
 def _header(session: str, seq: int, ts_ns: int) -> dict:
-    return {"schema_version": 1, "session": session, "seq": seq, "source_ts_ns": ts_ns, "publish_ts_ns": 0}
+    return {
+        "schema_version": 1,
+        "session": session,
+        "seq": seq,
+        "source_ts_ns": ts_ns,
+        "publish_ts_ns": 0,
+    }
 
 
 def valid_messages(session: str, now_ns: int) -> dict[str, dict]:
@@ -58,14 +72,31 @@ def valid_messages(session: str, now_ns: int) -> dict[str, dict]:
         "emg/raw": {**h, "samples": [[0] * 8, [0] * 8], "sample_rate_hz": 200.0},
         "emg/model": {**h, "skops_b64": "AAAA"},
         "grip": {**h, "probability": 0.2, "closed": False},
-        "arm/increment": {**h, "delta_p_m": [0.0, 0.0, 0.0], "delta_q": [1.0, 0.0, 0.0, 0.0],
-                          "wrist_position_m": [0.4, 0.0, -0.05], "forearm_quaternion": [1.0, 0.0, 0.0, 0.0],
-                          "prev_seq": 10**9 - 1},
-        "robot/state": {**h, "measured_ts_ns": now_ns, "joint_positions_rad": [0.0] * 7,
-                        "ee_position_m": [0.3, 0.0, 0.5], "ee_quaternion": [0.0, 1.0, 0.0, 0.0],
-                        "gripper_width_m": 0.08, "status": 0, "engaged": True},
-        "robot/target": {**h, "position_m": [0.3, 0.0, 0.5], "quaternion": [0.0, 1.0, 0.0, 0.0],
-                         "gripper_closed": False, "engaged": True},
+        "arm/increment": {
+            **h,
+            "delta_p_m": [0.0, 0.0, 0.0],
+            "delta_q": [1.0, 0.0, 0.0, 0.0],
+            "wrist_position_m": [0.4, 0.0, -0.05],
+            "forearm_quaternion": [1.0, 0.0, 0.0, 0.0],
+            "prev_seq": 10**9 - 1,
+        },
+        "robot/state": {
+            **h,
+            "measured_ts_ns": now_ns,
+            "joint_positions_rad": [0.0] * 7,
+            "ee_position_m": [0.3, 0.0, 0.5],
+            "ee_quaternion": [0.0, 1.0, 0.0, 0.0],
+            "gripper_width_m": 0.08,
+            "status": 0,
+            "engaged": True,
+        },
+        "robot/target": {
+            **h,
+            "position_m": [0.3, 0.0, 0.5],
+            "quaternion": [0.0, 1.0, 0.0, 0.0],
+            "gripper_closed": False,
+            "engaged": True,
+        },
         "cmd": {**h, "kind": "engage", "issuer": "bench-faults"},
     }
 
@@ -134,23 +165,39 @@ def run(h: FaultHarness, seed: int = 7) -> dict:
     h.probe.wait_stats_after(start_ns - 1_100_000_000, list(PIPELINE))
     bad = bad_payloads(keys.session, start_ns, random.Random(seed))
     stale = stale_payloads(h, start_ns)
-    before_dropped = {(s, k): _counter(h, s, f"dropped:{keys.prefix}/{k}") for k, ss in SUBSCRIBERS.items() for s in ss}
+    before_dropped = {
+        (s, k): _counter(h, s, f"dropped:{keys.prefix}/{k}")
+        for k, ss in SUBSCRIBERS.items()
+        for s in ss
+    }
     before_stale = {k: _counter(h, s, c) for k, (s, c) in STALE_COUNTERS.items()}
     restarts_before = dict(h.stack.restarts)
     for _, suffix, payload in bad + stale:
-        h.stack.session.put(f"{keys.prefix}/{suffix}", payload, congestion_control=zenoh.CongestionControl.BLOCK)
+        h.stack.session.put(
+            f"{keys.prefix}/{suffix}", payload, congestion_control=zenoh.CongestionControl.BLOCK
+        )
     sent_ns = time.time_ns()
     h.sleep(WATCH_S)
-    window_end_ns = time.time_ns()  # the robot's motion is judged up to here (the operator still holds)
+    window_end_ns = (
+        time.time_ns()
+    )  # the robot's motion is judged up to here (the operator still holds)
 
     expected = Counter(suffix for _, suffix, _ in bad)
 
     def dropped() -> dict[str, dict[str, int]]:
-        return {suffix: {s: _counter(h, s, f"dropped:{keys.prefix}/{suffix}") - before_dropped[(s, suffix)]
-                         for s in services} for suffix, services in SUBSCRIBERS.items()}
+        return {
+            suffix: {
+                s: _counter(h, s, f"dropped:{keys.prefix}/{suffix}") - before_dropped[(s, suffix)]
+                for s in services
+            }
+            for suffix, services in SUBSCRIBERS.items()
+        }
 
     def stale_dropped() -> dict[str, int]:
-        return {suffix: _counter(h, s, c) - before_stale[suffix] for suffix, (s, c) in STALE_COUNTERS.items()}
+        return {
+            suffix: _counter(h, s, c) - before_stale[suffix]
+            for suffix, (s, c) in STALE_COUNTERS.items()
+        }
 
     # Counts as the services' next stats report them; on a loaded host a big payload may take a
     # while to reach a subscriber, so wait (a little) for the counters rather than the clock.
@@ -158,26 +205,48 @@ def run(h: FaultHarness, seed: int = 7) -> dict:
     while True:
         h.probe.wait_stats_after(time.time_ns(), list(PIPELINE), timeout_s=5.0)
         counted, stale_counted = dropped(), stale_dropped()
-        done = (all(n >= expected[k] for k, per in counted.items() for n in per.values())
-                and all(n >= 1 for n in stale_counted.values()))
+        done = all(n >= expected[k] for k, per in counted.items() for n in per.values()) and all(
+            n >= 1 for n in stale_counted.values()
+        )
         if done or time.monotonic() > deadline:
             break
-    missing: list[str] = [f"{service} counted {got} of {expected[suffix]} on {suffix}"
-                          for suffix, per in counted.items() for service, got in per.items() if got != expected[suffix]]
+    missing: list[str] = [
+        f"{service} counted {got} of {expected[suffix]} on {suffix}"
+        for suffix, per in counted.items()
+        for service, got in per.items()
+        if got != expected[suffix]
+    ]
     for suffix, (service, counter) in STALE_COUNTERS.items():
         if stale_counted[suffix] < 1:
             missing.append(f"{service} did not count the stale message on {suffix} ({counter})")
-    unlogged = [f"{service}: {suffix}" for suffix, services in SUBSCRIBERS.items() for service in services
-                if f"on {keys.prefix}/{suffix}:" not in (h.log_dir / f"{service}.log").read_text(errors="replace")]
+    unlogged = [
+        f"{service}: {suffix}"
+        for suffix, services in SUBSCRIBERS.items()
+        for service in services
+        if f"on {keys.prefix}/{suffix}:"
+        not in (h.log_dir / f"{service}.log").read_text(errors="replace")
+    ]
     states = probe.robot()
     robot = states.between(start_ns, window_end_ns)
     # the same span just before the first payload: how still the robot was without garbage
     before = states.between(2 * start_ns - window_end_ns, start_ns)
     seen = statuses(robot)
     died = [n for n in PIPELINE if h.stack.procs[n].poll() is not None or not h.stack.is_alive(n)]
-    deaths = [e.service for e in probe.liveliness if not e.alive and start_ns <= e.epoch_ns <= window_end_ns]
-    ok = (not missing and not unlogged and not died and not deaths and h.stack.restarts == restarts_before
-          and len(robot) > 0 and drift_m(robot) <= MAX_DRIFT_M and "INVALID_TARGET" not in seen)
+    deaths = [
+        e.service
+        for e in probe.liveliness
+        if not e.alive and start_ns <= e.epoch_ns <= window_end_ns
+    ]
+    ok = (
+        not missing
+        and not unlogged
+        and not died
+        and not deaths
+        and h.stack.restarts == restarts_before
+        and len(robot) > 0
+        and drift_m(robot) <= MAX_DRIFT_M
+        and "INVALID_TARGET" not in seen
+    )
     return {
         "pass": bool(ok),
         "payloads": len(bad) + len(stale),

@@ -69,37 +69,55 @@ def statuses(samples: RobotSamples) -> list[str]:
     return seen
 
 
-def source_aligned(truth_t_ns: np.ndarray, truth_p: np.ndarray, robot: RobotSamples,
-                   engage_ns: int) -> tuple[RobotSamples, np.ndarray]:
+def source_aligned(
+    truth_t_ns: np.ndarray, truth_p: np.ndarray, robot: RobotSamples, engage_ns: int
+) -> tuple[RobotSamples, np.ndarray]:
     """The engaged robot states of the engagement starting at ``engage_ns`` [measured time] and
     their T_R − T_H [m], (n, 3): both displacements zero at the first of them.
 
     Only engaged states (the robot following: not braking for stale targets either) that derive
     from an operator sample within the truth's span.
     """
-    span = robot.select((robot.t_ns >= engage_ns) & robot.engaged & (robot.source_ns >= truth_t_ns[0])
-                        & (robot.source_ns <= truth_t_ns[-1]))
+    span = robot.select(
+        (robot.t_ns >= engage_ns)
+        & robot.engaged
+        & (robot.source_ns >= truth_t_ns[0])
+        & (robot.source_ns <= truth_t_ns[-1])
+    )
     if not len(span):
-        raise ValueError(f"no engaged robot state after {engage_ns} derives from an operator sample")
-    human = np.column_stack([np.interp(span.source_ns, truth_t_ns, truth_p[:, i]) for i in range(3)])
+        raise ValueError(
+            f"no engaged robot state after {engage_ns} derives from an operator sample"
+        )
+    human = np.column_stack(
+        [np.interp(span.source_ns, truth_t_ns, truth_p[:, i]) for i in range(3)]
+    )
     return span, (span.p_m - span.p_m[0]) - (human - human[0])
 
 
-def offset_at_rest_m(truth_t_ns: np.ndarray, truth_p: np.ndarray, robot: RobotSamples, engage_ns: int,
-                     at_ns: int, window_s: float = REST_WINDOW_S) -> np.ndarray:
+def offset_at_rest_m(
+    truth_t_ns: np.ndarray,
+    truth_p: np.ndarray,
+    robot: RobotSamples,
+    engage_ns: int,
+    at_ns: int,
+    window_s: float = REST_WINDOW_S,
+) -> np.ndarray:
     """Mean T_R − T_H [m] over the robot states that derive from the operator's samples of the
     ``window_s`` before ``at_ns`` [operator time], displacements since the engage at ``engage_ns``."""
     span, error = source_aligned(truth_t_ns, truth_p, robot, engage_ns)
     rest = (span.source_ns >= at_ns - int(window_s * 1e9)) & (span.source_ns <= at_ns)
     if not rest.any():
-        raise ValueError(f"no engaged robot state derives from the operator's {window_s:g} s before {at_ns} "
-                         f"(robot states derive from samples up to {int(span.source_ns.max())}, "
-                         f"truth up to {int(truth_t_ns[-1])})")
+        raise ValueError(
+            f"no engaged robot state derives from the operator's {window_s:g} s before {at_ns} "
+            f"(robot states derive from samples up to {int(span.source_ns.max())}, "
+            f"truth up to {int(truth_t_ns[-1])})"
+        )
     return error[rest].mean(axis=0)
 
 
-def tracking_rmse_m(truth_t_ns: np.ndarray, truth_p: np.ndarray, robot: RobotSamples, engage_ns: int,
-                    end_ns: int) -> float:
+def tracking_rmse_m(
+    truth_t_ns: np.ndarray, truth_p: np.ndarray, robot: RobotSamples, engage_ns: int, end_ns: int
+) -> float:
     """3-D RMS of T_R − T_H [m] from the engage up to operator time ``end_ns`` (the robot's lag
     behind the target counts as error, the operator samples' delivery does not)."""
     span, error = source_aligned(truth_t_ns, truth_p, robot, engage_ns)
@@ -114,8 +132,13 @@ def measured_at_source_ns(robot: RobotSamples, source_ns: int) -> int | None:
     return int(robot.t_ns[int(hit.argmax())]) if hit.any() else None
 
 
-def paper_filter_offsets_m(increments: list[tuple[int, ArmIncrement]], engage_recv_ns: int,
-                           truth_t_ns: np.ndarray, truth_p: np.ndarray, at_ns: list[int]) -> list[np.ndarray]:
+def paper_filter_offsets_m(
+    increments: list[tuple[int, ArmIncrement]],
+    engage_recv_ns: int,
+    truth_t_ns: np.ndarray,
+    truth_p: np.ndarray,
+    at_ns: list[int],
+) -> list[np.ndarray]:
     """What the paper's filter (pure increments, eq. 12-17) makes of the increments the bench
     received: its target's displacement minus the wrist's [m], for each operator time ``at_ns``.
 
@@ -138,8 +161,15 @@ def paper_filter_offsets_m(increments: list[tuple[int, ArmIncrement]], engage_re
         while i < len(events):
             recv, inc = events[i]
             if not engaged and recv > engage_recv_ns:
-                sync.push_command(Command(session="offline", seq=0, source_ts_ns=engage_recv_ns,
-                                          kind=CommandKind.ENGAGE), engage_recv_ns)
+                sync.push_command(
+                    Command(
+                        session="offline",
+                        seq=0,
+                        source_ts_ns=engage_recv_ns,
+                        kind=CommandKind.ENGAGE,
+                    ),
+                    engage_recv_ns,
+                )
                 sync.check()
                 engaged = True
             sync.push_increment(inc, recv)
@@ -153,8 +183,12 @@ def paper_filter_offsets_m(increments: list[tuple[int, ArmIncrement]], engage_re
                 break
         target = sync.control(now)
         if not reference_ns or target is None:
-            raise ValueError("the offline paper filter never engaged: no increments around the engage")
-        wrist_moved = _interp(truth_t_ns, truth_p, target.source_ts_ns) - _interp(truth_t_ns, truth_p, reference_ns)
+            raise ValueError(
+                "the offline paper filter never engaged: no increments around the engage"
+            )
+        wrist_moved = _interp(truth_t_ns, truth_p, target.source_ts_ns) - _interp(
+            truth_t_ns, truth_p, reference_ns
+        )
         out.append(np.asarray(target.position_m) - wrist_moved)
     return out
 

@@ -38,17 +38,30 @@ START_TIMEOUT_S = 180.0
 class FaultHarness:
     """Starts the stack (router, pipeline, operator) and offers scenarios a few primitives."""
 
-    def __init__(self, log_dir: Path, session: str = "faults", path: FaultPath = FaultPath(),
-                 filter_name: str = "best", port: int = 0):
+    def __init__(
+        self,
+        log_dir: Path,
+        session: str = "faults",
+        path: FaultPath = FaultPath(),
+        filter_name: str = "best",
+        port: int = 0,
+    ):
         self.path = path
         self.keys = SessionKeys(session)
         self.log_dir = log_dir
         log_dir.mkdir(parents=True, exist_ok=True)
-        self.opts = StackOptions(session=session, path=path.write_csv(log_dir / "fault_path.csv", PATH_DURATION_S),
-                                 # the ideal world's shoulder is fixed: no shoulder prior, the bench scores fault handling
-                                 profile="ideal", filter=filter_name, shoulder_rise_m_per_deg=0.0,
-                                 duration_s=PATH_DURATION_S + 10.0,
-                                 port=port, log_dir=log_dir, impair=Impairment(control=True))
+        self.opts = StackOptions(
+            session=session,
+            path=path.write_csv(log_dir / "fault_path.csv", PATH_DURATION_S),
+            # the ideal world's shoulder is fixed: no shoulder prior, the bench scores fault handling
+            profile="ideal",
+            filter=filter_name,
+            shoulder_rise_m_per_deg=0.0,
+            duration_s=PATH_DURATION_S + 10.0,
+            port=port,
+            log_dir=log_dir,
+            impair=Impairment(control=True),
+        )
         self.specs: dict[str, ServiceSpec] = self.opts.specs_by_name()
         self.stack = Stack(session, port=port, log_dir=log_dir, env=self.opts.impair.to_env())
         self.probe: FaultProbe | None = None
@@ -56,16 +69,21 @@ class FaultHarness:
         self.engage_ns = 0
         self.home_m = np.zeros(3)  # robot TCP at the first engage [m]
 
-    def __enter__(self) -> "FaultHarness":
+    def __enter__(self) -> FaultHarness:
         self.stack.__enter__()
         try:
             self.probe = FaultProbe(self.stack.session, self.keys)
-            self.stack.wait_alive([self.stack.start(self.specs[name]) for name in PIPELINE], timeout_s=START_TIMEOUT_S)
+            self.stack.wait_alive(
+                [self.stack.start(self.specs[name]) for name in PIPELINE], timeout_s=START_TIMEOUT_S
+            )
             self.stack.start(self.specs["ingest"])
-            self.clock = OperatorClock(self.probe.first_truth_ns(timeout_s=START_TIMEOUT_S),
-                                       lambda: self.probe.newest_truth_ns)
-            self.engage_ns = self.wait_engaged(after_ns=self.clock.path_start_ns - 2_000_000_000,
-                                               timeout_s=ENGAGE_TIMEOUT_S)
+            self.clock = OperatorClock(
+                self.probe.first_truth_ns(timeout_s=START_TIMEOUT_S),
+                lambda: self.probe.newest_truth_ns,
+            )
+            self.engage_ns = self.wait_engaged(
+                after_ns=self.clock.path_start_ns - 2_000_000_000, timeout_s=ENGAGE_TIMEOUT_S
+            )
             robot = self.probe.robot()
             self.home_m = robot.p_m[int(np.argmax(robot.t_ns >= self.engage_ns))]
         except BaseException:
@@ -82,8 +100,16 @@ class FaultHarness:
         truth_t, truth_p = self.probe.truth()
         robot = self.probe.robot()
         path = self.log_dir / "probe.npz"
-        np.savez_compressed(path, truth_t_ns=truth_t, truth_p_m=truth_p, robot_t_ns=robot.t_ns, robot_p_m=robot.p_m,
-                            robot_status=robot.status, robot_engaged=robot.engaged, robot_seq=robot.seq)
+        np.savez_compressed(
+            path,
+            truth_t_ns=truth_t,
+            truth_p_m=truth_p,
+            robot_t_ns=robot.t_ns,
+            robot_p_m=robot.p_m,
+            robot_status=robot.status,
+            robot_engaged=robot.engaged,
+            robot_seq=robot.seq,
+        )
         return path
 
     # -- waiting ----------------------------------------------------------------------------
@@ -102,7 +128,9 @@ class FaultHarness:
         deadline = time.monotonic() + timeout_s
         while (ahead := t_s - self.clock.now_s()) > 0:
             if time.monotonic() > deadline:
-                raise TimeoutError(f"the operator did not reach path time {t_s:.2f} s (is it still running?)")
+                raise TimeoutError(
+                    f"the operator did not reach path time {t_s:.2f} s (is it still running?)"
+                )
             self.sleep(min(ahead, 0.02) if ahead < 0.1 else ahead - 0.05)
 
     def wait_robot_source(self, source_ns: int, timeout_s: float = 30.0) -> int:
@@ -124,9 +152,13 @@ class FaultHarness:
             if hits.any():
                 return int(robot.t_ns[int(hits.argmax())])
             self.sleep(0.02)
-        raise TimeoutError(f"the robot did not {'engage' if engaged else 'disengage'} within {timeout_s:.0f} s")
+        raise TimeoutError(
+            f"the robot did not {'engage' if engaged else 'disengage'} within {timeout_s:.0f} s"
+        )
 
-    def wait_token(self, service: str, alive: bool, after_mono_ns: int, timeout_s: float) -> LivelinessEvent | None:
+    def wait_token(
+        self, service: str, alive: bool, after_mono_ns: int, timeout_s: float
+    ) -> LivelinessEvent | None:
         """The first PUT (alive) or DELETE of ``service``'s token after a monotonic time, restarting
         dead services meanwhile; None on timeout."""
         deadline = time.monotonic() + timeout_s
@@ -143,7 +175,9 @@ class FaultHarness:
         released = self._clutch(CommandKind.DISENGAGE, engaged=False, after_ns=time.time_ns())
         return self._clutch(CommandKind.ENGAGE, engaged=True, after_ns=released)
 
-    def _clutch(self, kind: CommandKind, engaged: bool, after_ns: int, timeout_s: float = 10.0) -> int:
+    def _clutch(
+        self, kind: CommandKind, engaged: bool, after_ns: int, timeout_s: float = 10.0
+    ) -> int:
         """Send a clutch command until a robot state measured after ``after_ns`` shows it, as a
         person presses again when nothing happens (a command can be lost: the sessions restart
         in these scenarios); the measured time of that state."""
@@ -153,11 +187,17 @@ class FaultHarness:
             # would wait for one sampled after a wall-clock stamp
             self.probe.command(kind, self.probe.newest_truth_ns)
             try:
-                return self.wait_engaged(after_ns, min(CLUTCH_RETRY_S, max(0.0, deadline - time.monotonic())), engaged)
+                return self.wait_engaged(
+                    after_ns, min(CLUTCH_RETRY_S, max(0.0, deadline - time.monotonic())), engaged
+                )
             except TimeoutError:
                 if time.monotonic() >= deadline:
                     raise
-                log.warning("the robot did not respond to %s within %.1f s: again", kind.value, CLUTCH_RETRY_S)
+                log.warning(
+                    "the robot did not respond to %s within %.1f s: again",
+                    kind.value,
+                    CLUTCH_RETRY_S,
+                )
 
     def reengage_in_hold(self, attempts: int = 3) -> tuple[int, int, int]:
         """Re-engage during a hold (the operator still), as a person would; returns the epoch time
@@ -177,11 +217,20 @@ class FaultHarness:
             first_cmd_ns = first_cmd_ns or time.time_ns()
             engaged_ns = self.reengage()
             source = self._engage_source_ns(engaged_ns)
-            if clock.epoch_ns(path.move_end(j) + 0.1) <= source <= clock.epoch_ns(path.hold_end(j) - 0.05):
+            if (
+                clock.epoch_ns(path.move_end(j) + 0.1)
+                <= source
+                <= clock.epoch_ns(path.hold_end(j) - 0.05)
+            ):
                 return first_cmd_ns, engaged_ns, j
-            log.warning("re-engaged from the operator's sample at path time %.2f s, outside hold %d "
-                        "(%.2f-%.2f s): again at the next hold", (source - clock.path_start_ns) / 1e9, j,
-                        path.move_end(j), path.hold_end(j))
+            log.warning(
+                "re-engaged from the operator's sample at path time %.2f s, outside hold %d "
+                "(%.2f-%.2f s): again at the next hold",
+                (source - clock.path_start_ns) / 1e9,
+                j,
+                path.move_end(j),
+                path.hold_end(j),
+            )
             j = path.next_hold(clock.now_s())
         raise TimeoutError(f"the robot did not re-engage during a hold in {attempts} attempts")
 
@@ -196,7 +245,9 @@ class FaultHarness:
                 return int(robot.source_ns[int(hit.argmax())]) if hit.any() else 0
             self.sleep(0.02)
 
-    def wait_settled(self, timeout_s: float = 10.0, speed_m_s: float = 0.002, span_s: float = 0.1) -> bool:
+    def wait_settled(
+        self, timeout_s: float = 10.0, speed_m_s: float = 0.002, span_s: float = 0.1
+    ) -> bool:
         """Until the robot has moved slower than ``speed_m_s`` for ``span_s`` (False on timeout):
         an operator re-engages a robot at rest, not one still catching up."""
         deadline = time.monotonic() + timeout_s

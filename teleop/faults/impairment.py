@@ -18,7 +18,12 @@ import numpy as np
 
 from schemas.messages import CommandKind
 from services.robot import RobotParams
-from teleop.faults.checks import max_speed_m_s, measured_at_source_ns, offset_at_rest_m, paper_filter_offsets_m
+from teleop.faults.checks import (
+    max_speed_m_s,
+    measured_at_source_ns,
+    offset_at_rest_m,
+    paper_filter_offsets_m,
+)
 from teleop.faults.harness import FaultHarness
 
 #: name -> the impairment (common/impair.py syntax) during two moves and the hold between.
@@ -42,7 +47,12 @@ SPEED_TOLERANCE = 1.10
 #: Counters of the impaired link (common/impair.py) summed over the keys of a service.
 _LINK_COUNTERS = ("impair_lost", "impair_duplicated", "impair_reordered")
 #: Counters of the sync's increment stream bookkeeping (services/sync/stream.py).
-_STREAM_COUNTERS = ("increments_lost", "increments_duplicate", "increments_out_of_order", "increments_late")
+_STREAM_COUNTERS = (
+    "increments_lost",
+    "increments_duplicate",
+    "increments_out_of_order",
+    "increments_late",
+)
 
 
 @dataclass
@@ -68,7 +78,9 @@ def run(h: FaultHarness, names: list[str] | None = None) -> dict[str, dict]:
         h.wait_path(path.move_end(k + 1))
         h.probe.impair("")
         off = time.time_ns()
-        phases.append(_Phase(name, IMPAIRMENTS[name], on, off, clock.epoch_ns(path.hold_end(k + 1) - 0.1)))
+        phases.append(
+            _Phase(name, IMPAIRMENTS[name], on, off, clock.epoch_ns(path.hold_end(k + 1) - 0.1))
+        )
     h.wait_path(path.hold_end(k + 1) + 1.2)  # the stats period after the last phase
     h.wait_robot_source(phases[-1].rest_ns)
     return report(h, phases)
@@ -91,7 +103,9 @@ def report(h: FaultHarness, phases: list[_Phase]) -> dict[str, dict]:
     truth_t, truth_p = probe.truth()
     robot = probe.robot()
     engage_cmd = next(recv for recv, c in probe.commands if c.kind is CommandKind.ENGAGE)
-    paper = paper_filter_offsets_m(list(probe.increments), engage_cmd, truth_t, truth_p, [p.rest_ns for p in phases])
+    paper = paper_filter_offsets_m(
+        list(probe.increments), engage_cmd, truth_t, truth_p, [p.rest_ns for p in phases]
+    )
     limit = RobotParams().ee_speed_limit_m_s
     out: dict[str, dict] = {}
     paper_before = np.zeros(3)
@@ -99,17 +113,25 @@ def report(h: FaultHarness, phases: list[_Phase]) -> dict[str, dict]:
         offset = offset_at_rest_m(truth_t, truth_p, robot, h.engage_ns, phase.rest_ns)
         at_rest_ns = measured_at_source_ns(robot, phase.rest_ns) or int(robot.t_ns[-1])
         speed = max_speed_m_s(robot.between(phase.on_ns - 500_000_000, at_rest_ns))
-        link = {c: sum(_counter_delta(h, s, c, phase) for s in ("ingest", "kinematics")) for c in _LINK_COUNTERS}
+        link = {
+            c: sum(_counter_delta(h, s, c, phase) for s in ("ingest", "kinematics"))
+            for c in _LINK_COUNTERS
+        }
         stream = {c: _counter_delta(h, "sync", c, phase) for c in _STREAM_COUNTERS}
         offset_m = float(np.linalg.norm(offset))
         out[phase.name] = {
             "pass": bool(offset_m <= MAX_OFFSET_M and speed <= SPEED_TOLERANCE * limit),
-            "spec": (f"{phase.spec} for {BURST_S:g} s: sensor path in one move, increment path in the next"
-                     if phase.name == "burst_300ms" else phase.spec or "none"),
+            "spec": (
+                f"{phase.spec} for {BURST_S:g} s: sensor path in one move, increment path in the next"
+                if phase.name == "burst_300ms"
+                else phase.spec or "none"
+            ),
             "offset_at_rest_mm": round(1e3 * offset_m, 3),
             "offset_limit_mm": 1e3 * MAX_OFFSET_M,
             "paper_filter_offset_mm": round(1e3 * float(np.linalg.norm(paper_now)), 3),
-            "paper_filter_offset_added_mm": round(1e3 * float(np.linalg.norm(paper_now - paper_before)), 3),
+            "paper_filter_offset_added_mm": round(
+                1e3 * float(np.linalg.norm(paper_now - paper_before)), 3
+            ),
             "max_tcp_speed_m_s": round(speed, 3),
             "speed_limit_m_s": limit,
             "link": link,
@@ -125,7 +147,9 @@ def _counter_delta(h: FaultHarness, service: str, prefix: str, phase: _Phase) ->
     history = h.probe.stats.get(service, [])
 
     def total(stats) -> int:
-        return sum(v for k, v in stats.counters.items() if k == prefix or k.startswith(prefix + ":"))
+        return sum(
+            v for k, v in stats.counters.items() if k == prefix or k.startswith(prefix + ":")
+        )
 
     before = [s for recv, s in history if recv < phase.on_ns]
     after = [s for recv, s in history if recv > phase.off_ns + 300_000_000]

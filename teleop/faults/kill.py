@@ -24,7 +24,12 @@ import numpy as np
 
 from services.robot import RobotParams
 from teleop.faults.checks import (
-    drift_m, max_speed_m_s, offset_at_rest_m, split_by_process, statuses, tracking_rmse_m,
+    drift_m,
+    max_speed_m_s,
+    offset_at_rest_m,
+    split_by_process,
+    statuses,
+    tracking_rmse_m,
 )
 from teleop.faults.harness import FaultHarness
 from teleop.faults.impairment import MAX_OFFSET_M, SPEED_TOLERANCE
@@ -60,7 +65,9 @@ def kill(h: FaultHarness, service: str) -> dict:
     reengage_cmd_ns, engaged_ns, j = h.reengage_in_hold()
     rest_ns = clock.epoch_ns(path.hold_end(j + 1) - 0.1)  # operator time
     h.wait_path(path.hold_end(j + 1))
-    end_ns = h.wait_robot_source(rest_ns)  # epoch time: the robot has had the operator's data up to rest_ns
+    end_ns = h.wait_robot_source(
+        rest_ns
+    )  # epoch time: the robot has had the operator's data up to rest_ns
 
     truth_t, truth_p = probe.truth()
     robot = probe.robot()
@@ -72,11 +79,15 @@ def kill(h: FaultHarness, service: str) -> dict:
     }
     # Until when the robot must hold: sync dead = until the re-engage; kinematics dead = until it is
     # back (sync then starts from the new increment chain); a restarted robot = until the re-engage.
-    hold_end_ns = {"sync": reengage_cmd_ns, "kinematics": back_ns, "robot": reengage_cmd_ns}.get(service)
+    hold_end_ns = {"sync": reengage_cmd_ns, "kinematics": back_ns, "robot": reengage_cmd_ns}.get(
+        service
+    )
     held = True
     if hold_end_ns is not None:
         runs = split_by_process(robot.between(kill_ns + int(SETTLE_S * 1e9), hold_end_ns))
-        window = runs[-1] if runs else robot.between(0, -1)  # the restarted robot's, if it was the one
+        window = (
+            runs[-1] if runs else robot.between(0, -1)
+        )  # the restarted robot's, if it was the one
         out["hold_drift_mm"] = round(1e3 * drift_m(window), 3)
         out["statuses_while_broken"] = statuses(robot.between(kill_ns, hold_end_ns))
         held = len(window) > 0 and drift_m(window) <= MAX_HOLD_DRIFT_M
@@ -91,15 +102,24 @@ def kill(h: FaultHarness, service: str) -> dict:
     speed = max_speed_m_s(robot.between(kill_ns - 1_000_000_000, end_ns))
     offset = float(np.linalg.norm(offset_at_rest_m(truth_t, truth_p, robot, engaged_ns, rest_ns)))
     limit = RobotParams().ee_speed_limit_m_s
-    out.update({
-        "max_tcp_speed_m_s": round(speed, 3),
-        "speed_limit_m_s": limit,
-        "offset_after_reengage_mm": round(1e3 * offset, 3),
-        "tracking_rmse_after_reengage_mm": round(1e3 * tracking_rmse_m(truth_t, truth_p, robot, engaged_ns, rest_ns), 2),
-    })
+    out.update(
+        {
+            "max_tcp_speed_m_s": round(speed, 3),
+            "speed_limit_m_s": limit,
+            "offset_after_reengage_mm": round(1e3 * offset, 3),
+            "tracking_rmse_after_reengage_mm": round(
+                1e3 * tracking_rmse_m(truth_t, truth_p, robot, engaged_ns, rest_ns), 2
+            ),
+        }
+    )
     out["pass"] = bool(
-        gone is not None and (gone.mono_ns - kill_mono) / 1e9 <= MAX_DETECTION_S and out["restarted"] and held and grip_ok
-        and speed <= SPEED_TOLERANCE * limit and offset <= MAX_OFFSET_M
+        gone is not None
+        and (gone.mono_ns - kill_mono) / 1e9 <= MAX_DETECTION_S
+        and out["restarted"]
+        and held
+        and grip_ok
+        and speed <= SPEED_TOLERANCE * limit
+        and offset <= MAX_OFFSET_M
     )
     return {"pass": out.pop("pass"), **out}
 
@@ -133,8 +153,13 @@ def kill_operator(h: FaultHarness) -> dict:
     speed = max_speed_m_s(robot.between(kill_ns - 1_000_000_000, time.time_ns()))
     limit = RobotParams().ee_speed_limit_m_s
     detected = None if gone is None else (gone.mono_ns - kill_mono) / 1e9
-    ok = (detected is not None and detected <= MAX_DETECTION_S and len(window) > 0
-          and drift_m(window) <= MAX_HOLD_DRIFT_M and speed <= SPEED_TOLERANCE * limit)
+    ok = (
+        detected is not None
+        and detected <= MAX_DETECTION_S
+        and len(window) > 0
+        and drift_m(window) <= MAX_HOLD_DRIFT_M
+        and speed <= SPEED_TOLERANCE * limit
+    )
     return {
         "pass": bool(ok),
         "detected_ms": None if detected is None else round(1e3 * detected, 1),

@@ -12,9 +12,9 @@ after the operator's stream starts); positions are wrist displacements [m] in Σ
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 

@@ -18,7 +18,15 @@ import zenoh
 from common.bus import Bus
 from common.impair import control_key
 from schemas.keys import SessionKeys
-from schemas.messages import ArmIncrement, Command, CommandKind, GripState, OperatorTruth, RobotState, ServiceStats
+from schemas.messages import (
+    ArmIncrement,
+    Command,
+    CommandKind,
+    GripState,
+    OperatorTruth,
+    RobotState,
+    ServiceStats,
+)
 
 
 @dataclass(frozen=True)
@@ -32,11 +40,17 @@ class RobotSamples:
     seq: np.ndarray  # restarts at 0 with each robot process
     source_ns: np.ndarray  # source_ts_ns: the operator sample behind the target in use (0: none)
 
-    def select(self, keep: np.ndarray | slice) -> "RobotSamples":
-        return RobotSamples(self.t_ns[keep], self.p_m[keep], self.status[keep], self.engaged[keep], self.seq[keep],
-                            self.source_ns[keep])
+    def select(self, keep: np.ndarray | slice) -> RobotSamples:
+        return RobotSamples(
+            self.t_ns[keep],
+            self.p_m[keep],
+            self.status[keep],
+            self.engaged[keep],
+            self.seq[keep],
+            self.source_ns[keep],
+        )
 
-    def between(self, t0_ns: int, t1_ns: int) -> "RobotSamples":
+    def between(self, t0_ns: int, t1_ns: int) -> RobotSamples:
         """The states measured in [t0, t1]."""
         return self.select((self.t_ns >= t0_ns) & (self.t_ns <= t1_ns))
 
@@ -76,11 +90,15 @@ class FaultProbe:
         bus = self.bus
         bus.subscribe(keys.operator_truth, OperatorTruth, self._on_truth)
         bus.subscribe(keys.robot_state, RobotState, self._on_state)
-        bus.subscribe(keys.arm_increment, ArmIncrement, lambda m, _k: self._append(self.increments, m))
+        bus.subscribe(
+            keys.arm_increment, ArmIncrement, lambda m, _k: self._append(self.increments, m)
+        )
         bus.subscribe(keys.command, Command, lambda m, _k: self._append(self.commands, m))
         bus.subscribe(keys.grip, GripState, lambda m, _k: self._append(self.grips, m.closed))
         bus.subscribe(keys.stats_all, ServiceStats, self._on_stats)
-        self._liveliness_sub = session.liveliness().declare_subscriber(keys.alive_all, self._on_token)
+        self._liveliness_sub = session.liveliness().declare_subscriber(
+            keys.alive_all, self._on_token
+        )
         self._cmd_pub = bus.publisher(keys.command, block=True)  # never dropped for congestion
         self._cmd_seq = 0
 
@@ -100,7 +118,14 @@ class FaultProbe:
     def _on_state(self, m: RobotState, _k: str) -> None:
         with self._lock:
             # Kept in measured-time order (arrivals are, almost always) for the bisection in robot().
-            row = (m.measured_ts_ns, m.ee_position_m, int(m.status), m.engaged, m.seq, m.source_ts_ns)
+            row = (
+                m.measured_ts_ns,
+                m.ee_position_m,
+                int(m.status),
+                m.engaged,
+                m.seq,
+                m.source_ts_ns,
+            )
             if self._robot and row[0] < self._robot[-1][0]:
                 bisect.insort(self._robot, row, key=lambda r: r[0])
             else:
@@ -111,8 +136,12 @@ class FaultProbe:
             self.stats.setdefault(m.service, []).append((time.time_ns(), m))
 
     def _on_token(self, sample: zenoh.Sample) -> None:
-        event = LivelinessEvent(str(sample.key_expr).rsplit("/", 1)[-1], sample.kind == zenoh.SampleKind.PUT,
-                                time.time_ns(), time.monotonic_ns())
+        event = LivelinessEvent(
+            str(sample.key_expr).rsplit("/", 1)[-1],
+            sample.kind == zenoh.SampleKind.PUT,
+            time.time_ns(),
+            time.monotonic_ns(),
+        )
         with self._events:
             self.liveliness.append(event)
             self._events.notify_all()
@@ -122,8 +151,15 @@ class FaultProbe:
         """Send a clutch command as the operator would (issuer ``bench-faults``), stamped with the
         operator's time ``source_ts_ns`` (default: now): sync engages from the first increment
         sampled at or after a command's source time."""
-        self._cmd_pub.put(Command(session=self.keys.session, seq=self._cmd_seq, source_ts_ns=source_ts_ns or time.time_ns(),
-                                  kind=kind, issuer="bench-faults"))
+        self._cmd_pub.put(
+            Command(
+                session=self.keys.session,
+                seq=self._cmd_seq,
+                source_ts_ns=source_ts_ns or time.time_ns(),
+                kind=kind,
+                issuer="bench-faults",
+            )
+        )
         self._cmd_seq += 1
 
     def impair(self, spec: str) -> None:
@@ -131,7 +167,9 @@ class FaultProbe:
         self.session.put(control_key(self.keys.session), spec.encode())
 
     # -- reading -------------------------------------------------------------------------------
-    def wait_liveliness(self, service: str, alive: bool, after_mono_ns: int, timeout_s: float) -> LivelinessEvent | None:
+    def wait_liveliness(
+        self, service: str, alive: bool, after_mono_ns: int, timeout_s: float
+    ) -> LivelinessEvent | None:
         """The first token event of ``service`` of that kind after a monotonic time, or None."""
         deadline = time.monotonic() + timeout_s
         with self._events:
@@ -187,12 +225,19 @@ class FaultProbe:
         """The robot states received, or only those measured at or after ``since_ns`` (cheap:
         scenarios poll recent states every few milliseconds, the whole run holds 100 per second)."""
         with self._lock:
-            start = 0 if since_ns is None else bisect.bisect_left(self._robot, since_ns, key=lambda r: r[0])
+            start = (
+                0
+                if since_ns is None
+                else bisect.bisect_left(self._robot, since_ns, key=lambda r: r[0])
+            )
             rows = self._robot[start:]
         return RobotSamples(
-            np.array([r[0] for r in rows], dtype=np.int64), np.array([r[1] for r in rows], dtype=float).reshape(-1, 3),
-            np.array([r[2] for r in rows], dtype=int), np.array([r[3] for r in rows], dtype=bool),
-            np.array([r[4] for r in rows], dtype=np.int64), np.array([r[5] for r in rows], dtype=np.int64),
+            np.array([r[0] for r in rows], dtype=np.int64),
+            np.array([r[1] for r in rows], dtype=float).reshape(-1, 3),
+            np.array([r[2] for r in rows], dtype=int),
+            np.array([r[3] for r in rows], dtype=bool),
+            np.array([r[4] for r in rows], dtype=np.int64),
+            np.array([r[5] for r in rows], dtype=np.int64),
         )
 
     def newest_robot_source_ns(self) -> int:

@@ -26,12 +26,17 @@ from teleop.up import PIPELINE
 DOWN_S = 1.0
 RECONNECT_TIMEOUT_S = 30.0
 #: The robot node logs every status change with its TCP position (services/robot/node.py).
-_STATUS_LINE = re.compile(r"status (\w+) \(engaged (True|False), tcp \[([-\d.e]+), ([-\d.e]+), ([-\d.e]+)\] m\)")
+_STATUS_LINE = re.compile(
+    r"status (\w+) \(engaged (True|False), tcp \[([-\d.e]+), ([-\d.e]+), ([-\d.e]+)\] m\)"
+)
 
 
 def robot_status_lines(text: str) -> list[tuple[str, np.ndarray]]:
     """(status, tcp position [m]) of each status change the robot logged, in order."""
-    return [(m.group(1), np.array([float(m.group(i)) for i in (3, 4, 5)])) for m in _STATUS_LINE.finditer(text)]
+    return [
+        (m.group(1), np.array([float(m.group(i)) for i in (3, 4, 5)]))
+        for m in _STATUS_LINE.finditer(text)
+    ]
 
 
 def run(h: FaultHarness) -> dict:
@@ -48,8 +53,12 @@ def run(h: FaultHarness) -> dict:
     services = [*PIPELINE, "ingest"]
     reconnect_s: dict[str, float | None] = {}
     for name in services:
-        event = probe.wait_liveliness(name, alive=True, after_mono_ns=up_mono,
-                                      timeout_s=max(0.0, RECONNECT_TIMEOUT_S - (time.monotonic_ns() - up_mono) / 1e9))
+        event = probe.wait_liveliness(
+            name,
+            alive=True,
+            after_mono_ns=up_mono,
+            timeout_s=max(0.0, RECONNECT_TIMEOUT_S - (time.monotonic_ns() - up_mono) / 1e9),
+        )
         reconnect_s[name] = None if event is None else round((event.mono_ns - up_mono) / 1e9, 2)
 
     targets_back_s = _wait_targets_back(h, up_ns)
@@ -72,13 +81,20 @@ def run(h: FaultHarness) -> dict:
     speed = max_speed_m_s(robot.between(kill_ns - 1_000_000_000, end_ns))
     offset = float(np.linalg.norm(offset_at_rest_m(truth_t, truth_p, robot, engaged_ns, rest_ns)))
     limit = RobotParams().ee_speed_limit_m_s
-    held_mm = None if stopped_at is None or resumed_at is None else 1e3 * float(np.linalg.norm(resumed_at - stopped_at))
+    held_mm = (
+        None
+        if stopped_at is None or resumed_at is None
+        else 1e3 * float(np.linalg.norm(resumed_at - stopped_at))
+    )
     no_restarts = stack.restarts == restarts_before
     out = {
         "down_s": DOWN_S,
         "reconnect_after_router_up_s": reconnect_s,
-        "services_restarted": {n: stack.restarts.get(n, 0) - restarts_before.get(n, 0)
-                               for n in services if stack.restarts.get(n, 0) != restarts_before.get(n, 0)},
+        "services_restarted": {
+            n: stack.restarts.get(n, 0) - restarts_before.get(n, 0)
+            for n in services
+            if stack.restarts.get(n, 0) != restarts_before.get(n, 0)
+        },
         "robot_fed_again_after_router_up_s": targets_back_s,
         "robot_watchdog_fired": bool(stale),
         "robot_moved_while_stale_mm": None if held_mm is None else round(held_mm, 3),
@@ -87,9 +103,15 @@ def run(h: FaultHarness) -> dict:
         "speed_limit_m_s": limit,
         "offset_after_reengage_mm": round(1e3 * offset, 3),
     }
-    ok = (all(v is not None for v in reconnect_s.values()) and no_restarts and bool(stale)
-          and held_mm is not None and held_mm <= 1e3 * (MAX_HOLD_DRIFT_M + braking_m)
-          and speed <= SPEED_TOLERANCE * limit and offset <= MAX_OFFSET_M)
+    ok = (
+        all(v is not None for v in reconnect_s.values())
+        and no_restarts
+        and bool(stale)
+        and held_mm is not None
+        and held_mm <= 1e3 * (MAX_HOLD_DRIFT_M + braking_m)
+        and speed <= SPEED_TOLERANCE * limit
+        and offset <= MAX_OFFSET_M
+    )
     return {"pass": bool(ok), **out}
 
 
@@ -108,6 +130,14 @@ def _wait_targets_back(h: FaultHarness, up_ns: int) -> float | None:
 def _braking_distance_m(before: RobotSamples) -> float:
     """How far the robot may still go after its watchdog fires: v²/(2·stop_decel), v its
     speed over the last 50 ms before the router died."""
-    recent = before.between(int(before.t_ns[-1]) - 50_000_000, int(before.t_ns[-1])) if len(before) else before
-    speed = max_speed_m_s(recent, window_s=0.02) if len(recent) > 2 else RobotParams().ee_speed_limit_m_s
+    recent = (
+        before.between(int(before.t_ns[-1]) - 50_000_000, int(before.t_ns[-1]))
+        if len(before)
+        else before
+    )
+    speed = (
+        max_speed_m_s(recent, window_s=0.02)
+        if len(recent) > 2
+        else RobotParams().ee_speed_limit_m_s
+    )
     return speed**2 / (2 * RobotParams().stop_decel_m_s2)

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import zenoh
@@ -15,7 +15,6 @@ from schemas.keys import SessionKeys, split_key
 from schemas.messages import RobotState
 from teleop.recording.read import RecordedMessage, read_recording, selected
 from teleop.recording.replay import ReplayClock
-
 
 #: What the robot host receives from the operator host. Replayed into a fresh sync + robot, they
 #: drive it as in the recorded run (``teleop replay --compare``).
@@ -27,7 +26,9 @@ ROBOT_INPUTS = ("arm/increment", "grip", "cmd")
 ROBOT_BRIDGE_INPUTS = ("robot/target", "cmd")
 
 
-def sync_takes(targets: Iterator[bytes], seen: list[tuple[int, bool]] | None = None) -> dict[int, int]:
+def sync_takes(
+    targets: Iterator[bytes], seen: list[tuple[int, bool]] | None = None
+) -> dict[int, int]:
     """When a sync took each increment, from its RobotTarget payloads: source_ts_ns -> the
     publish time of the first engaged target that shows it (its ``source_ts_ns``: the newest
     increment that influenced it). ``seen`` collects (publish time, engaged) of every target."""
@@ -35,7 +36,11 @@ def sync_takes(targets: Iterator[bytes], seen: list[tuple[int, bool]] | None = N
     for data in targets:
         try:
             target = json.loads(data)
-            source, published, engaged = target["source_ts_ns"], target["publish_ts_ns"], target["engaged"] is True
+            source, published, engaged = (
+                target["source_ts_ns"],
+                target["publish_ts_ns"],
+                target["engaged"] is True,
+            )
         except (ValueError, KeyError, TypeError):
             continue
         if seen is not None:
@@ -45,7 +50,9 @@ def sync_takes(targets: Iterator[bytes], seen: list[tuple[int, bool]] | None = N
     return first
 
 
-def as_the_robot_host_took_them(path: Path, messages: list[RecordedMessage]) -> list[RecordedMessage]:
+def as_the_robot_host_took_them(
+    path: Path, messages: list[RecordedMessage]
+) -> list[RecordedMessage]:
     """``messages`` (of the recording at ``path``), each increment due when the recorded sync
     took it rather than when it was sent; in the order they are due.
 
@@ -62,7 +69,9 @@ def as_the_robot_host_took_them(path: Path, messages: list[RecordedMessage]) -> 
     derive from no increment) and the other keys keep their publish times.
     """
     targets: list[tuple[int, bool]] = []  # (publish time, engaged)
-    first_use = sync_takes((msg.data for msg in read_recording(path, include=["robot/target"])), targets)
+    first_use = sync_takes(
+        (msg.data for msg in read_recording(path, include=["robot/target"])), targets
+    )
     targets.sort()
     target_times = np.array([t for t, _ in targets], dtype=np.int64)
 
@@ -106,14 +115,20 @@ class PathComparison:
     shared_sources: float  # fraction of the recorded engaged states' source instants (of the replayed increments) that replayed states derive from too
 
     def summary(self) -> str:
-        return (f"robot path: {self.compared} recorded states over {self.span_s:.1f} s, TCP travel "
-                f"{self.travel_m * 1e3:.1f} mm; replayed path within {self.max_deviation_m * 1e3:.3f} mm "
-                f"(max, at {self.max_at_s:.2f} s; RMS {self.rms_deviation_m * 1e3:.3f} mm); "
-                f"{self.shared_sources:.0%} of the recorded source instants shared")
+        return (
+            f"robot path: {self.compared} recorded states over {self.span_s:.1f} s, TCP travel "
+            f"{self.travel_m * 1e3:.1f} mm; replayed path within {self.max_deviation_m * 1e3:.3f} mm "
+            f"(max, at {self.max_at_s:.2f} s; RMS {self.rms_deviation_m * 1e3:.3f} mm); "
+            f"{self.shared_sources:.0%} of the recorded source instants shared"
+        )
 
 
-def compare_paths(recorded: list[RobotState], replayed: list[RobotState], clock: ReplayClock,
-                  replayed_sources: set[int] | None = None) -> PathComparison:
+def compare_paths(
+    recorded: list[RobotState],
+    replayed: list[RobotState],
+    clock: ReplayClock,
+    replayed_sources: set[int] | None = None,
+) -> PathComparison:
     """Each recorded robot state against the replayed TCP path at the same recorded instant.
 
     The replayed states' ``measured_ts_ns`` are mapped back onto the recording's time through
@@ -125,8 +140,10 @@ def compare_paths(recorded: list[RobotState], replayed: list[RobotState], clock:
     those of increments the recorder missed, which no replay can follow.
     """
     if not recorded or not replayed:
-        raise ValueError("no robot states to compare: "
-                         + ("none recorded" if not recorded else "the replayed robot published none"))
+        raise ValueError(
+            "no robot states to compare: "
+            + ("none recorded" if not recorded else "the replayed robot published none")
+        )
     recorded = sorted(recorded, key=lambda s: s.measured_ts_ns)
     replayed = sorted(replayed, key=lambda s: s.measured_ts_ns)
     t_replayed = np.array([clock.to_recorded(s.measured_ts_ns) for s in replayed], dtype=np.int64)
@@ -138,17 +155,23 @@ def compare_paths(recorded: list[RobotState], replayed: list[RobotState], clock:
     t = (t_recorded[inside] - t0) / 1e9
     p_recorded = np.array([s.ee_position_m for s in recorded])[inside]
     p_replayed = np.array([s.ee_position_m for s in replayed])
-    at = np.column_stack([np.interp(t, (t_replayed - t0) / 1e9, p_replayed[:, i]) for i in range(3)])
+    at = np.column_stack(
+        [np.interp(t, (t_replayed - t0) / 1e9, p_replayed[:, i]) for i in range(3)]
+    )
     deviation = np.linalg.norm(at - p_recorded, axis=1)
     sources = {s.source_ts_ns for s, keep in zip(recorded, inside) if keep and s.engaged}
     if replayed_sources is not None:
         sources &= replayed_sources
     shared = sources & {clock.to_recorded(s.source_ts_ns) for s in replayed if s.engaged}
     return PathComparison(
-        compared=int(inside.sum()), span_s=float(t[-1]),
+        compared=int(inside.sum()),
+        span_s=float(t[-1]),
         travel_m=float(np.linalg.norm(p_recorded - p_recorded[0], axis=1).max()),
-        max_deviation_m=float(deviation.max()), rms_deviation_m=float(np.sqrt(np.mean(deviation**2))),
-        max_at_s=float(t[deviation.argmax()]), shared_sources=len(shared) / len(sources) if sources else 0.0)
+        max_deviation_m=float(deviation.max()),
+        rms_deviation_m=float(np.sqrt(np.mean(deviation**2))),
+        max_at_s=float(t[deviation.argmax()]),
+        shared_sources=len(shared) / len(sources) if sources else 0.0,
+    )
 
 
 def recorded_robot_states(path: Path) -> tuple[str, list[RobotState]]:
@@ -182,25 +205,39 @@ class ReplayCheck:
     thread meanwhile, so none holds the GIL the replay's real-time pacing thread needs (with a
     Python callback per 1 kHz target, the replay went out up to ~45 ms late on a loaded host)."""
 
-    def __init__(self, session: zenoh.Session, path: Path, to_session: str | None,
-                 include: list[str] | None = None, exclude: list[str] | None = None):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        path: Path,
+        to_session: str | None,
+        include: list[str] | None = None,
+        exclude: list[str] | None = None,
+    ):
         if selected("robot/state", include, exclude):
-            raise ValueError("a comparison needs the replayed robot's own states: replay its inputs only "
-                             f"(e.g. {' '.join('--only ' + k for k in ROBOT_INPUTS)})")
+            raise ValueError(
+                "a comparison needs the replayed robot's own states: replay its inputs only "
+                f"(e.g. {' '.join('--only ' + k for k in ROBOT_INPUTS)})"
+            )
         #: the recorded targets are replayed: a robot alone follows them, no sync runs
         self.robot_alone = selected("robot/target", include, exclude)
         upstream = "robot/target" if self.robot_alone else "arm/increment"
         recorded_session, self.recorded = recorded_robot_states(path)
-        messages = [json.loads(m.data) for m in read_recording(path, include=[upstream])
-                    if selected(upstream, include, exclude) and m.data[:1] == b"{"]
+        messages = [
+            json.loads(m.data)
+            for m in read_recording(path, include=[upstream])
+            if selected(upstream, include, exclude) and m.data[:1] == b"{"
+        ]
         #: the source instants the replayed messages derive from (increments: their own)
         self.sources = {i.get("source_ts_ns") for i in messages}
         seqs = sorted({i.get("seq") for i in messages if isinstance(i.get("seq"), int)})
         #: replayed messages missing from the recording (seq gaps: lost on the way or by a recorder
         #: that fell behind)
         self.missing = seqs[-1] - seqs[0] + 1 - len(seqs) if seqs else 0
-        self._recorded_takes = {} if self.robot_alone else sync_takes(
-            m.data for m in read_recording(path, include=["robot/target"]))
+        self._recorded_takes = (
+            {}
+            if self.robot_alone
+            else sync_takes(m.data for m in read_recording(path, include=["robot/target"]))
+        )
         #: of missing increments, the ones the recorded sync took (the others it lost too: a replay
         #: without them is faithful). A missing 1 kHz target only holds the previous one a tick longer.
         self.missing_taken = len(set(self._recorded_takes) - self.sources)
@@ -208,10 +245,19 @@ class ReplayCheck:
         self.replayed: list[RobotState] = []
         self._targets: list[bytes] = []  # the replayed sync's RobotTarget payloads
         times = [s.measured_ts_ns for s in self.recorded]
-        backlog = int((max(times) - min(times)) / 1e9 * 1500) + 10_000  # the whole replay's 1 kHz targets
-        self._state_sub = session.declare_subscriber(self.keys.robot_state, zenoh.handlers.FifoChannel(backlog))
-        self._target_sub = None if self.robot_alone else session.declare_subscriber(
-            self.keys.robot_target, zenoh.handlers.FifoChannel(backlog))
+        backlog = (
+            int((max(times) - min(times)) / 1e9 * 1500) + 10_000
+        )  # the whole replay's 1 kHz targets
+        self._state_sub = session.declare_subscriber(
+            self.keys.robot_state, zenoh.handlers.FifoChannel(backlog)
+        )
+        self._target_sub = (
+            None
+            if self.robot_alone
+            else session.declare_subscriber(
+                self.keys.robot_target, zenoh.handlers.FifoChannel(backlog)
+            )
+        )
 
     def _collect(self) -> None:
         """Take what the subscriptions hold (invalid states are left out)."""
@@ -228,16 +274,28 @@ class ReplayCheck:
         recorded one did, on the recording's time [ms] (see :func:`sync_takes`). The replay
         reproduces the path only if these stay within a few milliseconds."""
         self._collect()
-        replayed = {clock.to_recorded(s): clock.to_recorded(t) for s, t in sync_takes(iter(self._targets)).items()}
-        return np.array([(replayed[s] - t) / 1e6 for s, t in self._recorded_takes.items() if s in replayed])
+        replayed = {
+            clock.to_recorded(s): clock.to_recorded(t)
+            for s, t in sync_takes(iter(self._targets)).items()
+        }
+        return np.array(
+            [(replayed[s] - t) / 1e6 for s, t in self._recorded_takes.items() if s in replayed]
+        )
 
     def apply_offsets_ms(self, clock: ReplayClock) -> np.ndarray:
         """The same for the robots: when the replayed robot first used a target derived from an
         increment minus when the recorded one did (the states' ``source_applied_ts_ns``) [ms]."""
         self._collect()
-        recorded = {s.source_ts_ns: s.source_applied_ts_ns for s in self.recorded if s.engaged and s.source_applied_ts_ns}
-        replayed = {clock.to_recorded(s.source_ts_ns): clock.to_recorded(s.source_applied_ts_ns)
-                    for s in self.replayed if s.engaged and s.source_applied_ts_ns}
+        recorded = {
+            s.source_ts_ns: s.source_applied_ts_ns
+            for s in self.recorded
+            if s.engaged and s.source_applied_ts_ns
+        }
+        replayed = {
+            clock.to_recorded(s.source_ts_ns): clock.to_recorded(s.source_applied_ts_ns)
+            for s in self.replayed
+            if s.engaged and s.source_applied_ts_ns
+        }
         return np.array([(replayed[s] - t) / 1e6 for s, t in recorded.items() if s in replayed])
 
     def takes_summary(self, clock: ReplayClock | None) -> str | None:
@@ -247,8 +305,14 @@ class ReplayCheck:
             return None
         applied = abs(self.apply_offsets_ms(clock))
         if self.robot_alone:
-            return (f"the replayed robot applied {applied.size} increments' targets {_within(applied)} "
-                    "of when the recorded one did") if applied.size else None
+            return (
+                (
+                    f"the replayed robot applied {applied.size} increments' targets {_within(applied)} "
+                    "of when the recorded one did"
+                )
+                if applied.size
+                else None
+            )
         offsets = abs(self.take_offsets_ms(clock))
         if not offsets.size:
             return None
@@ -263,8 +327,10 @@ class ReplayCheck:
             return None
         if self.robot_alone:
             return f"the recording misses {self.missing} robot targets (seq gaps)"
-        return (f"the recording misses {self.missing} increments (seq gaps), "
-                f"{self.missing_taken} of them taken by the recorded sync")
+        return (
+            f"the recording misses {self.missing} increments (seq gaps), "
+            f"{self.missing_taken} of them taken by the recorded sync"
+        )
 
     def compare(self, clock: ReplayClock | None) -> PathComparison:
         """``clock``: the replay's (None: nothing was replayed, a ValueError)."""

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import fnmatch
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -28,12 +28,14 @@ class RecordedMessage:
 
 
 def selected(suffix: str, include: list[str] | None, exclude: list[str] | None) -> bool:
-    return ((not include or any(fnmatch.fnmatch(suffix, p) for p in include))
-            and not (exclude and any(fnmatch.fnmatch(suffix, p) for p in exclude)))
+    return (not include or any(fnmatch.fnmatch(suffix, p) for p in include)) and not (
+        exclude and any(fnmatch.fnmatch(suffix, p) for p in exclude)
+    )
 
 
-def read_recording(path: Path, include: list[str] | None = None,
-                   exclude: list[str] | None = None) -> Iterator[RecordedMessage]:
+def read_recording(
+    path: Path, include: list[str] | None = None, exclude: list[str] | None = None
+) -> Iterator[RecordedMessage]:
     """Messages of an MCAP recording in log-time order; ValueError on a file that is not one.
 
     ``include``/``exclude`` are glob patterns on the key's suffix after ``teleop/<session>/``
@@ -44,12 +46,23 @@ def read_recording(path: Path, include: list[str] | None = None,
         with open(path, "rb") as f:
             reader = make_reader(f)
             summary = reader.get_summary()
-            topics = None if summary is None else [
-                c.topic for c in summary.channels.values() if selected(split_key(c.topic)[1], include, exclude)]
+            topics = (
+                None
+                if summary is None
+                else [
+                    c.topic
+                    for c in summary.channels.values()
+                    if selected(split_key(c.topic)[1], include, exclude)
+                ]
+            )
             if topics == []:
                 return
             for _, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
                 if selected(split_key(channel.topic)[1], include, exclude):
-                    yield RecordedMessage(channel.topic, message.log_time, message.publish_time, message.data)
+                    yield RecordedMessage(
+                        channel.topic, message.log_time, message.publish_time, message.data
+                    )
     except (McapError, EOFError, struct.error, ValueError) as exc:  # struct.error: file cut short
-        raise ValueError(f"{path}: not a readable MCAP recording, truncated or corrupt ({exc})") from exc
+        raise ValueError(
+            f"{path}: not a readable MCAP recording, truncated or corrupt ({exc})"
+        ) from exc

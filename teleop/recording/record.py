@@ -35,8 +35,13 @@ class McapRecorder:
     Once subscribed it declares the liveliness token ``alive/recorder``, so that an operator can
     wait for it like for a service (``ingest --wait-for ...,recorder``) and nothing is missed."""
 
-    def __init__(self, session: zenoh.Session, keys: SessionKeys, path: Path,
-                 inputs_session: zenoh.Session | None = None):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: SessionKeys,
+        path: Path,
+        inputs_session: zenoh.Session | None = None,
+    ):
         self.path = path
         self.count = 0
         self._file = open(path, "wb")
@@ -46,11 +51,25 @@ class McapRecorder:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         inputs = (keys.arm_increment, keys.grip, keys.command) if inputs_session is not None else ()
-        self._subs = [(session.declare_subscriber(keys.all, zenoh.handlers.FifoChannel(RECORDER_BACKLOG)), set(inputs))]
-        self._subs += [(inputs_session.declare_subscriber(key, zenoh.handlers.FifoChannel(RECORDER_BACKLOG)), set())
-                       for key in inputs]
-        self._threads = [threading.Thread(target=self._write_loop, args=sub, name="mcap-writer", daemon=True)
-                         for sub in self._subs]
+        self._subs = [
+            (
+                session.declare_subscriber(keys.all, zenoh.handlers.FifoChannel(RECORDER_BACKLOG)),
+                set(inputs),
+            )
+        ]
+        self._subs += [
+            (
+                inputs_session.declare_subscriber(
+                    key, zenoh.handlers.FifoChannel(RECORDER_BACKLOG)
+                ),
+                set(),
+            )
+            for key in inputs
+        ]
+        self._threads = [
+            threading.Thread(target=self._write_loop, args=sub, name="mcap-writer", daemon=True)
+            for sub in self._subs
+        ]
         for thread in self._threads:
             thread.start()
         self._token = session.liveliness().declare_token(keys.alive("recorder"))
@@ -62,11 +81,14 @@ class McapRecorder:
             if model is not None:
                 if model.__name__ not in self._schemas:
                     self._schemas[model.__name__] = self._writer.register_schema(
-                        name=model.__name__, encoding="jsonschema",
-                        data=json.dumps(model.model_json_schema()).encode())
+                        name=model.__name__,
+                        encoding="jsonschema",
+                        data=json.dumps(model.model_json_schema()).encode(),
+                    )
                 schema_id = self._schemas[model.__name__]
-            self._channels[key] = self._writer.register_channel(topic=key, message_encoding="json",
-                                                                schema_id=schema_id)
+            self._channels[key] = self._writer.register_channel(
+                topic=key, message_encoding="json", schema_id=schema_id
+            )
         return self._channels[key]
 
     def _write_loop(self, sub: zenoh.Subscriber, skip: set[str]) -> None:
@@ -78,8 +100,13 @@ class McapRecorder:
             log_time, data = time.time_ns(), sample.payload.to_bytes()
             publish_time = _publish_time(data, log_time)
             with self._lock:
-                self._writer.add_message(self._channel(key), log_time=log_time, data=data,
-                                         publish_time=publish_time, sequence=self.count)
+                self._writer.add_message(
+                    self._channel(key),
+                    log_time=log_time,
+                    data=data,
+                    publish_time=publish_time,
+                    sequence=self.count,
+                )
                 self.count += 1
 
     def close(self) -> None:

@@ -6,8 +6,8 @@ import json
 import os
 import threading
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Callable, Iterable
 
 import zenoh
 
@@ -41,7 +41,7 @@ class ReplayClock:
     speed: float = 1.0
 
     @classmethod
-    def starting_now(cls, recorded_start_ns: int, speed: float = 1.0) -> "ReplayClock":
+    def starting_now(cls, recorded_start_ns: int, speed: float = 1.0) -> ReplayClock:
         return cls(recorded_start_ns, time.time_ns(), time.perf_counter_ns(), speed)
 
     def _elapsed_ns(self, recorded_ns: int) -> int:
@@ -87,9 +87,15 @@ class ReplayResult:
     max_late_s: float = 0.0  # the latest a message went out after it was due (a stalled replay)
 
 
-def replay(session: zenoh.Session, messages: Iterable[RecordedMessage], speed: float = 1.0,
-           to_session: str | None = None, stop: threading.Event | None = None,
-           live_timestamps: bool = True, realtime: bool = False) -> ReplayResult:
+def replay(
+    session: zenoh.Session,
+    messages: Iterable[RecordedMessage],
+    speed: float = 1.0,
+    to_session: str | None = None,
+    stop: threading.Event | None = None,
+    live_timestamps: bool = True,
+    realtime: bool = False,
+) -> ReplayResult:
     """Publish recorded messages with their original spacing divided by ``speed``.
 
     The spacing is the senders' (publish times): a recorder that fell behind and received a burst
@@ -113,8 +119,14 @@ def replay(session: zenoh.Session, messages: Iterable[RecordedMessage], speed: f
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
-def _replay(session: zenoh.Session, messages: Iterable[RecordedMessage], speed: float,
-            to_session: str | None, stop: threading.Event | None, live_timestamps: bool) -> ReplayResult:
+def _replay(
+    session: zenoh.Session,
+    messages: Iterable[RecordedMessage],
+    speed: float,
+    to_session: str | None,
+    stop: threading.Event | None,
+    live_timestamps: bool,
+) -> ReplayResult:
     publishers: dict[str, zenoh.Publisher] = {}
     result = ReplayResult()
     for msg in messages:

@@ -29,12 +29,14 @@ class BandAssignment(BaseModel):
     format: Literal["armband-teleop/bands"] = FORMAT
     version: Literal[1] = 1
     upper_address: str = Field(min_length=1, max_length=64, description="the band on the upper arm")
-    forearm_address: str = Field(min_length=1, max_length=64, description="the band on the forearm (streams EMG)")
+    forearm_address: str = Field(
+        min_length=1, max_length=64, description="the band on the forearm (streams EMG)"
+    )
     arm: Literal["right", "left"] = "right"
     radio: str = Field(default="bleak", description="bleak, or tcp/HOST:PORT for simulated bands")
 
     @model_validator(mode="after")
-    def _distinct(self) -> "BandAssignment":
+    def _distinct(self) -> BandAssignment:
         if self.upper_address.lower() == self.forearm_address.lower():
             raise ValueError("the upper-arm and forearm bands have the same address")
         return self
@@ -55,7 +57,9 @@ def load(path: Path | None = None) -> BandAssignment:
     try:
         return BandAssignment.model_validate_json(path.read_text())
     except FileNotFoundError:
-        raise ValueError(f"no band assignment at {path}: run `teleop bands assign` (or give --upper-address "
-                         "and --forearm-address)") from None
+        raise ValueError(
+            f"no band assignment at {path}: run `teleop bands assign` (or give --upper-address "
+            "and --forearm-address)"
+        ) from None
     except ValidationError as exc:
         raise ValueError(f"{path} is not a band assignment: {exc.errors()[0]['msg']}") from None

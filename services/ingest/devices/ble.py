@@ -21,9 +21,10 @@ import asyncio
 import itertools
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Protocol
+from typing import Protocol
 
 from common.radio_link import decode_frame, encode_frame, parse_endpoint
 
@@ -82,7 +83,9 @@ class BleakTransport:
     def __init__(self, address: str, on_disconnect: Callable[[], None], timeout_s: float = 20.0):
         from bleak import BleakClient
 
-        self._client = BleakClient(address, disconnected_callback=lambda _client: on_disconnect(), timeout=timeout_s)
+        self._client = BleakClient(
+            address, disconnected_callback=lambda _client: on_disconnect(), timeout=timeout_s
+        )
 
     async def connect(self) -> None:
         await self._client.connect()
@@ -103,7 +106,9 @@ class BleakTransport:
         return None  # set before connecting (BleakRadio.request_connection_interval); bleak cannot query it
 
 
-def bluez_interval_settings(min_ms: float, max_ms: float, debugfs: Path = BLUEZ_DEBUGFS) -> list[str]:
+def bluez_interval_settings(
+    min_ms: float, max_ms: float, debugfs: Path = BLUEZ_DEBUGFS
+) -> list[str]:
     """Set the kernel's connection-interval defaults for new LE connections on every adapter
     where permitted; returns one line per adapter saying what was done or what to do by hand."""
     units = (math.ceil(min_ms / 1.25), math.floor(max_ms / 1.25))
@@ -113,18 +118,24 @@ def bluez_interval_settings(min_ms: float, max_ms: float, debugfs: Path = BLUEZ_
     except PermissionError:
         adapters = []
     if not adapters:
-        return [f"cannot see {debugfs}/hci*/conn_min_interval (debugfs not mounted, or not root): to stream EMG at "
-                f"200 Hz set conn_min_interval to {units[0]} and conn_max_interval to {units[1]} there as root, "
-                f"or MinConnectionInterval={units[0]} and MaxConnectionInterval={units[1]} in the [LE] section of "
-                "/etc/bluetooth/main.conf (BlueZ >= 5.55, then restart bluetoothd); see docs/devices.md"]
+        return [
+            f"cannot see {debugfs}/hci*/conn_min_interval (debugfs not mounted, or not root): to stream EMG at "
+            f"200 Hz set conn_min_interval to {units[0]} and conn_max_interval to {units[1]} there as root, "
+            f"or MinConnectionInterval={units[0]} and MaxConnectionInterval={units[1]} in the [LE] section of "
+            "/etc/bluetooth/main.conf (BlueZ >= 5.55, then restart bluetoothd); see docs/devices.md"
+        ]
     for adapter in adapters:
         try:  # max first: the kernel refuses a min above the current max
             (adapter / "conn_max_interval").write_text(str(units[1]))
             (adapter / "conn_min_interval").write_text(str(units[0]))
-            lines.append(f"{adapter.name}: connection interval {units[0] * 1.25:g}-{units[1] * 1.25:g} ms for new connections")
+            lines.append(
+                f"{adapter.name}: connection interval {units[0] * 1.25:g}-{units[1] * 1.25:g} ms for new connections"
+            )
         except OSError as exc:
-            lines.append(f"{adapter.name}: cannot set {adapter}/conn_min_interval, conn_max_interval ({exc}); "
-                         f"as root: echo {units[1]} > {adapter}/conn_max_interval; echo {units[0]} > {adapter}/conn_min_interval")
+            lines.append(
+                f"{adapter.name}: cannot set {adapter}/conn_min_interval, conn_max_interval ({exc}); "
+                f"as root: echo {units[1]} > {adapter}/conn_max_interval; echo {units[0]} > {adapter}/conn_min_interval"
+            )
     return lines
 
 
@@ -138,9 +149,15 @@ class BleakRadio:
         from bleak import BleakScanner
 
         found = await BleakScanner.discover(timeout=timeout_s, return_adv=True)
-        return [Advertisement(adv.local_name or device.name or "", device.address, int(adv.rssi),
-                              tuple(u.lower() for u in adv.service_uuids))
-                for device, adv in found.values()]
+        return [
+            Advertisement(
+                adv.local_name or device.name or "",
+                device.address,
+                int(adv.rssi),
+                tuple(u.lower() for u in adv.service_uuids),
+            )
+            for device, adv in found.values()
+        ]
 
     @staticmethod
     def request_connection_interval(min_ms: float, max_ms: float) -> None:
@@ -171,7 +188,9 @@ class LocalTransport:
         try:
             reader, self._writer = await asyncio.open_connection(self._host, self._port)
         except OSError as exc:
-            raise LinkError(f"no local radio at tcp/{self._host}:{self._port} ({exc}): is `python -m sim --bands-listen` running?") from exc
+            raise LinkError(
+                f"no local radio at tcp/{self._host}:{self._port} ({exc}): is `python -m sim --bands-listen` running?"
+            ) from exc
         self._reader_task = asyncio.create_task(self._read_loop(reader))
 
     async def request(self, op: str, **fields) -> dict:
@@ -184,7 +203,9 @@ class LocalTransport:
         await self._writer.drain()
         answer = await future
         if answer["op"] == "error":
-            raise LinkError(f"{op} {fields.get('char', self.address)}: {answer.get('message', 'refused')}")
+            raise LinkError(
+                f"{op} {fields.get('char', self.address)}: {answer.get('message', 'refused')}"
+            )
         return answer
 
     async def _read_loop(self, reader: asyncio.StreamReader) -> None:
@@ -206,7 +227,9 @@ class LocalTransport:
                     break
                 elif op == "adv":
                     self.advertisements.append(frame)
-                elif (future := self._pending.pop(frame.get("id"), None)) is not None and not future.done():
+                elif (
+                    future := self._pending.pop(frame.get("id"), None)
+                ) is not None and not future.done():
                     future.set_result(frame)
         except (OSError, asyncio.IncompleteReadError) as exc:
             reason = str(exc)
@@ -264,8 +287,15 @@ class LocalRadio:
             await link.request("scan", timeout_s=timeout_s)
         finally:
             await link.disconnect()
-        return [Advertisement(a.get("name", ""), a["address"], int(a.get("rssi", 0)), tuple(a.get("service_uuids", ())))
-                for a in link.advertisements]
+        return [
+            Advertisement(
+                a.get("name", ""),
+                a["address"],
+                int(a.get("rssi", 0)),
+                tuple(a.get("service_uuids", ())),
+            )
+            for a in link.advertisements
+        ]
 
     @staticmethod
     def request_connection_interval(min_ms: float, max_ms: float) -> None:
@@ -278,4 +308,6 @@ def make_radio(spec: str) -> Radio:
         return BleakRadio()
     if spec.startswith("tcp/"):
         return LocalRadio(spec)
-    raise ValueError(f"unknown radio {spec!r}: bleak (Bluetooth LE) or tcp/HOST:PORT (simulated bands: python -m sim --bands-listen)")
+    raise ValueError(
+        f"unknown radio {spec!r}: bleak (Bluetooth LE) or tcp/HOST:PORT (simulated bands: python -m sim --bands-listen)"
+    )

@@ -12,8 +12,8 @@ non-numeric line, or a quaternion that is not of unit norm fails at once, naming
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -32,7 +32,9 @@ def load_quaternion_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]
         norms = np.linalg.norm(data[:, cols], axis=1)
         bad = np.flatnonzero(np.abs(norms - 1.0) > QUATERNION_NORM_TOLERANCE)
         if bad.size:
-            raise CsvFormatError(f"{path}: data row {bad[0] + 1}: {name} has norm {norms[bad[0]]:.4f}, not 1")
+            raise CsvFormatError(
+                f"{path}: data row {bad[0] + 1}: {name} has norm {norms[bad[0]]:.4f}, not 1"
+            )
     q_u = data[:, 1:5] / np.linalg.norm(data[:, 1:5], axis=1, keepdims=True)
     q_f = data[:, 5:9] / np.linalg.norm(data[:, 5:9], axis=1, keepdims=True)
     return data[:, 0], q_u, q_f

@@ -16,8 +16,8 @@ Combine it with the band quaternion replay via ``devices.combined.CombinedDevice
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -67,5 +67,5 @@ class EmgCsvReplay(ScheduledReplay):
         return int(round(last * 1e9 / SAMPLE_RATE_HZ))
 
     def _deliver(self, reading: Reading, k: int, ts_ns: int) -> None:
-        rows = self._emg[k * FRAME_SAMPLES:(k + 1) * FRAME_SAMPLES]
+        rows = self._emg[k * FRAME_SAMPLES : (k + 1) * FRAME_SAMPLES]
         reading.emg.append(EmgChunk(ts_ns, rows, SAMPLE_RATE_HZ))

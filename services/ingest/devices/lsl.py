@@ -29,6 +29,7 @@ import logging
 import threading
 import time
 from collections import Counter
+
 import numpy as np
 
 from common.counters import Counters
@@ -68,17 +69,33 @@ def stream_info(prefix: str, kind: str, source_id: str):
     import pylsl
 
     if kind == "emg":
-        info = pylsl.StreamInfo(stream_name(prefix, kind), EMG_TYPE, len(EMG_LABELS), EMG_RATE_HZ,
-                                pylsl.cf_int16, source_id)
+        info = pylsl.StreamInfo(
+            stream_name(prefix, kind),
+            EMG_TYPE,
+            len(EMG_LABELS),
+            EMG_RATE_HZ,
+            pylsl.cf_int16,
+            source_id,
+        )
         labels, unit, channel_type = EMG_LABELS, "counts", "EMG"
     else:
-        info = pylsl.StreamInfo(stream_name(prefix, kind), IMU_TYPE, len(QUATERNION_LABELS), IMU_RATE_HZ,
-                                pylsl.cf_float32, source_id)
+        info = pylsl.StreamInfo(
+            stream_name(prefix, kind),
+            IMU_TYPE,
+            len(QUATERNION_LABELS),
+            IMU_RATE_HZ,
+            pylsl.cf_float32,
+            source_id,
+        )
         labels, unit, channel_type = QUATERNION_LABELS, "normalized", "Orientation"
     desc = info.desc()
     desc.append_child_value("band", "forearm" if kind == "emg" else kind)
-    desc.append_child_value("frame", "band orientation w.r.t. its own inertial frame" if kind != "emg"
-                            else "raw sEMG, Myo counts in [-128, 127]")
+    desc.append_child_value(
+        "frame",
+        "band orientation w.r.t. its own inertial frame"
+        if kind != "emg"
+        else "raw sEMG, Myo counts in [-128, 127]",
+    )
     desc.append_child("acquisition").append_child_value("manufacturer", "Thalmic Labs (Myo)")
     channels = desc.append_child("channels")
     for label in labels:
@@ -95,8 +112,10 @@ class LslOutlets:
     def __init__(self, prefix: str = DEFAULT_PREFIX, source_id: str = "armband-teleop"):
         import pylsl
 
-        self._outlets = {kind: pylsl.StreamOutlet(stream_info(prefix, kind, f"{source_id}/{kind}"))
-                         for kind in ("upper", "forearm", "emg")}
+        self._outlets = {
+            kind: pylsl.StreamOutlet(stream_info(prefix, kind, f"{source_id}/{kind}"))
+            for kind in ("upper", "forearm", "emg")
+        }
         self._locks = {kind: threading.Lock() for kind in self._outlets}
         self._offset_ns = epoch_minus_lsl_ns()
         self._offset_at = time.monotonic()
@@ -110,14 +129,18 @@ class LslOutlets:
     def push_imu(self, band: Band, source_ts_ns: int, quaternion) -> None:
         kind = band.value
         with self._locks[kind]:
-            self._outlets[kind].push_sample([float(c) for c in quaternion], float(self._lsl_s(source_ts_ns)))
+            self._outlets[kind].push_sample(
+                [float(c) for c in quaternion], float(self._lsl_s(source_ts_ns))
+            )
             self.pushed[kind] += 1
 
     def push_emg(self, source_ts_ns: int, samples, sample_rate_hz: float) -> None:
         """``samples`` (n, 8) counts, the last at ``source_ts_ns``; earlier ones 1 / rate apart."""
         samples = np.asarray(samples, dtype=np.int16).reshape(-1, len(EMG_LABELS))
         n = len(samples)
-        stamps_ns = source_ts_ns - np.arange(n - 1, -1, -1, dtype=np.int64) * int(round(1e9 / sample_rate_hz))
+        stamps_ns = source_ts_ns - np.arange(n - 1, -1, -1, dtype=np.int64) * int(
+            round(1e9 / sample_rate_hz)
+        )
         with self._locks["emg"]:
             self._outlets["emg"].push_chunk(samples.tolist(), self._lsl_s(stamps_ns).tolist())
             self.pushed["emg"] += n
@@ -133,11 +156,19 @@ class LslInlet(Device):
     ``resolve_timeout_s``); the EMG stream is optional unless ``require_emg``.
     """
 
-    COUNTERS = Counters(link=["lsl_bad_quaternion_*", "lsl_not_newer_*"], count=["lsl_upper", "lsl_forearm", "lsl_emg"])
+    COUNTERS = Counters(
+        link=["lsl_bad_quaternion_*", "lsl_not_newer_*"],
+        count=["lsl_upper", "lsl_forearm", "lsl_emg"],
+    )
 
     name = "lsl"
 
-    def __init__(self, prefix: str = DEFAULT_PREFIX, resolve_timeout_s: float = 5.0, require_emg: bool = False):
+    def __init__(
+        self,
+        prefix: str = DEFAULT_PREFIX,
+        resolve_timeout_s: float = 5.0,
+        require_emg: bool = False,
+    ):
         super().__init__()
         self.prefix = prefix
         self.resolve_timeout_s = resolve_timeout_s
@@ -156,19 +187,29 @@ class LslInlet(Device):
         found = pylsl.resolve_byprop("name", name, minimum=1, timeout=self.resolve_timeout_s)
         if not found:
             if required:
-                raise ConnectionError(f"no LSL stream named {name!r} found within {self.resolve_timeout_s:g} s")
+                raise ConnectionError(
+                    f"no LSL stream named {name!r} found within {self.resolve_timeout_s:g} s"
+                )
             log.warning("no LSL stream named %r: streaming without it", name)
             return
         info = found[0]
         if info.type() != stream_type or info.channel_count() != channels:
-            raise ConnectionError(f"LSL stream {name!r} has type {info.type()!r} with {info.channel_count()} "
-                                  f"channels; expected {stream_type!r} with {channels}")
+            raise ConnectionError(
+                f"LSL stream {name!r} has type {info.type()!r} with {info.channel_count()} "
+                f"channels; expected {stream_type!r} with {channels}"
+            )
         inlet = pylsl.StreamInlet(info, max_buflen=10, processing_flags=pylsl.proc_clocksync)
         inlet.open_stream(timeout=self.resolve_timeout_s)
         self._inlets[kind] = inlet
         self._rates[kind] = info.nominal_srate() or (EMG_RATE_HZ if kind == "emg" else IMU_RATE_HZ)
-        log.info("LSL inlet %r (%s, %d channels, %g Hz) from %s", name, stream_type, channels,
-                 self._rates[kind], info.hostname())
+        log.info(
+            "LSL inlet %r (%s, %d channels, %g Hz) from %s",
+            name,
+            stream_type,
+            channels,
+            self._rates[kind],
+            info.hostname(),
+        )
 
     def connect(self) -> None:
         try:
@@ -222,7 +263,7 @@ class LslInlet(Device):
             return
         counts = np.clip(np.round(np.nan_to_num(samples)), -128, 127).astype(np.int8)
         for start in range(0, len(counts), MAX_FRAME_SAMPLES):
-            frame = counts[start:start + MAX_FRAME_SAMPLES]
+            frame = counts[start : start + MAX_FRAME_SAMPLES]
             last_ts = int(stamps_ns[start + len(frame) - 1])
             reading.emg.append(EmgChunk(last_ts, frame, self._rates["emg"]))
         self._last_ts["emg"] = int(stamps_ns[-1])

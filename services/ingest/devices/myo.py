@@ -42,14 +42,13 @@ import logging
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from common.counters import Counters
 from common.device import BandSample, Device, EmgChunk, Reading
-from schemas.messages import QUATERNION_NORM_TOLERANCE, Band
 from common.myo_protocol import (
     BATTERY_CHAR,
     COMMAND_CHAR,
@@ -68,6 +67,7 @@ from common.myo_protocol import (
     set_mode_command,
     sleep_mode_command,
 )
+from schemas.messages import QUATERNION_NORM_TOLERANCE, Band
 from services.ingest.devices.ble import (
     REQUESTED_MAX_INTERVAL_MS,
     SHORTEST_INTERVAL_MS,
@@ -119,24 +119,49 @@ class MyoDevice(Device):
     """Upper-arm and forearm Myo bands; see the module docstring."""
 
     name = "myo"
-    COUNTERS = Counters(fault=["myo_*_malformed_*"],
-                        link=["myo_*_connect_failures", "myo_*_reconnects", "myo_*_drops", "myo_*_silences",
-                              "myo_*_bad_quaternion"],
-                        count=["myo_*_connections", "myo_*_imu", "myo_*_emg", "myo_*_connected", "myo_*_battery_pct"])
+    COUNTERS = Counters(
+        fault=["myo_*_malformed_*"],
+        link=[
+            "myo_*_connect_failures",
+            "myo_*_reconnects",
+            "myo_*_drops",
+            "myo_*_silences",
+            "myo_*_bad_quaternion",
+        ],
+        count=[
+            "myo_*_connections",
+            "myo_*_imu",
+            "myo_*_emg",
+            "myo_*_connected",
+            "myo_*_battery_pct",
+        ],
+    )
 
-    def __init__(self, upper_address: str, forearm_address: str, radio: Radio | None = None,
-                 transport_factory: TransportFactory | None = None, clock: Callable[[], int] = time.time_ns,
-                 connect_timeout_s: float = 30.0, backoff_initial_s: float = 0.5, backoff_max_s: float = 8.0,
-                 silence_timeout_s: float | None = 3.0):
+    def __init__(
+        self,
+        upper_address: str,
+        forearm_address: str,
+        radio: Radio | None = None,
+        transport_factory: TransportFactory | None = None,
+        clock: Callable[[], int] = time.time_ns,
+        connect_timeout_s: float = 30.0,
+        backoff_initial_s: float = 0.5,
+        backoff_max_s: float = 8.0,
+        silence_timeout_s: float | None = 3.0,
+    ):
         super().__init__()
         if not upper_address or not forearm_address:
             raise ValueError("--source myo needs --upper-address and --forearm-address")
         if upper_address.lower() == forearm_address.lower():
-            raise ValueError(f"the upper-arm and forearm bands have the same address {upper_address}")
+            raise ValueError(
+                f"the upper-arm and forearm bands have the same address {upper_address}"
+            )
         if not 0 < backoff_initial_s <= backoff_max_s:
             raise ValueError("need 0 < backoff_initial_s <= backoff_max_s")
-        self._links = {Band.UPPER: _BandLink(Band.UPPER, upper_address, streams_emg=False),
-                       Band.FOREARM: _BandLink(Band.FOREARM, forearm_address, streams_emg=True)}
+        self._links = {
+            Band.UPPER: _BandLink(Band.UPPER, upper_address, streams_emg=False),
+            Band.FOREARM: _BandLink(Band.FOREARM, forearm_address, streams_emg=True),
+        }
         self._radio = radio or BleakRadio()
         self._transport_factory = transport_factory or self._radio.transport
         self._clock = clock
@@ -144,7 +169,9 @@ class MyoDevice(Device):
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
         self.silence_timeout_s = silence_timeout_s
-        self._lock = threading.Lock()  # the pending reading: filled on the event loop, drained by read()
+        self._lock = (
+            threading.Lock()
+        )  # the pending reading: filled on the event loop, drained by read()
         self._pending = Reading()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
@@ -173,7 +200,8 @@ class MyoDevice(Device):
                 raise ConnectionError(
                     f"{link.band.value} band {link.address}: not connected within {self.connect_timeout_s:g} s"
                     + (f" (last error: {link.last_error})" if link.last_error else "")
-                    + "; is it charged, awake (shake it) and in range?")
+                    + "; is it charged, awake (shake it) and in range?"
+                )
         self.is_connected = True
 
     def read(self) -> Reading:
@@ -185,7 +213,9 @@ class MyoDevice(Device):
         if self._loop is None:
             return
         try:
-            asyncio.run_coroutine_threadsafe(self._stop(), self._loop).result(timeout=2 * CLOSE_TIMEOUT_S)
+            asyncio.run_coroutine_threadsafe(self._stop(), self._loop).result(
+                timeout=2 * CLOSE_TIMEOUT_S
+            )
         except Exception:  # a band that does not answer must not keep the service from stopping
             log.warning("the Bluetooth links did not close cleanly", exc_info=True)
         self._loop.call_soon_threadsafe(self._loop.stop)
@@ -208,15 +238,24 @@ class MyoDevice(Device):
 
     def status(self) -> dict[str, dict]:
         """Per band: address, firmware, battery [%], connection interval [ms], connected."""
-        return {link.band.value: {"address": link.address, "firmware": str(link.firmware or "?"),
-                                  "battery_pct": link.battery_pct, "interval_ms": link.interval_ms,
-                                  "connected": link.connected.is_set()} for link in self._links.values()}
+        return {
+            link.band.value: {
+                "address": link.address,
+                "firmware": str(link.firmware or "?"),
+                "battery_pct": link.battery_pct,
+                "interval_ms": link.interval_ms,
+                "connected": link.connected.is_set(),
+            }
+            for link in self._links.values()
+        }
 
     # -- connection supervision (event loop thread) -------------------------------------------
     async def _start(self) -> None:
         self._connect_lock = asyncio.Lock()  # one connection set up at a time; FIFO: upper first
-        self._tasks = [asyncio.create_task(self._keep_connected(link), name=f"myo-{link.band.value}")
-                       for link in self._links.values()]
+        self._tasks = [
+            asyncio.create_task(self._keep_connected(link), name=f"myo-{link.band.value}")
+            for link in self._links.values()
+        ]
 
     async def _stop(self) -> None:
         for task in self._tasks:
@@ -232,7 +271,9 @@ class MyoDevice(Device):
         failures = 0  # consecutive failed attempts
         while True:
             lost = asyncio.Event()
-            transport = self._transport_factory(link.address, lambda: loop.call_soon_threadsafe(lost.set))
+            transport = self._transport_factory(
+                link.address, lambda: loop.call_soon_threadsafe(lost.set)
+            )
             try:
                 async with self._connect_lock:
                     await transport.connect()
@@ -251,18 +292,31 @@ class MyoDevice(Device):
                 link.counts["connect_failures"] += 1
                 link.last_error = f"{type(exc).__name__}: {exc}"
                 delay = self._backoff_s(failures)
-                log.warning("%s band %s: connection attempt failed (%s); retrying in %.1f s",
-                            link.band.value, link.address, link.last_error, delay)
+                log.warning(
+                    "%s band %s: connection attempt failed (%s); retrying in %.1f s",
+                    link.band.value,
+                    link.address,
+                    link.last_error,
+                    delay,
+                )
                 await asyncio.sleep(delay)
                 continue
             failures = 0
             if link.counts["connections"]:
                 link.counts["reconnects"] += 1
-                log.info("%s band %s: reconnected (reconnect #%d)", link.band.value, link.address,
-                         link.counts["reconnects"])
+                log.info(
+                    "%s band %s: reconnected (reconnect #%d)",
+                    link.band.value,
+                    link.address,
+                    link.counts["reconnects"],
+                )
             else:
-                log.info("%s band %s: connected, streaming IMU%s", link.band.value, link.address,
-                         " and raw EMG" if link.streams_emg else "")
+                log.info(
+                    "%s band %s: connected, streaming IMU%s",
+                    link.band.value,
+                    link.address,
+                    " and raw EMG" if link.streams_emg else "",
+                )
             link.counts["connections"] += 1
             link.last_notification_s = time.monotonic()
             link.emg_samples = 0
@@ -280,7 +334,13 @@ class MyoDevice(Device):
                 await self._close(transport)
             link.counts["drops"] += 1
             delay = self._backoff_s(1)
-            log.warning("%s band %s: %s; reconnecting in %.1f s", link.band.value, link.address, reason, delay)
+            log.warning(
+                "%s band %s: %s; reconnecting in %.1f s",
+                link.band.value,
+                link.address,
+                reason,
+                delay,
+            )
             await asyncio.sleep(delay)
 
     async def _until_lost(self, link: _BandLink, lost: asyncio.Event) -> str:
@@ -292,7 +352,7 @@ class MyoDevice(Device):
             try:
                 await asyncio.wait_for(lost.wait(), timeout=self.silence_timeout_s / 4)
                 return "connection lost"
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 if time.monotonic() - link.last_notification_s > self.silence_timeout_s:
                     link.counts["silences"] += 1
                     return f"no IMU data for {self.silence_timeout_s:g} s"
@@ -313,22 +373,42 @@ class MyoDevice(Device):
                 if now - last_log >= LOW_RATE_LOG_EVERY_S:
                     last_log = now
                     interval = f"{link.interval_ms:g} ms" if link.interval_ms else "unknown"
-                    log.warning("%s band %s: EMG at %.0f Hz, below %.0f Hz for a second (connection interval %s): "
-                                "shorten the Bluetooth connection interval (docs/devices.md)", link.band.value,
-                                link.address, rate, EMG_LOW_RATE_HZ, interval)
+                    log.warning(
+                        "%s band %s: EMG at %.0f Hz, below %.0f Hz for a second (connection interval %s): "
+                        "shorten the Bluetooth connection interval (docs/devices.md)",
+                        link.band.value,
+                        link.address,
+                        rate,
+                        EMG_LOW_RATE_HZ,
+                        interval,
+                    )
 
     async def _restore_sleep(self, link: _BandLink, transport: BleTransport) -> None:
         try:
-            await asyncio.wait_for(transport.write(COMMAND_CHAR, sleep_mode_command(SleepMode.NORMAL)), CLOSE_TIMEOUT_S)
+            await asyncio.wait_for(
+                transport.write(COMMAND_CHAR, sleep_mode_command(SleepMode.NORMAL)), CLOSE_TIMEOUT_S
+            )
             log.info("%s band %s: back to normal sleep", link.band.value, link.address)
         except Exception as exc:  # a band already gone cannot be told
-            log.warning("%s band %s: could not restore normal sleep (%s)", link.band.value, link.address, exc)
+            log.warning(
+                "%s band %s: could not restore normal sleep (%s)",
+                link.band.value,
+                link.address,
+                exc,
+            )
 
     async def _configure(self, link: _BandLink, transport: BleTransport) -> None:
         link.firmware = await read_firmware(transport, link.band.value, link.address)
-        link.interval_ms = await transport.request_connection_interval(SHORTEST_INTERVAL_MS, REQUESTED_MAX_INTERVAL_MS)
+        link.interval_ms = await transport.request_connection_interval(
+            SHORTEST_INTERVAL_MS, REQUESTED_MAX_INTERVAL_MS
+        )
         if link.interval_ms is not None:
-            log.info("%s band %s: connection interval %g ms", link.band.value, link.address, link.interval_ms)
+            log.info(
+                "%s band %s: connection interval %g ms",
+                link.band.value,
+                link.address,
+                link.interval_ms,
+            )
         await transport.write(COMMAND_CHAR, sleep_mode_command())
         await transport.start_notify(IMU_CHAR, lambda payload: self._on_imu(link, payload))
         if link.streams_emg:
@@ -339,9 +419,13 @@ class MyoDevice(Device):
         try:
             link.battery_pct = decode_battery(await transport.read(BATTERY_CHAR))
             log.info("%s band %s: battery %d %%", link.band.value, link.address, link.battery_pct)
-            await transport.start_notify(BATTERY_CHAR, lambda payload: self._on_battery(link, payload))
+            await transport.start_notify(
+                BATTERY_CHAR, lambda payload: self._on_battery(link, payload)
+            )
         except Exception as exc:  # informative only
-            log.warning("%s band %s: cannot read the battery level (%s)", link.band.value, link.address, exc)
+            log.warning(
+                "%s band %s: cannot read the battery level (%s)", link.band.value, link.address, exc
+            )
 
     @staticmethod
     def _on_battery(link: _BandLink, payload: bytes) -> None:
@@ -393,8 +477,17 @@ class MyoDevice(Device):
 async def read_firmware(transport: BleTransport, band: str, address: str) -> FirmwareVersion:
     """Read and log the band's firmware version; FirmwareError for a pre-1.0 firmware."""
     firmware = decode_firmware(await transport.read(FIRMWARE_CHAR))
-    log.info("%s band %s: firmware %s (hardware revision %d)", band, address, firmware, firmware.hardware_rev)
+    log.info(
+        "%s band %s: firmware %s (hardware revision %d)",
+        band,
+        address,
+        firmware,
+        firmware.hardware_rev,
+    )
     if not firmware.supported:
-        raise FirmwareError(f"{band} band {address}: firmware {firmware} is older than 1.0 and not supported; "
-                            "update it with Myo Connect (Thalmic's firmware updater)", firmware)
+        raise FirmwareError(
+            f"{band} band {address}: firmware {firmware} is older than 1.0 and not supported; "
+            "update it with Myo Connect (Thalmic's firmware updater)",
+            firmware,
+        )
     return firmware

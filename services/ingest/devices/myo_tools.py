@@ -90,7 +90,11 @@ async def scan_myos(radio: Radio, timeout_s: float = 5.0) -> list[BandInfo]:
             out.append(BandInfo(adv.name, adv.address, adv.rssi, battery, firmware))
         except Exception as exc:  # a band that will not answer is still listed
             firmware = getattr(exc, "firmware", None)
-            out.append(BandInfo(adv.name, adv.address, adv.rssi, None, firmware, f"{type(exc).__name__}: {exc}"))
+            out.append(
+                BandInfo(
+                    adv.name, adv.address, adv.rssi, None, firmware, f"{type(exc).__name__}: {exc}"
+                )
+            )
     return out
 
 
@@ -117,6 +121,7 @@ async def rotation_rates(radio: Radio, addresses: list[str], seconds: float) -> 
                     rates[a].append(float(np.linalg.norm(decode_imu(payload).gyro_dps)))
                 except ValueError:
                     pass
+
             await transport.start_notify(IMU_CHAR, on_imu)
             await transport.write(COMMAND_CHAR, set_mode_command(EmgMode.NONE, ImuMode.DATA))
         await asyncio.sleep(seconds)
@@ -129,7 +134,11 @@ def decide_upper(rates_dps: dict[str, float]) -> str:
         raise ValueError(f"need exactly two bands, got {len(rates_dps)}")
     (a, ra), (b, rb) = sorted(rates_dps.items(), key=lambda kv: -kv[1])
     if ra < MIN_SHAKE_DPS:
-        raise ValueError(f"neither band moved (mean rotation rate {ra:.0f} and {rb:.0f} deg/s): shake it harder")
+        raise ValueError(
+            f"neither band moved (mean rotation rate {ra:.0f} and {rb:.0f} deg/s): shake it harder"
+        )
     if ra < SHAKE_RATIO * rb:
-        raise ValueError(f"both bands moved ({a}: {ra:.0f} deg/s, {b}: {rb:.0f} deg/s): shake only the upper-arm band")
+        raise ValueError(
+            f"both bands moved ({a}: {ra:.0f} deg/s, {b}: {rb:.0f} deg/s): shake only the upper-arm band"
+        )
     return a

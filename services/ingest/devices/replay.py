@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from abc import abstractmethod
-from typing import Callable
+from collections.abc import Callable
 
 from common.device import Device, Reading
 

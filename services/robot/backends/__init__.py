@@ -12,8 +12,13 @@ from services.robot.params import RobotParams
 BACKENDS = ("mujoco", "franka")
 
 
-def make_backend(name: str, params: RobotParams, scene=None, robot_ip: str | None = None,
-                 allow_non_realtime: bool = False) -> RobotBackend:
+def make_backend(
+    name: str,
+    params: RobotParams,
+    scene=None,
+    robot_ip: str | None = None,
+    allow_non_realtime: bool = False,
+) -> RobotBackend:
     """The backend called ``name``, connected (``robot_ip``: the arm's FCI address, franka only)."""
     if name == "mujoco":
         from services.robot.backends.mujoco import MujocoBackend

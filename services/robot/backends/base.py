@@ -59,7 +59,9 @@ class RobotBackend(ABC):
         the backend's home), then hold it there."""
 
     @abstractmethod
-    def command(self, q_cmd: np.ndarray, dq_cmd: np.ndarray, ddq_cmd: np.ndarray, gripper_closed: bool) -> None:
+    def command(
+        self, q_cmd: np.ndarray, dq_cmd: np.ndarray, ddq_cmd: np.ndarray, gripper_closed: bool
+    ) -> None:
         """This control period's joint command [rad, rad/s, rad/s²] and gripper decision."""
 
     @abstractmethod

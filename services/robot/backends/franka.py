@@ -87,10 +87,13 @@ def realtime_config(host: str, allow_non_realtime: bool):
     import franky
 
     if allow_non_realtime or is_loopback(host):
-        log.warning("libfranka real-time checks are OFF (RealtimeConfig.Ignore) for %s (%s): fine for a "
-                    "simulator; on a real arm run a PREEMPT_RT kernel instead, or expect "
-                    "communication_constraints_violation reflexes", host,
-                    "--allow-non-realtime" if allow_non_realtime else "a loopback address")
+        log.warning(
+            "libfranka real-time checks are OFF (RealtimeConfig.Ignore) for %s (%s): fine for a "
+            "simulator; on a real arm run a PREEMPT_RT kernel instead, or expect "
+            "communication_constraints_violation reflexes",
+            host,
+            "--allow-non-realtime" if allow_non_realtime else "a loopback address",
+        )
         return franky.RealtimeConfig.Ignore
     return franky.RealtimeConfig.Enforce
 
@@ -131,7 +134,9 @@ class _GripperThread:
         self._thread.start()
 
     def _width(self) -> float:
-        return max(0.0, float(self._gripper.width))  # franky-sim's closed fingers read a fraction of a mm below 0
+        return max(
+            0.0, float(self._gripper.width)
+        )  # franky-sim's closed fingers read a fraction of a mm below 0
 
     def want(self, closed: bool) -> None:
         if closed != self._wanted:
@@ -149,13 +154,20 @@ class _GripperThread:
             try:
                 if wanted is not None and wanted != self._done:
                     if wanted:
-                        self._gripper.grasp(p.gripper_closed_width_m, p.gripper_speed_m_s, p.gripper_force_limit_n,
-                                            epsilon_inner=0.005, epsilon_outer=p.gripper_open_width_m)
+                        self._gripper.grasp(
+                            p.gripper_closed_width_m,
+                            p.gripper_speed_m_s,
+                            p.gripper_force_limit_n,
+                            epsilon_inner=0.005,
+                            epsilon_outer=p.gripper_open_width_m,
+                        )
                     else:
                         self._gripper.move(p.gripper_open_width_m, p.gripper_speed_m_s)
                     self._done = wanted
                 self.width_m = self._width()
-            except franky.Exception as exc:  # e.g. a move blocked by an object: the next decision retries
+            except (
+                franky.Exception
+            ) as exc:  # e.g. a move blocked by an object: the next decision retries
                 self.errors += 1
                 self._done = wanted
                 log.warning("gripper command failed (%s): %s", "grasp" if wanted else "open", exc)
@@ -179,8 +191,9 @@ class FrankaBackend(RobotBackend):
         self.host = host
         self.robot = franky.Robot(host, realtime_config=realtime_config(host, allow_non_realtime))
         state = self.robot.state
-        self._arm_model = arm_model(self.robot.model_urdf, state.F_T_EE.matrix, state.m_ee, state.F_x_Cee,
-                                    state.I_ee)
+        self._arm_model = arm_model(
+            self.robot.model_urdf, state.F_T_EE.matrix, state.m_ee, state.F_x_Cee, state.I_ee
+        )
         # the feedforward M(q)·q̈ is RNEA at rest without gravity (the robot compensates gravity itself)
         self._dynamics = pin.Model(self._arm_model)
         self._dynamics.gravity = pin.Motion.Zero()
@@ -195,7 +208,11 @@ class FrankaBackend(RobotBackend):
         try:
             self._gripper = _GripperThread(franky.Gripper(host), params)
         except franky.Exception as exc:
-            log.warning("no gripper at %s (%s): the grasp decisions are ignored, width reported 0", host, exc)
+            log.warning(
+                "no gripper at %s (%s): the grasp decisions are ignored, width reported 0",
+                host,
+                exc,
+            )
             self._gripper = None
 
     # -- RobotBackend ---------------------------------------------------------------------------
@@ -209,8 +226,11 @@ class FrankaBackend(RobotBackend):
 
     def start(self, q_arm: np.ndarray | None) -> None:
         if q_arm is not None:
-            log.warning("moving the arm to the start pose q = %s rad at %.0f %% of its dynamics limits",
-                        np.round(q_arm, 3).tolist(), 100 * self._params.franka_start_dynamics_factor)
+            log.warning(
+                "moving the arm to the start pose q = %s rad at %.0f %% of its dynamics limits",
+                np.round(q_arm, 3).tolist(),
+                100 * self._params.franka_start_dynamics_factor,
+            )
             self.robot.relative_dynamics_factor = self._params.franka_start_dynamics_factor
             self.robot.move(self._franky.JointMotion(np.asarray(q_arm, dtype=float)))
         # the reference starts at the start pose itself, not at where the position motion left the arm
@@ -219,14 +239,19 @@ class FrankaBackend(RobotBackend):
         if q_arm is not None:
             time.sleep(START_SETTLE_S)
 
-    def command(self, q_cmd: np.ndarray, dq_cmd: np.ndarray, ddq_cmd: np.ndarray, gripper_closed: bool) -> None:
+    def command(
+        self, q_cmd: np.ndarray, dq_cmd: np.ndarray, ddq_cmd: np.ndarray, gripper_closed: bool
+    ) -> None:
         if self._fault is not None:
             return
         if not self.robot.is_in_control:
             self._on_fault()
             return
-        tau_ff = (pin.rnea(self._dynamics, self._dynamics_data, q_cmd, self._zero, ddq_cmd)
-                  if self._params.franka_acceleration_feedforward else self._zero)
+        tau_ff = (
+            pin.rnea(self._dynamics, self._dynamics_data, q_cmd, self._zero, ddq_cmd)
+            if self._params.franka_acceleration_feedforward
+            else self._zero
+        )
         self._motion.set_reference(self._franky.JointReference(q=q_cmd, dq=dq_cmd, tau_ff=tau_ff))
         if self._gripper is not None:
             self._gripper.want(gripper_closed)
@@ -250,8 +275,11 @@ class FrankaBackend(RobotBackend):
         except franky.Exception as exc:
             log.warning("recovery failed: %s", exc)
             return False
-        log.warning("recovered from %s; holding at q = %s rad", self._fault.reason if self._fault else "no fault",
-                    np.round(self.q_arm, 3).tolist())
+        log.warning(
+            "recovered from %s; holding at q = %s rad",
+            self._fault.reason if self._fault else "no fault",
+            np.round(self.q_arm, 3).tolist(),
+        )
         self._fault = None
         return True
 
@@ -276,7 +304,8 @@ class FrankaBackend(RobotBackend):
         self._motion = franky.JointImpedanceTrackingMotion(
             stiffness=np.array(p.franka_stiffness_nm_per_rad, dtype=float),
             damping=np.array(p.franka_damping_nms_per_rad, dtype=float),
-            max_delta_tau=p.franka_max_torque_step_nm)
+            max_delta_tau=p.franka_max_torque_step_nm,
+        )
         self._motion.set_reference(franky.JointReference(q=self.q_arm if q_ref is None else q_ref))
         with libfranka_thread_priority():
             self.robot.move(self._motion, asynchronous=True)
@@ -295,7 +324,9 @@ class FrankaBackend(RobotBackend):
             self._fault_reading = self._reading(state)
         except franky.Exception as exc:  # the connection itself is gone
             errors = f"state unavailable: {exc}"
-            self._fault_reading = self._fault_reading or ArmReading(np.zeros(7), np.zeros(3), np.array([1.0, 0, 0, 0]), 0.0)
+            self._fault_reading = self._fault_reading or ArmReading(
+                np.zeros(7), np.zeros(3), np.array([1.0, 0, 0, 0]), 0.0
+            )
         self.faults += 1
         self._fault = BackendFault(f"{reason} (errors: {errors})")
 
@@ -305,5 +336,9 @@ class FrankaBackend(RobotBackend):
         q = np.array(state.q, dtype=float)
         pin.framesForwardKinematics(self._arm_model, self._kinematics, q)
         pose = self._kinematics.oMf[self._tcp]
-        return ArmReading(q, pose.translation.copy(), from_rotation(Rotation.from_matrix(pose.rotation)),
-                          self._gripper.width_m if self._gripper is not None else 0.0)
+        return ArmReading(
+            q,
+            pose.translation.copy(),
+            from_rotation(Rotation.from_matrix(pose.rotation)),
+            self._gripper.width_m if self._gripper is not None else 0.0,
+        )

@@ -18,8 +18,13 @@ from common import panda
 FLANGE_FRAME = "link8"
 
 
-def arm_model(urdf: str, f_t_ee: np.ndarray, ee_mass_kg: float = 0.0, f_x_cee_m=(0.0, 0.0, 0.0),
-              ee_inertia_kgm2: np.ndarray | None = None) -> pin.Model:
+def arm_model(
+    urdf: str,
+    f_t_ee: np.ndarray,
+    ee_mass_kg: float = 0.0,
+    f_x_cee_m=(0.0, 0.0, 0.0),
+    ee_inertia_kgm2: np.ndarray | None = None,
+) -> pin.Model:
     """Arm-only Pinocchio model (nq = 7) with a ``tcp`` frame at flange · ``f_t_ee`` (4×4) and the end
     effector's inertia (mass [kg], centre of mass and 3×3 inertia [kg m²] in the flange frame) added
     to the last link.
@@ -32,9 +37,18 @@ def arm_model(urdf: str, f_t_ee: np.ndarray, ee_mass_kg: float = 0.0, f_x_cee_m=
     model = pin.buildReducedModel(full, extra, pin.neutral(full)) if extra else full
     flange = model.frames[model.getFrameId(FLANGE_FRAME)]
     if ee_mass_kg > 0:
-        inertia = pin.Inertia(ee_mass_kg, np.asarray(f_x_cee_m, dtype=float), np.asarray(ee_inertia_kgm2, dtype=float))
+        inertia = pin.Inertia(
+            ee_mass_kg, np.asarray(f_x_cee_m, dtype=float), np.asarray(ee_inertia_kgm2, dtype=float)
+        )
         model.inertias[flange.parentJoint] += flange.placement.act(inertia)
     tcp = flange.placement * pin.SE3(np.asarray(f_t_ee, dtype=float))
-    model.addFrame(pin.Frame(panda.TCP_FRAME, flange.parentJoint, model.getFrameId(FLANGE_FRAME), tcp,
-                             pin.FrameType.OP_FRAME))
+    model.addFrame(
+        pin.Frame(
+            panda.TCP_FRAME,
+            flange.parentJoint,
+            model.getFrameId(FLANGE_FRAME),
+            tcp,
+            pin.FrameType.OP_FRAME,
+        )
+    )
     return model

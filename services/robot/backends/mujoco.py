@@ -40,10 +40,16 @@ class MujocoBackend(RobotBackend):
     def start(self, q_arm: np.ndarray | None) -> None:
         self.sim = PandaSim(self._params, self._scene, q_arm)
 
-    def command(self, q_cmd: np.ndarray, dq_cmd: np.ndarray, ddq_cmd: np.ndarray, gripper_closed: bool) -> None:
+    def command(
+        self, q_cmd: np.ndarray, dq_cmd: np.ndarray, ddq_cmd: np.ndarray, gripper_closed: bool
+    ) -> None:
         sim = self.sim
-        sim.step(self.controller.torque(sim.q_full, sim.dq_arm, q_cmd, dq_cmd, ddq_cmd), gripper_closed)
+        sim.step(
+            self.controller.torque(sim.q_full, sim.dq_arm, q_cmd, dq_cmd, ddq_cmd), gripper_closed
+        )
 
     def read(self) -> ArmReading:
         sim = self.sim
-        return ArmReading(sim.q_arm.copy(), sim.tcp_position, sim.tcp_quaternion, sim.gripper_width_m)
+        return ArmReading(
+            sim.q_arm.copy(), sim.tcp_position, sim.tcp_quaternion, sim.gripper_width_m
+        )

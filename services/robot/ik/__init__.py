@@ -11,7 +11,15 @@ from services.robot.ik.dls import DlsIk
 from services.robot.ik.qp import QpIk
 from services.robot.params import RobotParams
 
-__all__ = ["DifferentialIk", "DlsIk", "IkStep", "QpIk", "UnreachablePose", "make_ik", "revolute_chain"]
+__all__ = [
+    "DifferentialIk",
+    "DlsIk",
+    "IkStep",
+    "QpIk",
+    "UnreachablePose",
+    "make_ik",
+    "revolute_chain",
+]
 
 SOLVERS = {"dls": DlsIk, "qp": QpIk}
 

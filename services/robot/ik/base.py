@@ -57,15 +57,22 @@ def revolute_chain(model: pin.Model, frame: str) -> tuple[np.ndarray, np.ndarray
     kernel's null-space task needs exactly one redundant joint)."""
     tip = model.frames[model.getFrameId(frame)]
     if model.njoints - 1 != 7:
-        raise ValueError(f"the IK kernel needs 7 joints (6-D task + 1 redundant); the model has {model.njoints - 1}")
+        raise ValueError(
+            f"the IK kernel needs 7 joints (6-D task + 1 redundant); the model has {model.njoints - 1}"
+        )
     for j in range(1, model.njoints):
         if model.joints[j].shortname() != "JointModelRZ" or model.parents[j] != j - 1:
-            raise ValueError(f"the IK kernel needs a serial chain of revolute-z joints; joint {model.names[j]!r} "
-                             f"is {model.joints[j].shortname()} on parent {model.parents[j]}")
+            raise ValueError(
+                f"the IK kernel needs a serial chain of revolute-z joints; joint {model.names[j]!r} "
+                f"is {model.joints[j].shortname()} on parent {model.parents[j]}"
+            )
     if tip.parentJoint != model.njoints - 1:
         raise ValueError(f"frame {frame!r} is not on the last joint of the chain")
     placements = [model.jointPlacements[j] for j in range(1, model.njoints)] + [tip.placement]
-    return (np.array([m.rotation for m in placements]), np.array([m.translation for m in placements]))
+    return (
+        np.array([m.rotation for m in placements]),
+        np.array([m.translation for m in placements]),
+    )
 
 
 class DifferentialIk(ABC):
@@ -84,7 +91,9 @@ class DifferentialIk(ABC):
         lower = model.lowerPositionLimit + margin
         upper = model.upperPositionLimit - margin
         step_caps = params.joint_step_caps_rad
-        accel_steps = np.array(params.joint_accel_limits_rad_s2) * CONTROL_PERIOD_S**2  # per tick² [rad]
+        accel_steps = (
+            np.array(params.joint_accel_limits_rad_s2) * CONTROL_PERIOD_S**2
+        )  # per tick² [rad]
         # Beyond the distance a joint needs to stop from its step cap (n = cap / a·dt² braking
         # ticks), the caps are tighter than the joint-limit braking.
         n = step_caps / accel_steps
@@ -93,15 +102,22 @@ class DifferentialIk(ABC):
         self._limits[kernel.LOWER], self._limits[kernel.UPPER] = lower, upper
         self._limits[kernel.FREE_LOWER] = lower + braking_distance
         self._limits[kernel.FREE_UPPER] = upper - braking_distance
-        self._limits[kernel.ACCEL_STEP], self._limits[kernel.INV_ACCEL_STEP] = accel_steps, 1.0 / accel_steps
+        self._limits[kernel.ACCEL_STEP], self._limits[kernel.INV_ACCEL_STEP] = (
+            accel_steps,
+            1.0 / accel_steps,
+        )
         self._limits[kernel.INV_STEP_CAP] = 1.0 / step_caps
         self._limits[kernel.HOME] = panda.HOME_Q
         self._gains = np.empty(8)  # dls_kernel.GAIN ... PERIOD
-        self._gains[kernel.GAIN] = params.ik_gain_per_s * CONTROL_PERIOD_S  # share of the pose error per tick
+        self._gains[kernel.GAIN] = (
+            params.ik_gain_per_s * CONTROL_PERIOD_S
+        )  # share of the pose error per tick
         self._gains[kernel.POSTURE_GAIN] = params.posture_gain_per_s * CONTROL_PERIOD_S
         self._gains[kernel.DAMPING_SQ] = params.ik_damping**2
         self._gains[kernel.MAX_TCP_STEP] = params.ee_speed_limit_m_s * CONTROL_PERIOD_S
-        self._gains[kernel.MAX_TCP_ROTATION] = params.ee_angular_speed_limit_rad_s * CONTROL_PERIOD_S
+        self._gains[kernel.MAX_TCP_ROTATION] = (
+            params.ee_angular_speed_limit_rad_s * CONTROL_PERIOD_S
+        )
         self._gains[kernel.SLOWDOWN_COND] = params.singularity_slowdown_cond
         self._gains[kernel.HALT_COND] = params.singularity_halt_cond
         self._gains[kernel.PERIOD] = CONTROL_PERIOD_S
@@ -136,8 +152,9 @@ class DifferentialIk(ABC):
     def update_kinematics(self, q: np.ndarray) -> None:
         """TCP pose and 6×7 TCP Jacobian (linear; angular, base-aligned) of ``q`` into ``tcp_position``,
         ``tcp_rotation`` and ``J``."""
-        kernel.chain_kinematics(q, self._rotations, self._translations, self.J, self.tcp_position,
-                                self.tcp_rotation)
+        kernel.chain_kinematics(
+            q, self._rotations, self._translations, self.J, self.tcp_position, self.tcp_rotation
+        )
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """6×7 TCP Jacobian of ``q`` (a copy; updates the kinematics)."""
@@ -146,8 +163,14 @@ class DifferentialIk(ABC):
 
     # -- one iteration ------------------------------------------------------------------------
     @abstractmethod
-    def step(self, q: np.ndarray, target_position: np.ndarray, target_rotation: np.ndarray,
-             target_twist: np.ndarray | None = None, kinematics_of_q: bool = False) -> IkStep:
+    def step(
+        self,
+        q: np.ndarray,
+        target_position: np.ndarray,
+        target_rotation: np.ndarray,
+        target_twist: np.ndarray | None = None,
+        kinematics_of_q: bool = False,
+    ) -> IkStep:
         """One iteration from joint command ``q`` towards the target TCP pose (Σ_MB, m / 3×3).
 
         ``target_twist`` (linear [m/s], angular [rad/s], base frame) is the target's own motion,
@@ -158,8 +181,14 @@ class DifferentialIk(ABC):
         step's result.
         """
 
-    def solve(self, q: np.ndarray, position: np.ndarray, rotation: np.ndarray,
-              tolerance_m: float = 1e-5, max_steps: int = 5000) -> np.ndarray:
+    def solve(
+        self,
+        q: np.ndarray,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        tolerance_m: float = 1e-5,
+        max_steps: int = 5000,
+    ) -> np.ndarray:
         """Joint positions [rad] with the TCP at ``position`` / ``rotation`` (Σ_MB), by steps from ``q``
         (bounded like any other, so the path there respects every limit); UnreachablePose if out of reach."""
         self.stop()
@@ -169,8 +198,10 @@ class DifferentialIk(ABC):
             if result.position_error_m < tolerance_m and result.orientation_error_rad < 1e-4:
                 self.stop()
                 return q
-        raise UnreachablePose(f"TCP pose at {np.round(position, 3).tolist()} m not reached from the start "
-                              f"configuration ({result.position_error_m * 1e3:.1f} mm off, status {result.status.name})")
+        raise UnreachablePose(
+            f"TCP pose at {np.round(position, 3).tolist()} m not reached from the start "
+            f"configuration ({result.position_error_m * 1e3:.1f} mm off, status {result.status.name})"
+        )
 
     def stop(self) -> None:
         """The joints were stopped (e-stop): the next step starts from rest."""

@@ -36,15 +36,41 @@ from services.robot.ik.base import DifferentialIk, IkStep, status_of
 class DlsIk(DifferentialIk):
     """Damped-least-squares IK iteration, compiled (the reference the QP IK is measured against)."""
 
-    def step(self, q: np.ndarray, target_position: np.ndarray, target_rotation: np.ndarray,
-             target_twist: np.ndarray | None = None, kinematics_of_q: bool = False) -> IkStep:
+    def step(
+        self,
+        q: np.ndarray,
+        target_position: np.ndarray,
+        target_rotation: np.ndarray,
+        target_twist: np.ndarray | None = None,
+        kinematics_of_q: bool = False,
+    ) -> IkStep:
         """See :meth:`DifferentialIk.step`."""
         if not kinematics_of_q:
             self.update_kinematics(q)
         q_next = np.empty(7)
         flags = kernel.ik_step(
-            q, self.J, self.tcp_position, self.tcp_rotation, target_position, target_rotation,
-            self._zero_twist if target_twist is None else target_twist, self._limits, self._gains,
-            self._rotations, self._translations, self._dq, self._eigenvectors, q_next, self._report)
+            q,
+            self.J,
+            self.tcp_position,
+            self.tcp_rotation,
+            target_position,
+            target_rotation,
+            self._zero_twist if target_twist is None else target_twist,
+            self._limits,
+            self._gains,
+            self._rotations,
+            self._translations,
+            self._dq,
+            self._eigenvectors,
+            q_next,
+            self._report,
+        )
         cond, position_error, orientation_error = self._report.tolist()
-        return IkStep(q_next, cond, status_of(flags), bool(flags & kernel.LIMITED), position_error, orientation_error)
+        return IkStep(
+            q_next,
+            cond,
+            status_of(flags),
+            bool(flags & kernel.LIMITED),
+            position_error,
+            orientation_error,
+        )

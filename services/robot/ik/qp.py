@@ -40,8 +40,11 @@ class QpIk(DifferentialIk):
     """QP differential IK step on an arm-only Pinocchio model (nq = 7)."""
 
     def __init__(self, model: pin.Model, params: RobotParams):
-        self.tasks = (PositionTask(), OrientationTask(params.qp_orientation_weight),
-                      PostureTask(params.qp_posture_weight, params.posture_gain_per_s))
+        self.tasks = (
+            PositionTask(),
+            OrientationTask(params.qp_orientation_weight),
+            PostureTask(params.qp_posture_weight, params.posture_gain_per_s),
+        )
         self._weights = np.array([t.weight for t in self.tasks])  # qp_kernel.POSITION_WEIGHT ...
         self._at_bound = np.zeros(7, dtype=np.int8)  # the last solution's active set (box_qp)
         self._qp_report = np.empty(4)
@@ -51,16 +54,43 @@ class QpIk(DifferentialIk):
         super().stop()
         self._at_bound[:] = 0
 
-    def step(self, q: np.ndarray, target_position: np.ndarray, target_rotation: np.ndarray,
-             target_twist: np.ndarray | None = None, kinematics_of_q: bool = False) -> IkStep:
+    def step(
+        self,
+        q: np.ndarray,
+        target_position: np.ndarray,
+        target_rotation: np.ndarray,
+        target_twist: np.ndarray | None = None,
+        kinematics_of_q: bool = False,
+    ) -> IkStep:
         """See :meth:`DifferentialIk.step`."""
         if not kinematics_of_q:
             self.update_kinematics(q)
         report = self._qp_report
         q_next = np.empty(7)
         flags = qp_kernel.qp_step(
-            q, self.J, self.tcp_position, self.tcp_rotation, target_position, target_rotation,
-            self._zero_twist if target_twist is None else target_twist, self._limits, self._gains, self._weights,
-            self._dq, self._eigenvectors, self._rotations, self._translations, self._at_bound, q_next, report)
-        return IkStep(q_next, float(report[kernel.CONDITION]), status_of(flags), bool(flags & kernel.LIMITED),
-                      float(report[kernel.POSITION_ERROR]), float(report[kernel.ORIENTATION_ERROR]))
+            q,
+            self.J,
+            self.tcp_position,
+            self.tcp_rotation,
+            target_position,
+            target_rotation,
+            self._zero_twist if target_twist is None else target_twist,
+            self._limits,
+            self._gains,
+            self._weights,
+            self._dq,
+            self._eigenvectors,
+            self._rotations,
+            self._translations,
+            self._at_bound,
+            q_next,
+            report,
+        )
+        return IkStep(
+            q_next,
+            float(report[kernel.CONDITION]),
+            status_of(flags),
+            bool(flags & kernel.LIMITED),
+            float(report[kernel.POSITION_ERROR]),
+            float(report[kernel.ORIENTATION_ERROR]),
+        )

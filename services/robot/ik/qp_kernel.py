@@ -34,8 +34,25 @@ def _capped(v, first, cap):
 
 
 @njit(cache=True)
-def qp_problem(q, J, tcp_position, tcp_rotation, target_position, target_rotation, target_twist,
-               limits, gains, weights, previous_dq, eigenvectors, H, f, lower, upper, report):
+def qp_problem(
+    q,
+    J,
+    tcp_position,
+    tcp_rotation,
+    target_position,
+    target_rotation,
+    target_twist,
+    limits,
+    gains,
+    weights,
+    previous_dq,
+    eigenvectors,
+    H,
+    f,
+    lower,
+    upper,
+    report,
+):
     """Fill the QP ½·Δqᵀ·H·Δq + fᵀ·Δq, lower <= Δq <= upper of a tick; returns the mask of joints
     whose bound is a position limit's braking (:func:`joint_box`). ``report`` gets κ of J and of
     its linear rows, and the pose error before the step."""
@@ -46,10 +63,12 @@ def qp_problem(q, J, tcp_position, tcp_rotation, target_position, target_rotatio
     report[kernel.POSITION_ERROR] = math.sqrt(error[0] ** 2 + error[1] ** 2 + error[2] ** 2)
     report[kernel.ORIENTATION_ERROR] = math.sqrt(error[3] ** 2 + error[4] ** 2 + error[5] ** 2)
     report[kernel.CONDITION] = kernel.condition_from_eigen(
-        kernel.symmetric_eigen(kernel.matmul(J.T, J), eigenvectors), 6)
+        kernel.symmetric_eigen(kernel.matmul(J.T, J), eigenvectors), 6
+    )
     Jp = J[:3]  # κ of the linear rows from the eigenvalues of J_p·J_pᵀ (3×3)
     report[POSITION_CONDITION] = kernel.condition_from_eigen(
-        kernel.symmetric_eigen(kernel.matmul(Jp, Jp.T), np.eye(3)), 3)
+        kernel.symmetric_eigen(kernel.matmul(Jp, Jp.T), np.eye(3)), 3
+    )
     task = np.empty(6)
     for i in range(6):
         task[i] = gains[kernel.GAIN] * error[i] + gains[kernel.PERIOD] * target_twist[i]
@@ -66,8 +85,23 @@ def qp_problem(q, J, tcp_position, tcp_rotation, target_position, target_rotatio
 
 
 @njit(cache=True)
-def qp_result(q, dq, braking, J, lower, upper, limits, gains, report, rotations, translations, previous_dq,
-              q_next, tcp_position, tcp_rotation):
+def qp_result(
+    q,
+    dq,
+    braking,
+    J,
+    lower,
+    upper,
+    limits,
+    gains,
+    report,
+    rotations,
+    translations,
+    previous_dq,
+    q_next,
+    tcp_position,
+    tcp_rotation,
+):
     """Apply the solver's step ``dq``: status bits (dls_kernel's), ``q_next``, the step remembered in
     ``previous_dq``, and the kinematics of ``q_next`` into ``J`` / ``tcp_*``."""
     flags = 0
@@ -93,19 +127,89 @@ def qp_result(q, dq, braking, J, lower, upper, limits, gains, report, rotations,
     return flags
 
 
-@njit(signatures("int64", VECTOR, MATRIX, VECTOR, MATRIX, VECTOR, "rotation", VECTOR, MATRIX, VECTOR, VECTOR, VECTOR,
-                 MATRIX, ARRAY3, MATRIX, "int8[::1]", VECTOR, VECTOR), cache=True)
-def qp_step(q, J, tcp_position, tcp_rotation, target_position, target_rotation, target_twist, limits, gains,
-            weights, previous_dq, eigenvectors, rotations, translations, at_bound, q_next, report):
+@njit(
+    signatures(
+        "int64",
+        VECTOR,
+        MATRIX,
+        VECTOR,
+        MATRIX,
+        VECTOR,
+        "rotation",
+        VECTOR,
+        MATRIX,
+        VECTOR,
+        VECTOR,
+        VECTOR,
+        MATRIX,
+        ARRAY3,
+        MATRIX,
+        "int8[::1]",
+        VECTOR,
+        VECTOR,
+    ),
+    cache=True,
+)
+def qp_step(
+    q,
+    J,
+    tcp_position,
+    tcp_rotation,
+    target_position,
+    target_rotation,
+    target_twist,
+    limits,
+    gains,
+    weights,
+    previous_dq,
+    eigenvectors,
+    rotations,
+    translations,
+    at_bound,
+    q_next,
+    report,
+):
     """One QP IK step from ``q`` (whose kinematics are ``J``, ``tcp_*``): the problem, solved warm from
     the last step (``previous_dq``, ``at_bound``: its active set), the result into ``q_next`` and the
     kinematics of ``q_next`` into ``J`` / ``tcp_*``; returns dls_kernel's status bits."""
     n = q.shape[0]
     H, f, lower, upper = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n)
-    braking = qp_problem(q, J, tcp_position, tcp_rotation, target_position, target_rotation, target_twist,
-                         limits, gains, weights, previous_dq, eigenvectors, H, f, lower, upper, report)
+    braking = qp_problem(
+        q,
+        J,
+        tcp_position,
+        tcp_rotation,
+        target_position,
+        target_rotation,
+        target_twist,
+        limits,
+        gains,
+        weights,
+        previous_dq,
+        eigenvectors,
+        H,
+        f,
+        lower,
+        upper,
+        report,
+    )
     dq = previous_dq.copy()
     if solve_box_qp(H, f, lower, upper, dq, at_bound) < 0:
         dq[:] = np.nan  # not converged (not seen): hold, as for a non-finite step
-    return qp_result(q, dq, braking, J, lower, upper, limits, gains, report, rotations, translations, previous_dq,
-                     q_next, tcp_position, tcp_rotation)
+    return qp_result(
+        q,
+        dq,
+        braking,
+        J,
+        lower,
+        upper,
+        limits,
+        gains,
+        report,
+        rotations,
+        translations,
+        previous_dq,
+        q_next,
+        tcp_position,
+        tcp_rotation,
+    )

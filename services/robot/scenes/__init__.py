@@ -13,7 +13,11 @@ from common.task_layout import TASKS, Layout, layout
 from services.robot.scenes import free_motion, handover, pick_and_place
 
 #: Scene builder of each task: build(spec, layout).
-BUILDERS = {"free_motion": free_motion.build, "handover": handover.build, "pick_and_place": pick_and_place.build}
+BUILDERS = {
+    "free_motion": free_motion.build,
+    "handover": handover.build,
+    "pick_and_place": pick_and_place.build,
+}
 assert tuple(BUILDERS) == TASKS
 
 

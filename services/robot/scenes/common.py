@@ -31,29 +31,57 @@ def add_cube(spec: mujoco.MjSpec, pose: CubePose) -> None:
     body = spec.worldbody.add_body(name=CUBE, pos=list(pose.position_m), quat=_quat_z(pose.yaw_rad))
     body.add_freejoint(name=CUBE)
     half = pose.edge_m / 2
-    body.add_geom(name=CUBE, type=mujoco.mjtGeom.mjGEOM_BOX, size=[half] * 3, mass=CUBE_MASS_KG,
-                  condim=4, friction=list(CUBE_FRICTION), rgba=[0.85, 0.15, 0.15, 1.0])
+    body.add_geom(
+        name=CUBE,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[half] * 3,
+        mass=CUBE_MASS_KG,
+        condim=4,
+        friction=list(CUBE_FRICTION),
+        rgba=[0.85, 0.15, 0.15, 1.0],
+    )
 
 
 def add_box(spec: mujoco.MjSpec, name: str, box: Box, rgba) -> None:
     """A fixed, colliding box (an obstacle, the receiver's hand)."""
-    spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(box.center_m),
-                            size=list(box.half_size_m), quat=_quat_z(box.yaw_rad), rgba=list(rgba))
+    spec.worldbody.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=list(box.center_m),
+        size=list(box.half_size_m),
+        quat=_quat_z(box.yaw_rad),
+        rgba=list(rgba),
+    )
 
 
 def add_box_marker(spec: mujoco.MjSpec, name: str, box: Box, rgba) -> None:
     """A drawn, non-colliding box (a zone)."""
-    spec.worldbody.add_site(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(box.center_m),
-                            size=list(box.half_size_m), quat=_quat_z(box.yaw_rad), rgba=list(rgba))
+    spec.worldbody.add_site(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=list(box.center_m),
+        size=list(box.half_size_m),
+        quat=_quat_z(box.yaw_rad),
+        rgba=list(rgba),
+    )
 
 
 def add_sphere_marker(spec: mujoco.MjSpec, name: str, position_m, radius_m: float, rgba) -> None:
-    spec.worldbody.add_site(name=name, type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=list(position_m),
-                            size=[radius_m, 0.0, 0.0], rgba=list(rgba))
+    spec.worldbody.add_site(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        pos=list(position_m),
+        size=[radius_m, 0.0, 0.0],
+        rgba=list(rgba),
+    )
 
 
 def add_disc_marker(spec: mujoco.MjSpec, name: str, position_m, radius_m: float, rgba) -> None:
     """A flat disc on a surface (a target mark), 1 mm thick."""
-    spec.worldbody.add_site(name=name, type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                            pos=list(np.asarray(position_m) + [0.0, 0.0, 0.0005]), size=[radius_m, 0.0005, 0.0],
-                            rgba=list(rgba))
+    spec.worldbody.add_site(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        pos=list(np.asarray(position_m) + [0.0, 0.0, 0.0005]),
+        size=[radius_m, 0.0005, 0.0],
+        rgba=list(rgba),
+    )

@@ -15,4 +15,6 @@ def build(spec: mujoco.MjSpec, layout: FreeMotionLayout) -> None:
     for i, wall in enumerate(layout.obstacles):
         add_box(spec, f"{OBSTACLE_PREFIX}{i}", wall, (0.35, 0.45, 0.75, 1.0))
     for i, point in enumerate(layout.waypoints_m):
-        add_sphere_marker(spec, f"{WAYPOINT_PREFIX}{i}", point, layout.waypoint_radius_m, (0.2, 0.8, 0.3, 0.35))
+        add_sphere_marker(
+            spec, f"{WAYPOINT_PREFIX}{i}", point, layout.waypoint_radius_m, (0.2, 0.8, 0.3, 0.35)
+        )

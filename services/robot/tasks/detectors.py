@@ -11,7 +11,9 @@ from services.robot.tasks.monitor import TaskMonitor
 from services.robot.tasks.pick_and_place import PickAndPlaceMonitor
 
 MONITORS: dict[str, type[TaskMonitor]] = {
-    "free_motion": FreeMotionMonitor, "handover": HandoverMonitor, "pick_and_place": PickAndPlaceMonitor,
+    "free_motion": FreeMotionMonitor,
+    "handover": HandoverMonitor,
+    "pick_and_place": PickAndPlaceMonitor,
 }
 assert tuple(MONITORS) == TASKS
 

@@ -23,7 +23,9 @@ class FreeMotionMonitor(TaskMonitor):
         self.steps_total = len(layout.waypoints_m)
         self._robot = robot_geoms(model)
         self._tcp = model.site(TCP_FRAME).id
-        self.contact: tuple[str, str] | None = None  # (robot geom's body, scene geom) of the first contact
+        self.contact: tuple[str, str] | None = (
+            None  # (robot geom's body, scene geom) of the first contact
+        )
         self.contact_s: float | None = None
 
     def step(self, data: mujoco.MjData) -> None:
@@ -34,14 +36,21 @@ class FreeMotionMonitor(TaskMonitor):
             if r1 != r2:  # one robot geom, one scene geom (the robot's own contacts do not count)
                 robot, scene = (g1, g2) if r1 else (g2, g1)
                 m = self.model
-                self.contact = (m.body(int(m.geom_bodyid[robot])).name, m.geom(int(scene)).name or f"geom {scene}")
+                self.contact = (
+                    m.body(int(m.geom_bodyid[robot])).name,
+                    m.geom(int(scene)).name or f"geom {scene}",
+                )
                 self.contact_s = float(data.time)
                 return
 
     def judge(self, data: mujoco.MjData, elapsed_s: float) -> tuple[TaskOutcome, str, float] | None:
         if self.contact is not None:
             robot, scene = self.contact
-            return TaskOutcome.FAILURE, f"contact: {robot} touched {scene}", self.contact_s - self.start_s
+            return (
+                TaskOutcome.FAILURE,
+                f"contact: {robot} touched {scene}",
+                self.contact_s - self.start_s,
+            )
         tcp = data.site_xpos[self._tcp]
         waypoints = self.layout.waypoints_m
         if self.steps_done < len(waypoints):

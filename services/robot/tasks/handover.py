@@ -22,10 +22,14 @@ class HandoverMonitor(CubeTaskMonitor):
         super().__init__(model, layout, **kwargs)
         self._handed = Hold(HOLD_S)
 
-    def judge_cube(self, data: mujoco.MjData, elapsed_s: float, released: bool) -> tuple[TaskOutcome, str, float] | None:
+    def judge_cube(
+        self, data: mujoco.MjData, elapsed_s: float, released: bool
+    ) -> tuple[TaskOutcome, str, float] | None:
         position, _ = self.object_pose(data)
         in_zone = self.layout.zone.contains(position)
-        if self._handed.update(released and in_zone and self.cube_speed(data) < REST_SPEED_M_S, elapsed_s):
+        if self._handed.update(
+            released and in_zone and self.cube_speed(data) < REST_SPEED_M_S, elapsed_s
+        ):
             self.steps_done = 2
             return TaskOutcome.SUCCESS, "released in the receiver's hand", self._handed.since
         return None

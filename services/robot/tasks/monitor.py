@@ -109,12 +109,18 @@ class TaskMonitor(ABC):
             return self._final
         if self.start_s is None:
             if not engaged:
-                return self._progress(TaskOutcome.WAITING, data, 0.0, "waiting for the operator to engage")
+                return self._progress(
+                    TaskOutcome.WAITING, data, 0.0, "waiting for the operator to engage"
+                )
             self.start_s = float(data.time)
         elapsed = float(data.time) - self.start_s
         verdict = self.judge(data, elapsed)
         if verdict is None and elapsed > self.time_limit_s:
-            verdict = TaskOutcome.FAILURE, f"time-out after {self.time_limit_s:g} s ({self.describe()})", elapsed
+            verdict = (
+                TaskOutcome.FAILURE,
+                f"time-out after {self.time_limit_s:g} s ({self.describe()})",
+                elapsed,
+            )
         if verdict is None:
             return self._progress(TaskOutcome.RUNNING, data, elapsed, self.describe())
         outcome, detail, at_s = verdict
@@ -132,11 +138,25 @@ class TaskMonitor(ABC):
     def object_pose(self, data: mujoco.MjData) -> tuple[np.ndarray | None, np.ndarray | None]:
         return None, None
 
-    def _progress(self, outcome: TaskOutcome, data: mujoco.MjData, elapsed: float, detail: str,
-                  completion_s: float | None = None) -> TaskProgress:
+    def _progress(
+        self,
+        outcome: TaskOutcome,
+        data: mujoco.MjData,
+        elapsed: float,
+        detail: str,
+        completion_s: float | None = None,
+    ) -> TaskProgress:
         position, quaternion = self.object_pose(data)
-        return TaskProgress(outcome, self.steps_done, self.steps_total, elapsed, completion_s, detail,
-                            position, quaternion)
+        return TaskProgress(
+            outcome,
+            self.steps_done,
+            self.steps_total,
+            elapsed,
+            completion_s,
+            detail,
+            position,
+            quaternion,
+        )
 
 
 class CubeTaskMonitor(TaskMonitor):
@@ -157,7 +177,7 @@ class CubeTaskMonitor(TaskMonitor):
 
     def cube_speed(self, data: mujoco.MjData) -> float:
         """Linear speed of the cube's centre [m/s] (a free joint's first three dofs)."""
-        return float(np.linalg.norm(data.qvel[self._cube_dof: self._cube_dof + 3]))
+        return float(np.linalg.norm(data.qvel[self._cube_dof : self._cube_dof + 3]))
 
     def fingers_touch_cube(self, data: mujoco.MjData) -> bool:
         pairs = contact_pairs(data)
@@ -178,5 +198,7 @@ class CubeTaskMonitor(TaskMonitor):
         return self.judge_cube(data, elapsed_s, released)
 
     @abstractmethod
-    def judge_cube(self, data: mujoco.MjData, elapsed_s: float, released: bool) -> tuple[TaskOutcome, str, float] | None:
+    def judge_cube(
+        self, data: mujoco.MjData, elapsed_s: float, released: bool
+    ) -> tuple[TaskOutcome, str, float] | None:
         """The task's own verdict; ``released``: lifted before, and no finger has touched it for RELEASE_S."""

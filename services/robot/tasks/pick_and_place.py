@@ -38,15 +38,28 @@ class PickAndPlaceMonitor(CubeTaskMonitor):
         position, quaternion = self.object_pose(data)
         return float(np.linalg.norm(position[:2] - self.layout.target_m[:2])), tilt_deg(quaternion)
 
-    def judge_cube(self, data: mujoco.MjData, elapsed_s: float, released: bool) -> tuple[TaskOutcome, str, float] | None:
+    def judge_cube(
+        self, data: mujoco.MjData, elapsed_s: float, released: bool
+    ) -> tuple[TaskOutcome, str, float] | None:
         position, _ = self.object_pose(data)
         distance, tilt = self.placement_error(data)
-        resting = abs(position[2] - self.rest_z_m) <= ON_TABLE_M and self.cube_speed(data) < REST_SPEED_M_S
-        ok = released and resting and distance <= self.layout.tolerance_m and tilt <= self.layout.max_tilt_deg
+        resting = (
+            abs(position[2] - self.rest_z_m) <= ON_TABLE_M
+            and self.cube_speed(data) < REST_SPEED_M_S
+        )
+        ok = (
+            released
+            and resting
+            and distance <= self.layout.tolerance_m
+            and tilt <= self.layout.max_tilt_deg
+        )
         if self._placed.update(ok, elapsed_s):
             self.steps_done = 2
-            return (TaskOutcome.SUCCESS, f"placed {distance * 1000:.0f} mm from the mark, tilted {tilt:.1f}°",
-                    self._placed.since)
+            return (
+                TaskOutcome.SUCCESS,
+                f"placed {distance * 1000:.0f} mm from the mark, tilted {tilt:.1f}°",
+                self._placed.since,
+            )
         return None
 
     def describe(self) -> str:

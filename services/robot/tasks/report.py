@@ -32,7 +32,9 @@ class TaskReporter:
         self._published: tuple | None = None  # (outcome, steps) last published
         self._last_publish_s = 0.0
         self._seq = 0
-        ctx.log.info("task %s (seed %d): time limit %g s", layout.task, seed, self.monitor.time_limit_s)
+        ctx.log.info(
+            "task %s (seed %d): time limit %g s", layout.task, seed, self.monitor.time_limit_s
+        )
 
     # -- control thread ---------------------------------------------------------------------------
     def step(self, data: mujoco.MjData) -> None:
@@ -51,16 +53,32 @@ class TaskReporter:
         if key == self._published and now - self._last_publish_s < 1.0 / PUBLISH_HZ:
             return
         if key != self._published:
-            self.ctx.log.info("task %s: %s, %d/%d (%s) at %.2f s", self.monitor.task, progress.outcome.value,
-                              progress.steps_done, progress.steps_total, progress.detail, progress.elapsed_s)
+            self.ctx.log.info(
+                "task %s: %s, %d/%d (%s) at %.2f s",
+                self.monitor.task,
+                progress.outcome.value,
+                progress.steps_done,
+                progress.steps_total,
+                progress.detail,
+                progress.elapsed_s,
+            )
         self._published, self._last_publish_s = key, now
         p, q = progress.object_position_m, progress.object_quaternion
-        self._pub.put(TaskState(
-            session=self.ctx.keys.session, seq=self._seq, source_ts_ns=time.time_ns(), task=self.monitor.task,
-            scene_seed=self.seed, outcome=progress.outcome, steps_done=progress.steps_done,
-            steps_total=progress.steps_total, elapsed_s=progress.elapsed_s,
-            completion_time_s=progress.completion_time_s, detail=progress.detail[:256],
-            object_position_m=None if p is None else tuple(float(v) for v in p),
-            object_quaternion=None if q is None else tuple(float(v) for v in q),
-        ))
+        self._pub.put(
+            TaskState(
+                session=self.ctx.keys.session,
+                seq=self._seq,
+                source_ts_ns=time.time_ns(),
+                task=self.monitor.task,
+                scene_seed=self.seed,
+                outcome=progress.outcome,
+                steps_done=progress.steps_done,
+                steps_total=progress.steps_total,
+                elapsed_s=progress.elapsed_s,
+                completion_time_s=progress.completion_time_s,
+                detail=progress.detail[:256],
+                object_position_m=None if p is None else tuple(float(v) for v in p),
+                object_quaternion=None if q is None else tuple(float(v) for v in q),
+            )
+        )
         self._seq += 1

@@ -123,10 +123,15 @@ def stylus_params(scale: float, stylus_noise_m: float = 5e-5) -> BestParams:
     the stylus (``stylus_noise_m``, 0.05 mm RMS) rather than the bands' orientation noise."""
     d = BestParams()
     k = 1.0 / scale
-    return replace(d, position_noise_m=stylus_noise_m, rest_position_process_noise=d.rest_position_process_noise * k * k,
-                   moving_position_process_noise=d.moving_position_process_noise * k * k,
-                   moving_speed_m_s=d.moving_speed_m_s * k, initial_speed_m_s=d.initial_speed_m_s * k,
-                   initial_acceleration_m_s2=d.initial_acceleration_m_s2 * k)
+    return replace(
+        d,
+        position_noise_m=stylus_noise_m,
+        rest_position_process_noise=d.rest_position_process_noise * k * k,
+        moving_position_process_noise=d.moving_position_process_noise * k * k,
+        moving_speed_m_s=d.moving_speed_m_s * k,
+        initial_speed_m_s=d.initial_speed_m_s * k,
+        initial_acceleration_m_s2=d.initial_acceleration_m_s2 * k,
+    )
 
 
 def _adapted(rest: float, moving: float, speed: float, moving_speed: float) -> float:
@@ -142,16 +147,22 @@ class BestFilter(Smoother):
     def __init__(self, scale: float = 1.0, params: BestParams = BestParams()):
         self.scale = float(scale)
         self.params = params
-        self._pos_gain = KinematicGain(params.position_noise_m**2,
-                                       (params.initial_speed_m_s**2, params.initial_acceleration_m_s2**2))
-        self._rot_gain = KinematicGain(params.orientation_noise_rad**2, (params.initial_angular_speed_rad_s**2,))
+        self._pos_gain = KinematicGain(
+            params.position_noise_m**2,
+            (params.initial_speed_m_s**2, params.initial_acceleration_m_s2**2),
+        )
+        self._rot_gain = KinematicGain(
+            params.orientation_noise_rad**2, (params.initial_angular_speed_rad_s**2,)
+        )
         self._max_prediction_ns = int(params.max_prediction_s * 1e9)
         self._lead_ns = int((params.robot_lead_s + params.sensor_latency_s) * 1e9)
         self._blend_ns = int(params.blend_s * 1e9)
         self._stale_ns = int(params.stale_s * 1e9)
         self._min_dt_ns = int(params.min_sample_dt_s * 1e9)
         self._reference_ns = int(params.reference_s * 1e9)
-        self._last: tuple[int, int] | None = None  # (seq, source_ts_ns) of the newest sample filtered
+        self._last: tuple[int, int] | None = (
+            None  # (seq, source_ts_ns) of the newest sample filtered
+        )
         self._refining = False  # the engage reference is still being refined
 
     # -- the estimator (Σ_S, absolute), also while disengaged --------------------------------------
@@ -167,7 +178,9 @@ class BestFilter(Smoother):
     def _filter(self, increment: ArmIncrement) -> None:
         """One measurement into the estimator (and, while it is refined, into the reference).
         A non-finite one (a bug upstream) is ignored: it would poison the estimate for good."""
-        if not all(map(math.isfinite, (*increment.wrist_position_m, *increment.forearm_quaternion))):
+        if not all(
+            map(math.isfinite, (*increment.wrist_position_m, *increment.forearm_quaternion))
+        ):
             return
         if self._last is None:
             self._restart(increment, increment.source_ts_ns)
@@ -187,8 +200,15 @@ class BestFilter(Smoother):
     def _step(self, dt: float, increment: ArmIncrement) -> None:
         p = self.params
         speed = float(np.linalg.norm(self._v))
-        kx, kv, ka, kr = self._pos_gain.step(dt, _adapted(
-            p.rest_position_process_noise, p.moving_position_process_noise, speed, p.moving_speed_m_s))
+        kx, kv, ka, kr = self._pos_gain.step(
+            dt,
+            _adapted(
+                p.rest_position_process_noise,
+                p.moving_position_process_noise,
+                speed,
+                p.moving_speed_m_s,
+            ),
+        )
         x_pred = self._x + (self._v + 0.5 * dt * self._a) * dt
         innovation = np.asarray(increment.wrist_position_m) - x_pred
         self._x = x_pred + kx * innovation
@@ -197,11 +217,19 @@ class BestFilter(Smoother):
         if kr:
             self._x_ref = self._x_ref + kr * innovation
         angular_speed = float(np.linalg.norm(self._w))
-        kx, kv, kr = self._rot_gain.step(dt, _adapted(
-            p.rest_orientation_process_noise, p.moving_orientation_process_noise, angular_speed,
-            p.moving_angular_speed_rad_s))
+        kx, kv, kr = self._rot_gain.step(
+            dt,
+            _adapted(
+                p.rest_orientation_process_noise,
+                p.moving_orientation_process_noise,
+                angular_speed,
+                p.moving_angular_speed_rad_s,
+            ),
+        )
         r_pred = multiply(tangent.exp(self._w * dt), self._r)
-        innovation = np.array(tangent.log(multiply(increment.forearm_quaternion, conjugate(r_pred))))
+        innovation = np.array(
+            tangent.log(multiply(increment.forearm_quaternion, conjugate(r_pred)))
+        )
         self._r = normalize(multiply(tangent.exp(kx * innovation), r_pred))
         self._w = self._w + kv * innovation
         if kr:
@@ -245,9 +273,15 @@ class BestFilter(Smoother):
         (p_R0 + scale·(p̂ − p̂_ref), (Q̂ ⊗ Q̂_ref⁻¹) ⊗ Q_R0) and its rates."""
         s = self.scale
         self._next = _Estimate(
-            self._t_ns, tuple((self._p_r0 + s * (self._x - self._x_ref)).tolist()),
-            tuple(normalize(multiply(multiply(self._r, conjugate(self._r_ref)), self._q_r0)).tolist()),
-            tuple((s * self._v).tolist()), tuple((s * self._a).tolist()), tuple(self._w.tolist()))
+            self._t_ns,
+            tuple((self._p_r0 + s * (self._x - self._x_ref)).tolist()),
+            tuple(
+                normalize(multiply(multiply(self._r, conjugate(self._r_ref)), self._q_r0)).tolist()
+            ),
+            tuple((s * self._v).tolist()),
+            tuple((s * self._a).tolist()),
+            tuple(self._w.tolist()),
+        )
 
     # The ticks use plain floats: numpy's per-call overhead dominates on 3- and 4-vectors.
     def _render(self, now_ns: int) -> Pose:

@@ -29,16 +29,25 @@ class KinematicGain:
         """``initial_derivative_variances``: of x', …, x⁽ⁿ⁻¹⁾ at a (re)start (n − 1 values)."""
         v0 = [float(v) for v in initial_derivative_variances]
         if measurement_variance <= 0 or not v0 or min(v0) < 0:
-            raise ValueError("measurement variance must be > 0, derivative variances >= 0 (at least one)")
+            raise ValueError(
+                "measurement variance must be > 0, derivative variances >= 0 (at least one)"
+            )
         self.r = float(measurement_variance)
         self.n = n = len(v0) + 1
         self._v0 = v0
         # Plain floats, not numpy: numpy's per-call overhead on 3×3/4×4 matrices made a step ~30x
         # slower, and it runs on the sync's 1 kHz control thread.
         self._f_terms = [(i, j, 1.0 / factorial(j - i)) for i in range(n) for j in range(i + 1, n)]
-        self._q_terms = [(i, j, 2 * n - 1 - i - j,
-                          1.0 / ((2 * n - 1 - i - j) * factorial(n - 1 - i) * factorial(n - 1 - j)))
-                         for i in range(n) for j in range(n)]
+        self._q_terms = [
+            (
+                i,
+                j,
+                2 * n - 1 - i - j,
+                1.0 / ((2 * n - 1 - i - j) * factorial(n - 1 - i) * factorial(n - 1 - j)),
+            )
+            for i in range(n)
+            for j in range(n)
+        ]
         self._p = [[0.0] * (n + 1) for _ in range(n + 1)]  # covariance of (x, x', …, x_ref)
         self.restart()
 
