@@ -21,9 +21,9 @@ from common.arm_model import ArmModel
 from common.task_layout import TASKS, layout
 from sim.haptic import HAPTIC_SCALE, HapticOperator
 from sim.human import ClosedLoopOperator, HandPath, OperatorParams, stylus, wrist
+from sim.profile import SensorProfile
 from sim.recorded_emg import RecordedEmg
 from sim.script import FIST_END_S, PATH_START_S, REST_END_S, START_BOX_M, OperatorScript
-from sim.sensor_model import SensorProfile
 from sim.task_operator import armband_start_m, home_tcp_m
 from sim.virtual import VirtualOperator
 
