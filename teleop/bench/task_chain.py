@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from common.increments import IncrementTracker
+from common.increments import ArmIncrementValue, IncrementTracker
 from common.panda import load_pinocchio_arm
 from common.task_layout import CUBE, TASKS, TIME_LIMIT_S
 from schemas.messages import ArmIncrement, Command, CommandKind, GripState, TaskOutcome
@@ -46,7 +46,7 @@ from sim.human import OperatorParams, View
 from sim.person import person
 from sim.script import ENGAGE_TIMES_S, PATH_START_S
 from teleop.bench.virtual_bus import STATE_EVERY_TICKS, VirtualBus
-from teleop.up import DEMO_EMG_CALIBRATION
+from teleop.up import DEMO_EMG_CALIBRATION, shoulder_rise_m_per_deg
 
 TICK_NS = 1_000_000
 SESSION = "tasks"
@@ -188,7 +188,11 @@ def run_closed_loop(
     data = robot.sim.data
     cube_body = robot.sim.model.body(CUBE).id if task != "free_motion" else None
     sync = Synchroniser(make_smoother(filter, scale=scale, stylus=not armband))
-    kinematics = KinematicsPipeline() if armband else None
+    kinematics = (
+        KinematicsPipeline(shoulder_rise_m_per_deg=shoulder_rise_m_per_deg(filter))
+        if armband
+        else None
+    )
     tracker = IncrementTracker()
     emg = _Emg() if armband else None
     lower, upper = joint_limits()
@@ -200,17 +204,8 @@ def run_closed_loop(
     progress = None
     device.connect()
 
-    def increment(source_ts_ns, inc) -> ArmIncrement:
-        msg = ArmIncrement(
-            session=SESSION,
-            seq=seq["inc"],
-            prev_seq=-1 if inc.first else seq["inc"] - 1,
-            source_ts_ns=source_ts_ns,
-            delta_p_m=tuple(inc.delta_p_m),
-            delta_q=tuple(inc.delta_q),
-            wrist_position_m=tuple(inc.wrist_position_m),
-            forearm_quaternion=tuple(inc.forearm_quaternion),
-        )
+    def increment(inc: ArmIncrementValue) -> ArmIncrement:
+        msg = inc.message(SESSION, seq["inc"])
         seq["inc"] += 1
         return msg
 
@@ -228,7 +223,7 @@ def run_closed_loop(
         reading = device.read()
         for sample in reading.imu:
             for inc in kinematics.add_sample(sample.band, sample.source_ts_ns, sample.quaternion):
-                bus.send(t, "increment", increment(inc.source_ts_ns, inc))
+                bus.send(t, "increment", increment(inc))
         for chunk in reading.emg:
             for grip in emg.push(chunk.samples, chunk.source_ts_ns, chunk.sample_rate_hz):
                 bus.send(t, "grip", grip)
@@ -236,10 +231,7 @@ def run_closed_loop(
             bus.send(
                 t,
                 "increment",
-                increment(
-                    pose.source_ts_ns,
-                    tracker.update(pose.source_ts_ns, pose.position_m, pose.quaternion),
-                ),
+                increment(tracker.update(pose.source_ts_ns, pose.position_m, pose.quaternion)),
             )
         for g in reading.grips:
             bus.send(
