@@ -6,6 +6,7 @@
 #   TAG     default armband-teleop-base:bookworm; an image already there is kept (--force: remake)
 #   MIRROR  default: the first Debian archive of this machine's apt sources (/etc/apt)
 # Needs debootstrap and docker; the image trusts this machine's CA bundle (a proxy's CA, if any).
+# TELEOP_BASE_CACHE: a directory that keeps debootstrap's packages for the next time (default none).
 set -euo pipefail
 force=0
 if [ "${1:-}" = "--force" ]; then force=1; shift; fi
@@ -41,8 +42,13 @@ command -v debootstrap >/dev/null || { echo "debootstrap is not installed (apt-g
 root=$(mktemp -d /tmp/teleop-base.XXXXXX)
 trap 'rm -rf "$root"' EXIT
 echo "debootstrap $suite from the machine's apt mirror into $root"
+cache=()
+if [ -n "${TELEOP_BASE_CACHE:-}" ]; then
+  mkdir -p "$TELEOP_BASE_CACHE"
+  cache=(--cache-dir="$(realpath "$TELEOP_BASE_CACHE")")  # debootstrap wants it absolute
+fi
 nice -n 5 debootstrap --variant=minbase --include=python3,python3-venv,python3-pip,ca-certificates \
-  "$suite" "$root" "$mirror" >"$root.log" 2>&1 || { tail -n 20 "$root.log" >&2; rm -f "$root.log"; exit 1; }
+  "${cache[@]}" "$suite" "$root" "$mirror" >"$root.log" 2>&1 || { tail -n 20 "$root.log" >&2; rm -f "$root.log"; exit 1; }
 rm -f "$root.log"
 rm -f "$root"/usr/lib/python3.*/EXTERNALLY-MANAGED  # the image's Python is ours: pip installs into it
 ln -sf /usr/bin/python3 "$root/usr/local/bin/python"

@@ -17,6 +17,8 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Annotated
 
@@ -251,6 +253,28 @@ def attach_board(bus: Bus, keys: SessionKeys) -> StatusBoard:
     return board
 
 
+@contextmanager
+def watch_session(zconf: zenoh.Config, session: str) -> Iterator[StatusBoard]:
+    """A board fed from a session of its own for as long as the ``with`` lasts: stats, robot
+    state, grasp decisions and the services' liveliness tokens (those already declared too)."""
+    keys = SessionKeys(session)
+    with zenoh.open(zconf) as zs:
+        bus = Bus(zs, "status")
+        board = attach_board(bus, keys)
+        tokens = zs.liveliness().declare_subscriber(
+            keys.alive_all,
+            lambda s: board.on_alive(
+                str(s.key_expr).rsplit("/", 1)[-1], s.kind == zenoh.SampleKind.PUT
+            ),
+            history=True,
+        )
+        try:
+            yield board
+        finally:
+            tokens.undeclare()
+            bus.close()
+
+
 def reporting(report: dict, service: str) -> bool:
     """Whether ``service`` is alive (or has no token event yet) and its stats are fresh."""
     s = report["services"].get(service)
@@ -298,17 +322,7 @@ def status(
             raise typer.BadParameter(f"{flag} needs --once SECONDS", param_hint=flag)
     if once is not None and once <= 0:
         raise typer.BadParameter("must be positive", param_hint="--once")
-    keys = SessionKeys(session)
-    with zenoh.open(zconf) as zs:
-        bus = Bus(zs, "status")
-        board = attach_board(bus, keys)
-        tokens = zs.liveliness().declare_subscriber(
-            keys.alive_all,
-            lambda s: board.on_alive(
-                str(s.key_expr).rsplit("/", 1)[-1], s.kind == zenoh.SampleKind.PUT
-            ),
-            history=True,
-        )
+    with watch_session(zconf, session) as board:
         try:
             if once is not None:
                 time.sleep(once)
@@ -321,10 +335,7 @@ def status(
                         live.update(render(board.report(time.time_ns())))
         except KeyboardInterrupt:
             return
-        finally:
-            tokens.undeclare()
-            bus.close()
-    report = board.report(time.time_ns())
+        report = board.report(time.time_ns())
     if json_out:
         print(json.dumps(report, indent=2))
     else:

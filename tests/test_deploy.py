@@ -165,10 +165,16 @@ def test_the_image_gets_every_top_level_package():
     assert "deploy" in allowed and "out" not in allowed and "tests" not in allowed
 
 
-def _report(**robot):
+def _report(faults=None, **robot):
+    """A ``teleop status --json`` report of the demo stack, every service healthy unless told."""
     services = {
-        name: {"alive": True, "stats_age_s": 0.5, "fault_counters": {}} for name in SERVICES
+        name: {"alive": True, "stats_age_s": 0.5, "status": "", "status_fault": False}
+        for name in SERVICES
     }
+    for name, counts in (faults or {}).items():
+        services[name]["fault_counters"] = counts
+    for s in services.values():
+        s.setdefault("fault_counters", {})
     return {
         "services": services,
         "robot": {"status": "OK", "engaged": True, "fault": False, **robot},
@@ -176,23 +182,110 @@ def _report(**robot):
     }
 
 
-def test_the_compose_verdict():
+def test_what_keeps_the_stack_from_settling():
     expected = compose_check.services()
     assert set(expected) == set(SERVICES)
     assert compose_check.problems(_report(), expected) == []
-    assert compose_check.problems(_report(engaged=False), expected) == ["robot: not engaged"]
+    assert compose_check.problems(_report(status="SPEED_LIMITED"), expected) == []
+    assert compose_check.problems(_report(engaged=False, status="NOT_ENGAGED"), expected) == [
+        "robot: not engaged",
+        "robot: status NOT_ENGAGED",
+    ]
     assert compose_check.problems(_report(status="SINGULARITY_HALT"), expected) == [
         "robot: status SINGULARITY_HALT"
     ]
     report = _report()
     report["services"]["emg"]["stats_age_s"] = 10.0
-    report["problems"] = ["emg: no stats for 10.0 s", "sync: dropped_stale = 3"]
+    report["services"]["kinematics"].update(status="STALE_INPUT", status_fault=True)
     assert compose_check.problems(report, expected) == [
         "emg: not alive and reporting",
-        *report["problems"],
+        "kinematics: status STALE_INPUT",
     ]
     del report["services"]["viewer"]
     assert "viewer: not alive and reporting" in compose_check.problems(report, expected)
+    report = _report()
+    report["robot"] = None
+    assert compose_check.problems(report, expected) == ["robot: no state received"]
+
+
+def _run(judge, reports, dt_s=1.0):
+    """Steps ``judge`` through ``reports`` one per ``dt_s``; the verdict, or None (undecided)."""
+    for i, report in enumerate(reports):
+        if (verdict := judge.step(report, (i + 1) * dt_s)) is not None:
+            return verdict
+    return None
+
+
+def test_the_compose_verdict_judges_a_settled_stack():
+    startup = {"robot": {"targets_dropped_stale": 310}, "kinematics": {"dropped_unpaired": 26}}
+    settling = [_report(engaged=False, status="NOT_ENGAGED", faults=startup)] * 5
+    steady = [_report(faults=startup)] * 30
+
+    # start-up counts alone do not fail it: what counts is their increase once settled
+    judge = compose_check.Judge(compose_check.services(), timeout_s=60, hold_s=20)
+    passed, what, found = _run(judge, settling + steady)
+    assert passed and found == [] and judge.settled_s == 6 and judge.baseline_s == 7
+    assert judge.final(0, _report(faults=startup))[0]
+
+    # counts rising in steady state fail, however few
+    rising = _report(faults={**startup, "robot": {"targets_dropped_stale": 311}})
+    judge = compose_check.Judge(compose_check.services(), timeout_s=60, hold_s=20)
+    passed, what, found = _run(judge, settling + steady[:10] + [rising] + steady)
+    assert not passed and found == ["robot: targets_dropped_stale rose from 310 to 311"]
+    assert "steady state" in what
+    judge = compose_check.Judge(compose_check.services(), timeout_s=60, hold_s=20)
+    _run(judge, settling + steady)
+    assert not judge.final(0, rising)[0]
+
+    # a new kind of fault after the baseline is a rise from 0
+    more = _report(faults={**startup, "sync": {"increments_dropped_late": 1}})
+    judge = compose_check.Judge(compose_check.services(), timeout_s=60, hold_s=20)
+    passed, _, found = _run(judge, settling + steady[:3] + [more])
+    assert not passed and found == ["sync: increments_dropped_late rose from 0 to 1"]
+
+
+def test_the_compose_verdict_fails_a_broken_stack():
+    services = compose_check.services()
+    settled = [_report()] * 3
+
+    def verdict(reports, timeout_s=60):
+        return _run(compose_check.Judge(services, timeout_s=timeout_s, hold_s=20), reports)
+
+    # never engaged: not settled when the time is up (undecided before it)
+    never = [_report(engaged=False, status="NOT_ENGAGED")] * 11
+    assert verdict(never[:5], timeout_s=10) is None
+    passed, what, found = verdict(never, timeout_s=10)
+    assert not passed and "not settled after 11 s" in what and "robot: not engaged" in found
+    # a service that dies, a robot that disengages or faults, a fault status: fail at once
+    dead = _report()
+    dead["services"]["emg"]["alive"] = False
+    stale = _report()
+    stale["services"]["kinematics"].update(status="STALE_INPUT", status_fault=True)
+    for bad, why in (
+        (dead, "emg: not alive and reporting"),
+        (_report(engaged=False, status="NOT_ENGAGED"), "robot: not engaged"),
+        (_report(status="STALE_TARGET", fault=True), "robot: status STALE_TARGET"),
+        (stale, "kinematics: status STALE_INPUT"),
+        (None, "no report"),
+    ):
+        passed, what, found = verdict(settled + [bad] + settled * 10)
+        assert not passed and why in found and "unhealthy at 4 s" in what, why
+    # the real teleop status failing after the window fails the check
+    judge = compose_check.Judge(services, timeout_s=60, hold_s=2)
+    assert _run(judge, settled * 3)[0]
+    assert not judge.final(1, _report())[0]
+    assert not judge.final(0, None)[0]
+    # a verdict over no service is no verdict
+    with pytest.raises(ValueError):
+        compose_check.Judge([], timeout_s=60, hold_s=20)
+
+
+def test_the_check_parses_zenoh_flags_as_teleop_does():
+    conf = compose_check.zenoh_config(
+        ["-m", "client", "-e", "tcp/127.0.0.1:7447", "--no-multicast-scouting"]
+    )
+    assert conf.get_json("connect/endpoints") == '["tcp/127.0.0.1:7447"]'
+    assert conf.get_json("mode") == '"client"'
 
 
 def test_the_franka_profile_runs_the_robot_on_the_arm_or_on_franky_sim():
