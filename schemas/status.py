@@ -70,8 +70,18 @@ STATUS_OF: dict[str, type[IntEnum]] = {
     "viewer": ViewerStatus,
 }
 
+
+class StatusCodes(frozenset):
+    """A set of status codes of several enums, by enum and member: the members of two IntEnums
+    with one value are equal as ints (EmgStatus.STALE == SyncStatus.FOLLOWING == 3), so a plain
+    frozenset finds SyncStatus.FOLLOWING or RobotStatus.WORKSPACE_LIMIT among the faults."""
+
+    def __contains__(self, member: object) -> bool:
+        return any(member is code for code in self)  # enum members are singletons
+
+
 #: Status codes that are a fault rather than a state a person expects.
-FAULTS: frozenset[IntEnum] = frozenset(
+FAULTS: StatusCodes = StatusCodes(
     {
         RobotStatus.STALE_TARGET,
         RobotStatus.INVALID_TARGET,

@@ -8,8 +8,8 @@ import zenoh
 from common.counters import Counters
 from common.service import ServiceContext
 from schemas.keys import SessionKeys
-from schemas.messages import Band, Command, CommandKind, CounterKind, ServiceStats
-from schemas.status import EmgStatus, KinematicsStatus, SyncStatus
+from schemas.messages import Band, Command, CommandKind, CounterKind, RobotStatus, ServiceStats
+from schemas.status import FAULTS, EmgStatus, KinematicsStatus, SyncStatus, is_fault_status
 from services.kinematics.node import COUNTERS as KINEMATICS_COUNTERS
 from services.kinematics.params import KinematicsParams
 from services.kinematics.status import kinematics_status
@@ -101,3 +101,13 @@ def test_a_service_publishes_its_status_and_its_counters_kinds(router_endpoint, 
     board = StatusBoard(keys.session)
     board.on_stats(msg, 0)
     assert board.report(0)["problems"] == ["emg: STALE", "emg: dropped_rate = 2"]
+
+
+def test_a_fault_is_a_fault_of_its_own_enum_not_an_equal_number():
+    # EmgStatus.STALE == 3 == SyncStatus.FOLLOWING == RobotStatus.WORKSPACE_LIMIT as ints
+    assert EmgStatus.STALE in FAULTS and is_fault_status("emg", "STALE")
+    assert SyncStatus.FOLLOWING not in FAULTS and not is_fault_status("sync", "FOLLOWING")
+    for healthy in (RobotStatus.WORKSPACE_LIMIT, RobotStatus.SINGULARITY_SLOWDOWN):
+        assert healthy not in FAULTS, healthy
+    assert RobotStatus.JOINT_LIMIT not in FAULTS and SyncStatus.ESTOP in FAULTS
+    assert 3 not in FAULTS  # a bare number is no status code
