@@ -40,7 +40,7 @@ import zenoh
 from common.cli import single_command_app
 from common.net import free_tcp_port
 from common.zenoh_args import zenoh_command
-from teleop.compose_gen import DEMO, IMAGE, REALTIME_BUDGET_US, ROUTER_IMAGE
+from teleop.compose_gen import DEMO, IMAGE, ROUTER_IMAGE, parent_rt_runtime_us
 from teleop.status import fault_counters, reporting, watch_session
 
 #: The final ``teleop status --once`` listens this long [s] (services publish stats every second).
@@ -259,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
         ports = ["TELEOP_ROUTER_PORT"] + [
             f"TELEOP_HOST_PORT_{p}" for s in DEMO.specs() for p in s.ports
         ]
-        realtime_us = sum(REALTIME_BUDGET_US.values())
+        realtime_us = parent_rt_runtime_us()
         print(
             f"image={IMAGE} router_image={ROUTER_IMAGE} realtime_us={realtime_us} "
             f"containers={len(DEMO.specs()) + 1}"

@@ -67,16 +67,22 @@ def test_samples_reach_the_pipeline_stamped_on_host_arrival_not_sampling():
     clock = [0]
     device._clock = lambda: clock[0]
     device.connect()
-    stamps, reads = [], []
+    stamps, reads, bands = [], [], []
     while clock[0] < 3e9:
         clock[0] += MS  # read every millisecond, as a driver's callback would see them
         for s in device.read().imu:
             stamps.append(s.source_ts_ns)
             reads.append(clock[0])
-    assert stamps == reads  # the receiving side's clock at delivery
+            bands.append(s.band)
+    # the receiving side's clock at delivery, made strictly increasing per band as the Myo driver
+    # makes it: samples delivered together are 1 ns apart, never equal (a duplicate's mark)
+    late = np.array(stamps) - np.array(reads)
+    assert late.min() == 0 and late.max() < 10
+    for band in set(bands):
+        assert (np.diff([t for t, b in zip(stamps, bands) if b == band]) > 0).all()
     # On a 50 Hz grid they would be 20 ms apart; arrivals bunch at connection events.
     gaps = np.diff(sorted(stamps))
-    assert (gaps == 0).mean() > 0.05 and np.std(gaps) > 3 * MS
+    assert (gaps < 10).mean() > 0.05 and np.std(gaps) > 3 * MS
 
 
 def test_sample_clock_recovers_the_sampling_grid_from_arrivals():
