@@ -6,8 +6,8 @@
 version: '3.8'
 services:
   router: {cpu_rt_period: 10000, cpu_rt_runtime: 1500}
-  ingest: {cpu_rt_period: 10000, cpu_rt_runtime: 500}
+  ingest: {cpu_rt_period: 10000, cpu_rt_runtime: 1200}
   kinematics: {cpu_rt_period: 10000, cpu_rt_runtime: 500}
   emg: {cpu_rt_period: 10000, cpu_rt_runtime: 500}
-  sync: {cpu_rt_period: 10000, cpu_rt_runtime: 2000}
-  robot: {cpu_rt_period: 10000, cpu_rt_runtime: 4500}
+  sync: {cpu_rt_period: 10000, cpu_rt_runtime: 1800}
+  robot: {cpu_rt_period: 10000, cpu_rt_runtime: 4000}

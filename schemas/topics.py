@@ -96,7 +96,8 @@ TOPICS: tuple[Topic, ...] = (
         ("operator", "viewer", "calibrator", "bench"),
         "1 Hz",
     ),
-    Topic(f"alive/{OWN_NAME}", None, (), ("operator", "viewer"), "liveliness token"),
+    # ingest: the device waits for the services' tokens (--wait-for) before it streams
+    Topic(f"alive/{OWN_NAME}", None, (), ("operator", "viewer", "ingest"), "liveliness token"),
 )
 
 BY_KEY: dict[str, Topic] = {t.key: t for t in TOPICS}

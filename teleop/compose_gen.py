@@ -46,21 +46,22 @@ ROUTER_PORT = f"${{TELEOP_ROUTER_PORT:-{policy.PORT}}}:{policy.PORT}"
 #: SCHED_FIFO budget of each container on the band-to-robot path (common/rate.py: the 1 kHz loops of
 #: sync and robot, the zenoh threads of the path) [µs per REALTIME_PERIOD_US, per CPU], for a kernel
 #: that schedules real-time groups (cgroup v1 ``cpu.rt_runtime_us``): a container's is 0 unless
-#: given. A container that spends its budget stalls until its next period. With the kernel's
-#: period of 1 s that stall was hundreds of ms: measured in test-compose (2-core VM, load 8-11,
+#: given. A container that spends its budget stalls until its next period, its zenoh threads too
+#: (their queues fill and zenoh drops what they should send). With the kernel's period of 1 s that
+#: stall was hundreds of ms: measured in test-compose (2-core VM, load 8-11,
 #: /sys/kernel/debug/sched/debug), the router used its 100 ms of a second and was throttled in 19
 #: of 45 s, ingest its 50 ms in 11, kinematics and emg their 25 ms; each time the robot dropped a
 #: burst of sync's targets as stale (older than 0.1 s). A 10 ms period bounds a stall to a few ms.
 #: Shares of a CPU as measured there: robot's threads up to 40 %, sync's 17 %, the router's more
-#: than 10 %. Together the kernel's limit, 95 %.
+#: than 10 %, the virtual operator's (ingest) more than 5 %. Together the kernel's limit, 95 %.
 REALTIME_PERIOD_US = 10_000
 REALTIME_BUDGET_US = {
     "router": 1_500,
-    "ingest": 500,
+    "ingest": 1_200,
     "kinematics": 500,
     "emg": 500,
-    "sync": 2_000,
-    "robot": 4_500,
+    "sync": 1_800,
+    "robot": 4_000,
 }
 #: The kernel's default real-time period, its containers' parent's (dockerd --cpu-rt-runtime) [µs].
 PARENT_RT_PERIOD_US = 1_000_000

@@ -16,6 +16,7 @@ import yaml
 import zenoh
 
 from deploy.zenoh import policy
+from schemas.keys import SessionKeys
 from teleop import compose_check, compose_gen
 from teleop.cli import SERVICES
 from teleop.up import shape_start_tcp
@@ -92,6 +93,16 @@ def test_the_open_router_faces_this_host_only():
     assert conf.get_json("mode") == '"router"'
     for name, svc in OPEN["services"].items():
         assert all(p.startswith("127.0.0.1:") for p in svc.get("ports", [])), name
+
+
+def test_the_secure_router_lets_a_container_watch_the_services_it_waits_for():
+    # `--wait-for` is a liveliness query: denied, the operator waits forever and never engages
+    keys = SessionKeys(compose_check.DEMO.session)
+    waits = {spec.name: spec.after for spec in compose_check.DEMO.specs() if spec.after}
+    assert waits
+    for user, names in waits.items():
+        for name in names:
+            assert policy.may_subscribe(user, keys.alive(name)), (user, name)
 
 
 def test_the_secure_router_uses_tls_credentials_and_the_acl():
