@@ -26,8 +26,9 @@ demo: venv
 test: venv browser
 	$(BIN)/python -m pytest -q -rs  # -rs: each skipped test with its reason
 
-# The containers, run: build the image, bring up docker-compose.yml and deploy/compose.secure.yml, check
-# them with teleop status from the host, take them down (deploy/test_compose.sh; .ci/run calls it).
+# The containers, run: build the image, bring up docker-compose.yml and deploy/compose.secure.yml, judge
+# each settled stack from the host (teleop/compose_check.py), take them down (deploy/test_compose.sh;
+# its runs on this machine: docs/test-compose.md).
 test-compose: venv
 	deploy/test_compose.sh
 
