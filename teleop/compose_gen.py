@@ -277,7 +277,8 @@ def generated_files() -> dict[Path, str]:
         Path("deploy/compose.realtime.yml"): _yaml(
             "# Real-time loops in containers where the kernel schedules real-time groups (cgroup v1):\n"
             "# without a budget SCHED_FIFO is refused and the loops run at normal priority. dockerd must\n"
-            f"# grant the sum to its containers' parent: dockerd --cpu-rt-runtime={parent_rt_runtime_us()}\n"
+            "# grant the sum to its containers' parent: "
+            f"dockerd --cpu-rt-runtime={parent_rt_runtime_us()}\n"
             "#   docker-compose -f docker-compose.yml -f deploy/compose.realtime.yml up\n",
             realtime_override(),
         ),
