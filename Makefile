@@ -1,11 +1,12 @@
-# Two entry points: `make demo` (the main job) and `make test` (the suite; .ci/run calls it).
-# Both create .venv from requirements.lock on first use; nothing needs to be installed by hand.
+# Two entry points: `make demo` (the main job) and `make test` (the suite; .ci/run calls it);
+# `make test-fast` runs tests/unit only (pure logic in one process, under a minute), while you work.
+# Each creates .venv from requirements.lock on first use; nothing needs to be installed by hand.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 UV_VERSION := 0.13.14
 
-.PHONY: venv demo test test-compose lock schemas clean browser
+.PHONY: venv demo test test-fast test-compose lock schemas clean browser
 
 # Dependencies are compiled to bytecode once, here: where PYTHONDONTWRITEBYTECODE is set (as on this
 # machine) every process would otherwise compile scipy, pydantic, ... from source again at each import
@@ -25,6 +26,10 @@ demo: venv
 
 test: venv browser
 	$(BIN)/python -m pytest -q -rs  # -rs: each skipped test with its reason
+
+# tests/integration (processes, a real router, franky-sim, a browser, long simulations) left out.
+test-fast: venv
+	$(BIN)/python -m pytest tests/unit -q -rs
 
 # The containers, run: build the image, bring up docker-compose.yml and deploy/compose.secure.yml, check
 # them with teleop status from the host, take them down (deploy/test_compose.sh; .ci/run calls it).

@@ -2,7 +2,7 @@
 models, EMG synthesis, paths and scripts, the task operator, the haptic stylus).
 
 The world and the estimator are strangers: ``sim`` imports only ``common`` and ``schemas``, and no
-service imports ``sim`` (``tests/test_architecture.py`` checks both on the import graph). The
+service imports ``sim`` (``tests/unit/test_architecture.py`` checks both on the import graph). The
 world runs as a process of its own, ``python -m sim`` (``teleop sim``), which streams its
 simulated devices onto the bus in the ingest's place: the same loop (``common.device_node``),
 the same keys and the same service name (``ingest``: the bands' publisher that status, the ACL

@@ -1,4 +1,9 @@
-"""Shared fixtures: a real zenoh router subprocess on a free loopback port, and client sessions."""
+"""Shared fixtures: a real zenoh router subprocess on a free loopback port, and client sessions.
+
+The suite's two kinds, by folder: ``tests/unit`` (pure logic, in this process, fast: ``make
+test-fast``) and ``tests/integration`` (processes, a real router or sessions, franky-sim, a
+browser, network namespaces, long simulations). Every test under ``tests/integration`` carries the
+``integration`` marker, so ``-m "not integration"`` selects what ``tests/unit`` holds."""
 
 from __future__ import annotations
 
@@ -13,12 +18,30 @@ from common.net import free_tcp_port, tcp_endpoint, wait_for_tcp
 from common.zenoh_args import client_config
 
 REPO = Path(__file__).resolve().parents[1]
+KINDS = {"unit": REPO / "tests" / "unit", "integration": REPO / "tests" / "integration"}
 
 
 def pytest_configure(config):
     config.addinivalue_line(
         "markers", "netns: needs root and iproute2; creates network namespaces (two hosts)"
     )
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
+def pytest_collection_modifyitems(config, items):
+    """Mark every test under tests/integration ``integration``; refuse a test module outside the
+    two folders, or a unit test marked integration (either would make ``-m "not integration"``
+    and ``tests/unit`` select different tests)."""
+    misplaced = []
+    for item in items:
+        if KINDS["integration"] in item.path.parents:
+            item.add_marker(pytest.mark.integration)
+        elif KINDS["unit"] not in item.path.parents:
+            misplaced.append(f"{item.nodeid}: not under tests/unit or tests/integration")
+        elif item.get_closest_marker("integration"):
+            misplaced.append(f"{item.nodeid}: marked integration but under tests/unit")
+    if misplaced:
+        raise pytest.UsageError("\n".join(misplaced))
 
 
 def shared_dir() -> Path:

@@ -13,7 +13,7 @@ Regenerate the committed configurations after changing the table (a test checks 
 Real passwords never enter the repository: ``python -m deploy.zenoh.make_credentials`` writes
 the router's dictionary and the filled-in client configurations under ``out/zenoh/``.
 
-How a zenoh 1.10 router applies a rule (observed, see tests/test_acl_router.py): messages from a
+How a zenoh 1.10 router applies a rule (observed, see tests/integration/test_acl_router.py): messages from a
 client are *ingress*, messages to it *egress*; a message's key expression must be *included* in a
 rule's. A publisher needs ``put`` ingress and ``declare_subscriber`` egress: without the latter
 it never learns that a subscriber exists and its session does not even send the data. Because

@@ -10,7 +10,7 @@ commanded beyond them (its reflexes stop it there); the robot service warns when
 the datasheet's, which the simulated drives follow. Above the datasheet on the joints' accelerations
 and the rotation speed: for the simulated Panda only. It stays the default because the datasheet's
 joint accelerations (a quarter) fail the simulated arm's own behaviour tests (re-engaging, braking
-to a hold, the workspace edge, tests/test_robot_sim.py) and cost the shapes 0.2-1.1 mm (docs/ik.md).
+to a hold, the workspace edge, tests/unit/test_robot_sim.py) and cost the shapes 0.2-1.1 mm (docs/ik.md).
 
 ``conservative``: about 60 % of the datasheet's speeds and 40 % of its accelerations, for a first run
 on a real arm, a cluttered cell or a new operator: the TCP still follows everyday motions (~0.5 m/s)

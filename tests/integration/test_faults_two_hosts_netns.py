@@ -30,7 +30,7 @@ from teleop.up import DEMO_EMG_CALIBRATION
 
 pytestmark = [pytest.mark.integration, pytest.mark.netns]
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 HOST_1, HOST_2 = "10.77.0.1", "10.77.0.2"
 PORT = 7447
 SESSION = "twohosts"

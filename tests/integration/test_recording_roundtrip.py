@@ -56,7 +56,7 @@ import pytest
 from teleop.recording.compare import ROBOT_BRIDGE_INPUTS, recorded_robot_states
 from teleop.stack import ServiceSpec, Stack
 from teleop.up import StackOptions
-from tests.test_integration_stack import write_line_path
+from tests.integration.test_integration_stack import write_line_path
 
 pytestmark = pytest.mark.integration
 TELEOP = str(Path(sys.executable).with_name("teleop"))

@@ -14,7 +14,7 @@ from deploy.zenoh import make_credentials, policy
 from schemas.keys import SessionKeys
 from schemas.topics import TOPICS
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 S = SessionKeys("s")
 USERS = set(policy.USERS)
 

@@ -1,8 +1,11 @@
 """RateLoop: absolute deadlines, statistics, and the real-time request."""
 
 import threading
+from pathlib import Path
 
 from common.rate import RateLoop, request_realtime
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_loop_keeps_its_rate_on_average_and_reports_stats():
@@ -58,7 +61,7 @@ def test_realtime_io_is_inherited_by_new_threads_and_not_taken_by_a_niced_proces
             text=True,
             check=True,
             preexec_fn=lambda: os.nice(nice),
-            cwd=os.path.dirname(os.path.dirname(__file__)),
+            cwd=REPO,
         )
         return [int(v) for v in out.stdout.split()]
 
@@ -112,7 +115,7 @@ def test_normal_priority_runs_a_block_under_sched_other_and_restores_the_threads
         capture_output=True,
         text=True,
         check=True,
-        cwd=os.path.dirname(os.path.dirname(__file__)),
+        cwd=REPO,
     )
     ok, inside, after = (int(v) for v in out.stdout.split())
     assert inside == os.SCHED_OTHER

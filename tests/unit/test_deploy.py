@@ -25,7 +25,7 @@ from tests.compose_commands import (
     pipeline_containers,
 )
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 OPEN = yaml.safe_load((REPO / "docker-compose.yml").read_text())
 SECURE = yaml.safe_load((REPO / "deploy" / "compose.secure.yml").read_text())
 COMPOSES = {"open": (OPEN, REPO), "secure": (SECURE, REPO / "deploy")}

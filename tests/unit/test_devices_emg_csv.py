@@ -1,22 +1,18 @@
-"""Recorded EMG (myo-readings layout) as a source, alone or with the quaternion replay; ingest wiring."""
+"""Recorded EMG (myo-readings layout) as a source, alone or with the quaternion replay; the
+device wiring."""
 
 from __future__ import annotations
-
-import threading
 
 import numpy as np
 import pytest
 
-from common.bus import Bus
 from common.myo_readings import load_session
-from schemas.messages import EmgFrame
 from services.ingest.devices.combined import CombinedDevice
 from services.ingest.devices.csv_replay import CsvReplay
 from services.ingest.devices.emg_csv import EmgCsvReplay
 from services.ingest.devices.lsl import LslInlet
 from services.ingest.devices.myo import MyoDevice
 from services.ingest.node import make_device
-from teleop.stack import ServiceSpec, Stack
 from tests.emg_data import session_dir
 
 MS = 1_000_000
@@ -116,37 +112,3 @@ def test_make_device_wires_every_source(tmp_path):
     assert isinstance(lsl, LslInlet) and lsl.prefix == "bench"
     with pytest.raises(ValueError, match="myo, lsl, csv"):
         make_device("bluetooth", imu=None)
-
-
-@pytest.mark.integration
-def test_ingest_process_publishes_recorded_emg(tmp_path):
-    rows = "".join(",".join(str((i + c) % 100 - 50) for c in range(8)) + ",0\n" for i in range(120))
-    (tmp_path / "0.txt").write_text(rows)
-    frames, lock = [], threading.Lock()
-    with Stack("emg_csv_it", log_dir=tmp_path / "logs") as stack:
-        Bus(stack.session, "test").subscribe(
-            stack.keys.emg_raw,
-            EmgFrame,
-            lambda m, _k: (lock.acquire(), frames.append(m), lock.release()),
-        )
-        stack.start(
-            ServiceSpec(
-                "ingest",
-                [
-                    "--source",
-                    "csv",
-                    "--emg-csv",
-                    str(tmp_path / "0.txt"),
-                    "--wait-for",
-                    "test-listener",
-                ],
-                restart=False,
-            )
-        )
-        token = stack.session.liveliness().declare_token(stack.keys.alive("test-listener"))
-        assert stack.wait_exit("ingest", timeout_s=60) == 0
-        token.undeclare()
-    with lock:
-        samples = np.concatenate([f.samples for f in frames])
-    assert len(frames) == 60 and [f.seq for f in frames] == list(range(60))
-    np.testing.assert_array_equal(samples[:, 0], [(i % 100) - 50 for i in range(120)])

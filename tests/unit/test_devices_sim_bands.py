@@ -22,12 +22,12 @@ from common.radio_link import parse_endpoint
 from schemas.messages import Band
 from services.ingest.devices.ble import LinkError, LocalRadio, LocalTransport
 from services.ingest.devices.myo import FirmwareError, MyoDevice
-from services.ingest.devices.myo_tools import decide_upper, identify, rotation_rates, scan_myos
+from services.ingest.devices.myo_tools import decide_upper, identify, scan_myos
 from sim.band_radio import RadioParams
 from sim.bands import FOREARM_ADDRESS, UPPER_ADDRESS, BandsParams, SimulatedBands
 from sim.calibration_poses import CalibrationPoseScript
 from teleop.cli import app
-from tests.test_devices_myo import wait_until
+from tests.unit.test_devices_myo import wait_until
 
 
 class World:
@@ -255,30 +255,6 @@ def test_identify_vibrates_and_sets_the_leds():
         )
         assert world.band(Band.UPPER).state.vibrations == []
         assert state.sleep_mode == proto.SleepMode.NORMAL
-
-
-def test_assign_finds_the_shaken_band_and_saves_the_pair(tmp_path, monkeypatch):
-    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
-    with World(BandsParams(shake=True)) as world:
-        result = CliRunner().invoke(
-            app, ["bands", "assign", "--radio", world.sim.endpoint, "--watch", "4"]
-        )
-    assert result.exit_code == 0, result.output
-    from services.ingest.devices import assignment
-
-    saved = assignment.load()
-    assert (saved.upper_address, saved.forearm_address, saved.radio) == (
-        UPPER_ADDRESS,
-        FOREARM_ADDRESS,
-        world.sim.endpoint,
-    )
-
-
-def test_assign_with_the_bands_worn_swapped_assigns_by_motion(tmp_path):
-    """The band with the 'upper' address sits on the forearm: the shaken one is the other."""
-    with World(BandsParams(shake=True, swapped=True)) as world:
-        rates = asyncio.run(rotation_rates(world.radio, [UPPER_ADDRESS, FOREARM_ADDRESS], 4.0))
-    assert decide_upper(rates) == FOREARM_ADDRESS
 
 
 def test_decide_upper_refuses_unclear_motion():

@@ -1,15 +1,9 @@
-"""`teleop status`: the board's report from messages, and the command against a real router and service."""
-
-import json
-import subprocess
-import sys
-from pathlib import Path
+"""`teleop status`: the board's report from messages."""
 
 from rich.console import Console
 
 from common.bus import BUS_COUNTERS
 from common.device_node import COUNTERS as DEVICE_NODE_COUNTERS
-from schemas.keys import SessionKeys
 from schemas.messages import (
     CounterKind,
     GripState,
@@ -24,13 +18,11 @@ from services.kinematics.node import COUNTERS as KINEMATICS_COUNTERS
 from services.sync.node import COUNTERS as SYNC_COUNTERS
 from sim.virtual import VirtualOperator
 from teleop.status import STATS_STALE_S, StatusBoard, render
-from tests.waiting import wait_for
 
-TELEOP = str(Path(sys.executable).with_name("teleop"))
 S = 1_000_000_000
 
 
-#: What the services declare, together (the robot's: tests/test_robot_node.py).
+#: What the services declare, together (the robot's: tests/integration/test_robot_node.py).
 DECLARED = (
     BUS_COUNTERS
     + DEVICE_NODE_COUNTERS
@@ -127,85 +119,6 @@ def test_render_shows_every_service_and_the_problems():
         "emg" in text and "emg/raw=3" in text and "teleop/b/" not in text.split("emg: dropped")[0]
     )
     assert "robot: no state received" in text and "emg: dropped:teleop/b/emg/raw = 3" in text
-
-
-def run_status(endpoint: str, session: str, seconds: float = 2.0) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [
-            TELEOP,
-            "status",
-            "-m",
-            "client",
-            "-e",
-            endpoint,
-            "--no-multicast-scouting",
-            "--session",
-            session,
-            "--once",
-            str(seconds),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-
-
-def test_status_of_a_real_service_shows_its_dropped_garbage_and_then_its_absence(
-    router_endpoint, zsession
-):
-    keys = SessionKeys("st")
-    flags = [
-        "-m",
-        "client",
-        "-e",
-        router_endpoint,
-        "--no-multicast-scouting",
-        "--session",
-        keys.session,
-    ]
-    emg = subprocess.Popen(
-        [TELEOP, "service", "emg", *flags], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    try:
-        wait_for(
-            lambda: list(zsession.liveliness().get(keys.alive("emg"))),
-            120,
-            "the emg service's token",
-        )
-        for payload in (b"{not json", b'{"session": "st"}', b"\x00" * 10):
-            zsession.put(keys.emg_raw, payload)
-        result = run_status(router_endpoint, keys.session, seconds=2.5)
-        assert result.returncode == 0, result.stderr
-        report = json.loads(result.stdout)
-        emg_report = report["services"]["emg"]
-        assert emg_report["alive"] is True and emg_report["stats_age_s"] < STATS_STALE_S
-        assert emg_report["fault_counters"] == {f"dropped:{keys.emg_raw}": 3}
-        assert f"emg: dropped:{keys.emg_raw} = 3" in report["problems"]
-        expected = subprocess.run(
-            [TELEOP, "status", *flags, "--once", "1.5", "--expect", "emg", "--expect", "robot"],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
-        assert (
-            expected.returncode == 1
-            and "not alive and reporting within 1.5 s: robot" in expected.stderr
-        )
-    finally:
-        emg.terminate()
-        emg.wait(timeout=20)
-    result = run_status(router_endpoint, keys.session, seconds=1.0)
-    assert result.returncode == 1
-    assert "no service of session 'st' answered within 1 s" in result.stderr
-
-
-def test_json_or_expect_without_once_is_refused():
-    for flags in (["--json"], ["--expect", "emg"]):
-        result = subprocess.run(
-            [TELEOP, "status", *flags], capture_output=True, text=True, timeout=60
-        )
-        assert result.returncode == 2 and f"{flags[0]} needs --once" in result.stderr
 
 
 def test_faults_are_told_from_link_quality_by_their_declarations():

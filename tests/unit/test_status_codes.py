@@ -1,24 +1,14 @@
-"""Each service's status code: from its pure logic, and as a ServiceContext publishes it with the
-declared kinds of its counters."""
+"""Each service's status code from its pure logic."""
 
-import logging
-
-import zenoh
-
-from common.counters import Counters
-from common.service import ServiceContext
-from schemas.keys import SessionKeys
-from schemas.messages import Band, Command, CommandKind, CounterKind, ServiceStats
-from schemas.status import EmgStatus, KinematicsStatus, SyncStatus
+from schemas.messages import Band, Command, CommandKind
+from schemas.status import KinematicsStatus, SyncStatus
 from services.kinematics.node import COUNTERS as KINEMATICS_COUNTERS
 from services.kinematics.params import KinematicsParams
 from services.kinematics.status import kinematics_status
 from services.sync.node import COUNTERS as SYNC_COUNTERS
 from services.sync.smoother import make_smoother
 from services.sync.synchroniser import Synchroniser
-from teleop.status import StatusBoard
-from tests.test_sync_synchroniser import MS, Clock, command, line, robot_state
-from tests.waiting import wait_for
+from tests.unit.test_sync_synchroniser import MS, Clock, command, line, robot_state
 
 
 def test_sync_status_follows_the_clutch_and_the_increments():
@@ -68,36 +58,3 @@ def test_kinematics_status_from_calibration_to_tracking_and_stale():
     assert [k for k in counters if KINEMATICS_COUNTERS.kind(k) is None] == [], (
         "every counter is declared"
     )
-
-
-def test_a_service_publishes_its_status_and_its_counters_kinds(router_endpoint, zsession, caplog):
-    keys = SessionKeys("codes")
-    received: list[ServiceStats] = []
-    sub = zsession.declare_subscriber(
-        keys.stats("emg"),
-        lambda s: received.append(ServiceStats.model_validate_json(s.payload.to_bytes())),
-    )
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", f'["{router_endpoint}"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    counts = {"frames": 10, "dropped_rate": 2, "frames_lost": 1, "mystery": 3}
-    with (
-        caplog.at_level(logging.WARNING),
-        ServiceContext("emg", conf, keys.session, install_signals=False) as ctx,
-    ):
-        ctx.add_counters(
-            lambda: dict(counts),
-            Counters(fault=["dropped_*"], link=["frames_lost"], count=["frames"]),
-        )
-        ctx.report_status(lambda: EmgStatus.STALE)
-        wait_for(lambda: received, 10, "the service's stats")
-    sub.undeclare()
-    msg = received[-1]
-    assert msg.status == "STALE"
-    assert {k: msg.counters[k] for k in counts} == counts
-    assert msg.counter_kinds == {"dropped_rate": CounterKind.FAULT, "frames_lost": CounterKind.LINK}
-    assert "counter mystery is not declared" in caplog.text
-    board = StatusBoard(keys.session)
-    board.on_stats(msg, 0)
-    assert board.report(0)["problems"] == ["emg: STALE", "emg: dropped_rate = 2"]

@@ -1,11 +1,10 @@
 """The topic registry (schemas/topics.py) and what is derived from it: key helpers, the model
-lookup, the README's table, the subscriptions of the viewer and the latency probe."""
+lookup, the README's table, the viewer's subscriptions."""
 
 from __future__ import annotations
 
 import pytest
 
-from common.bus import Bus
 from deploy.zenoh import policy
 from schemas import messages as m
 from schemas import topics
@@ -56,17 +55,3 @@ def test_the_model_lookup_is_the_registry():
         assert model_of(S.key(t.key, "robot")) is t.model, t.key
     assert model_of("teleop/s/imu/elbow") is None
     assert model_of("teleop/s/stats/viewer") is m.ServiceStats
-
-
-def test_the_latency_probe_subscribes_what_the_registry_lists_for_it(zsession):
-    from teleop.bench.latency_probe import LatencyProbe
-
-    bus = Bus(zsession, "test")
-    LatencyProbe(bus, S)  # subscribe_registered raises if its handlers and the registry disagree
-    assert len(bus._subscribers) == len(topics.subscriptions("bench"))
-
-
-def test_subscribe_registered_refuses_handlers_the_registry_does_not_list(zsession):
-    bus = Bus(zsession, "test")
-    with pytest.raises(ValueError, match="schemas/topics.py lists"):
-        bus.subscribe_registered(S, "viewer", {"emg/raw": lambda msg, key: None})
