@@ -8,9 +8,7 @@ burst. A change of intent switches stream at the next sample: the onset the emg 
 is a real one in its envelope (each fist stretch starts where the person had already squeezed),
 and the operator's reaction time (``sim.human.OperatorParams``) comes before it.
 
-sim imports only ``common`` and ``schemas``, so the files are read here with a small reader of
-the dataset's line format (``e1..e8,label``; lines that do not parse are skipped), not with the
-emg service's loader (services/emg/dataset.py, common/myo_readings.py on the emg branch).
+The files are read with the dataset's loader (``common.myo_readings``), as the emg tools read them.
 """
 
 from __future__ import annotations
@@ -21,20 +19,21 @@ from pathlib import Path
 
 import numpy as np
 
-#: The participant whose recordings the operator squeezes with. It must be one of the
-#: *development* participants of the split the emg branch declares in teleop/emg/splits.py (the
-#: lead reconciles it at merge): results with it are development results. A typical squeezer
-#: (settled mean absolute value 10-16 counts fist, 1.4-2.4 rest); 10000, the first in the folder,
+from common.myo_readings import SAMPLE_RATE_HZ, find_sessions, load_session, session_key
+
+#: The participant whose recordings the operator squeezes with: one of the *development*
+#: participants of the grasp split (teleop/emg/splits.py; a test holds the two together), so
+#: results with it are development results. A typical squeezer (settled mean absolute value
+#: 12-13.5 counts fist, 2.1-3.0 rest over its three sessions); 10000, the first in the folder,
 #: barely squeezes (6-8 against 4.5-5.4).
-DEVELOPMENT_PARTICIPANT = "19999"
-REST_LABEL, FIST_LABEL = 0, 7
-SAMPLE_RATE_HZ = 200.0
+DEVELOPMENT_PARTICIPANT = "78945"
 #: Samples skipped after each label change (the person was still reacting to the prompt) [s].
 SETTLE_S = 0.5
 
 
 def myo_root() -> Path:
-    """``shared/data/emg/myo-readings`` beside the repository, ``$TELEOP_MYO_READINGS``, or /work/shared."""
+    """``shared/data/emg/myo-readings`` beside the repository, ``$TELEOP_MYO_READINGS``, or
+    /work/shared."""
     candidates = (
         [Path(os.environ["TELEOP_MYO_READINGS"])] if "TELEOP_MYO_READINGS" in os.environ else []
     )
@@ -52,49 +51,25 @@ def myo_root() -> Path:
     )
 
 
-def read_readings(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 8) counts and (n,) labels of one file; lines that are not 9 integers are skipped."""
-    try:  # the common case, fast; a file with a malformed line takes the careful path
-        data = np.loadtxt(path, delimiter=",", dtype=np.int16, ndmin=2)
-        if data.shape[1] == 9:
-            return data[:, :8], data[:, 8]
-    except ValueError:
-        pass
-    rows = []
-    for line in path.read_text().splitlines():
-        fields = line.strip().split(",")
-        if len(fields) != 9:
-            continue
-        try:
-            rows.append([int(f) for f in fields])
-        except ValueError:
-            continue
-    data = np.array(rows, dtype=np.int16).reshape(-1, 9)
-    return data[:, :8], data[:, 8]
-
-
-def _settled(labels: np.ndarray, label: int) -> np.ndarray:
-    """Mask of samples carrying ``label`` at least SETTLE_S after the label last changed."""
-    settle = int(SETTLE_S * SAMPLE_RATE_HZ)
-    mask = labels == label
-    changes = np.flatnonzero(np.diff(labels) != 0) + 1
-    for c in changes:
-        mask[c : c + settle] = False
-    return mask
-
-
 @lru_cache(maxsize=4)
 def participant_segments(
     participant: str = DEVELOPMENT_PARTICIPANT,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(rest, fist): every settled rest and fist sample of the participant's sessions, (n, 8) int8."""
+    """(rest, fist): every settled rest and fist sample of the participant's sessions, (n, 8)
+    int8."""
     rest, fist = [], []
-    for session in sorted((myo_root() / "right_hand").glob(f"{participant}-*")):
-        counts, labels = read_readings(session / "7.txt")
-        rest.append(counts[_settled(labels, REST_LABEL)])
-        fist.append(counts[_settled(labels, FIST_LABEL)])
-        if (session / "0.txt").is_file():
-            rest.append(read_readings(session / "0.txt")[0])
+    settle = int(SETTLE_S * SAMPLE_RATE_HZ)
+    for folder in find_sessions(myo_root() / "right_hand"):
+        if session_key(folder.name)[0] != participant:
+            continue
+        session = load_session(folder)
+        for segment in session.segments:
+            if segment.name.endswith("0.txt"):  # rest with slight hand movements, all of it
+                rest.append(segment.emg)
+                continue
+            settled = segment.since_change >= settle
+            rest.append(segment.emg[settled & ~segment.grip])
+            fist.append(segment.emg[settled & segment.grip])
     if not fist:
         raise FileNotFoundError(f"no sessions of participant {participant} in {myo_root()}")
     return (np.concatenate(rest).astype(np.int8), np.concatenate(fist).astype(np.int8))

@@ -120,3 +120,10 @@ def test_recorded_emg_squeezes_are_real_fist_activity():
     assert fist_mav > 3 * rest_mav  # real squeezes: several times the resting activity
     again = RecordedEmg(np.random.default_rng(0)).generate(intent)
     assert np.array_equal(again, samples.astype(np.int8))  # a trial's EMG follows its seed
+
+
+def test_the_operator_squeezes_with_a_development_participant_of_the_grasp_split():
+    from sim.recorded_emg import DEVELOPMENT_PARTICIPANT
+    from teleop.emg.splits import split_of
+
+    assert split_of(DEVELOPMENT_PARTICIPANT) == "development"
