@@ -6,6 +6,8 @@ kinematics in the middle of a move: seen through liveliness, robot holding, rest
 stack, tracking again without offset after the operator re-engages.
 """
 
+import json
+
 import pytest
 
 from teleop.faults import bad_input, impairment, kill
@@ -23,9 +25,8 @@ def test_loss_then_bad_input_then_kill_of_sync_and_kinematics_mid_motion(tmp_pat
         assert lossy["max_tcp_speed_m_s"] <= 1.1 * lossy["speed_limit_m_s"], lossy
 
         garbage = bad_input.run(h)
-        assert garbage["pass"], (
-            garbage
-        )  # every payload counted and logged, nobody died, the robot still
+        # every payload counted and logged, nobody died, the robot still (the whole verdict shown)
+        assert garbage["pass"], json.dumps(garbage, indent=1)
 
         for service in ("sync", "kinematics"):
             result = kill.kill(h, service)

@@ -11,8 +11,12 @@ from schemas.messages import ServiceStats
 from teleop.stack import Stack
 from teleop.status import attach_board, fault_counters
 from teleop.up import PIPELINE, StackOptions, run_stack
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.integration
+
+#: How long the services' stats may take to show what they dropped [s] (1 Hz stats, a loaded host).
+STATS_TIMEOUT_S = 15.0
 
 
 def write_line_path(path, dy_m=0.10, move_s=2.0, hold_s=2.5):
@@ -80,17 +84,26 @@ def test_malformed_messages_on_every_key_are_dropped_and_services_live_on(tmp_pa
         for key in targets:
             for p in payloads:
                 stack.session.put(key, p)
-        time.sleep(2.5)  # two stats periods
+
+        def dropped() -> dict[str, int]:
+            return {
+                name: sum(v for k, v in s.counters.items() if k.startswith("dropped:"))
+                for name, s in dict(stats).items()
+            }
+
+        # Every service counts the garbage on the keys it subscribes to, as its next stats
+        # (1 Hz) report: waited for, not slept on, so a loaded host only makes it slower.
+        wait_for(
+            lambda: all(dropped().get(name, 0) >= len(payloads) for name in PIPELINE),
+            STATS_TIMEOUT_S,
+            lambda: (
+                f"every service's stats to count {len(payloads)} drops: {dropped()} "
+                f"(no stats from {sorted(set(PIPELINE) - set(stats))})"
+            ),
+        )
         for name in PIPELINE:
             assert stack.procs[name].poll() is None, f"{name} died on malformed input"
             assert stack.is_alive(name)
-        dropped = {
-            name: sum(v for k, v in s.counters.items() if k.startswith("dropped:"))
-            for name, s in stats.items()
-        }
-        # Every service counted the garbage on the keys it subscribes to.
-        for name in PIPELINE:
-            assert dropped.get(name, 0) >= len(payloads), (name, dropped)
         faults = fault_counters(
             board.report(time.time_ns())
         )  # what `teleop status` shows in yellow

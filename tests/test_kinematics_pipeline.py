@@ -10,6 +10,7 @@ from schemas.messages import Band
 from services.kinematics.calibration import ReferencePoseCalibration
 from services.kinematics.pairing import ImuPairer, slerp
 from services.kinematics.pipeline import KinematicsPipeline
+from services.kinematics.sample_clock import SampleClock
 from sim.virtual import VirtualOperator, make_script
 
 MS = 1_000_000
@@ -174,6 +175,32 @@ def test_pipeline_drops_unusable_samples_and_never_outputs_nan():
     incs = _feed(pipeline, [s for t in range(0, 200, 20) for s in _stream(t, IDENTITY, IDENTITY)])
     assert pipeline.counts["dropped_unusable"] == len(bad)
     assert incs and all(i.is_finite() for i in incs)
+
+
+def test_samples_handed_over_together_are_kept_by_their_numbers():
+    """A driver hands over several samples at once (one arrival stamp): each is a new sample,
+    told apart by its number; the same number again is a duplicate, an older stamp stale."""
+    pipeline = KinematicsPipeline(ARM, calibration_s=0.02)
+    incs = []
+    for k in range(12):  # pairs of samples sharing an arrival stamp, 40 ms apart
+        stamp = (k // 2) * 40 * MS
+        for band in (Band.UPPER, Band.FOREARM):
+            incs += pipeline.add_sample(band, stamp, IDENTITY, seq=k)
+    assert not [k for k in pipeline.counters() if k.startswith("dropped")], pipeline.counters()
+    assert len(incs) >= 9  # all but the calibration window's and the last, still waiting
+    stamps = [i.source_ts_ns for i in incs]
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert pipeline.add_sample(Band.FOREARM, 200 * MS, IDENTITY, seq=11) == []  # duplicate
+    assert pipeline.add_sample(Band.FOREARM, 160 * MS, IDENTITY, seq=12) == []  # stale stamp
+    counts = pipeline.counters()
+    assert counts["dropped_duplicate_forearm"] == 1 and counts["dropped_stale_forearm"] == 1
+    assert not any(counts.get(f"dropped_{k}_upper") for k in ("duplicate", "stale"))
+
+
+def test_the_sample_clock_keeps_samples_that_share_an_arrival_stamp_apart():
+    clock = SampleClock()
+    instants = [clock.retime(t) for t in (0, 0, 20 * MS, 60 * MS, 60 * MS, 60 * MS)]
+    assert all(b > a for a, b in zip(instants, instants[1:])), instants
 
 
 def test_pipeline_on_the_virtual_operator_with_the_paper_profile():

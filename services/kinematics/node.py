@@ -109,7 +109,7 @@ class KinematicsNode:
             if msg.source_ts_ns > time.time_ns() + MAX_FUTURE_NS:
                 self._dropped_future += 1
                 return
-            for inc in self.pipeline.add_sample(band, msg.source_ts_ns, msg.quaternion):
+            for inc in self.pipeline.add_sample(band, msg.source_ts_ns, msg.quaternion, msg.seq):
                 self._publish(inc)
             if self.pipeline.last_calibration is not self._saved:  # once per calibration
                 self._saved = self.pipeline.last_calibration

@@ -58,6 +58,7 @@ class KinematicsPipeline:
         self.shoulder_rise_m_per_deg = shoulder_rise_m_per_deg
         # Each band's samples are stamped on arrival: their sampling instants are estimated.
         self.clocks = {Band.UPPER: SampleClock(), Band.FOREARM: SampleClock()}
+        self._last_arrival: dict[Band, tuple[int, int]] = {}  # (stamp, seq) of each band's newest
         self.pairer = ImuPairer(max_wait_s=pair_wait_s, max_gap_s=max_gap_s)
         mounts = None if alignment is None else (alignment.upper.mount, alignment.forearm.mount)
         self.calibration = ReferencePoseCalibration(calibration_s, mounts=mounts)
@@ -69,13 +70,28 @@ class KinematicsPipeline:
         self.last_calibration: CalibrationResult | None = None
         self.last_rezero: RezeroResult | None = None
 
-    def add_sample(self, band: Band, source_ts_ns: int, quaternion) -> list[ArmIncrementValue]:
-        """Feed one IMU sample; returns the increments it completes (usually 0 or 1)."""
+    def add_sample(
+        self, band: Band, source_ts_ns: int, quaternion, seq: int | None = None
+    ) -> list[ArmIncrementValue]:
+        """Feed one IMU sample (``source_ts_ns``: its arrival stamp; ``seq``: its number in the
+        band's stream, where the bus carries one); returns the increments it completes (usually
+        0 or 1).
+
+        A sample arrives after its predecessor in (stamp, seq) order: samples a driver hands over
+        together share one arrival stamp and are told apart by their numbers; the same (stamp,
+        seq) again is a duplicate, an older stamp stale (a replayed or reordered message).
+        """
         q = np.asarray(quaternion, dtype=float)
         norm = math.sqrt(q @ q) if q.shape == (4,) else math.nan
         if not 0.5 < norm < 1.5:  # also NaN or inf in q
             self.counts["dropped_unusable"] += 1
             return []
+        order = (source_ts_ns, -1 if seq is None else seq)
+        last = self._last_arrival.get(band)
+        if last is not None and order <= last:
+            self.counts[f"dropped_{'duplicate' if order == last else 'stale'}_{band.value}"] += 1
+            return []
+        self._last_arrival[band] = order
         q = q / norm
         add = self.pairer.add_upper if band is Band.UPPER else self.pairer.add_forearm
         pairs = add(self.clocks[band].retime(source_ts_ns), q)

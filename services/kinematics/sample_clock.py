@@ -44,7 +44,8 @@ class SampleClock:
         self._lateness: deque[int] = deque(maxlen=window)  # τ_i − ŝ_i of the last arrivals [ns]
 
     def retime(self, arrival_ns: int) -> int:
-        """The sampling instant estimated for a sample that arrived at ``arrival_ns``."""
+        """The sampling instant estimated for a sample that arrived at ``arrival_ns`` (arrivals in
+        order, not older than the previous one); each later than the one before."""
         if self._estimate_ns is None or arrival_ns - self._last_arrival_ns > self._restart_ns:
             self._estimate_ns = arrival_ns
             self._lateness.clear()
@@ -57,6 +58,8 @@ class SampleClock:
             self._lateness.append(lateness)
             correction = min(self._lateness) if len(self._lateness) == self.window else 0
             self._lateness = deque((x - correction for x in self._lateness), maxlen=self.window)
-            self._estimate_ns = predicted + correction
+            # Strictly after the previous instant: samples handed over together share an arrival
+            # stamp, and the first of them may already have taken it (the branch above).
+            self._estimate_ns = max(predicted + correction, self._estimate_ns + 1)
         self._last_arrival_ns = arrival_ns
         return self._estimate_ns

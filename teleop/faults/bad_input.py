@@ -41,8 +41,9 @@ STALE_COUNTERS = {
     "arm/increment": ("sync", "increments_out_of_order"),
     "emg/raw": ("emg", "dropped_stale"),
 }
-#: How long the services' counters may take to show every payload [s].
-COUNT_TIMEOUT_S = 5.0
+#: How long the services' counters may take to show every payload [s]: waited for, so only a
+#: stack whose stats are late (a loaded host) uses it.
+COUNT_TIMEOUT_S = 10.0
 #: The robot must stay within this while the garbage flows [m].
 MAX_DRIFT_M = 0.0002
 #: The garbage flows from this long after the operator stopped [s]: the robot has then settled
