@@ -36,8 +36,8 @@ from common.quaternion import from_rotation, to_rotation
 from schemas.messages import Band
 from sim.band_radio import BandRadio, RadioParams
 from sim.myo_band import SimulatedMyo
+from sim.profile import SensorProfile, get_profile
 from sim.script import OperatorScript
-from sim.sensor_model import SensorProfile, get_profile
 from sim.virtual import VirtualOperator
 
 #: The simulated pair's addresses (a Myo's public address block is Thalmic's).

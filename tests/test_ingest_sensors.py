@@ -9,7 +9,8 @@ from common.quaternion import IDENTITY
 from schemas.messages import Band
 from services.ingest.devices.csv_replay import CsvReplay
 from sim.emg_synth import EmgSynth
-from sim.sensor_model import PROFILES, BandImu, BluetoothLink, Tremor, get_profile
+from sim.profile import PROFILES, get_profile
+from sim.sensor_model import BandImu, BluetoothLink, Tremor
 
 PAPER = PROFILES["paper"]
 MS = 1_000_000

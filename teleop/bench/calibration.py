@@ -52,8 +52,9 @@ from services.kinematics import (
     yaw_quaternion,
 )
 from sim.arm_ik import arm_orientations
+from sim.profile import get_profile
 from sim.script import PATH_START_S
-from sim.sensor_model import BandImu, get_profile
+from sim.sensor_model import BandImu
 from sim.virtual import make_script
 
 RATE_HZ = 50.0
