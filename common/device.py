@@ -119,6 +119,7 @@ class Device(ABC):
         The bands' offsets w.r.t. Σ_S are estimated downstream by the kinematics service, from
         the reference pose the operator holds at start.
         """
+        return  # an optional hook: a no-op unless a subclass overrides it
 
     @abstractmethod
     def read(self) -> Reading:

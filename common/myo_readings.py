@@ -129,7 +129,7 @@ class Session:
 
 
 #: A well-formed line: 9 integer fields, any blanks around the commas (range checked below).
-_LINE_RE = re.compile(r"[ \t]*-?\d{1,3}(?:[ \t]*,[ \t]*-?\d{1,3}){%d}[ \t]*" % CHANNELS)
+_LINE_RE = re.compile(rf"[ \t]*-?\d{{1,3}}(?:[ \t]*,[ \t]*-?\d{{1,3}}){{{CHANNELS}}}[ \t]*")
 _BLANKS = str.maketrans("", "", " \t")
 
 

@@ -20,9 +20,11 @@ def wait_for_tcp(host: str, port: int, timeout_s: float = 10.0) -> None:
         try:
             with socket.create_connection((host, port), timeout=0.2):
                 return
-        except OSError:
+        except OSError as exc:
             if time.monotonic() > deadline:
-                raise TimeoutError(f"nothing listens on {host}:{port} after {timeout_s:.0f} s")
+                raise TimeoutError(
+                    f"nothing listens on {host}:{port} after {timeout_s:.0f} s"
+                ) from exc
             time.sleep(0.05)
 
 

@@ -220,8 +220,8 @@ def render(report: dict) -> Group:
             else Text(f"{age:.1f} s", "red" if age > STATS_STALE_S else "")
         )
         loops = "\n".join(
-            f"{n} {l['rate_hz']:.0f} Hz · {l['jitter_p99_us']:.0f} µs · {l['overruns']}"
-            for n, l in s["loops"].items()
+            f"{n} {loop['rate_hz']:.0f} Hz · {loop['jitter_p99_us']:.0f} µs · {loop['overruns']}"
+            for n, loop in s["loops"].items()
         )
         counters = Text()
         for k, v in s["counters"].items():

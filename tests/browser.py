@@ -99,7 +99,7 @@ def _page_websocket(port: int, timeout_s: float = 30.0) -> str:
         try:
             tabs = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json", timeout=1))
             return next(t["webSocketDebuggerUrl"] for t in tabs if t["type"] == "page")
-        except (OSError, StopIteration, ValueError):
+        except (OSError, StopIteration, ValueError) as exc:
             if time.monotonic() > deadline:
-                raise TimeoutError("chromium's DevTools endpoint did not come up")
+                raise TimeoutError("chromium's DevTools endpoint did not come up") from exc
             time.sleep(0.1)

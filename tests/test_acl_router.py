@@ -93,9 +93,9 @@ def _start(tmp: Path, proto: str = "tcp", tls_dir: str | None = None) -> SecureR
     router = SecureRouter(tmp, endpoint, conf, passwords)
     try:
         wait_for_tcp("127.0.0.1", port, timeout_s=15)
-    except TimeoutError:
+    except TimeoutError as exc:
         router.stop()
-        raise AssertionError(f"router did not start: {router.log.read_text()}")
+        raise AssertionError(f"router did not start: {router.log.read_text()}") from exc
     return router
 
 
@@ -261,7 +261,7 @@ def test_only_listed_users_may_read_raw_emg(sessions):
     ingest.publisher(KEYS.command).put(_cmd("ingest-marker"))
 
     for name, inbox in readers.items():
-        assert _wait(lambda: len(inbox.issuers(KEYS.emg_raw)) == 3), name
+        assert _wait(lambda inbox=inbox: len(inbox.issuers(KEYS.emg_raw)) == 3), name
     assert _wait(lambda: kinematics.issuers(KEYS.command) == ["ingest-marker"])
     assert kinematics.issuers(KEYS.emg_raw) == []
     assert guest.issuers(KEYS.emg_raw) == []

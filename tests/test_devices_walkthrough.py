@@ -66,7 +66,7 @@ def test_first_day_walkthrough_against_the_simulated_bands(tmp_path):
         return words
 
     try:
-        for n, line in enumerate(walkthrough_lines()):
+        for line in walkthrough_lines():
             if line.startswith("kill"):
                 for job in re.findall(r"%(\d+)", line):
                     proc = jobs[int(job) - 1]

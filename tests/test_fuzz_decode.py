@@ -144,7 +144,7 @@ def _assert_valid(model: type[Message], msg: Message) -> None:
     again = model.model_validate_json(msg.model_dump_json())
     assert _close(again.model_dump(), msg.model_dump())
     assert all(math.isfinite(x) for x in _floats(msg.model_dump()))
-    for name, field in model.model_fields.items():
+    for name in model.model_fields:
         if "quaternion" in name or name == "delta_q":
             q = getattr(msg, name)
             assert abs(math.sqrt(sum(c * c for c in q)) - 1.0) < 1e-9, name

@@ -31,8 +31,8 @@ def polled_beside_a_busy_second(pollers: IdlePollers, cpu: int, own_session: boo
     """CPU time [s] the (polling) ``pollers`` take while a process busy on ``cpu`` runs for 1 s
     (``own_session``: in a session, an autogroup, of its own)."""
     busy = (
-        "import os, time; os.sched_setaffinity(0, {%d}); end = time.monotonic() + 1.0\n"
-        "while time.monotonic() < end: pass" % cpu
+        f"import os, time; os.sched_setaffinity(0, {{{cpu}}}); end = time.monotonic() + 1.0\n"
+        "while time.monotonic() < end: pass"
     )
     assert wait_for(lambda: os.sched_getscheduler(pollers.procs[0].pid) == os.SCHED_IDLE)
     before = pollers.cpu_seconds()

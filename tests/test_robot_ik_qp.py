@@ -157,6 +157,10 @@ def test_motion_delay_finds_the_lag():
     assert np.isnan(motion_delay_s(t, np.zeros_like(human), late))
 
 
+def _qp_cost(H, f, z):
+    return 0.5 * z @ H @ z + f @ z
+
+
 def test_box_qp_matches_daqp():
     daqp = pytest.importorskip("daqp")
     from services.robot.ik.box_qp import solve_box_qp
@@ -175,5 +179,4 @@ def test_box_qp_matches_daqp():
         )
         assert exitflag == 1
         assert np.all((x >= lower) & (x <= upper))
-        cost = lambda z: 0.5 * z @ H @ z + f @ z  # noqa: E731
-        assert cost(x) <= cost(np.asarray(ref)) + 1e-10
+        assert _qp_cost(H, f, x) <= _qp_cost(H, f, np.asarray(ref)) + 1e-10

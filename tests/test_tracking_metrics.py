@@ -65,7 +65,10 @@ def test_align_counts_every_sample_after_the_engage_and_reports_time_not_followi
 def test_align_scores_the_drawn_path_plus_the_measured_delay_and_the_orientation():
     # The wrist moves along y (a smooth bump) from 1 s to 3 s; the robot follows 50 ms late.
     t = np.arange(0, 4000, 10) * MS
-    bump = lambda ts: 0.1 * np.sin(np.pi * np.clip((ts / 1e9 - 1.0) / 2.0, 0, 1)) ** 2
+
+    def bump(ts):
+        return 0.1 * np.sin(np.pi * np.clip((ts / 1e9 - 1.0) / 2.0, 0, 1)) ** 2
+
     truth_p = np.column_stack([np.zeros(len(t)), bump(t), np.zeros(len(t))])
     angle = np.radians(20) * bump(t) / 0.1  # the hand turns about z with the bump
     truth_q = np.column_stack([np.cos(angle / 2), 0 * angle, 0 * angle, np.sin(angle / 2)])

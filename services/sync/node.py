@@ -48,7 +48,7 @@ class SyncNode:
         self._seq = 0
         self._control_us = PercentileWindow()
         self._check_us = PercentileWindow()
-        bus, keys, sync = ctx.bus, ctx.keys, synchroniser
+        bus, keys = ctx.bus, ctx.keys
         # The inputs wait in polled subscriptions that the control loop drains at the start of
         # each tick (Algorithm 1: the check takes the data); an increment or a command is then
         # checked at once: waiting for the 250 Hz check loop would add 2 ms on average (4 ms at

@@ -42,6 +42,7 @@ class Smoother(ABC):
         does not follow it, but a filter may keep its estimate of the arm's pose current, so that
         engaging references a filtered pose rather than one noisy sample. The paper's filter
         ignores it (it only sums increments after engaging)."""
+        return  # an optional hook: a no-op unless a subclass overrides it
 
     @abstractmethod
     def tick(self, now_ns: int) -> Pose:

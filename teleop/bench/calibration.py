@@ -235,7 +235,7 @@ def drift_over_time(
             # One heading trajectory per band on the union of path and re-zero sample times.
             all_t = np.union1d(t, (rezero_at[:, None] + window_t[None, :]).ravel())
             heading = {b: imus[b].heading_deg(all_t) for b in Band}
-            at = {b: (lambda times, h=heading[b]: np.interp(times, all_t, h)) for b in Band}
+            at = {b: (lambda x, h=heading[b], xp=all_t: np.interp(x, xp, h)) for b in Band}
             exact = ArmAlignment(
                 *(
                     BandAlignment(yaw_quaternion(-at[b](np.array([0.0]))[0]), (1.0, 0.0, 0.0, 0.0))

@@ -116,7 +116,7 @@ def _median(runs: list[dict], key) -> float:
 
 def _summary(runs: list[dict]) -> dict:
     return {
-        **{axis: 1e3 * _median(runs, lambda r: r[axis]["rmse_m"]) for axis in "xyz"},
+        **{axis: 1e3 * _median(runs, lambda r, a=axis: r[a]["rmse_m"]) for axis in "xyz"},
         "orientation_rmse_deg": _median(runs, lambda r: r["orientation_rmse_deg"]),
         "motion_delay_ms": _median(runs, lambda r: r["motion_delay_ms"]),
     }
@@ -134,7 +134,7 @@ def budget(
     source: Annotated[
         list[str],
         typer.Option(help="Only this source (repeatable); default all, plus none and all at once."),
-    ] = [],
+    ] = (),
     jobs: Annotated[int, typer.Option(min=1, max=8, help="Runs in parallel processes.")] = 1,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print JSON instead of a table.")

@@ -268,7 +268,7 @@ def cross_session(
     by_participant: dict[str, list[Session]] = defaultdict(list)
     for session in sessions:
         by_participant[session.participant].append(session)
-    for participant, own in by_participant.items():
+    for own in by_participant.values():
         own = sorted(own, key=lambda s: session_key(s.name))
         first, others = own[0], own[1:]
         if not others:

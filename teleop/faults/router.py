@@ -47,7 +47,7 @@ def run(h: FaultHarness) -> dict:
     log_offset = robot_log.stat().st_size
     restarts_before = dict(stack.restarts)
     last_before = probe.robot(since_ns=time.time_ns() - 1_000_000_000)
-    kill_mono, kill_ns = time.monotonic_ns(), time.time_ns()
+    kill_ns = time.time_ns()
     stack.restart_router(down_s=DOWN_S)
     up_mono, up_ns = time.monotonic_ns(), time.time_ns()
     services = [*PIPELINE, "ingest"]

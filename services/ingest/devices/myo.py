@@ -38,6 +38,7 @@ radio that drops connections.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import threading
 import time
@@ -271,8 +272,10 @@ class MyoDevice(Device):
         failures = 0  # consecutive failed attempts
         while True:
             lost = asyncio.Event()
+            # partial binds this attempt's event: a late callback of an earlier attempt's
+            # transport must not mark the current connection lost.
             transport = self._transport_factory(
-                link.address, lambda: loop.call_soon_threadsafe(lost.set)
+                link.address, functools.partial(loop.call_soon_threadsafe, lost.set)
             )
             try:
                 async with self._connect_lock:

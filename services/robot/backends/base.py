@@ -80,3 +80,4 @@ class RobotBackend(ABC):
 
     def close(self) -> None:
         """Stop commanding the arm (it holds by its own brakes / controller) and disconnect."""
+        return  # an optional hook: a no-op unless a subclass overrides it

@@ -103,6 +103,7 @@ class TaskMonitor(ABC):
 
     def step(self, data: mujoco.MjData) -> None:
         """After every physics step; nothing by default."""
+        return  # an optional hook: a no-op unless a subclass overrides it
 
     def update(self, data: mujoco.MjData, engaged: bool) -> TaskProgress:
         if self._final is not None:
