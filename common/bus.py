@@ -181,7 +181,8 @@ class Bus:
             self._count_drop(key, f"oversized payload ({len(payload)} bytes)", log_now)
             return None
         try:
-            # strict: no coercion of "1" to 1 or true to 1.0 — a sender with such bugs must be noticed.
+            # strict: no coercion of "1" to 1 or true to 1.0 —
+            # a sender with such bugs must be noticed.
             return model.model_validate_json(payload, strict=True)
         except ValidationError as exc:
             first = exc.errors()[0]
@@ -208,7 +209,8 @@ class Bus:
             self._deferred.append((fmt, args))
 
     def flush_log(self) -> None:
-        """Log the warnings deferred by :meth:`warn_later` and by drops counted with ``log_now`` False."""
+        """Log the warnings deferred by :meth:`warn_later`
+        and by drops counted with ``log_now`` False."""
         with self._lock:
             deferred, self._deferred = self._deferred, []
         for fmt, args in deferred:

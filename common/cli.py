@@ -51,7 +51,8 @@ PollIdleOpt = Annotated[
     ),
 ]
 
-#: ``--backend`` / ``--robot-ip``: the robot's arm, for ``teleop up`` and the benches (the robot service has its own).
+#: ``--backend`` / ``--robot-ip``: the robot's arm, for ``teleop up`` and the benches
+#: (the robot service has its own).
 BackendOpt = Annotated[
     str,
     typer.Option(

@@ -1,4 +1,5 @@
-"""The input-device contract of the ingest (real devices) and of sim (simulated ones), in the spirit of LeRobot's devices.
+"""The input-device contract of the ingest (real devices) and of sim (simulated ones),
+in the spirit of LeRobot's devices.
 
 A device is whatever produces the bands' data: the virtual operator, a recording, a Myo over
 Bluetooth LE, an LSL inlet. Each is one file with one class implementing :class:`Device`:

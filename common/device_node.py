@@ -212,7 +212,8 @@ def run_device(
     wait_for: str | None,
     service: str = "ingest",
 ) -> None:
-    """Stream ``device`` as the bus's ``service`` (``ingest``: the bands' publisher) until stopped."""
+    """Stream ``device`` as the bus's ``service``
+    (``ingest``: the bands' publisher) until stopped."""
     if duration_s is not None and not duration_s > 0:
         raise typer.BadParameter("must be positive", param_hint="--duration")
     with ServiceContext(service, zconf, session, realtime_io=True) as ctx:  # the bands: on time

@@ -18,7 +18,8 @@ def write_or_check(
     description: str,
     argv: list[str] | None = None,
 ) -> int:
-    """``files`` by path relative to ``root``; exit code 1 (naming them) when ``--check`` finds one stale."""
+    """``files`` by path relative to ``root``; exit code
+    1 (naming them) when ``--check`` finds one stale."""
     parser = argparse.ArgumentParser(prog=command, description=description)
     parser.add_argument("--check", action="store_true", help="Fail when a committed file differs.")
     args = parser.parse_args(argv)

@@ -1,4 +1,5 @@
-"""Network impairment on our own publish path: loss (with bursts), delay, jitter, duplication, reordering.
+"""Network impairment on our own publish path: loss (with bursts), delay, jitter, duplication,
+reordering.
 
 A lossy Bluetooth/Wi-Fi hop is emulated where our messages leave a process, so every benchmark
 and ``teleop up`` can run the real stack under the same, reproducible conditions. One flag
@@ -305,7 +306,8 @@ class ImpairedLink:
                 p = self._params[
                     key
                 ]  # one read: an update between two puts applies to the whole put
-                # Always the same four draws per put: the n-th put's fate depends on seed and n only.
+                # Always the same four draws per put: the
+                # n-th put's fate depends on seed and n only.
                 u_loss, u_dup, u_reorder, u_jitter = (state.rng.random() for _ in range(4))
                 if now < state.burst_until_ns or u_loss < p.loss:
                     if now >= state.burst_until_ns:

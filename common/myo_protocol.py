@@ -1,4 +1,5 @@
-"""The Myo armband's public Bluetooth LE protocol (Thalmic Labs' myohw.h): UUIDs, commands, payloads.
+"""The Myo armband's public Bluetooth LE protocol (Thalmic Labs' myohw.h): UUIDs, commands,
+payloads.
 
 Pure encoding and decoding, no I/O: the hardware's public spec, shared by the ingest's driver
 (``services.ingest.devices.myo``) and the simulated band that speaks it (``sim.myo_band``).
@@ -121,7 +122,8 @@ def vibrate_command(duration: Vibration = Vibration.MEDIUM) -> bytes:
 
 
 def leds_command(logo_rgb: tuple[int, int, int], bar_rgb: tuple[int, int, int]) -> bytes:
-    """``[0x06, 0x06, logo r, g, b, bar r, g, b]``: the logo's and the status bar's colours (0-255)."""
+    """``[0x06, 0x06, logo r, g, b, bar r, g, b]``: the logo's and the status bar's colours
+    (0-255)."""
     colours = [*logo_rgb, *bar_rgb]
     if len(colours) != 6 or not all(0 <= c <= 255 for c in colours):
         raise ValueError(

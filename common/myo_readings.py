@@ -231,7 +231,8 @@ def load_session(folder: str | Path) -> Session:
 
 
 def find_sessions(root: str | Path) -> list[Path]:
-    """Every session folder under ``root`` (which may itself be one), sorted by participant, session."""
+    """Every session folder under ``root`` (which may itself be one), sorted by participant,
+    session."""
     root = Path(root)
     if not root.is_dir():
         raise NotASessionError(f"{root} is not a directory")

@@ -121,7 +121,8 @@ def mujoco_urdf_path() -> Path:
 
 def viewer_urdf_path() -> Path:
     """The Panda URDF with every mesh an absolute path to its STL collision mesh, for rerun
-    (its importer resolves ``package://`` only through ROS environment variables, and reads no DAE)."""
+    (its importer resolves ``package://`` only through
+    ROS environment variables, and reads no DAE)."""
     meshdir = description_dir() / "meshes" / "collision"
     return _cached_urdf("viewer", lambda source: _PACKAGE_MESH.sub(rf"{meshdir}/\1.stl", source))
 

@@ -48,8 +48,8 @@ class Params(BaseModel):
 
     @classmethod
     def from_file(cls: type[P], path: str | Path, base: dict[str, Any] | None = None) -> P:
-        """Defaults, then ``base`` (a profile's values), overridden by a JSON (``.json``) or YAML file
-        of field: value pairs."""
+        """Defaults, then ``base`` (a profile's values), overridden by a JSON (``.json``) or YAML
+        file of field: value pairs."""
         text = Path(path).read_text()
         data = json.loads(text) if str(path).endswith(".json") else yaml.safe_load(text)
         data = data or {}
@@ -70,11 +70,11 @@ def load_params(
     base: dict[str, Any] | None = None,
     **flags: Any,
 ) -> P:
-    """``model`` from ``--params path`` (None: the defaults), then the given ``flags`` (field: value,
-    None when not given on the command line); a clear usage error for anything invalid.
+    """``model`` from ``--params path`` (None: the defaults), then the given ``flags`` (field:
+    value, None when not given on the command line); a clear usage error for anything invalid.
 
-    ``flag_names``: the option of a field whose flag is not ``--<field-with-dashes>``; ``base``: values
-    under the file's (a profile's).
+    ``flag_names``: the option of a field whose flag is not ``--<field-with-dashes>``; ``base``:
+    values under the file's (a profile's).
     """
     try:
         params = model.model_validate(base or {}) if path is None else model.from_file(path, base)
@@ -159,7 +159,8 @@ def rows(params: BaseModel, prefix: str = "") -> Iterator[Row]:
 
 
 def unit_of(name: str, description: str) -> str:
-    """A field's unit: by its name's suffix (``_m_s``), else the first ``[unit]`` of its description."""
+    """A field's unit: by its name's suffix (``_m_s``),
+    else the first ``[unit]`` of its description."""
     unit = next((u for suffix, u in _SUFFIX_UNITS if name.endswith(suffix)), None)
     if unit is None and (match := _UNIT.search(description)):
         unit = match.group(1)

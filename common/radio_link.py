@@ -35,7 +35,8 @@ def encode_frame(message: dict) -> bytes:
 
 
 def decode_frame(line: bytes) -> dict:
-    """One frame; ValueError (with what was wrong) for anything that is not a JSON object with an ``op``."""
+    """One frame; ValueError (with what was wrong) for
+    anything that is not a JSON object with an ``op``."""
     if len(line) > MAX_FRAME_BYTES:
         raise ValueError(f"frame of {len(line)} bytes exceeds {MAX_FRAME_BYTES}")
     try:

@@ -17,7 +17,8 @@ from schemas.messages import LoopStats
 
 log = logging.getLogger(__name__)
 
-#: SCHED_FIFO priority of real-time loops (1-99; below the kernel's own threads at 50+ on PREEMPT_RT).
+#: SCHED_FIFO priority of real-time loops
+#: (1-99; below the kernel's own threads at 50+ on PREEMPT_RT).
 REALTIME_PRIORITY = 40
 #: SCHED_FIFO priority of the other Python threads of a process with a real-time loop (its state,
 #: check and stats threads). A thread that holds the GIL while an ordinary process preempts it
@@ -168,7 +169,8 @@ class RateLoop:
         return self._next
 
     def _first_deadline_after(self, now_ns: int) -> int:
-        """One period after ``now_ns`` [perf_counter ns, CLOCK_MONOTONIC], or the grid's next point."""
+        """One period after ``now_ns`` [perf_counter ns, CLOCK_MONOTONIC],
+        or the grid's next point."""
         if self._phase_ns is None:
             return now_ns + self.period_ns
         return now_ns - (now_ns - self._phase_ns) % self.period_ns + self.period_ns

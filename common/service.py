@@ -153,7 +153,8 @@ class ServiceContext:
             pass
 
     def wait_for_services(self, names: list[str], poll_s: float = 0.5) -> bool:
-        """Block until every named service of this session is alive (liveliness); False if stopped first."""
+        """Block until every named service of this session is alive (liveliness);
+        False if stopped first."""
         missing = set(names)
         while missing and self.running:
             for name in list(missing):
@@ -177,7 +178,8 @@ class ServiceContext:
             return None
 
     def save_state(self, name: str, text: str) -> None:
-        """Keep ``text`` for a restarted process of this run (atomic; nothing without a launcher)."""
+        """Keep ``text`` for a restarted process of this run
+        (atomic; nothing without a launcher)."""
         path = self._state_path(name)
         if path is None:
             return
@@ -206,8 +208,8 @@ class ServiceContext:
     def rate_loop(
         self, name: str, rate_hz: float, realtime: bool = False, phase_s: float | None = None
     ) -> RateLoop:
-        """A RateLoop whose statistics are published in this service's ServiceStats (``phase_s``: see
-        :class:`~common.rate.RateLoop`).
+        """A RateLoop whose statistics are published in this service's ServiceStats (``phase_s``:
+        see :class:`~common.rate.RateLoop`).
 
         ``realtime``: run the loop's thread under SCHED_FIFO where permitted (1 kHz loops); the
         threads spawned from then on, and the stats thread, run under SCHED_FIFO below it
@@ -220,7 +222,8 @@ class ServiceContext:
         return loop
 
     def add_counters(self, fn: Callable[[], dict[str, int]], declared: Counters) -> None:
-        """Report ``fn()``'s counters every second, of the kinds ``declared`` says (common.counters)."""
+        """Report ``fn()``'s counters every second, of the kinds ``declared`` says
+        (common.counters)."""
         self._counters.append(fn)
         self._declared = self._declared + declared
 
@@ -235,7 +238,8 @@ class ServiceContext:
 
     # -- internal -----------------------------------------------------------------------------
     def _counter_kinds(self, counters: dict[str, int]) -> dict[str, CounterKind]:
-        """The declared kind of each counter that is not a plain count (a warning for an undeclared one)."""
+        """The declared kind of each counter that is not a plain count
+        (a warning for an undeclared one)."""
         for name in counters.keys() - self._kinds.keys():
             kind = self._declared.kind(name)
             if kind is None:

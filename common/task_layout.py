@@ -15,10 +15,10 @@ Each task layout is a function of a seed (``layout(task, seed)``): the cube and 
 lie anywhere over the reachable part of the table on their side, 10-50° either side of the
 operator's straight-ahead and at 0.40-0.52 m from the arc centre (reaching them turns the forearm
 by up to 50°, which the armbands turn the gripper by), the cube yawed up to ±12° from facing the
-arc centre (as a person would put it down, roughly facing them) and 4.5-5.5 cm across. The layouts are used by the scene builders
-(``services.robot.scenes``), the success detectors (``services.robot.tasks``) and the scripted
-operator (``sim.task_operator``), who knows them from the scene definition, as a person
-would see them.
+arc centre (as a person would put it down, roughly facing them) and 4.5-5.5 cm across. The layouts
+are used by the scene builders (``services.robot.scenes``), the success detectors
+(``services.robot.tasks``) and the scripted operator (``sim.task_operator``), who knows them from
+the scene definition, as a person would see them.
 """
 
 from __future__ import annotations
@@ -45,7 +45,8 @@ CUBE_MASS_KG = 0.1
 #: Longest time from engage to success [s]; later is a failure ("time-out").
 TIME_LIMIT_S = 60.0
 #: Where the cube and its destination are drawn: angle from straight ahead [deg] (mirrored on
-#: the other side), radius around the arc centre [m], cube yaw from facing the centre [deg], edge [m].
+#: the other side), radius around the arc centre [m],
+#: cube yaw from facing the centre [deg], edge [m].
 OBJECT_ANGLE_DEG = (10.0, 50.0)
 OBJECT_RADIUS_M = (0.40, 0.52)
 CUBE_YAW_SPREAD_DEG = 12.0
@@ -54,7 +55,8 @@ CUBE_EDGE_RANGE_M = (0.045, 0.055)
 
 @dataclass(frozen=True)
 class Box:
-    """An axis-aligned box (obstacle or zone): centre and half sizes [m, Σ_MB], yaw about z [rad]."""
+    """An axis-aligned box (obstacle or zone): centre and half sizes [m, Σ_MB],
+    yaw about z [rad]."""
 
     center_m: np.ndarray
     half_size_m: np.ndarray

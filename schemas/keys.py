@@ -22,7 +22,8 @@ _SESSION_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
 def _key(topic_key: str) -> property:
-    """A property spelling registered topic ``topic_key`` (every publisher's, for a per-publisher key)."""
+    """A property spelling registered topic ``topic_key``
+    (every publisher's, for a per-publisher key)."""
     topic(topic_key)  # a key the registry does not have fails here, at import
     return property(lambda self: self.key(topic_key), doc=f"``teleop/<session>/{topic_key}``")
 
@@ -72,7 +73,8 @@ class SessionKeys:
     alive_all = _key(f"alive/{OWN_NAME}")
 
     def key(self, topic_key: str, name: str = "*") -> str:
-        """The key of registered topic ``topic_key`` in this session (``name``: a publisher's own)."""
+        """The key of registered topic ``topic_key`` in this session
+        (``name``: a publisher's own)."""
         return f"{self.prefix}/{topic(topic_key).suffix(name)}"
 
 

@@ -1,4 +1,5 @@
-"""The topic registry: every key of a session, with its message model, publishers, subscribers and rate.
+"""The topic registry: every key of a session, with its message model, publishers,
+subscribers and rate.
 
 The one place the topology is written. ``schemas.keys`` builds its key helpers and its model
 lookup from it, the ACL policy (``deploy/zenoh/policy.py``) its flows, the viewer and the latency
@@ -44,7 +45,8 @@ class Topic:
         return OWN_NAME in self.key
 
     def suffix(self, name: str = "*") -> str:
-        """The key after ``teleop/<session>/``; ``name`` fills :data:`OWN_NAME` (``*``: every one)."""
+        """The key after ``teleop/<session>/``; ``name`` fills :data:`OWN_NAME`
+        (``*``: every one)."""
         return self.key.replace(OWN_NAME, name)
 
 

@@ -21,8 +21,8 @@ subscribers use wildcards (``stats/*``, ``teleop record``'s ``teleop/<s>/**``), 
 of every subscription (metadata only, it lets no data through). A subscriber needs
 ``declare_subscriber`` ingress and ``put`` egress. A liveliness token needs ``liveliness_token``
 ingress; a watcher needs ``declare_liveliness_subscriber``/``liveliness_query`` ingress and
-``liveliness_token``/``reply`` egress. The rules below are therefore directional, never both flows at once, so that the right to
-publish a key never implies the right to read it.
+``liveliness_token``/``reply`` egress. The rules below are therefore directional, never both flows
+at once, so that the right to publish a key never implies the right to read it.
 """
 
 from __future__ import annotations
