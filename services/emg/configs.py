@@ -17,7 +17,8 @@ class DetectorConfig:
     features: FeatureConfig = field(default_factory=FeatureConfig)
     decision: str = "paper"  # default decision rule for this model (see decision.py)
     #: L2 penalty per training window, lambda: LogisticRegression C = 1 / (lambda * n_windows), so
-    #: the shrinkage does not depend on how long the calibration was. None: C = 1 (sklearn's default).
+    #: the shrinkage does not depend on how long the calibration was. None:
+    #: C = 1 (sklearn's default).
     l2_per_window: float | None = None
     balanced: bool = False  # weight rest and fist windows equally (calibration has more rest)
 

@@ -1,4 +1,5 @@
-"""Ingest service: real input devices (Myo bands over Bluetooth LE, LSL inlets, recordings) onto the bus.
+"""Ingest service: real input devices
+(Myo bands over Bluetooth LE, LSL inlets, recordings) onto the bus.
 
 Public API (what tools use): the LSL stream layout, shared with ``teleop lsl-outlet``; the radios,
 the band tools and the band assignment, for ``teleop bands``.

@@ -26,7 +26,8 @@ SAMPLE_RATE_HZ = 200.0
 
 
 class ClutchParams(BaseModel):
-    """Every tunable of the double-squeeze clutch, with units (tuned on development participants only)."""
+    """Every tunable of the double-squeeze clutch, with units
+    (tuned on development participants only)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -94,7 +95,8 @@ class EmgClutch:
         return env
 
     def update(self, samples: np.ndarray, t_last_ns: int) -> list[int]:
-        """Feed a chunk (n, 8) whose last sample is at ``t_last_ns``; returns detection times [ns]."""
+        """Feed a chunk (n, 8) whose last sample is at ``t_last_ns``;
+        returns detection times [ns]."""
         env = self.envelope(samples)
         n = len(env)
         out = []

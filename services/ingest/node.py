@@ -1,4 +1,5 @@
-"""Zenoh adapter of the ingest service: real input devices (Myo bands, LSL inlets, recordings) onto the bus.
+"""Zenoh adapter of the ingest service: real input devices
+(Myo bands, LSL inlets, recordings) onto the bus.
 
 The streaming loop is ``common.device_node``; the simulated operator and devices are ``sim``'s
 (``python -m sim``, a process of its own that takes the ingest's place on the bus).
@@ -44,7 +45,8 @@ def make_device(
     radio: str | None = None,
     bands: Path | None = None,
 ) -> Device:
-    """The device the options ask for; ValueError (with a clear message) for bad options or files."""
+    """The device the options ask for; ValueError
+    (with a clear message) for bad options or files."""
     if source == "csv":
         if imu is None and emg_csv is None:
             raise ValueError(

@@ -2,7 +2,8 @@
 
 The recordings to replay (``--imu``, ``--emg-csv``) are inputs of one run, not settings, and stay
 flags. Override any subset from a JSON or YAML file: ``python -m services.ingest --params
-lab.yaml`` (e.g. the lab's band addresses); ``teleop params ingest --yaml`` writes one to start from.
+lab.yaml`` (e.g. the lab's band addresses);
+``teleop params ingest --yaml`` writes one to start from.
 """
 
 from __future__ import annotations

@@ -83,13 +83,15 @@ class BandAlignment:
 
     @property
     def mount_roll_deg(self) -> float:
-        """Rotation of the band about the limb axis [deg]: where its z axis points around the limb."""
+        """Rotation of the band about the limb axis [deg]:
+        where its z axis points around the limb."""
         z = rotation_matrix(self.mount)[:, 2]
         return float(np.degrees(np.arctan2(-z[1], z[2])))
 
     @property
     def mount_tilt_deg(self) -> float:
-        """Angle between the band's x axis and the limb axis [deg] (about 0, or 180 if worn reversed)."""
+        """Angle between the band's x axis and the limb axis [deg]
+        (about 0, or 180 if worn reversed)."""
         return float(np.degrees(np.arccos(np.clip(rotation_matrix(self.mount)[0, 0], -1.0, 1.0))))
 
 

@@ -1,4 +1,5 @@
-"""Band calibration (preconditions P1 and P2): from poses the operator holds to each band's alignment.
+"""Band calibration (preconditions P1 and P2): from
+poses the operator holds to each band's alignment.
 
 Model and correction (``services.kinematics.alignment``): Q_meas = H_b ⊗ Q_b ⊗ M_b, corrected
 Q_b = F_b ⊗ Q_meas ⊗ M_b⁻¹, with F_b the inverse of the band's inertial-frame heading and M_b how
@@ -133,7 +134,8 @@ class CalibrationResult:
     def from_alignment(
         cls, alignment: ArmAlignment, samples: int, spread_deg: float
     ) -> CalibrationResult:
-        """The alignment in use (e.g. after a re-zero) as a result, so it can be saved and restored."""
+        """The alignment in use (e.g. after a re-zero) as a result,
+        so it can be saved and restored."""
         return cls(
             samples,
             to_rotation(alignment.upper.frame),
@@ -283,7 +285,8 @@ def estimate_band(hang_q, forward_q) -> TwoPoseBand:
 
 
 def estimate_two_pose(hang_upper, hang_forearm, forward_upper, forward_forearm) -> TwoPoseResult:
-    """Both bands' alignments from the hanging and forward windows (each (n, 4) measured quaternions)."""
+    """Both bands' alignments from the hanging and forward windows
+    (each (n, 4) measured quaternions)."""
     return TwoPoseResult(
         estimate_band(hang_upper, forward_upper), estimate_band(hang_forearm, forward_forearm)
     )

@@ -1,4 +1,5 @@
-"""A person's band calibration on disk, written by ``teleop calibrate``, read by kinematics ``--calibration``.
+"""A person's band calibration on disk, written by ``teleop calibrate``,
+read by kinematics ``--calibration``.
 
 Default place: ``$XDG_CONFIG_HOME/armband-teleop/calibration/<person>.json`` (``~/.config/...``
 without XDG_CONFIG_HOME). Content, per band: ``frame`` F_b and ``mount`` M_b (w, x, y, z; see

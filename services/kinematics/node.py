@@ -179,7 +179,8 @@ def main(
         float | None, typer.Option(help=param_help(KinematicsParams, "shoulder_rise_m_per_deg"))
     ] = None,
 ) -> None:
-    """Kinematics: pairs the two bands' IMU samples, calibrates their offsets, publishes arm increments."""
+    """Kinematics: pairs the two bands' IMU samples, calibrates their offsets,
+    publishes arm increments."""
     p = load_params(
         KinematicsParams,
         params,

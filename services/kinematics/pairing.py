@@ -121,7 +121,8 @@ class ImuPairer:
         return out
 
     def _upper_at(self, ts: int, i: int) -> np.ndarray | None:
-        """Upper-arm orientation at ``ts``; ``i`` = index of the first upper sample at or after it."""
+        """Upper-arm orientation at ``ts``; ``i`` = index
+        of the first upper sample at or after it."""
         n = len(self._upper_ts)
         if i < n and self._upper_ts[i] == ts:
             self.counts["paired_exact"] += 1

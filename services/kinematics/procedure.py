@@ -18,7 +18,8 @@ import numpy as np
 from services.kinematics.alignment import Z_AXIS
 from services.kinematics.calibration import TwoPoseResult, estimate_two_pose, mean_and_spread
 
-#: Angle the band's up direction must turn between the hanging and the forward pose [deg] (90 if done right).
+#: Angle the band's up direction must turn between the hanging and the forward pose [deg]
+#: (90 if done right).
 MIN_POSE_CHANGE_DEG = 60.0
 #: Stillness is checked every this many samples (a Markley mean of a few seconds costs ~0.1 ms).
 CHECK_EVERY = 5

@@ -63,7 +63,8 @@ class RezeroWindow:
         self.collecting = True
 
     def add(self, ts_ns: int, q_upper, q_forearm) -> bool:
-        """Collect one measured pair; True once the window is complete (then call :meth:`estimate`)."""
+        """Collect one measured pair; True once the window is complete
+        (then call :meth:`estimate`)."""
         done = self._window.add(ts_ns, q_upper, q_forearm)
         if done:
             self.collecting = False

@@ -31,7 +31,8 @@ RESTART_GAP_S = 0.5
 
 
 class SampleClock:
-    """Estimated sampling instant [ns, host clock] of each arrival of one band (see the module doc)."""
+    """Estimated sampling instant [ns, host clock] of each arrival of one band
+    (see the module doc)."""
 
     def __init__(self, rate_hz: float = DEFAULT_RATE_HZ, window: int = DEFAULT_WINDOW):
         if not rate_hz > 0 or window < 1:

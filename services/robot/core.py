@@ -58,7 +58,8 @@ class RobotSnapshot:
 
 
 class RobotCore:
-    """Governor, IK and the arm's backend (default: the simulated Panda), advanced one control period per tick.
+    """Governor, IK and the arm's backend (default: the simulated Panda),
+    advanced one control period per tick.
 
     A fault of the arm itself (a reflex) latches the governor's hold as an e-stop does, with status
     ROBOT_FAULT; only RESET recovers the arm, and it then holds disengaged where it stopped.

@@ -197,14 +197,15 @@ def condition_from_eigen(sigma_sq, rank):
 
 @njit(cache=True)
 def condition_number(J, guess):
-    """κ(J) = σ_max / σ_min of a wide Jacobian (inf at a singularity); ``guess``: an orthogonal first
-    guess of JᵀJ's eigenvectors (not changed), e.g. those of a Jacobian near this one."""
+    """κ(J) = σ_max / σ_min of a wide Jacobian (inf at a singularity); ``guess``: an orthogonal
+    first guess of JᵀJ's eigenvectors (not changed), e.g. those of a Jacobian near this one."""
     return condition_from_eigen(symmetric_eigen(matmul(J.T, J), guess.copy()), J.shape[0])
 
 
 @njit(cache=True)
 def solve_spd(A, b):
-    """x with A·x = b for a symmetric positive definite A (Cholesky; LAPACK's set-up outweighs a 6×6)."""
+    """x with A·x = b for a symmetric positive definite A
+    (Cholesky; LAPACK's set-up outweighs a 6×6)."""
     n = A.shape[0]
     L = np.zeros((n, n))
     for i in range(n):
@@ -227,8 +228,8 @@ def solve_spd(A, b):
 
 @njit(cache=True)
 def rotation_log(R, out):
-    """Rotation vector [rad] of the rotation matrix ``R`` into ``out[0:3]`` (as pin.log3), through its
-    quaternion (Shepperd's method), exact near 0 and π alike."""
+    """Rotation vector [rad] of the rotation matrix ``R`` into ``out[0:3]`` (as pin.log3), through
+    its quaternion (Shepperd's method), exact near 0 and π alike."""
     trace = R[0, 0] + R[1, 1] + R[2, 2]
     if trace > R[0, 0] and trace > R[1, 1] and trace > R[2, 2]:
         s = 2.0 * math.sqrt(1.0 + trace)
@@ -305,7 +306,8 @@ def braking_step(distance, accel_step):
 
 @njit(cache=True)
 def resolve_blocked(J, task, dq_clipped, blocked, damping_sq):
-    """Blocked joints frozen at their bound; the free joints take the rest of the task step (DLS)."""
+    """Blocked joints frozen at their bound; the free joints take the rest of the task step
+    (DLS)."""
     J_free = J.copy()
     residual = task.copy()
     for j in range(J.shape[1]):
@@ -359,8 +361,8 @@ def ik_step(
     """One bounded DLS step from ``q`` (whose kinematics are ``J``, ``tcp_*``) towards the target.
 
     ``target_twist`` (6: [m/s], [rad/s]) is fed forward over one period. Writes the new command into
-    ``q_next``, the step into ``previous_dq`` (the next tick's acceleration limit starts from it) and
-    the right singular vectors of J into ``eigenvectors`` (7×7, the next tick's first guess), κ
+    ``q_next``, the step into ``previous_dq`` (the next tick's acceleration limit starts from it)
+    and the right singular vectors of J into ``eigenvectors`` (7×7, the next tick's first guess), κ
     and the pose error before the step into ``report``, and the kinematics of ``q_next`` into ``J``
     and ``tcp_*`` (the next tick starts from them: one call per tick); returns the status bits.
     """

@@ -1,4 +1,5 @@
-"""The goal's own velocity, estimated from the targets as they arrive, for the governor's feedforward.
+"""The goal's own velocity, estimated from the targets as they arrive,
+for the governor's feedforward.
 
 Targets come at about 1 kHz but not one per tick (two in one, none in the next), so the velocity
 is taken between successive distinct goals over their arrival times, then low-passed (first order,
@@ -30,8 +31,8 @@ class GoalVelocity:
         self.linear, self.angular, self._last = np.zeros(3), np.zeros(3), None
 
     def update(self, position: np.ndarray, rotation: np.ndarray, received_s: float) -> None:
-        """A goal (position [m], rotation 3×3) that arrived at ``received_s`` [s]; the same goal again
-        (same arrival time) changes nothing."""
+        """A goal (position [m], rotation 3×3) that arrived at ``received_s`` [s]; the same goal
+        again (same arrival time) changes nothing."""
         last = self._last
         if last is not None and received_s == last[2]:
             return

@@ -12,9 +12,9 @@ and the rotation speed: for the simulated Panda only. It stays the default becau
 joint accelerations (a quarter) fail the simulated arm's own behaviour tests (re-engaging, braking
 to a hold, the workspace edge, tests/test_robot_sim.py) and cost the shapes 0.2-1.1 mm (docs/ik.md).
 
-``conservative``: about 60 % of the datasheet's speeds and 40 % of its accelerations, for a first run
-on a real arm, a cluttered cell or a new operator: the TCP still follows everyday motions (~0.5 m/s)
-but lags fast ones, reported as SPEED_LIMITED.
+``conservative``: about 60 % of the datasheet's speeds and 40 % of its accelerations, for a first
+run on a real arm, a cluttered cell or a new operator: the TCP still follows everyday motions
+(~0.5 m/s) but lags fast ones, reported as SPEED_LIMITED.
 
 Chosen with ``--limits`` (robot service, ``teleop up``, the benches); fields given in ``--params``
 win over the profile.

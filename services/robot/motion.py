@@ -223,8 +223,9 @@ class LimitedPose:
         goal_velocity: np.ndarray | None = None,
         goal_angular_velocity: np.ndarray | None = None,
     ) -> tuple[float, float]:
-        """One tick towards the goal pose, moving at ``goal_velocity`` [m/s] / ``goal_angular_velocity``
-        [rad/s] (fed forward; None: at rest); then how far the pose is from it: [m], [rad]."""
+        """One tick towards the goal pose, moving at ``goal_velocity`` [m/s] /
+        ``goal_angular_velocity`` [rad/s] (fed forward; None: at rest);
+        then how far the pose is from it: [m], [rad]."""
         out = approach_step(
             self.position,
             self.rotation,

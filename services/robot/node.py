@@ -53,7 +53,8 @@ COUNTERS = Counters(
 
 
 class RobotNode:
-    """Runs the control loop and the state publisher of one arm (a backend: services/robot/backends)."""
+    """Runs the control loop and the state publisher of one arm
+    (a backend: services/robot/backends)."""
 
     def __init__(
         self,
@@ -119,7 +120,8 @@ class RobotNode:
         ctx.spawn("state", self._state_loop)
 
     def _backend_counters(self) -> dict[str, int]:
-        """The arm's own faults (franka: libfranka's reflexes and errors; its gripper's failed commands)."""
+        """The arm's own faults (franka: libfranka's reflexes
+        and errors; its gripper's failed commands)."""
         return {
             name: getattr(self.backend, attr)
             for name, attr in (("robot_faults", "faults"), ("gripper_errors", "gripper_errors"))
@@ -297,7 +299,8 @@ def main(
         typer.Option(help="Scale of the mapped rotation (RobotParams.orientation_scale)."),
     ] = None,
 ) -> None:
-    """Robot bridge: RobotTarget -> safety governor -> IK -> the arm (MuJoCo Panda or Franka, 1 kHz) -> RobotState."""
+    """Robot bridge: RobotTarget -> safety governor -> IK -> the arm
+    (MuJoCo Panda or Franka, 1 kHz) -> RobotState."""
     try:
         start_tcp_m = None if start_tcp is None else [float(v) for v in start_tcp.split(",")]
     except ValueError as exc:

@@ -1,4 +1,5 @@
-"""How the operator's forearm rotation turns the TCP: ``orientation_mode`` and ``orientation_scale``.
+"""How the operator's forearm rotation turns the TCP:
+``orientation_mode`` and ``orientation_scale``.
 
 The sync's target orientation is Q_R = ΔQ·Q_R0 (eq. 16-17): the forearm's rotation since engaging,
 ΔQ, in the base frame Σ_MB, applied to the TCP's orientation at engage Q_R0. The robot takes the
@@ -25,7 +26,8 @@ MODES = ("full", "yaw", "none")
 
 
 def yaw_of(rotation: np.ndarray) -> float:
-    """Angle [rad] of the rotation's twist about z (swing-twist decomposition): 2·atan2(q_z, q_w)."""
+    """Angle [rad] of the rotation's twist about z (swing-twist decomposition):
+    2·atan2(q_z, q_w)."""
     R = rotation
     return 2.0 * math.atan2(R[1, 0] - R[0, 1], 1.0 + R[0, 0] + R[1, 1] + R[2, 2])
 

@@ -224,7 +224,8 @@ class RobotParams(Params):
 
     @classmethod
     def with_limits(cls, limits: str = "sim", **fields) -> RobotParams:
-        """Defaults with a limits profile (``sim``: the defaults, ``datasheet`` or ``conservative``), then ``fields``."""
+        """Defaults with a limits profile (``sim``: the defaults,
+        ``datasheet`` or ``conservative``), then ``fields``."""
         if limits not in PROFILES:
             raise ValueError(
                 f"unknown limits profile {limits!r}: choose one of {', '.join(PROFILES)}"
@@ -233,5 +234,6 @@ class RobotParams(Params):
 
     @property
     def above_datasheet(self) -> list[str]:
-        """The limits above the Panda's datasheet (empty for ``--limits datasheet`` or ``conservative``)."""
+        """The limits above the Panda's datasheet
+        (empty for ``--limits datasheet`` or ``conservative``)."""
         return over_ceiling(self.model_dump())

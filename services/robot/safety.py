@@ -3,9 +3,10 @@
 Behaviours, each with its RobotStatus (the most severe active one is reported):
 
 - start-up guard (NOT_ENGAGED): no motion until a valid target with ``engaged`` arrives; a robot
-  service process (which may be a restarted one) also calls :meth:`TargetGovernor.require_fresh_engage`:
-  the targets already flowing may belong to an engagement latched from an earlier process's arm, so
-  it holds until the target stream shows a new engagement (``engaged`` False, then True);
+  service process (which may be a restarted one) also calls
+  :meth:`TargetGovernor.require_fresh_engage`: the targets already flowing may belong to an
+  engagement latched from an earlier process's arm, so it holds until the target stream shows a new
+  engagement (``engaged`` False, then True);
 - clutch (NOT_ENGAGED): ``engaged`` False, or a DISENGAGE command -> brake smoothly to a hold;
   when following resumes, the commanded pose starts from where it is, at rest, so the robot
   cannot jump;
@@ -57,7 +58,8 @@ class Goal:
 
 def goal_from_target(target: RobotTarget, received_s: float, max_distance_m: float) -> Goal | None:
     """The target as a Goal, or None if it must be rejected."""
-    # plain float math: this runs for every 1 kHz target, numpy on 3- and 4-vectors cost 3x as much (28 vs 9 µs)
+    # plain float math: this runs for every 1 kHz target, numpy on 3- and 4-vectors cost 3x as much
+    # (28 vs 9 µs)
     position, q = target.position_m, target.quaternion
     if not all(map(math.isfinite, (*position, *q))):
         return None
@@ -229,7 +231,8 @@ class TargetGovernor:
 
 
 class TargetStream:
-    """Order and freshness of the RobotTarget stream, judged on arrival (before :meth:`TargetGovernor.accept`).
+    """Order and freshness of the RobotTarget stream, judged on arrival
+    (before :meth:`TargetGovernor.accept`).
 
     A target is dropped (and counted by reason) when it is
 
@@ -256,7 +259,8 @@ class TargetStream:
         self.counts: Counter[str] = Counter()
 
     def check(self, target: RobotTarget, now_ns: int) -> str | None:
-        """None if ``target``, arriving at ``now_ns`` [epoch ns], may be used; else why it is dropped."""
+        """None if ``target``, arriving at ``now_ns`` [epoch ns], may be used;
+        else why it is dropped."""
         if now_ns - target.publish_ts_ns > self._max_age_ns:
             reason = "stale"
         elif (

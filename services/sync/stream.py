@@ -1,4 +1,5 @@
-"""Bookkeeping of the increment stream: sequence (gaps, duplicates, reordering) and arrival timing."""
+"""Bookkeeping of the increment stream: sequence
+(gaps, duplicates, reordering) and arrival timing."""
 
 from __future__ import annotations
 

@@ -272,7 +272,8 @@ class Synchroniser:
 
     # -- 1 kHz control loop ----------------------------------------------------------------------
     def control(self, now_ns: int) -> TargetPose | None:
-        """The target of this tick; None while there is nothing safe to publish (no robot pose yet)."""
+        """The target of this tick; None while there is nothing safe to publish
+        (no robot pose yet)."""
         with self._lock:
             if self.clutch.engaged:
                 if self._awaiting_reference:

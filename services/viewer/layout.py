@@ -21,7 +21,8 @@ TIMELINE = "time"
 
 
 def blueprint() -> rrb.Blueprint:
-    """3D view of both trails and the robot; EMG, grip, latency and status over time; task and health logs."""
+    """3D view of both trails and the robot; EMG, grip, latency and status over time;
+    task and health logs."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin=f"/{WORLD}", name="robot base frame"),

@@ -130,7 +130,8 @@ class ViewerRecorder:
             self._dirty = True
 
     def _log_status_change(self, msg: RobotState) -> None:
-        """Entering or leaving a fault status is logged; limits (speed, workspace, ...) are plotted only."""
+        """Entering or leaving a fault status is logged; limits
+        (speed, workspace, ...) are plotted only."""
         before, self._status = self._status, msg.status
         if msg.status in FAULTS:
             self._health.append(

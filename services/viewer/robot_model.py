@@ -23,7 +23,8 @@ class RobotModel:
         self._fingers = [by_name[name] for name in panda.FINGER_JOINTS]
 
     def log_pose(self, q_arm: list[float], gripper_width_m: float) -> None:
-        """Pose the model: 7 arm joints [rad] and the gripper opening [m] (each finger takes half)."""
+        """Pose the model: 7 arm joints [rad] and the gripper opening [m]
+        (each finger takes half)."""
         finger = gripper_width_m / 2.0
         with warnings.catch_warnings():  # clamping a finger at its limit is expected, not news
             warnings.simplefilter("ignore", UserWarning)

@@ -52,7 +52,8 @@ def save(assignment: BandAssignment, path: Path | None = None) -> Path:
 
 
 def load(path: Path | None = None) -> BandAssignment:
-    """The saved assignment; ValueError (saying what to run) when there is none or it is malformed."""
+    """The saved assignment; ValueError (saying what to run)
+    when there is none or it is malformed."""
     path = path or default_path()
     try:
         return BandAssignment.model_validate_json(path.read_text())

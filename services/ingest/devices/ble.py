@@ -1,4 +1,5 @@
-"""The radio under the Myo driver: Bluetooth LE through bleak, or the local radio of simulated bands.
+"""The radio under the Myo driver: Bluetooth LE through bleak,
+or the local radio of simulated bands.
 
 A :class:`Radio` scans and opens :class:`BleTransport` connections (one per band). The driver
 (``devices.myo``) and the band tools (``devices.myo_tools``) are the same code over either:
@@ -10,9 +11,10 @@ A :class:`Radio` scans and opens :class:`BleTransport` connections (one per band
 Connection interval. The forearm band sends ~150 notifications/s (50 IMU + 100 EMG); at BlueZ's
 default 30-50 ms interval an adapter carries a few notifications per connection event and EMG
 falls behind. A central cannot pick the interval through bleak (it has no API for it); on Linux
-the kernel's defaults for new connections are ``/sys/kernel/debug/bluetooth/hci<N>/conn_min_interval``
-and ``conn_max_interval`` (units of 1.25 ms; 24 and 40 by default). :meth:`BleakRadio.request_connection_interval`
-writes them when it may (root) and otherwise says in the log what to set (docs/devices.md).
+the kernel's defaults for new connections are
+``/sys/kernel/debug/bluetooth/hci<N>/conn_min_interval`` and ``conn_max_interval`` (units of
+1.25 ms; 24 and 40 by default). :meth:`BleakRadio.request_connection_interval` writes
+them when it may (root) and otherwise says in the log what to set (docs/devices.md).
 """
 
 from __future__ import annotations

@@ -30,7 +30,8 @@ FRAME_SAMPLES = 2
 
 
 def load_emg_recording(path: Path) -> np.ndarray:
-    """(n, 8) int8 counts of a session folder (0.txt then 7.txt) or of one file; ValueError if unusable."""
+    """(n, 8) int8 counts of a session folder (0.txt then 7.txt) or of one file;
+    ValueError if unusable."""
     path = Path(path)
     try:
         if path.is_dir():

@@ -1,4 +1,5 @@
-"""Lab Streaming Layer: the armbands' streams, read as a device (inlet) or offered to LabRecorder (outlets).
+"""Lab Streaming Layer: the armbands' streams, read as a device (inlet) or offered to LabRecorder
+(outlets).
 
 Stream layout (``<prefix>`` defaults to ``armband``; both directions use it)
 

@@ -1,4 +1,5 @@
-"""Two Myo armbands over Bluetooth LE (bleak): the upper-arm band's IMU, the forearm band's IMU and EMG.
+"""Two Myo armbands over Bluetooth LE (bleak): the upper-arm band's IMU,
+the forearm band's IMU and EMG.
 
 Each band is chosen by its Bluetooth address (``--upper-address``, ``--forearm-address``). On every
 connection the device sets never-sleep, subscribes to the notifications and sets the mode: IMU data

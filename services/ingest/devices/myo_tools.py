@@ -80,7 +80,8 @@ async def connected(radio: Radio, address: str, band: str = "band"):
 
 
 async def scan_myos(radio: Radio, timeout_s: float = 5.0) -> list[BandInfo]:
-    """Myos in range, strongest first, each with its battery and firmware (read one band at a time)."""
+    """Myos in range, strongest first, each with its battery and firmware
+    (read one band at a time)."""
     found = sorted((a for a in await radio.scan(timeout_s) if is_myo(a)), key=lambda a: -a.rssi)
     out = []
     for adv in found:

@@ -46,7 +46,8 @@ class RobotBackend(ABC):
     @property
     @abstractmethod
     def arm_model(self) -> pin.Model:
-        """The arm's kinematic model for the IK: 7 revolute joints (fingers locked), a ``tcp`` frame."""
+        """The arm's kinematic model for the IK: 7 revolute joints (fingers locked),
+        a ``tcp`` frame."""
 
     @property
     @abstractmethod
@@ -70,7 +71,8 @@ class RobotBackend(ABC):
 
     @property
     def fault(self) -> BackendFault | None:
-        """Why the arm stopped by itself, until :meth:`recover` succeeds; None while it is under control."""
+        """Why the arm stopped by itself, until :meth:`recover` succeeds;
+        None while it is under control."""
         return None
 
     def recover(self) -> bool:

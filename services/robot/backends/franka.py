@@ -75,7 +75,8 @@ GRIPPER_POLL_S = 0.1
 
 
 def is_loopback(host: str) -> bool:
-    """Whether ``host`` (a name or an address) is this machine's loopback: a simulator, not an arm."""
+    """Whether ``host`` (a name or an address) is this machine's loopback: a simulator,
+    not an arm."""
     try:
         return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
     except (OSError, ValueError):
@@ -83,7 +84,8 @@ def is_loopback(host: str) -> bool:
 
 
 def realtime_config(host: str, allow_non_realtime: bool):
-    """libfranka's real-time setting for ``host``: Enforce, unless allowed otherwise (then loudly)."""
+    """libfranka's real-time setting for ``host``: Enforce, unless allowed otherwise
+    (then loudly)."""
     import franky
 
     if allow_non_realtime or is_loopback(host):
@@ -194,7 +196,8 @@ class FrankaBackend(RobotBackend):
         self._arm_model = arm_model(
             self.robot.model_urdf, state.F_T_EE.matrix, state.m_ee, state.F_x_Cee, state.I_ee
         )
-        # the feedforward M(q)·q̈ is RNEA at rest without gravity (the robot compensates gravity itself)
+        # the feedforward M(q)·q̈ is RNEA at rest without gravity
+        # (the robot compensates gravity itself)
         self._dynamics = pin.Model(self._arm_model)
         self._dynamics.gravity = pin.Motion.Zero()
         self._dynamics_data = self._dynamics.createData()
@@ -233,8 +236,9 @@ class FrankaBackend(RobotBackend):
             )
             self.robot.relative_dynamics_factor = self._params.franka_start_dynamics_factor
             self.robot.move(self._franky.JointMotion(np.asarray(q_arm, dtype=float)))
-        # the reference starts at the start pose itself, not at where the position motion left the arm
-        # (up to 0.05 rad off in franky-sim): the spring takes up the rest, its torque rate-limited
+        # the reference starts at the start pose itself, not at where the position motion left the
+        # arm (up to 0.05 rad off in franky-sim): the spring takes up the rest,
+        # its torque rate-limited
         self._start_tracking(None if q_arm is None else np.asarray(q_arm, dtype=float))
         if q_arm is not None:
             time.sleep(START_SETTLE_S)
@@ -299,7 +303,8 @@ class FrankaBackend(RobotBackend):
         return self._gripper.errors if self._gripper is not None else 0
 
     def _start_tracking(self, q_ref: np.ndarray | None = None) -> None:
-        """A new joint impedance tracking motion, its reference ``q_ref`` or where the arm is (no jump)."""
+        """A new joint impedance tracking motion, its reference ``q_ref`` or where the arm is
+        (no jump)."""
         franky, p = self._franky, self._params
         self._motion = franky.JointImpedanceTrackingMotion(
             stiffness=np.array(p.franka_stiffness_nm_per_rad, dtype=float),
@@ -331,8 +336,8 @@ class FrankaBackend(RobotBackend):
         self._fault = BackendFault(f"{reason} (errors: {errors})")
 
     def _reading(self, state) -> ArmReading:
-        """The state's joints, and the TCP by the robot's own kinematics of them (franky-sim's O_T_EE
-        is not always that of the joints it reports)."""
+        """The state's joints, and the TCP by the robot's own kinematics of them (franky-sim's
+        O_T_EE is not always that of the joints it reports)."""
         q = np.array(state.q, dtype=float)
         pin.framesForwardKinematics(self._arm_model, self._kinematics, q)
         pose = self._kinematics.oMf[self._tcp]

@@ -25,9 +25,9 @@ def arm_model(
     f_x_cee_m=(0.0, 0.0, 0.0),
     ee_inertia_kgm2: np.ndarray | None = None,
 ) -> pin.Model:
-    """Arm-only Pinocchio model (nq = 7) with a ``tcp`` frame at flange · ``f_t_ee`` (4×4) and the end
-    effector's inertia (mass [kg], centre of mass and 3×3 inertia [kg m²] in the flange frame) added
-    to the last link.
+    """Arm-only Pinocchio model (nq = 7) with a ``tcp`` frame at flange · ``f_t_ee`` (4×4) and the
+    end effector's inertia (mass [kg], centre of mass and 3×3 inertia [kg m²] in the flange frame)
+    added to the last link.
 
     Joints other than the arm's seven revolute ones (fingers, if a description has them) are locked
     at zero: the gripper is commanded on its own.

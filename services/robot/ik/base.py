@@ -53,8 +53,8 @@ def status_of(flags: int) -> RobotStatus:
 def revolute_chain(model: pin.Model, frame: str) -> tuple[np.ndarray, np.ndarray]:
     """Joint placements of ``model`` (rotations (n+1, 3, 3), translations (n+1, 3)), each in its
     parent joint's frame, the last the placement of ``frame`` in the last joint's; ValueError unless
-    the model is a serial chain of seven revolute-z joints ending in ``frame`` (as the Panda arm: the
-    kernel's null-space task needs exactly one redundant joint)."""
+    the model is a serial chain of seven revolute-z joints ending in ``frame`` (as the Panda arm:
+    the kernel's null-space task needs exactly one redundant joint)."""
     tip = model.frames[model.getFrameId(frame)]
     if model.njoints - 1 != 7:
         raise ValueError(
@@ -78,8 +78,8 @@ def revolute_chain(model: pin.Model, frame: str) -> tuple[np.ndarray, np.ndarray
 class DifferentialIk(ABC):
     """One bounded IK step per tick on an arm-only Pinocchio model (nq = 7).
 
-    ``J``, ``tcp_position`` and ``tcp_rotation`` hold the kinematics of the joint positions last given
-    to :meth:`update_kinematics` or returned by :meth:`step` (overwritten in place).
+    ``J``, ``tcp_position`` and ``tcp_rotation`` hold the kinematics of the joint positions last
+    given to :meth:`update_kinematics` or returned by :meth:`step` (overwritten in place).
     """
 
     def __init__(self, model: pin.Model, params: RobotParams):
@@ -150,8 +150,8 @@ class DifferentialIk(ABC):
         return pin.SE3(pin.updateFramePlacement(self.model, self.data, self.tcp))
 
     def update_kinematics(self, q: np.ndarray) -> None:
-        """TCP pose and 6×7 TCP Jacobian (linear; angular, base-aligned) of ``q`` into ``tcp_position``,
-        ``tcp_rotation`` and ``J``."""
+        """TCP pose and 6×7 TCP Jacobian (linear; angular, base-aligned) of ``q`` into
+        ``tcp_position``, ``tcp_rotation`` and ``J``."""
         kernel.chain_kinematics(
             q, self._rotations, self._translations, self.J, self.tcp_position, self.tcp_rotation
         )
@@ -176,9 +176,9 @@ class DifferentialIk(ABC):
         ``target_twist`` (linear [m/s], angular [rad/s], base frame) is the target's own motion,
         fed forward so that a moving target is tracked without lag; the pose error is corrected
         at ``ik_gain_per_s``. ``q`` is the command of the previous step (the IK remembers that
-        step to limit joint accelerations). ``kinematics_of_q``: ``J`` and ``tcp_*`` already hold the
-        kinematics of ``q`` (they are then not computed again). Afterwards they hold those of the
-        step's result.
+        step to limit joint accelerations). ``kinematics_of_q``: ``J`` and ``tcp_*`` already hold
+        the kinematics of ``q`` (they are then not computed again). Afterwards they hold those of
+        the step's result.
         """
 
     def solve(
@@ -189,8 +189,9 @@ class DifferentialIk(ABC):
         tolerance_m: float = 1e-5,
         max_steps: int = 5000,
     ) -> np.ndarray:
-        """Joint positions [rad] with the TCP at ``position`` / ``rotation`` (Σ_MB), by steps from ``q``
-        (bounded like any other, so the path there respects every limit); UnreachablePose if out of reach."""
+        """Joint positions [rad] with the TCP at ``position`` / ``rotation`` (Σ_MB), by steps from
+        ``q`` (bounded like any other, so the path there respects every limit);
+        UnreachablePose if out of reach."""
         self.stop()
         for _ in range(max_steps):
             result = self.step(q, position, rotation)

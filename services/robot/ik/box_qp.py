@@ -26,7 +26,8 @@ _MAX_ITERATIONS = 50
 
 @njit(cache=True)
 def _solve_free(H, f, x, free):
-    """Minimiser over the free variables with the others fixed at x: H_FF·x_F = −(f_F + H_FB·x_B)."""
+    """Minimiser over the free variables with the others fixed at x:
+    H_FF·x_F = −(f_F + H_FB·x_B)."""
     index = np.nonzero(free)[0]
     m = index.shape[0]
     A = np.empty((m, m))
@@ -50,9 +51,10 @@ def _solve_free(H, f, x, free):
 
 @njit(cache=True)
 def solve_box_qp(H, f, lower, upper, x, at_bound):
-    """Solve in place: ``x`` (n) in, a feasible start after clipping, out the minimiser; ``at_bound``
-    (n, int8): in, the warm start's active set (−1 lower, +1 upper, 0 free), out the solution's.
-    Returns the iterations taken (−1 if the limit was reached: ``x`` is then feasible, not optimal)."""
+    """Solve in place: ``x`` (n) in, a feasible start after clipping, out the minimiser;
+    ``at_bound`` (n, int8): in, the warm start's active set (−1 lower, +1 upper, 0 free), out the
+    solution's. Returns the iterations taken
+    (−1 if the limit was reached: ``x`` is then feasible, not optimal)."""
     n = x.shape[0]
     for j in range(n):
         if at_bound[j] < 0 or x[j] <= lower[j]:

@@ -102,8 +102,8 @@ def qp_result(
     tcp_position,
     tcp_rotation,
 ):
-    """Apply the solver's step ``dq``: status bits (dls_kernel's), ``q_next``, the step remembered in
-    ``previous_dq``, and the kinematics of ``q_next`` into ``J`` / ``tcp_*``."""
+    """Apply the solver's step ``dq``: status bits (dls_kernel's), ``q_next``, the step remembered
+    in ``previous_dq``, and the kinematics of ``q_next`` into ``J`` / ``tcp_*``."""
     flags = 0
     finite = True
     for j in range(q.shape[0]):
@@ -169,9 +169,9 @@ def qp_step(
     q_next,
     report,
 ):
-    """One QP IK step from ``q`` (whose kinematics are ``J``, ``tcp_*``): the problem, solved warm from
-    the last step (``previous_dq``, ``at_bound``: its active set), the result into ``q_next`` and the
-    kinematics of ``q_next`` into ``J`` / ``tcp_*``; returns dls_kernel's status bits."""
+    """One QP IK step from ``q`` (whose kinematics are ``J``, ``tcp_*``): the problem, solved warm
+    from the last step (``previous_dq``, ``at_bound``: its active set), the result into ``q_next``
+    and the kinematics of ``q_next`` into ``J`` / ``tcp_*``; returns dls_kernel's status bits."""
     n = q.shape[0]
     H, f, lower, upper = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n)
     braking = qp_problem(

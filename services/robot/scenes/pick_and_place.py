@@ -1,4 +1,5 @@
-"""Pick-and-place scene: the table, the cube and the target mark (a disc of the tolerance's radius)."""
+"""Pick-and-place scene: the table, the cube and the target mark
+(a disc of the tolerance's radius)."""
 
 from __future__ import annotations
 

@@ -54,7 +54,8 @@ class TaskProgress:
 
 
 def robot_geoms(model: mujoco.MjModel, bodies: tuple[str, ...] | None = None) -> np.ndarray:
-    """Colliding geoms of the robot (every ``panda_*`` body, or just ``bodies``), as a mask (ngeom,)."""
+    """Colliding geoms of the robot (every ``panda_*`` body, or just ``bodies``), as a mask
+    (ngeom,)."""
     mask = np.zeros(model.ngeom, dtype=bool)
     for g in range(model.ngeom):
         name = model.body(int(model.geom_bodyid[g])).name
@@ -202,4 +203,5 @@ class CubeTaskMonitor(TaskMonitor):
     def judge_cube(
         self, data: mujoco.MjData, elapsed_s: float, released: bool
     ) -> tuple[TaskOutcome, str, float] | None:
-        """The task's own verdict; ``released``: lifted before, and no finger has touched it for RELEASE_S."""
+        """The task's own verdict; ``released``: lifted before,
+        and no finger has touched it for RELEASE_S."""

@@ -38,9 +38,9 @@ the same Synchroniser, with ``python -m teleop.bench.filters``):
    arm moves away (the correlation decays with the process noise) and stops ``reference_s`` after
    the engage; from then on the reference is fixed.
 4. Delay compensation: the estimate at the sample time is predicted forward by v·h + a·h²/2 to
-   *now* plus ``robot_lead_s``, h = now + lead − source_ts, bounded by ``max_prediction_s`` (with a skewed
-   clock, h is clipped into [0, max_prediction_s]). This removes most of the transport delay and
-   the 20 ms sample hold, and the lead the robot's own following needs: its governor trails a
+   *now* plus ``robot_lead_s``, h = now + lead − source_ts, bounded by ``max_prediction_s`` (with a
+   skewed clock, h is clipped into [0, max_prediction_s]). This removes most of the transport delay
+   and the 20 ms sample hold, and the lead the robot's own following needs: its governor trails a
    moving target by v²/(2·a) (4 mm at 0.2 m/s with the default 5 m/s²), which the tracking bench
    counts as error like any other lag.
 5. No 50 Hz steps: when a new estimate shows up, the jump between the previous output and the

@@ -1,4 +1,5 @@
-"""The paper's smoother, exactly: sliding averages of the last N increments, applied by eq. (16)-(17).
+"""The paper's smoother, exactly: sliding averages of the last N increments,
+applied by eq. (16)-(17).
 
     Δp_avg(t) = (1/N) Σ_{i=1..N} Δp_SW,i                               eq. (12)
     ΔQ_avg(t) = u_1 / |u_1|,  M = [ΔQ_F(t−N+1) … ΔQ_F(t)] = U Σ Vᵀ      eq. (13)-(15)
