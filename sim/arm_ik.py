@@ -37,7 +37,8 @@ def _perpendicular(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
 
 
 def arm_orientations(arm: ArmModel, wrist_m) -> tuple[np.ndarray, np.ndarray]:
-    """Q_U, Q_F ((n, 4), w x y z, w >= 0) placing the wrist at ``wrist_m`` ((n, 3) or (3,), m, Σ_S)."""
+    """Q_U, Q_F ((n, 4), w x y z, w >= 0) placing the wrist at ``wrist_m``
+    ((n, 3) or (3,), m, Σ_S)."""
     w = np.atleast_2d(np.asarray(wrist_m, dtype=float))
     a, b = arm.upper_arm_m, arm.forearm_m
     d = np.linalg.norm(w, axis=1, keepdims=True)

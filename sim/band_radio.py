@@ -172,7 +172,8 @@ class BandRadio:
             writer.close()
 
     def grant_interval(self, min_ms: float, max_ms: float) -> float:
-        """The interval the stack gives a request for [min_ms, max_ms] [ms] (multiples of 1.25 ms)."""
+        """The interval the stack gives a request for [min_ms, max_ms] [ms]
+        (multiples of 1.25 ms)."""
         floor = max(self.params.stack_min_interval_ms, 7.5)
         granted = max(min_ms, floor) if max(min_ms, floor) <= max_ms else floor
         return math.ceil(granted / 1.25 - 1e-9) * 1.25

@@ -46,7 +46,8 @@ FOREARM_ADDRESS = "E0:6A:11:00:00:02"
 #: A person's reaction to the prompt, how long and how often they shake [s], how much [deg, Hz].
 SHAKE_DELAY_S, SHAKE_S, SHAKE_EVERY_S = 1.0, 3.0, 8.0
 SHAKE_DEG, SHAKE_HZ = 30.0, 3.0
-#: White noise of the bands' gyroscopes, per axis [deg/s] (MEMS gyroscopes of the Myo's class: ~0.5-1).
+#: White noise of the bands' gyroscopes, per axis [deg/s]
+#: (MEMS gyroscopes of the Myo's class: ~0.5-1).
 GYRO_NOISE_DPS = 0.7
 
 
@@ -78,7 +79,8 @@ def no_link(operator_profile):
 
 
 class SimulatedBands(Device):
-    """Feeds the operator's samples to two simulated bands; :meth:`read` returns only truth and commands."""
+    """Feeds the operator's samples to two simulated bands;
+    :meth:`read` returns only truth and commands."""
 
     name = "sim-bands"
 
@@ -188,7 +190,8 @@ class SimulatedBands(Device):
         )
 
     def _shaken(self, band: Band, t_s: float, q: np.ndarray) -> np.ndarray:
-        """The band on the upper arm, shaken from SHAKE_DELAY_S after the script starts (t_s = 0)."""
+        """The band on the upper arm, shaken from SHAKE_DELAY_S after the script starts
+        (t_s = 0)."""
         if not self.params.shake or band is not Band.UPPER:
             return q
         phase = (t_s - SHAKE_DELAY_S) % SHAKE_EVERY_S

@@ -1,4 +1,5 @@
-"""The virtual operator's calibration poses (ingest ``--shape calibration``), for ``teleop calibrate``.
+"""The virtual operator's calibration poses (ingest ``--shape calibration``),
+for ``teleop calibrate``.
 
 Times are seconds from the operator's start; positions metres in Σ_S.
 

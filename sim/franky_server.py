@@ -1,4 +1,5 @@
-"""A simulated Franka FR3 behind the libfranka network protocol (franky-sim), for the franka backend.
+"""A simulated Franka FR3 behind the libfranka network protocol (franky-sim),
+for the franka backend.
 
 ``python -m sim.franky_server --hostname 127.0.0.1`` serves one MuJoCo FR3 with its hand where a
 real robot's FCI address would be: a ``franky.Robot`` (libfranka) cannot tell it from hardware, so
@@ -13,10 +14,10 @@ where permitted, as the robot's own controller has a core to itself), so the sim
 is the wall clock's on average.
 
 The reflexes of a real arm are not simulated by franky-sim (its error flags are always clear). One
-is, here, for tests of the error path: ``--reflex-z-min M`` is a Cartesian limit like the ones the FR3's
-safety configuration sets: when the flange crosses below z = M [m, base frame] while a motion runs,
-the motion is aborted with a reflex (``cartesian_position_limits_violation`` in the robot state's
-errors, robot mode Reflex) and the arm holds until an automatic error recovery
+is, here, for tests of the error path: ``--reflex-z-min M`` is a Cartesian limit like the ones the
+FR3's safety configuration sets: when the flange crosses below z = M [m, base frame] while a motion
+runs, the motion is aborted with a reflex (``cartesian_position_limits_violation`` in the robot
+state's errors, robot mode Reflex) and the arm holds until an automatic error recovery
 (``franky.Robot.recover_from_errors``); recovered below the limit, it may move out.
 """
 
@@ -39,7 +40,8 @@ log = logging.getLogger("franky_server")
 
 #: TCP ports of a Franka's FCI: the robot's commands, and the gripper's.
 ROBOT_PORT, GRIPPER_PORT = 1337, 1338
-#: Index of ``cartesian_position_limits_violation`` in libfranka's ``franka::Errors`` (the state's 41 flags).
+#: Index of ``cartesian_position_limits_violation`` in libfranka's ``franka::Errors``
+#: (the state's 41 flags).
 CARTESIAN_POSITION_LIMITS_VIOLATION = 1
 READY_LINE = "franky-sim serving"
 #: How long a step waits for the client's answer to the state it sent [s] (a real arm: the cycle).
@@ -67,7 +69,8 @@ def free_loopback_host() -> str:
 
 
 def wait_serving(host: str, proc, timeout_s: float = 60.0) -> None:
-    """Block until the server process ``proc`` (a Popen) listens on ``host``; RuntimeError if it exits.
+    """Block until the server process ``proc`` (a Popen) listens on ``host``;
+    RuntimeError if it exits.
 
     Polled by binding the port, not by connecting: a connection would be a client to the server."""
     deadline = time.monotonic() + timeout_s
@@ -82,7 +85,8 @@ def wait_serving(host: str, proc, timeout_s: float = 60.0) -> None:
 
 
 def _reflex_server_class():
-    """FrankaRobotServer with one simulated reflex: a Cartesian floor (see the module's docstring)."""
+    """FrankaRobotServer with one simulated reflex: a Cartesian floor
+    (see the module's docstring)."""
     import numpy as np
     from franky_sim import FrankaRobotServer
     from franky_sim.franka_robot_protocol import MoveStatus, RobotCommand, RobotMode
@@ -109,7 +113,8 @@ def _reflex_server_class():
             super()._post_process_commands()
 
         def _crossed_floor(self) -> bool:
-            """The flange went below the floor in this step (an arm recovered below it may move out)."""
+            """The flange went below the floor in this step
+            (an arm recovered below it may move out)."""
             above, self._above = self._above, self._flange_z_m() >= self.z_min_m
             return above and not self._above
 
@@ -145,7 +150,8 @@ def _reflex_server_class():
 
 
 def serve(hostname: str, reflex_z_min_m: float | None, stop: threading.Event, ready=None) -> None:
-    """Run the simulated robot on ``hostname`` (ports 1337/1338 as a real FCI) until ``stop`` is set."""
+    """Run the simulated robot on ``hostname``
+    (ports 1337/1338 as a real FCI) until ``stop`` is set."""
     from franky_sim import SimulationServer
     from franky_sim.franka_robot_protocol import RobotCommand
     from franky_sim.mujoco_simulator import MujocoSimulator
@@ -186,9 +192,9 @@ def serve(hostname: str, reflex_z_min_m: float | None, stop: threading.Event, re
                 udp = robot_server._FrankaServer__udp_socket
                 if udp is not None and robot_server.current_motion_id:
                     waited += 1
-                    # A real arm's controller gives the client the cycle to answer each state. A step
-                    # taken before the answer is there applies the previous command again: a delay in
-                    # a stiff, damped torque loop, which a real arm would not have.
+                    # A real arm's controller gives the client the cycle to answer each state. A
+                    # step taken before the answer is there applies the previous command again: a
+                    # delay in a stiff, damped torque loop, which a real arm would not have.
                     late += not select.select([udp], [], [], COMMAND_WAIT_S)[0]
                 loop.sleep()
                 tick += 1

@@ -1,4 +1,5 @@
-"""A virtual desktop haptic device (Omega.7-like), held by the scripted operator (``--interface haptic``).
+"""A virtual desktop haptic device (Omega.7-like), held by the scripted operator
+(``--interface haptic``).
 
 The paper compares the armbands with an Omega.7: a desk-sized workspace (about 16 x 11 cm)
 mapped to the robot's with a 100x amplification, which amplifies the operator's tremor. This

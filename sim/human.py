@@ -74,9 +74,10 @@ class OperatorParams:
     absolute_perception_factor: float = 3.0
     #: Perceived yaw noise per glance, 1 SD [rad] (the gripper's and the cube's: 2°).
     perception_sd_yaw_rad: float = np.radians(2.0)
-    #: Fitts' law, Shannon form MT = a + b·log2(D/W + 1) (MacKenzie, Human-Computer Interaction 1992;
-    #: Fitts 1954), D the distance seen, W twice the tolerance: a [s], b [s/bit]. Arm pointing in 3-D
-    #: gives b about 0.1-0.2 s/bit (Murata & Iwase, Hum Mov Sci 2001, doi:10.1016/S0167-9457(01)00058-6).
+    #: Fitts' law, Shannon form MT = a + b·log2(D/W + 1) (MacKenzie, Human-Computer Interaction
+    #: 1992; Fitts 1954), D the distance seen, W twice the tolerance: a [s], b [s/bit]. Arm pointing
+    #: in 3-D gives b about 0.1-0.2 s/bit
+    #: (Murata & Iwase, Hum Mov Sci 2001, doi:10.1016/S0167-9457(01)00058-6).
     fitts_a_s: float = 0.2
     fitts_b_s_per_bit: float = 0.12
     #: Submovement end-point noise, 1 SD as a fraction of its length, along and across the
@@ -85,7 +86,8 @@ class OperatorParams:
     endpoint_sd_along: float = 0.06
     endpoint_sd_across: float = 0.03
     #: Hand positioning floor, 1 SD [m]: the whole arm (wrist) and the fingertips on a stylus
-    #: (physiological tremor and steadiness, 50-100 µm at the fingertip; Riviere et al., IEEE TRA 2003).
+    #: (physiological tremor and steadiness, 50-100 µm
+    #: at the fingertip; Riviere et al., IEEE TRA 2003).
     endpoint_floor_wrist_m: float = 0.001
     endpoint_floor_stylus_m: float = 1e-4
     #: Initial belief of the mapping: gain error and rotation about the vertical, uniform ±
@@ -96,8 +98,8 @@ class OperatorParams:
     #: visuomotor perturbations retains 10-30 % of the error (Thoroughman & Shadmehr, Nature 2000;
     #: Cheng & Sabes, J Neurophysiol 2007); within a task, with the robot in view, the upper end.
     belief_learning_rate: float = 0.3
-    #: Simple reaction time to a seen event (the gripper aligned, closed, open) [s]: about 190-250 ms
-    #: for light (Welford, Reaction Times 1980; Laming 1968 ~220 ms). The issue asks 200-300 ms.
+    #: Simple reaction time to a seen event (the gripper aligned, closed, open) [s]: about 190-250
+    #: ms for light (Welford, Reaction Times 1980; Laming 1968 ~220 ms). The issue asks 200-300 ms.
     reaction_s: tuple[float, float] = (0.2, 0.3)
     #: Seen gripper "still" below this speed [m/s] (over the last 0.1 s of what is seen).
     still_speed_m_s: float = 0.02
@@ -329,7 +331,8 @@ class ClosedLoopOperator:
     ):
         self.scene, self.hand, self.params, self.rng = scene, hand, params, rng
         self.delay_s = float(rng.uniform(*params.visual_delay_s))
-        #: What the person believes the interface does (``belief``): gain and turn about the vertical.
+        #: What the person believes the interface does (``belief``):
+        #: gain and turn about the vertical.
         self.gain = 1.0 + float(rng.uniform(-params.belief_gain_error, params.belief_gain_error))
         self.turn_rad = float(
             rng.uniform(-params.belief_rotation_error_rad, params.belief_rotation_error_rad)
@@ -518,7 +521,8 @@ class ClosedLoopOperator:
 
     def _learn(self, tcp_seen: np.ndarray) -> None:
         """After a reach: move the believed gain and turn towards those of the displacement the
-        robot was seen to make (a reach too short to tell, under 2 cm at the robot, teaches nothing)."""
+        robot was seen to make (a reach too short to tell,
+        under 2 cm at the robot, teaches nothing)."""
         if self._last_plan is None:
             return
         tcp_before, hand_before = self._last_plan
@@ -539,7 +543,8 @@ class ClosedLoopOperator:
 
     @property
     def belief(self) -> np.ndarray:
-        """The believed hand -> robot displacement map: nominal scale x gain x turn about the vertical."""
+        """The believed hand -> robot displacement map:
+        nominal scale x gain x turn about the vertical."""
         c, s = np.cos(self.turn_rad), np.sin(self.turn_rad)
         return self.hand.scale * self.gain * np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 

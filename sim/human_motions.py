@@ -30,7 +30,8 @@ from sim.script import START_BOX_M
 
 RATE_HZ = 200.0
 HOLD_S = 1.0  # still at the start before and after each motion
-#: The right arm straight out to the side at shoulder height (T-pose) [m, Σ_S], inside the 0.55 m reach.
+#: The right arm straight out to the side at shoulder height (T-pose) [m, Σ_S],
+#: inside the 0.55 m reach.
 T_POSE_M = np.array([0.0, -0.52, 0.0])
 FRONT_M = np.array([0.52, 0.0, 0.0])
 OVERHEAD_M = np.array([0.15, -0.10, 0.48])
@@ -39,8 +40,8 @@ OVERHEAD_M = np.array([0.15, -0.10, 0.48])
 def _moves(
     start: np.ndarray, legs: list[tuple[np.ndarray, float]]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Minimum-jerk legs through absolute wrist positions [m, Σ_S], each (point, duration [s]) from the
-    last; returns (t, wrist) sampled at RATE_HZ, starting and ending with a HOLD_S hold."""
+    """Minimum-jerk legs through absolute wrist positions [m, Σ_S], each (point, duration [s]) from
+    the last; returns (t, wrist) sampled at RATE_HZ, starting and ending with a HOLD_S hold."""
     t_parts, p_parts, t0, here = [np.arange(0.0, HOLD_S, 1 / RATE_HZ)], [], HOLD_S, start
     p_parts.append(np.tile(start, (len(t_parts[0]), 1)))
     for point, duration in legs:
@@ -58,8 +59,9 @@ def _moves(
 def _oscillation(
     components: list[tuple[np.ndarray, float, float]], cycles: int, fade_s: float = 0.4
 ):
-    """Sum of sinusoids (direction, amplitude [m], frequency [Hz]), ``cycles`` of the slowest, with a
-    minimum-jerk fade in and out of the amplitude; (t, displacement) with holds before and after."""
+    """Sum of sinusoids (direction, amplitude [m], frequency [Hz]), ``cycles`` of the slowest, with
+    a minimum-jerk fade in and out of the amplitude;
+    (t, displacement) with holds before and after."""
     duration = cycles / min(f for _, _, f in components)
     t = np.arange(0.0, duration, 1 / RATE_HZ)
     envelope = min_jerk(t / fade_s) * min_jerk((duration - t) / fade_s)

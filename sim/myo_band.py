@@ -1,4 +1,5 @@
-"""A simulated Myo armband's GATT side: what a central sees of it over the radio (``sim.band_radio``).
+"""A simulated Myo armband's GATT side: what a central sees of it over the radio
+(``sim.band_radio``).
 
 It advertises (name, address, RSSI, the control service UUID d5060001-...), answers reads of the
 firmware version (0x0201) and battery level (0x2a19), obeys command writes (0x0401: set mode,
@@ -43,7 +44,8 @@ class MyoBandState:
 
 
 class SimulatedMyo:
-    """One simulated band; thread-safe (the world samples on its thread, the radio serves on its own)."""
+    """One simulated band; thread-safe
+    (the world samples on its thread, the radio serves on its own)."""
 
     def __init__(
         self,
@@ -109,7 +111,8 @@ class SimulatedMyo:
             self.state.subscribed.add(char)
 
     def on_disconnect(self) -> None:
-        """The link is gone: streaming stops, modes and subscriptions reset; the sleep mode stays."""
+        """The link is gone: streaming stops, modes and subscriptions reset;
+        the sleep mode stays."""
         with self._lock:
             self.state.subscribed.clear()
             self.state.emg_mode = proto.EmgMode.NONE

@@ -1,4 +1,5 @@
-"""``python -m sim``: the virtual operator (or a task operator, armbands or haptic stylus) in real time on the bus.
+"""``python -m sim``: the virtual operator
+(or a task operator, armbands or haptic stylus) in real time on the bus.
 
 Streams the simulated device through ``common.device_node`` as the ingest would stream real bands
 (see the package docstring for why in the ingest's place, and what remains).
@@ -40,7 +41,8 @@ def make_device(
     bands: BandsParams = BandsParams(),
     radio: RadioParams = RadioParams(),
 ) -> Device:
-    """The simulated device the options ask for; ValueError (with a clear message) for bad options or files.
+    """The simulated device the options ask for; ValueError
+    (with a clear message) for bad options or files.
 
     With ``bands_listen`` the operator wears simulated Myo bands served on that endpoint
     (``sim.bands``) instead of handing its samples to the bus."""

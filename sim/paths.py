@@ -104,8 +104,8 @@ class StrokePath:
 
 @dataclass(frozen=True)
 class CirclePath:
-    """One turn of a circle in the y-z plane, starting at its bottom point, counter-clockwise as seen
-    by the operator (first towards -y, i.e. to the operator's right)."""
+    """One turn of a circle in the y-z plane, starting at its bottom point, counter-clockwise as
+    seen by the operator (first towards -y, i.e. to the operator's right)."""
 
     radius_m: float = SHAPE_SIZE_M / 2
     speed_m_s: float = SHAPE_SPEED_M_S
@@ -139,7 +139,8 @@ class CirclePath:
 
 @dataclass(frozen=True)
 class SampledPath:
-    """A path given as samples (t_s increasing from 0, displacement (n, 3)), linearly interpolated."""
+    """A path given as samples (t_s increasing from 0, displacement (n, 3)),
+    linearly interpolated."""
 
     t_s: np.ndarray
     xyz_m: np.ndarray
@@ -154,8 +155,8 @@ class SampledPath:
 
 @dataclass(frozen=True)
 class DepthWander:
-    """Slow motion towards and away from the body while drawing: x(t) = e(t)·Σ_k a·sin(2π f_k t + φ_k),
-    zero outside [0, duration_s]; the envelope e rises and falls by s(τ) over ``ramp_s``."""
+    """Slow motion towards and away from the body while drawing: x(t) = e(t)·Σ_k a·sin(2π f_k t +
+    φ_k), zero outside [0, duration_s]; the envelope e rises and falls by s(τ) over ``ramp_s``."""
 
     freq_hz: np.ndarray  # (K,)
     phase_rad: np.ndarray  # (K,)

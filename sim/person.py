@@ -39,7 +39,8 @@ class PersonScript(OperatorScript):
 
 
 class ArmbandPerson(VirtualOperator):
-    """The virtual operator with real recorded EMG (development participant) instead of synthetic."""
+    """The virtual operator with real recorded EMG
+    (development participant) instead of synthetic."""
 
     def __init__(self, script: PersonScript, profile: SensorProfile | str, seed: int, **kwargs):
         super().__init__(script, profile, seed, **kwargs)

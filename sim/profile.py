@@ -2,7 +2,8 @@
 
 Profiles (``PROFILES``):
 
-- ``ideal``: exact quaternions, rigid arm of the typed lengths, fixed shoulder, exact 50 Hz, no delay.
+- ``ideal``: exact quaternions, rigid arm of the typed lengths, fixed shoulder, exact 50 Hz,
+  no delay.
 - ``paper``: what the paper's hardware (two Myo bands over Bluetooth LE) plausibly saw, on the
   idealised arm: heading offsets and drift, white noise, quantisation, tremor, Bluetooth timing.
 - ``worn``: ``paper`` with each band also turned about its limb by up to ±30°.
@@ -25,7 +26,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 
 class SensorProfile(BaseModel):
-    """The world's parameters, with units. Ranges are what the model can represent, not what is likely."""
+    """The world's parameters, with units. Ranges are what the model can represent,
+    not what is likely."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -290,7 +292,8 @@ PROFILES: dict[str, SensorProfile] = {
 
 
 def get_profile(name: str, **overrides) -> SensorProfile:
-    """A built-in profile by name, with ``overrides`` (validated); ValueError for an unknown name."""
+    """A built-in profile by name, with ``overrides`` (validated);
+    ValueError for an unknown name."""
     if name not in PROFILES:
         raise ValueError(f"unknown sensor profile {name!r}; choose from {', '.join(PROFILES)}")
     return PROFILES[name].with_changes(**overrides) if overrides else PROFILES[name]

@@ -34,7 +34,8 @@ SETTLE_S = 0.5
 
 
 def myo_root() -> Path:
-    """``shared/data/emg/myo-readings`` beside the repository, ``$TELEOP_MYO_READINGS``, or /work/shared."""
+    """``shared/data/emg/myo-readings`` beside the repository, ``$TELEOP_MYO_READINGS``,
+    or /work/shared."""
     candidates = (
         [Path(os.environ["TELEOP_MYO_READINGS"])] if "TELEOP_MYO_READINGS" in os.environ else []
     )
@@ -87,7 +88,8 @@ def _settled(labels: np.ndarray, label: int) -> np.ndarray:
 def participant_segments(
     participant: str = DEVELOPMENT_PARTICIPANT,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(rest, fist): every settled rest and fist sample of the participant's sessions, (n, 8) int8."""
+    """(rest, fist): every settled rest and fist sample of the participant's sessions,
+    (n, 8) int8."""
     rest, fist = [], []
     for session in sorted((myo_root() / "right_hand").glob(f"{participant}-*")):
         counts, labels = read_readings(session / "7.txt")

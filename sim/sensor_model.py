@@ -113,7 +113,8 @@ class BandImu:
 
     def measure(self, t_s, q_true, accel_m_s2=None) -> np.ndarray:
         """Q_meas ((n, 4), w x y z) at increasing times ``t_s`` [s] of the band's true Σ_S
-        orientations ``q_true``; ``accel_m_s2`` (n, 3): its linear acceleration (for the tilt error)."""
+        orientations ``q_true``; ``accel_m_s2`` (n, 3): its linear acceleration
+        (for the tilt error)."""
         p = self.profile
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         r = Rotation.from_euler("z", self.heading_deg(t)[:, None], degrees=True)

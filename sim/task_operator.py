@@ -135,7 +135,8 @@ class _PlanBuilder:
     def reach(
         self, target_m, profile=REACH, yaw_rad: float | None = None, via: bool = False
     ) -> None:
-        """A stroke to ``target_m`` [m, Σ_MB]; ``via``: do not stop there (the next one overlaps)."""
+        """A stroke to ``target_m`` [m, Σ_MB]; ``via``: do not stop there
+        (the next one overlaps)."""
         target = np.asarray(target_m, dtype=float)
         delta = target - self.position
         base, speed = profile
@@ -249,7 +250,8 @@ def home_tcp_m() -> np.ndarray:
 
 
 def make_plan(task: str, seed: int) -> TaskPlan:
-    """The plan of trial ``seed`` of ``task`` (its layout and reaction delays follow from the seed)."""
+    """The plan of trial ``seed`` of ``task``
+    (its layout and reaction delays follow from the seed)."""
     return plan_task(
         layout(task, seed), home_tcp_m(), np.random.default_rng([TASKS.index(task), seed, 1])
     )

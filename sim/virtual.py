@@ -163,7 +163,8 @@ class VirtualOperator(Device):
         return (np.asarray(ts_ns) - self.t0_ns) / 1e9
 
     def true_pose(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Wrist reached [m], Q_U and the hand's Q_F (pronation included) in Σ_S at times ``t_s`` (n,)."""
+        """Wrist reached [m], Q_U and the hand's Q_F (pronation included) in Σ_S at times ``t_s``
+        (n,)."""
         pose = self.body.pose(t_s)
         return pose.wrist_m, pose.q_upper, pose.q_hand
 
