@@ -64,7 +64,8 @@ def _radio(spec: str):
 
 
 def _run(coroutine, what: str):
-    """Run a band coroutine; a radio that is not there (no adapter, no simulator) is a clear error, exit 1."""
+    """Run a band coroutine; a radio that is not there (no adapter, no simulator) is a clear error,
+    exit 1."""
     try:
         return asyncio.run(coroutine)
     except FirmwareError as exc:

@@ -7,9 +7,9 @@ calibrate
     ``~/.config/armband-teleop/calibration/<person>.json`` (``--out`` elsewhere). Last
     (``--check-swap``, the default) it asks for an elbow bend: the band that turns is the
     forearm's, so a pair worn swapped (the upper-arm band on the forearm) is reported and nothing
-    is saved. Start kinematics with ``--calibration FILE``. It declares the liveliness token ``calibrate``, so a
-    scripted source can wait for it: ``python -m sim --shape calibration --wait-for
-    calibrate`` (the virtual operator performs the poses).
+    is saved. Start kinematics with ``--calibration FILE``. It declares the liveliness token
+    ``calibrate``, so a scripted source can wait for it: ``python -m sim --shape
+    calibration --wait-for calibrate`` (the virtual operator performs the poses).
 
 rezero
     Publishes Command REZERO: the kinematics service re-estimates the bands' headings while the
@@ -76,7 +76,8 @@ def calibrate(
         ),
     ] = True,
 ) -> None:
-    """Calibrate the bands (heading offset and how each sits on the arm) from two poses; save it per person."""
+    """Calibrate the bands (heading offset and how each sits on the arm) from two poses;
+    save it per person."""
     person = person or getpass.getuser()
     if not re.fullmatch(calibration_file.PERSON_PATTERN, person):
         raise typer.BadParameter("use 1-64 of letters, digits, _ . -", param_hint="--person")
@@ -160,7 +161,8 @@ def calibrate(
     err.print(f"saved {saved}; use it with: teleop service kinematics --calibration {saved}")
 
 
-#: The elbow bend the swap check waits for: the band that turned this far first is the forearm's [deg].
+#: The elbow bend the swap check waits for: the band
+#: that turned this far first is the forearm's [deg].
 BEND_DEG = 60.0
 
 
@@ -173,7 +175,8 @@ def bands_swapped(upper_turn_deg: float, forearm_turn_deg: float) -> bool:
 def _check_not_swapped(
     ctx: ServiceContext, lock: threading.Lock, latest: dict, timeout: float
 ) -> None:
-    """Ask for an elbow bend; exit 1 (nothing saved) when the bands' motion says they are swapped."""
+    """Ask for an elbow bend; exit 1 (nothing saved)
+    when the bands' motion says they are swapped."""
     from common.quaternion import angle_between
 
     err.print(

@@ -48,7 +48,8 @@ def clutch_key(
         ),
     ] = "space",
 ) -> None:
-    """Toggle the clutch with a key or a USB foot pedal (the terminal must have the focus; q quits)."""
+    """Toggle the clutch with a key or a USB foot pedal
+    (the terminal must have the focus; q quits)."""
     char = KEY_NAMES.get(key.lower(), key)
     if len(char) != 1 or char == "q":
         raise typer.BadParameter("one character (not q), or space, enter, tab", param_hint="--key")

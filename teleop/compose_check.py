@@ -3,8 +3,9 @@
 Asks ``teleop status --once --json --expect <every service>`` (the real command, over the zenoh
 flags given after ``--``) until every service of the stack is alive and reporting, the robot is
 engaged with status OK and no service counts a fault, and then for as long as the operator draws
-its shape; exit code 1 with what was wrong at the first fault, or when the time is up. ``--refused``: the opposite, the router must not let this session in (the
-secure stack without credentials).
+its shape; exit code 1 with what was wrong at the first fault, or when the time is up.
+``--refused``: the opposite, the router must not let this session in
+(the secure stack without credentials).
 
     python -m teleop.compose_check [--timeout S] -- -c deploy/zenoh/open/client.json5 -e tcp/127.0.0.1:7447
     eval "$(python -m teleop.compose_check --env)"   # image names, free host ports, ... for the script
@@ -51,7 +52,8 @@ def problems(report: dict, expected: list[str]) -> list[str]:
 def status(
     zenoh_flags: list[str], expected: list[str], listen_s: float = LISTEN_S
 ) -> tuple[int, dict | None, str]:
-    """One ``teleop status --once`` run: exit code, its JSON report (None if it printed none), stderr."""
+    """One ``teleop status --once`` run: exit code, its JSON report (None if it printed none),
+    stderr."""
     teleop = Path(sys.executable).with_name("teleop")
     argv = [
         str(teleop),

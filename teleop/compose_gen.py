@@ -36,7 +36,8 @@ from teleop.up import StackOptions
 REPO = Path(__file__).resolve().parents[1]
 IMAGE = "armband-teleop:latest"
 ROUTER_IMAGE = "eclipse/zenoh:1.10.2"
-#: The containers' demo: the ``teleop up`` defaults, a web viewer, an operator that runs until stopped.
+#: The containers' demo: the ``teleop up`` defaults, a web viewer,
+#: an operator that runs until stopped.
 DEMO = StackOptions(rerun="serve:9090:9876", duration_s=None)
 #: Where every container finds its zenoh configuration (mounted there).
 CONFIG_DIR = policy.CONTAINER_DIR
@@ -85,7 +86,8 @@ def teleop_words(spec: ServiceSpec) -> list[str]:
 
 
 def _service(spec: ServiceSpec, context: str, config: str, volumes: list[str]) -> dict:
-    """One container: ``teleop service NAME`` (or ``teleop sim``) with the zenoh session of ``config``, built from ``context``."""
+    """One container: ``teleop service NAME`` (or ``teleop sim``) with the zenoh session of
+    ``config``, built from ``context``."""
     args = list(spec.args)
     if spec.after:  # compose only orders the starts: the service waits for them itself
         args += ["--wait-for", ",".join(spec.after)]
@@ -136,15 +138,17 @@ def open_compose() -> dict:
     return {"version": "3.8", "services": services}
 
 
-#: Where the franky-sim container serves its simulated FR3 (a loopback address: real-time checks relaxed, loudly).
+#: Where the franky-sim container serves its simulated FR3
+#: (a loopback address: real-time checks relaxed, loudly).
 FRANKY_SIM_HOST = "127.0.0.2"
 
 
 def franka_profile(robot: dict) -> dict:
     """Opt-in, a Franka arm instead of the simulated Panda: ``FRANKA_IP=<the arm's FCI address>
-    docker-compose --profile franka up --scale robot=0`` (docs/robots.md). Host networking: libfranka
-    talks UDP to the arm at 1 kHz, and the host needs a PREEMPT_RT kernel. Without FRANKA_IP it
-    drives the franky-sim container's simulated FR3 (host networking too, on FRANKY_SIM_HOST)."""
+    docker-compose --profile franka up --scale robot=0`` (docs/robots.md). Host networking:
+    libfranka talks UDP to the arm at 1 kHz, and the host needs a PREEMPT_RT kernel. Without
+    FRANKA_IP it drives the franky-sim container's simulated FR3
+    (host networking too, on FRANKY_SIM_HOST)."""
     host = {
         "build": dict(robot["build"]),
         "image": IMAGE,

@@ -17,12 +17,13 @@ line, or holding ``/dev/cpu_dma_latency`` at 0 through PM QoS, as cyclictest doe
 autogroups (one per session, the kernel's default) or one cgroup per container, a poller's group
 competes with every other group as an equal, and a normal-priority thread of another session
 can then wait seconds on a polled CPU (docs/realtime.md). So the pollers also leave the fair
-competition at the level of groups: they join a cgroup marked ``cpu.idle`` (the group itself scheduled as ``SCHED_IDLE``; root,
-a writable cpu controller), or else each gets its own session and autogroup at nice 19 (weight 15
-against 1024), and :attr:`IdlePollers.isolation` says which. A container is a cgroup of its own
-that it usually cannot change from inside (and an autogroup's nice counts only in the host's root
-cgroup, which a container's namespace can look like): there the container's CPU weight does it
-(``cpu_shares: 2`` for the ``idle-poll`` container in docker-compose.yml).
+competition at the level of groups: they join a cgroup marked ``cpu.idle`` (the group itself
+scheduled as ``SCHED_IDLE``; root, a writable cpu controller), or else each gets its own session and
+autogroup at nice 19 (weight 15 against 1024), and :attr:`IdlePollers.isolation` says which. A
+container is a cgroup of its own that it usually cannot change from inside (and an autogroup's nice
+counts only in the host's root cgroup, which a container's namespace can look like): there the
+container's CPU weight does it (``cpu_shares: 2`` for
+the ``idle-poll`` container in docker-compose.yml).
 
 The cost is the whole machine showing 100 % busy (and its power). ``teleop up --poll-idle`` and
 ``teleop bench latency --poll-idle`` hold it for a run and report the pollers' CPU apart;
@@ -49,12 +50,14 @@ import psutil
 if TYPE_CHECKING:  # the pollers import this module: keep their start light
     from rich.console import Console
 
-#: PM QoS interface: a process that holds it open with a 32-bit value caps the CPUs' wake-up latency [µs].
+#: PM QoS interface: a process that holds it open with
+#: a 32-bit value caps the CPUs' wake-up latency [µs].
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 #: Name of the cgroup (under this process's cpu cgroup) that the pollers join, marked ``cpu.idle``.
 IDLE_CGROUP = "teleop-idle-poll"
-#: Nice value of each poller's own autogroup where no idle cgroup can be made (19: the lowest weight).
+#: Nice value of each poller's own autogroup where no idle cgroup can be made
+#: (19: the lowest weight).
 AUTOGROUP_NICE = 19
 
 
@@ -85,7 +88,8 @@ def process_cpu_seconds(pid: int) -> float:
 
 
 def cpu_cgroups() -> list[tuple[Path, str]]:
-    """This process's cgroups that hold the cpu controller: (directory, path inside the hierarchy)."""
+    """This process's cgroups that hold the cpu controller:
+    (directory, path inside the hierarchy)."""
     out = []
     for line in Path("/proc/self/cgroup").read_text().splitlines():
         _, controllers, path = line.split(":", 2)
@@ -211,7 +215,8 @@ class IdlePollers:
         )
 
     def summary(self) -> dict:
-        """CPUs polled, whether the PM QoS request was held, and the pollers' CPU while held [% of one core]."""
+        """CPUs polled, whether the PM QoS request was held,
+        and the pollers' CPU while held [% of one core]."""
         seconds = self._elapsed_s if self._elapsed_s is not None else time.monotonic() - self._start
         return {
             "cpus": self.cpus,
@@ -223,8 +228,8 @@ class IdlePollers:
 
 @contextmanager
 def idle_polling(enabled: bool, console: Console) -> Iterator[IdlePollers | None]:
-    """:class:`IdlePollers` held for the block and said so on ``console`` if ``enabled`` (``--poll-idle``);
-    else nothing (None)."""
+    """:class:`IdlePollers` held for the block and said so on ``console`` if ``enabled``
+    (``--poll-idle``); else nothing (None)."""
     if not enabled:
         yield None
         return

@@ -64,7 +64,8 @@ def lsl_outlet(
         typer.Option(help="Stream name prefix: <prefix>-upper, <prefix>-forearm, <prefix>-emg."),
     ] = DEFAULT_PREFIX,
 ) -> None:
-    """Offer the session's band IMU and EMG streams to the Lab Streaming Layer (record them with LabRecorder)."""
+    """Offer the session's band IMU and EMG streams to the Lab Streaming Layer
+    (record them with LabRecorder)."""
     with ServiceContext("lsl-outlet", zconf, session) as ctx:
         node = LslOutletNode(ctx, prefix)
         ctx.run_until_stopped()

@@ -1,4 +1,5 @@
-"""``teleop estop``, ``reset``, ``engage``, ``disengage``, ``release``: the operator's commands from a terminal.
+"""``teleop estop``, ``reset``, ``engage``, ``disengage``, ``release``:
+the operator's commands from a terminal.
 
 Each publishes one :class:`Command` on the session's ``cmd`` key (blocking under congestion, so it
 is never dropped), sends it again every ``RESEND_S`` until the stack shows it took effect, and
@@ -7,8 +8,8 @@ safe: every one of these commands is idempotent where it is handled.
 
 - estop: both the sync (clutch latched, ENGAGE refused) and the robot (holds where it is) stop
   until ``reset``; confirmed by the robot's status ESTOP.
-- reset: clears a latched e-stop, or recovers an arm that stopped itself (ROBOT_FAULT); the robot stays
-  disengaged. Confirmed by a status other than ESTOP and ROBOT_FAULT.
+- reset: clears a latched e-stop, or recovers an arm that stopped itself (ROBOT_FAULT); the robot
+  stays disengaged. Confirmed by a status other than ESTOP and ROBOT_FAULT.
 - engage / disengage: close or open the clutch, as the operator's button does. Engage is confirmed
   when the robot follows (``engaged``), which needs the sync and a stream of increments.
 - release: opens the gripper, which holds its state when the grasp decisions stop (emg service
@@ -87,7 +88,8 @@ CONFIRMS = {
 
 
 def confirmed(kind: CommandKind, msg: Message) -> bool:
-    """Whether ``msg`` (a message of the kind's :class:`Confirmation`) shows that ``kind`` took effect."""
+    """Whether ``msg`` (a message of the kind's :class:`Confirmation`)
+    shows that ``kind`` took effect."""
     return CONFIRMS[kind].shows(msg)
 
 

@@ -1,9 +1,9 @@
 """``teleop params SERVICE``: a service's parameters (name, default, unit, description).
 
 A table by default; ``--yaml`` (descriptions as comments) or ``--json`` prints a file to edit and
-pass back with ``--params FILE`` to the service (``teleop service sync --params FILE``, ``teleop up``
-passes none: each service's defaults). ``--params FILE`` here checks such a file and shows its
-values beside the defaults.
+pass back with ``--params FILE`` to the service (``teleop service sync --params FILE``,
+``teleop up`` passes none: each service's defaults). ``--params FILE`` here checks such a file and
+shows its values beside the defaults.
 """
 
 from __future__ import annotations
@@ -76,7 +76,8 @@ def params(
         ),
     ] = None,
 ) -> None:
-    """A service's parameters: name, default, unit, description; or a file to edit (--yaml, --json)."""
+    """A service's parameters: name, default, unit, description; or a file to edit
+    (--yaml, --json)."""
     if json_out and yaml_out:
         raise typer.BadParameter("give --json or --yaml, not both", param_hint="--json/--yaml")
     model = model_of(service)

@@ -149,8 +149,9 @@ class Stack:
     def start_franky_sim(
         self, name: str = "franky-sim", reflex_z_min_m: float | None = None
     ) -> str:
-        """A simulated Franka FR3 behind the libfranka protocol (sim/franky_server.py), serving on a free
-        loopback address once this returns; that address is returned (the robot's ``--robot-ip``)."""
+        """A simulated Franka FR3 behind the libfranka protocol (sim/franky_server.py), serving on a
+        free loopback address once this returns; that address is returned
+        (the robot's ``--robot-ip``)."""
         from sim.franky_server import free_loopback_host, wait_serving
 
         host = free_loopback_host()

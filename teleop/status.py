@@ -35,7 +35,8 @@ from schemas.keys import SessionKeys
 from schemas.messages import CounterKind, GripState, RobotState, ServiceStats
 from schemas.status import FAULTS, is_fault_status
 
-#: Stats older than this (a service publishes them every second) mean the service is not reporting [s].
+#: Stats older than this (a service publishes them every second)
+#: mean the service is not reporting [s].
 STATS_STALE_S = 3.0
 #: Robot state older than this: the robot is not reporting (it publishes at 100 Hz) [s].
 ROBOT_STALE_S = 0.5
@@ -225,7 +226,8 @@ def render(report: dict) -> Group:
         )
         counters = Text()
         for k, v in s["counters"].items():
-            # Traffic totals (received:<key>) stay in the JSON; per-key drops lose the session prefix.
+            # Traffic totals (received:<key>) stay in the JSON;
+            # per-key drops lose the session prefix.
             if v and not k.startswith("received:"):
                 fault = s["counter_kinds"].get(k) == CounterKind.FAULT.value
                 counters.append(
@@ -292,7 +294,8 @@ def status(
         ),
     ] = None,
 ) -> None:
-    """Health of a running session: services alive, loop timing, fault counters, robot status, gripper."""
+    """Health of a running session: services alive, loop timing, fault counters, robot status,
+    gripper."""
     for flag, given in (("--json", json_out), ("--expect", expect)):
         if given and once is None:
             raise typer.BadParameter(f"{flag} needs --once SECONDS", param_hint=flag)

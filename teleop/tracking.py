@@ -46,7 +46,8 @@ class TrackingResult:
     orientation_error_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
     motion_delay_s: float = float("nan")
     not_following_s: float = 0.0
-    #: share of the samples since engaging the robot reported each status code in (RobotStatus name: 0-1)
+    #: share of the samples since engaging the robot reported each status code in
+    #: (RobotStatus name: 0-1)
     status_share: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -72,7 +73,8 @@ class TrackingResult:
 
 
 def status_share(statuses, mask: np.ndarray) -> dict[str, float]:
-    """Share of the samples with ``mask`` in each status (``statuses``: RobotStatus or names, per sample)."""
+    """Share of the samples with ``mask`` in each status
+    (``statuses``: RobotStatus or names, per sample)."""
     counts = Counter(
         RobotStatus(s).name if not isinstance(s, str) else s for s, m in zip(statuses, mask) if m
     )

@@ -111,7 +111,8 @@ class StackOptions:
 
     @property
     def real_input(self) -> bool:
-        """Input from a device the ingest drives (bands, LSL), not the virtual operator's own process."""
+        """Input from a device the ingest drives (bands, LSL),
+        not the virtual operator's own process."""
         return self.device != "sim"
 
     def path_window_s(self) -> tuple[float, float] | None:
@@ -162,7 +163,8 @@ class StackOptions:
         return {s.name: s for s in self.specs(robot_ip)}
 
     def specs(self, robot_ip: str | None = None) -> list[ServiceSpec]:
-        """The processes of one session; ``robot_ip`` overrides ``self.robot_ip`` (a simulated arm's)."""
+        """The processes of one session; ``robot_ip`` overrides ``self.robot_ip``
+        (a simulated arm's)."""
         # the bands' publisher: a recording through the ingest, else the simulated operator (sim)
         ingest, operator_module = [], "sim"
         if self.duration_s is not None:
@@ -229,7 +231,8 @@ class StackOptions:
             )
         if self.real_input:
             return specs + self._device_specs()
-        # The operator starts once the pipeline is alive (the emg service trains from its first seconds).
+        # The operator starts once the pipeline is alive
+        # (the emg service trains from its first seconds).
         specs.append(
             ServiceSpec(
                 "ingest",
@@ -243,7 +246,8 @@ class StackOptions:
 
 
 def served_ports(rerun: str) -> tuple[int, ...]:
-    """The TCP ports a viewer given ``--rerun serve:WEB_PORT:GRPC_PORT`` serves (none named: none)."""
+    """The TCP ports a viewer given ``--rerun serve:WEB_PORT:GRPC_PORT`` serves
+    (none named: none)."""
     kind, _, ports = rerun.partition(":")
     return tuple(int(p) for p in ports.split(":") if p) if kind == "serve" else ()
 

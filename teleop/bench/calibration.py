@@ -1,4 +1,5 @@
-"""``teleop bench calibration``: how well the bands are aligned, and what heading drift does over time.
+"""``teleop bench calibration``: how well the bands are aligned,
+and what heading drift does over time.
 
 Offline, from the pure models (sensor model of ``sim.sensor_model``, arm model,
 calibration and re-zero of this package), in simulated time: no processes, no waiting.
@@ -84,7 +85,8 @@ def _wrap_deg(a):
 def _held_forward(
     rng: np.random.Generator, sigma_deg: float, n_segments: int = 2
 ) -> list[Rotation]:
-    """The reference pose as a person holds it: common heading error, per-segment elevation and twist."""
+    """The reference pose as a person holds it: common heading error,
+    per-segment elevation and twist."""
     heading = rng.normal(0.0, sigma_deg)
     return [
         Rotation.from_euler(
@@ -116,7 +118,8 @@ def _path_errors(
     mount: dict[Band, Rotation],
     wrist_true: np.ndarray,
 ) -> tuple[float, float]:
-    """RMS orientation error [deg] (both bands) and RMS wrist error [mm] of noise-free measurements."""
+    """RMS orientation error [deg] (both bands) and RMS
+    wrist error [mm] of noise-free measurements."""
     corrected, errors = {}, []
     for band in Band:
         measured = Rotation.from_euler("z", heading[band], degrees=True) * truth[band] * mount[band]
@@ -279,7 +282,8 @@ def drift_over_time(
 def _frames_over_time(
     t, alignment: ArmAlignment, rezero_at, heading_at, window_t, sigma_deg, rng: np.random.Generator
 ) -> dict[Band, np.ndarray]:
-    """F_b (w, x, y, z) in use at each time of ``t``, updated by a re-zero at each of ``rezero_at``."""
+    """F_b (w, x, y, z) in use at each time of ``t``,
+    updated by a re-zero at each of ``rezero_at``."""
     frames = {b: np.tile(alignment.band(b).frame, (len(t), 1)) for b in Band}
     for t_k in rezero_at:
         held = _held_forward(rng, sigma_deg)
@@ -328,7 +332,8 @@ def calibration(
     ] = 2.0,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
 ) -> None:
-    """Two-pose band calibration error (vs the one-pose default) and wrist error from heading drift, with and without re-zeroing."""
+    """Two-pose band calibration error (vs the one-pose default) and wrist error from heading drift,
+    with and without re-zeroing."""
     if trials < 1 or not duration_min > 0 or not rezero_every_min > 0:
         raise typer.BadParameter("trials, duration and re-zero period must be positive")
     report = {

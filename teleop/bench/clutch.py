@@ -106,7 +106,8 @@ def _detect(params: ClutchParams, emg: np.ndarray) -> np.ndarray:
 def _spliced(
     rest: np.ndarray, fist_blocks: list[np.ndarray], rng: np.random.Generator
 ) -> tuple[np.ndarray, list[int]]:
-    """Rest with double squeezes made of fist excerpts; returns the signal and each second excerpt's end."""
+    """Rest with double squeezes made of fist excerpts;
+    returns the signal and each second excerpt's end."""
     x = rest.astype(float).copy()
     ends = []
     fade = int(FADE_S * RATE_HZ)
@@ -214,7 +215,8 @@ def clutch(
     ] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
-    """False engages per minute (rest and fist blocks) and detection rate of the double-squeeze clutch."""
+    """False engages per minute (rest and fist blocks) and
+    detection rate of the double-squeeze clutch."""
     if not data.is_dir():
         raise typer.BadParameter(f"{data} is not a directory", param_hint="--data")
     dev, test = split(data)

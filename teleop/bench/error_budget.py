@@ -1,4 +1,5 @@
-"""``teleop bench budget``: each error source of the ``realistic`` profile alone on top of ``ideal``.
+"""``teleop bench budget``: each error source of the
+``realistic`` profile alone on top of ``ideal``.
 
 Runs the offline chain (``teleop.bench.offline_chain``: the services' logic in simulated time,
 deterministic) once per source, filter, shape and seed, with ``ideal`` plus that source's fields

@@ -1,4 +1,5 @@
-"""``teleop bench faults``: network impairment, kill -9, router restart and bad input on the real processes.
+"""``teleop bench faults``: network impairment, kill -9, router
+restart and bad input on the real processes.
 
 One stack (router + every service as a process) runs a virtual operator whose wrist moves along
 the sides of a small square with holds in between (teleop/faults/operator.py); the scenarios run
@@ -96,7 +97,8 @@ def _all_passed(verdicts: dict[str, dict]) -> bool:
 
 
 def _passed(result: dict) -> bool:
-    """A scenario's verdict: its own 'pass', or all of its cases' (impairment, kill); no case fails."""
+    """A scenario's verdict: its own 'pass', or all of its cases' (impairment, kill);
+    no case fails."""
     if "pass" in result:
         return bool(result["pass"])
     return _all_passed(result)
@@ -112,7 +114,8 @@ def faults(
     ] = "best",
     log_dir: Annotated[Path, typer.Option(help="Per-process logs.")] = Path("out/bench-faults"),
 ) -> None:
-    """Fault injection on the real processes: per scenario pass/fail with figures (a few minutes)."""
+    """Fault injection on the real processes: per scenario pass/fail with figures
+    (a few minutes)."""
     scenarios = tuple(s.strip() for s in only.split(",")) if only else SCENARIOS
     unknown = sorted(set(scenarios) - set(SCENARIOS))
     if unknown:

@@ -186,7 +186,8 @@ class LatencyProbe:
         ]
 
     def loops(self, service: str, loop: str) -> dict[str, float]:
-        """Rate, worst p99 jitter and overruns of a loop over the judged seconds (from ServiceStats)."""
+        """Rate, worst p99 jitter and overruns of a loop over the judged seconds
+        (from ServiceStats)."""
         span = self.judged_span_ns()
         return summarise_loop(
             with_baseline(
@@ -195,7 +196,8 @@ class LatencyProbe:
         )
 
     def loop_span_ns(self, service: str, loop: str) -> tuple[int, int] | None:
-        """Publish times [epoch ns] of a loop's first and last judged report (the seconds :meth:`loops` summarises)."""
+        """Publish times [epoch ns] of a loop's first and last judged report
+        (the seconds :meth:`loops` summarises)."""
         times = [t for t, _ in self.loop_seconds(service, loop)]
         return (times[0], times[-1]) if times else None
 

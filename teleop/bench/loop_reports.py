@@ -1,5 +1,6 @@
 """The services' ~1 s loop and timing reports, summarised over the seconds the bench judges, and
-the bare reference loops beside the stack (:mod:`teleop.bench.reference_loop`) they are judged against.
+the bare reference loops beside the stack
+(:mod:`teleop.bench.reference_loop`) they are judged against.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ OVERRUN_FACTOR = 2  # a period longer than 2x nominal is an overrun (RateLoop)
 def summarise_timing(reports: list[ServiceStats], name: str) -> dict[str, float]:
     """p50 and p99 [µs] of every value of the timing ``name`` in the ~1 s ``reports`` (their
     histograms added up; the goal is judged on this p99), and beside it the worst and the median
-    second's p99: the worst far above the median, one bad second made it. Empty if no report has it."""
+    second's p99: the worst far above the median, one bad second made it.
+    Empty if no report has it."""
     timings = [s.timings_us[name] for s in reports if s.timings_us.get(name)]
     if not timings:
         return {}
@@ -40,7 +42,8 @@ def summarise_timing(reports: list[ServiceStats], name: str) -> dict[str, float]
 def reports_within(
     reports: list[ServiceStats], span_ns: tuple[int, int] | None
 ) -> list[ServiceStats]:
-    """The ~1 s reports whose second lies wholly within ``span_ns`` [epoch ns] (none without a span).
+    """The ~1 s reports whose second lies wholly within ``span_ns`` [epoch ns]
+    (none without a span).
 
     The loops and timings are judged while the robot follows the operator: the seconds before,
     with the services and the operator's process starting (imports, model training: seconds of
@@ -49,7 +52,8 @@ def reports_within(
 
 
 def second_within(report_ns: int, span_ns: tuple[int, int] | None) -> bool:
-    """Whether the second a report published at ``report_ns`` covers (the one before it) lies in ``span_ns``."""
+    """Whether the second a report published at ``report_ns`` covers
+    (the one before it) lies in ``span_ns``."""
     return span_ns is not None and span_ns[0] + int(STATS_PERIOD_S * 1e9) <= report_ns <= span_ns[1]
 
 
@@ -57,7 +61,8 @@ def with_baseline(
     seconds: list[tuple[int, LoopStats]], selected: Callable[[int], bool]
 ) -> list[LoopStats]:
     """The reports (time [epoch ns], stats) whose time is ``selected`` (one span of them), preceded
-    by the report before the first of them, the baseline :func:`summarise_loop` counts ticks from."""
+    by the report before the first of them, the baseline
+    :func:`summarise_loop` counts ticks from."""
     chosen = [i for i, (t, _) in enumerate(seconds) if selected(t)]
     if not chosen:
         return []
@@ -114,11 +119,13 @@ class ReferenceLoop:
         self._seconds = [(s.pop("t_ns"), LoopStats.model_validate(s)) for s in lines]
 
     def seconds(self, span_ns: tuple[int, int] | None) -> list[tuple[int, LoopStats]]:
-        """Its reports of the seconds ending in ``span_ns`` (all if None), with their end times [epoch ns]."""
+        """Its reports of the seconds ending in ``span_ns`` (all if None),
+        with their end times [epoch ns]."""
         return [(t, stats) for t, stats in self._seconds if _ends_in(t, span_ns)]
 
     def summary(self, span_ns: tuple[int, int] | None) -> dict[str, float]:
-        """Its loop summarised like the services' over the seconds ending in ``span_ns`` (all if None)."""
+        """Its loop summarised like the services' over the seconds ending in ``span_ns``
+        (all if None)."""
         return summarise_loop(with_baseline(self.seconds(None), lambda t: _ends_in(t, span_ns)))
 
 

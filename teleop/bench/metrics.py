@@ -1,4 +1,5 @@
-"""Tracking metrics beside the paper's S_RMSE / S_MAE: the delay the person feels, orientation error.
+"""Tracking metrics beside the paper's S_RMSE / S_MAE: the delay the person feels,
+orientation error.
 
 - :func:`motion_delay_s`: the **motion-to-motion delay**, the lag that best aligns the robot's
   TCP velocity with the true wrist's (normalised cross-correlation of the 3-D velocity vectors,
@@ -27,7 +28,8 @@ def motion_delay_s(
     step_s: float = DELAY_STEP_S,
     max_lead_s: float = MAX_LEAD_S,
 ) -> float:
-    """Lag d in [−max_lead, max_delay] maximising Σ v_H(t)·v_R(t + d) / (|v_H| |v_R|) over the overlap [s].
+    """Lag d in [−max_lead, max_delay] maximising Σ v_H(t)·v_R(t + d) /
+    (|v_H| |v_R|) over the overlap [s].
 
     ``t_s`` (n,) increasing sample times, ``human_m`` and ``robot_m`` (n, 3) positions at them.
     NaN if either path does not move or the record is shorter than twice the longest delay."""
@@ -64,8 +66,8 @@ def motion_delay_s(
 
 
 def orientation_error_deg(human_q: np.ndarray, robot_q: np.ndarray) -> np.ndarray:
-    """Angle [deg] between Q_H(t) ⊗ Q_H(0)⁻¹ and Q_R(t) ⊗ Q_R(0)⁻¹ (rotations since the first sample,
-    both in the base frame Σ_S = Σ_MB), per sample; (n, 4) w x y z each."""
+    """Angle [deg] between Q_H(t) ⊗ Q_H(0)⁻¹ and Q_R(t) ⊗ Q_R(0)⁻¹ (rotations since the first
+    sample, both in the base frame Σ_S = Σ_MB), per sample; (n, 4) w x y z each."""
     h = Rotation.from_quat(np.asarray(human_q), scalar_first=True)
     r = Rotation.from_quat(np.asarray(robot_q), scalar_first=True)
     return np.degrees(((r * r[0].inv()) * (h * h[0].inv()).inv()).magnitude())

@@ -1,4 +1,5 @@
-"""The tracking chain in virtual time, without processes or network (``teleop bench tracking --offline``).
+"""The tracking chain in virtual time, without processes or network
+(``teleop bench tracking --offline``).
 
     virtual operator ──(Bluetooth model)──▶ kinematics pipeline ──▶ Synchroniser ──▶ robot core
        (ingest)                               (eq. 1-4)            (250/1000 Hz)     (MuJoCo, 1 kHz)

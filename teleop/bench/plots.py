@@ -15,7 +15,8 @@ from teleop.tracking import AXES, TrackingResult  # noqa: E402
 
 
 def plot_tracking(result: TrackingResult, title: str, path: Path) -> Path:
-    """T_H and T_R overlaid in the frontal (y-z) plane and per axis over time, like the paper's Fig. 4."""
+    """T_H and T_R overlaid in the frontal (y-z) plane and per axis over time,
+    like the paper's Fig. 4."""
     fig = plt.figure(figsize=(12, 5))
     ax = fig.add_subplot(1, 2, 1)
     ax.plot(

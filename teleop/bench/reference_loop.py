@@ -31,7 +31,8 @@ PHASE_S = 0.45e-3
 
 
 def run(duration_s: float, cpu: int | None = None, out=sys.stdout) -> None:
-    """Loop at 1 kHz for ``duration_s`` (on ``cpu`` only, if given), one stats line per second to ``out``."""
+    """Loop at 1 kHz for ``duration_s`` (on ``cpu`` only, if given),
+    one stats line per second to ``out``."""
     stop = []
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.append(True))

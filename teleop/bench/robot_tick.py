@@ -35,9 +35,9 @@ def measure(
     seconds: float = 3.0, paced: bool = False, warm_twin: bool = False, ik: str = "qp"
 ) -> tuple[dict[str, np.ndarray], float]:
     """Per-tick durations [µs] of the tick and its parts, following a circle for ``seconds``, and
-    the mean CPU time of one conversion + tick [µs]; ``paced``: one tick per 1 kHz period; ``warm_twin``: a
-    second core ticks on the same target just before each measured tick (its time not counted);
-    ``ik``: RobotParams.ik_solver."""
+    the mean CPU time of one conversion + tick [µs]; ``paced``: one tick per 1 kHz period;
+    ``warm_twin``: a second core ticks on the same target just before each measured tick (its time
+    not counted); ``ik``: RobotParams.ik_solver."""
     params = RobotParams(ik_solver=ik)
     core = RobotCore(params)
     twin = RobotCore(params) if warm_twin else None

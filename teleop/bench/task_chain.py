@@ -173,7 +173,8 @@ def run_closed_loop(
     time_limit_s: float = TIME_LIMIT_S,
     hop_ms: float = 1.0,
 ) -> ChainResult:
-    """Trial ``seed`` of ``task`` with the person on ``interface``; stops at the detector's verdict."""
+    """Trial ``seed`` of ``task`` with the person on ``interface``;
+    stops at the detector's verdict."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}")
     wall = time.monotonic()

@@ -19,8 +19,9 @@ no arm joint ever left its position limits (RobotState at 100 Hz).
 On a shared, overloaded host a process can be starved for a second or more; the operator's data
 then arrive in a burst and the robot cuts a corner that no sensor or network made it cut. A trial
 during which the ingest published more than HOST_STALL_MS late (from its first sample: a starved
-calibration spoils a trial as much), or no RobotState came for that long while the task ran, is repeated (at most HOST_STALL_RETRIES times; the JSON counts the repeats per task and
-interface as ``repeated_for_host_stalls``).
+calibration spoils a trial as much), or no RobotState came for that long while the task ran, is
+repeated (at most HOST_STALL_RETRIES times; the JSON counts the
+repeats per task and interface as ``repeated_for_host_stalls``).
 
 ``--direct`` runs the same operator and robot without the processes and sensors: the operator's
 true pose mapped ideally to the target (``run_direct``), in a few seconds per trial; the gap to
@@ -111,7 +112,8 @@ def closed_loop_trial(
     profile: str = "paper",
     plot_dir: str | None = None,
 ) -> TrialResult:
-    """One closed-loop trial (teleop.bench.task_chain); draws its path when ``plot_dir`` is given."""
+    """One closed-loop trial (teleop.bench.task_chain);
+    draws its path when ``plot_dir`` is given."""
     r = run_closed_loop(task, interface, seed, filter, profile)
     if plot_dir is not None:
         plot_task_trial(
@@ -345,7 +347,8 @@ def plot_task_trial(task: str, seed: int, trace, title: str, path: Path) -> Path
 
 
 def _draw_scene(ax, scene, i: int, j: int) -> None:
-    """The scene's objects projected on axes (i, j): walls and zones as rectangles, points as rings."""
+    """The scene's objects projected on axes (i, j): walls and zones as rectangles,
+    points as rings."""
     from matplotlib.patches import Circle, Rectangle
 
     def box(b, colour, fill):
@@ -380,7 +383,8 @@ def _draw_scene(ax, scene, i: int, j: int) -> None:
 
 # -- through the processes ----------------------------------------------------------------------
 class TaskProbe:
-    """The robot's TaskState and the joint margin of every RobotState of one session (zenoh threads)."""
+    """The robot's TaskState and the joint margin of every RobotState of one session
+    (zenoh threads)."""
 
     #: After the verdict, how long to keep listening (the last RobotStates) [s].
     LINGER_S = 0.3
@@ -416,7 +420,8 @@ class TaskProbe:
     def _on_ingest_stats(self, msg: ServiceStats, _key: str) -> None:
         late_us = msg.timings_us.get("publish_lateness", {}).get("max", 0.0)
         with self._lock:
-            # from the operator's first sample on: a starved calibration or engage spoils the trial too
+            # from the operator's first sample on: a starved
+            # calibration or engage spoils the trial too
             if self._final_at is None:
                 self.stall_ms = max(self.stall_ms, late_us / 1e3)
 

@@ -41,7 +41,8 @@ from teleop.up import (
 )
 
 SHAPES = ("square", "triangle", "circle", "pentagram")
-#: The operator's script per run: calibration (4.5 s), move to start, engage at 6 s, the shape, a hold.
+#: The operator's script per run: calibration (4.5 s), move to start, engage at 6 s, the shape,
+#: a hold.
 RUN_DURATION_S = 24.0
 #: When the bench engages a replayed recording: seconds after its first sample (the virtual
 #: operator's script engages at 6 s, once calibrated and still at the start pose).
@@ -111,7 +112,8 @@ def robot_options(
     orientation: str | None,
     rotation_scale: float | None,
 ) -> tuple[list[str], dict]:
-    """The robot service's options and the RobotParams fields of the same choices (None: its default)."""
+    """The robot service's options and the RobotParams fields of the same choices
+    (None: its default)."""
     args, fields = [], {}
     for flag, field, value in (
         ("--ik", "ik_solver", ik),
@@ -394,7 +396,8 @@ def tracking(
     Console().print(metrics_table(f"Tracking: {label}, worst seed of {seeds} (per figure)", worst))
 
 
-#: Offline runs stop this long after the drawn path ends [s] (the score's window ends with the path).
+#: Offline runs stop this long after the drawn path ends [s]
+#: (the score's window ends with the path).
 OFFLINE_TAIL_S = 1.5
 
 
@@ -435,8 +438,9 @@ HALTS = ("SINGULARITY_HALT", "JOINT_LIMIT")
 def motion_table(
     results: dict[str, TrackingResult], targets: dict[str, TrackingResult] | None = None
 ) -> Table:
-    """Per run: S_RMSE per axis (and the sync's target's, offline), the motion-to-motion delay, and the
-    share of the time since engaging in the halting statuses and in each other one that occurred."""
+    """Per run: S_RMSE per axis (and the sync's target's, offline), the motion-to-motion delay, and
+    the share of the time since engaging in the halting
+    statuses and in each other one that occurred."""
     statuses = sorted({s for r in results.values() for s in r.status_share} - {"OK", *HALTS})
     table = Table(
         title="Per run: S_RMSE [mm], motion-to-motion delay, time per robot status [% since engaging]"

@@ -30,7 +30,8 @@ class VirtualBus:
         )  # (delivery ns, kind, message), FIFO
 
     def send(self, t_ns: int, kind: str, msg) -> None:
-        """``kind``: increment, grip (to the sync), state (robot -> sync) or target (sync -> robot)."""
+        """``kind``: increment, grip (to the sync), state (robot -> sync) or target
+        (sync -> robot)."""
         self._in_flight.append((t_ns + self.hop_ns, kind, msg))
 
     def tick(self, tick: int, t_ns: int):

@@ -1,1 +1,2 @@
-"""``teleop emg``: the grasp detector's tools (train, evaluate, bench, calibrate), its scoring and plots."""
+"""``teleop emg``: the grasp detector's tools (train, evaluate, bench, calibrate),
+its scoring and plots."""

@@ -7,7 +7,8 @@
 - ``recalibrated``: as cross-session, but the first wearing's model is adapted
   (:func:`services.emg.adapt`) to the start of the new wearing's ``7.txt`` up to the end of its
   second squeeze (rest, squeeze, rest, squeeze, as ``teleop emg calibrate`` prompts; at most
-  ``RECALIBRATION_MAX_S``), and tested on the rest of that session (``0.txt`` and ``7.txt`` after it).
+  ``RECALIBRATION_MAX_S``), and tested on the rest of that session (``0.txt``
+  and ``7.txt`` after it).
 
 ``within-session-ceiling`` is a diagnostic, not a protocol: the same test parts as
 ``within-session``, scored by a model fitted on the test part itself. It is an optimistic bound
@@ -64,7 +65,8 @@ Parts = list[tuple[int, int]]
 def decisions(
     model: GraspModel, probabilities: np.ndarray, decision: str | None = None
 ) -> np.ndarray:
-    """Causal decisions of ``model``'s rule (or ``decision``), from reset, over time-ordered probabilities."""
+    """Causal decisions of ``model``'s rule (or ``decision``), from reset,
+    over time-ordered probabilities."""
     return run(make_decision(decision or model.decision, model.decision_period_s), probabilities)
 
 
@@ -221,7 +223,8 @@ def within_session(
     progress: Progress | None = None,
     ceiling: bool = False,
 ) -> BenchResult:
-    """Calibrate on the first ``fraction`` of every file, test on the rest (``ceiling``: fit on the test part)."""
+    """Calibrate on the first ``fraction`` of every file, test on the rest
+    (``ceiling``: fit on the test part)."""
     result = BenchResult(CEILING if ceiling else "within-session", config_name)
     for session in sessions:
         try:
@@ -263,7 +266,8 @@ def cross_session(
     recalibrate: bool = False,
     adapt_l2: float = ADAPT_L2,
 ) -> BenchResult:
-    """Train on each participant's first session, test on the others (``recalibrate``: adapted first)."""
+    """Train on each participant's first session, test on the others
+    (``recalibrate``: adapted first)."""
     result = BenchResult("recalibrated" if recalibrate else "cross-session", config_name)
     by_participant: dict[str, list[Session]] = defaultdict(list)
     for session in sessions:

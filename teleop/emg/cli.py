@@ -78,7 +78,8 @@ def _progress() -> Progress:
 
 def _load_sessions(folders: list[Path], skipped: list[dict] | None = None):
     """Load session folders; one that is not usable fails the command, or with ``skipped`` is
-    listed there with its reason. Malformed lines are logged (WARNING, once per file) and skipped."""
+    listed there with its reason. Malformed lines are logged
+    (WARNING, once per file) and skipped."""
     from common.myo_readings import NotASessionError, load_session
 
     sessions = []
@@ -249,7 +250,8 @@ def evaluate(
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
     plot: PlotOpt = None,
 ) -> None:
-    """Score a saved model on whole session folders (scoring as in the bench: aligned, and by the prompts)."""
+    """Score a saved model on whole session folders
+    (scoring as in the bench: aligned, and by the prompts)."""
     from services.emg import ModelError, StreamSpec, load
     from teleop.emg.bench import evaluate as score
     from teleop.emg.bench import summarise
@@ -475,7 +477,8 @@ def calibrate(
         ),
     ] = None,
 ) -> None:
-    """Record from the EMG stream while prompting relax/squeeze, train (or adapt a model), hand it to the emg service."""
+    """Record from the EMG stream while prompting relax/squeeze, train (or adapt a model),
+    hand it to the emg service."""
     import numpy as np
 
     from common.bus import Bus

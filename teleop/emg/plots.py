@@ -1,4 +1,5 @@
-"""Pictures of grasp recognition (matplotlib, headless): per-session scores, and one session over time.
+"""Pictures of grasp recognition (matplotlib, headless): per-session scores,
+and one session over time.
 
 The timeline shows what the numbers cannot: the prompt (label), the muscle (8-channel mean |x|),
 the detector's P(contraction) and decision, and which scored windows it got wrong, so a late
@@ -26,8 +27,8 @@ P10_GOALS = {"within-session": 0.96, "cross-session": 0.90, "recalibrated": 0.95
 
 
 def plot_scores(results: list[BenchResult], path: Path) -> Path:
-    """Per protocol, every tested session's balanced accuracy (aligned scoring), sorted, one line per
-    detector and split (evaluation solid, development dashed)."""
+    """Per protocol, every tested session's balanced accuracy (aligned scoring), sorted, one line
+    per detector and split (evaluation solid, development dashed)."""
     protocols = list(dict.fromkeys(r.protocol for r in results))
     fig, axes = plt.subplots(1, len(protocols), figsize=(6.5 * len(protocols), 4.2), squeeze=False)
     for ax, protocol in zip(axes[0], protocols):

@@ -266,7 +266,8 @@ def _levels(segments: list[Segment]) -> tuple[list[np.ndarray], float, float]:
 
 
 def session_levels(segments: list[Segment]) -> tuple[list[np.ndarray], float]:
-    """Each segment's muscle level and the session's midpoint between its rest and squeeze levels."""
+    """Each segment's muscle level and the session's
+    midpoint between its rest and squeeze levels."""
     levels, rest_level, fist_level = _levels(segments)
     return levels, 0.5 * (rest_level + fist_level)
 
@@ -304,7 +305,8 @@ def onsets(
     midpoint: float,
     sample_rate_hz: float,
 ) -> list[Onset]:
-    """Onset latency of every rest-to-fist change of ``labels`` (``closed``: per-window decisions)."""
+    """Onset latency of every rest-to-fist change of ``labels``
+    (``closed``: per-window decisions)."""
     closed_at = window_ends(len(labels), config)[np.asarray(closed, dtype=bool)]
     out = []
     for change, block_end in zip(labels.rises, labels.rise_ends):

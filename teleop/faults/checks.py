@@ -103,7 +103,8 @@ def offset_at_rest_m(
     window_s: float = REST_WINDOW_S,
 ) -> np.ndarray:
     """Mean T_R − T_H [m] over the robot states that derive from the operator's samples of the
-    ``window_s`` before ``at_ns`` [operator time], displacements since the engage at ``engage_ns``."""
+    ``window_s`` before ``at_ns`` [operator time],
+    displacements since the engage at ``engage_ns``."""
     span, error = source_aligned(truth_t_ns, truth_p, robot, engage_ns)
     rest = (span.source_ns >= at_ns - int(window_s * 1e9)) & (span.source_ns <= at_ns)
     if not rest.any():

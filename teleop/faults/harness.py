@@ -1,4 +1,5 @@
-"""One running stack for the fault scenarios: the real processes, the probe and the operator's clock.
+"""One running stack for the fault scenarios: the real processes,
+the probe and the operator's clock.
 
 Every service runs with ``TELEOP_IMPAIR=control=1`` (no impairment until a scenario asks for
 one), the virtual operator with the ``ideal`` sensor profile (so every offset measured comes from
@@ -27,7 +28,8 @@ log = logging.getLogger("faults")
 WATCH_PERIOD_S = 0.05
 #: The operator's path is this long; the stack is stopped when the scenarios are done [s].
 PATH_DURATION_S = 400.0
-#: The robot's engage after the operator's ENGAGE at 6.0 s of its script (start-up of the stream) [s].
+#: The robot's engage after the operator's ENGAGE at 6.0 s of its script
+#: (start-up of the stream) [s].
 ENGAGE_TIMEOUT_S = 60.0
 #: A clutch command the robot has not acted on after this is sent again [s].
 CLUTCH_RETRY_S = 1.0
@@ -53,7 +55,8 @@ class FaultHarness:
         self.opts = StackOptions(
             session=session,
             path=path.write_csv(log_dir / "fault_path.csv", PATH_DURATION_S),
-            # the ideal world's shoulder is fixed: no shoulder prior, the bench scores fault handling
+            # the ideal world's shoulder is fixed: no shoulder prior,
+            # the bench scores fault handling
             profile="ideal",
             filter=filter_name,
             shoulder_rise_m_per_deg=0.0,
@@ -236,7 +239,8 @@ class FaultHarness:
 
     def _engage_source_ns(self, engaged_ns: int, timeout_s: float = 2.0) -> int:
         """Source time of the first engaged robot state since ``engaged_ns`` that derives from an
-        operator sample (the first ticks after an engage may carry none: source 0); 0 if none comes."""
+        operator sample (the first ticks after an engage may carry none: source 0);
+        0 if none comes."""
         deadline = time.monotonic() + timeout_s
         while True:
             robot = self.probe.robot(since_ns=engaged_ns)

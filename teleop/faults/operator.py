@@ -27,7 +27,8 @@ _CORNERS = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 
 @dataclass(frozen=True)
 class FaultPath:
-    """Moves of ``side_m`` in ``move_s`` separated by holds of ``hold_s``; first move after ``lead_s``."""
+    """Moves of ``side_m`` in ``move_s`` separated by holds of ``hold_s``;
+    first move after ``lead_s``."""
 
     side_m: float = 0.08
     move_s: float = 1.2

@@ -117,7 +117,8 @@ class FaultProbe:
 
     def _on_state(self, m: RobotState, _k: str) -> None:
         with self._lock:
-            # Kept in measured-time order (arrivals are, almost always) for the bisection in robot().
+            # Kept in measured-time order (arrivals are, almost always)
+            # for the bisection in robot().
             row = (
                 m.measured_ts_ns,
                 m.ee_position_m,
@@ -241,7 +242,8 @@ class FaultProbe:
         )
 
     def newest_robot_source_ns(self) -> int:
-        """Source time of the newest operator sample an engaged robot state derives from (0: none)."""
+        """Source time of the newest operator sample an engaged robot state derives from
+        (0: none)."""
         with self._lock:
             return max((r[5] for r in self._robot[-50:] if r[3]), default=0)
 

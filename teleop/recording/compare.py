@@ -1,4 +1,5 @@
-"""Replay a recording into a fresh sync + robot (or robot alone) and compare the robot's path with the recorded one."""
+"""Replay a recording into a fresh sync + robot (or robot alone)
+and compare the robot's path with the recorded one."""
 
 from __future__ import annotations
 
@@ -239,7 +240,8 @@ class ReplayCheck:
             else sync_takes(m.data for m in read_recording(path, include=["robot/target"]))
         )
         #: of missing increments, the ones the recorded sync took (the others it lost too: a replay
-        #: without them is faithful). A missing 1 kHz target only holds the previous one a tick longer.
+        #: without them is faithful). A missing 1 kHz target
+        #: only holds the previous one a tick longer.
         self.missing_taken = len(set(self._recorded_takes) - self.sources)
         self.keys = SessionKeys(to_session or recorded_session)
         self.replayed: list[RobotState] = []

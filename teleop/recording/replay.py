@@ -1,4 +1,5 @@
-"""Put a recording's messages on the bus again with their original timing (retimed, or into another session)."""
+"""Put a recording's messages on the bus again with their original timing
+(retimed, or into another session)."""
 
 from __future__ import annotations
 
