@@ -15,7 +15,8 @@ BACKENDS = ("mujoco", "franka")
 
 @contextlib.contextmanager
 def robot_backend_args(backend: str, log_dir: Path):
-    """The robot service's ``--backend`` options; for franka, with a simulated FR3 serving meanwhile."""
+    """The robot service's ``--backend`` options; for franka,
+    with a simulated FR3 serving meanwhile."""
     if backend == "mujoco":
         yield []
         return

@@ -269,7 +269,8 @@ def test_only_listed_users_may_read_raw_emg(sessions):
 
 def test_only_ingest_may_publish_sensor_data(sessions):
     emg = Inbox(sessions("emg"), "emg").watch(KEYS.emg_raw, EmgFrame)
-    # The recorder reads the whole session; the emg service reads no commands, so it sees the marker.
+    # The recorder reads the whole session; the emg service reads no commands,
+    # so it sees the marker.
     witness = (
         Inbox(sessions("recorder"), "recorder")
         .watch(KEYS.emg_raw, EmgFrame)

@@ -51,7 +51,8 @@ def _imports(path: Path) -> list[tuple[str, list[str]]]:
 
 
 def _unit(module: str) -> str | None:
-    """The top-level unit a first-party module belongs to (``services.X`` per service), else None."""
+    """The top-level unit a first-party module belongs to (``services.X`` per service),
+    else None."""
     parts = module.split(".")
     if parts[0] not in FIRST_PARTY:
         return None

@@ -57,7 +57,8 @@ def test_a_loop_run_is_summarised_from_its_per_second_reports():
         _loop_second(1001.0, calm, 0, 3000),
     ]
     summary = summarise_loop(reports)  # the first report is the baseline: two intervals after it
-    # p99 of the 2000 periods after it: 30 of them above 10 µs (20 at 400, 10 at 30), so the 1980th is 30 µs
+    # p99 of the 2000 periods after it: 30 of them above 10 µs (20 at 400, 10 at 30),
+    # so the 1980th is 30 µs
     assert 30.0 <= summary.pop("jitter_p99_us") <= 30.0 * HISTOGRAM_BIN_RATIO
     assert summary == {
         "rate_hz": 1000.5,
@@ -115,7 +116,8 @@ def test_a_bad_second_is_the_hosts_when_a_bare_loop_had_one_overlapping_it():
         (t * s, _loop_second(1000.0, [j] * 1000, o, 1000 * t))
         for t, j, o in ((1, 20.0, 2), (2, 900.0, 3), (3, 600.0, 1))
     ]
-    # the bare loops' seconds end 0.4 s later: CPU 0's bad one, (0.4, 1.4] s, overlaps our second (1, 2] s
+    # the bare loops' seconds end 0.4 s later: CPU 0's bad one, (0.4, 1.4] s, overlaps our second
+    # (1, 2] s
     cpu0 = [
         (t * s + 4 * s // 10, _loop_second(1000.0, [j] * 1000, o, 1000 * t))
         for t, j, o in ((1, 700.0, 1), (2, 10.0, 0))
@@ -281,7 +283,8 @@ def test_only_the_reports_of_seconds_while_the_operator_streamed_count():
         ServiceStats(session="t", seq=i, source_ts_ns=t, publish_ts_ns=t, service="robot")
         for i, t in enumerate((10 * s, 11 * s, 12 * s, 13 * s, 14 * s))
     ]
-    # the operator streamed from 10.5 s to 13.5 s: the seconds ending at 12 and 13 s lie wholly within
+    # the operator streamed from 10.5 s to 13.5 s:
+    # the seconds ending at 12 and 13 s lie wholly within
     assert [
         r.publish_ts_ns for r in reports_within(reports, (10 * s + s // 2, 13 * s + s // 2))
     ] == [12 * s, 13 * s]
@@ -291,7 +294,8 @@ def test_only_the_reports_of_seconds_while_the_operator_streamed_count():
 
 
 def _probe_and_publishers(zsession, session: str, *key_names: str):
-    """A LatencyProbe of ``session`` over a real router, and a publisher on each of its keys named."""
+    """A LatencyProbe of ``session`` over a real router,
+    and a publisher on each of its keys named."""
     import time
 
     from common.bus import Bus
@@ -317,7 +321,8 @@ def _hop_ms(probe, hop: str, count: int) -> list[float]:
 
 
 def test_emg_to_robot_pairs_each_real_flip_with_the_first_target_carrying_it(zsession):
-    """Over a real router: the first decision (relaxed, as the targets were all along) is no flip."""
+    """Over a real router: the first decision
+    (relaxed, as the targets were all along) is no flip."""
     import time
 
     from schemas.messages import GripState, RobotTarget

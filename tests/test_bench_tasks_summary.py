@@ -1,4 +1,5 @@
-"""``teleop bench tasks``' Table II: mean ± sd over successes, failures by kind, both filters, --from-trials."""
+"""``teleop bench tasks``' Table II: mean ± sd over successes, failures by kind,
+both filters, --from-trials."""
 
 from __future__ import annotations
 

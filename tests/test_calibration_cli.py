@@ -1,4 +1,5 @@
-"""`teleop calibrate` on the live bus with the virtual operator doing the poses, and the calibration bench."""
+"""`teleop calibrate` on the live bus with the virtual operator doing the poses,
+and the calibration bench."""
 
 from __future__ import annotations
 

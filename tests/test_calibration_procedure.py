@@ -30,7 +30,8 @@ class Clock:
 
 
 def run_device(device: VirtualOperator, clock: Clock, seconds: float, on_sample) -> None:
-    """Advance simulated time in 10 ms steps, handing every delivered IMU sample to ``on_sample``."""
+    """Advance simulated time in 10 ms steps, handing
+    every delivered IMU sample to ``on_sample``."""
     device.connect()
     end = device.t0_ns + int(seconds * 1e9)
     while clock.t_ns < end:
@@ -117,7 +118,8 @@ def test_calibration_file_round_trip_in_the_config_folder(tmp_path, monkeypatch,
 
 
 def wrist_errors(pipeline: KinematicsPipeline, seed: int) -> np.ndarray:
-    """Wrist position error [m] of the pipeline tracing the square, from engage to the path's end."""
+    """Wrist position error [m] of the pipeline tracing the square,
+    from engage to the path's end."""
     clock = Clock()
     script = make_script(ARM, "square")
     device = VirtualOperator(script, "worn", seed, clock=clock)

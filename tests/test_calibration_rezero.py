@@ -1,5 +1,5 @@
-"""Re-zero: the pipeline removes heading drift in the reference pose and restarts the increment chain;
-over the bus, `teleop rezero` drives the kinematics service and reports what was removed."""
+"""Re-zero: the pipeline removes heading drift in the reference pose and restarts the increment
+chain; over the bus, `teleop rezero` drives the kinematics service and reports what was removed."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Log-spaced timing histograms: percentiles read from them, added up over reports, sent as messages."""
+"""Log-spaced timing histograms: percentiles read from them, added up over reports,
+sent as messages."""
 
 import numpy as np
 

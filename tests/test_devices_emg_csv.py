@@ -1,4 +1,5 @@
-"""Recorded EMG (myo-readings layout) as a source, alone or with the quaternion replay; ingest wiring."""
+"""Recorded EMG (myo-readings layout) as a source, alone or with the quaternion replay;
+ingest wiring."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Lab Streaming Layer on loopback: real pylsl outlets and inlets, our inlet device and outlet command."""
+"""Lab Streaming Layer on loopback: real pylsl outlets and inlets,
+our inlet device and outlet command."""
 
 from __future__ import annotations
 
@@ -93,7 +94,8 @@ def test_inlet_needs_both_band_streams_with_the_right_layout():
 
 
 def test_outlet_command_offers_the_bus_streams_to_lsl(router_endpoint):
-    """Bus -> teleop lsl-outlet -> LSL -> our inlet device: values and timestamps survive the trip."""
+    """Bus -> teleop lsl-outlet -> LSL -> our inlet device:
+    values and timestamps survive the trip."""
     prefix, session = unique_prefix(), "lsl_outlet_test"
     keys = SessionKeys(session)
     with ServiceContext(

@@ -1,5 +1,6 @@
-"""Myo protocol vectors (derived from the public protocol with struct) and the BLE device's connection
-handling against a fake radio (the only test double: everything above the radio is the real device)."""
+"""Myo protocol vectors (derived from the public protocol with struct) and the BLE device's
+connection handling against a fake radio
+(the only test double: everything above the radio is the real device)."""
 
 from __future__ import annotations
 
@@ -44,7 +45,8 @@ def test_command_bytes():
 
 
 def test_imu_literal_vector():
-    # w = 16384 (1.0), accel z = 2048 (1 g), gyro x = 16 (1 deg/s), gyro y = -16: little-endian int16.
+    # w = 16384 (1.0), accel z = 2048 (1 g), gyro x = 16 (1 deg/s), gyro y = -16:
+    # little-endian int16.
     payload = bytes.fromhex("00400000000000000000000000081000f0ff0000")
     imu = proto.decode_imu(payload)
     np.testing.assert_array_equal(imu.quaternion, [1.0, 0.0, 0.0, 0.0])
@@ -332,7 +334,8 @@ def test_bleak_api_used_by_the_transport_exists():
 
 
 def test_real_bleak_without_a_radio_fails_with_the_stack_error():
-    """The real transport, here without a usable Bluetooth adapter: a clear ConnectionError, no hang."""
+    """The real transport, here without a usable Bluetooth adapter: a clear ConnectionError,
+    no hang."""
     device = MyoDevice(
         UPPER, FOREARM, connect_timeout_s=1.0, backoff_initial_s=0.1, backoff_max_s=0.2
     )
@@ -341,7 +344,8 @@ def test_real_bleak_without_a_radio_fails_with_the_stack_error():
 
 
 def test_bluez_connection_interval_defaults_are_set_where_permitted(tmp_path):
-    """The kernel's defaults for new LE connections (debugfs, units of 1.25 ms): written max first."""
+    """The kernel's defaults for new LE connections (debugfs, units of 1.25 ms):
+    written max first."""
     from services.ingest.devices.ble import bluez_interval_settings
 
     adapter = tmp_path / "hci0"

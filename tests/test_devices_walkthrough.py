@@ -114,7 +114,8 @@ def test_first_day_walkthrough_against_the_simulated_bands(tmp_path):
                 assert (
                     "forearm band E0:6A:11:00:00:02: connected, streaming IMU and raw EMG" in ingest
                 )
-        # the calibration's ingest, stopped while the bands were connected, left them in normal sleep
+        # the calibration's ingest, stopped while the bands were connected,
+        # left them in normal sleep
         assert (logs / "job4.log").read_text().count("back to normal sleep") == 2
     finally:
         for proc in jobs:
@@ -128,7 +129,8 @@ def test_first_day_walkthrough_against_the_simulated_bands(tmp_path):
 
 @pytest.mark.integration
 def test_calibrate_reports_bands_worn_swapped(tmp_path):
-    """The band assigned to the upper arm sits on the forearm: the elbow bend at calibration says so."""
+    """The band assigned to the upper arm sits on the forearm:
+    the elbow bend at calibration says so."""
     from teleop.stack import ServiceSpec, Stack
 
     radio = f"tcp/127.0.0.1:{free_tcp_port()}"

@@ -14,7 +14,8 @@ LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)[^)]*\)")
 
 
 def relative_links(text: str) -> list[str]:
-    """The link targets of a Markdown text that name a path (no URL, no bare #anchor), anchors cut."""
+    """The link targets of a Markdown text that name a path (no URL, no bare #anchor),
+    anchors cut."""
     targets = (t.split("#", 1)[0] for t in LINK.findall(text))
     return [t for t in targets if t and not re.match(r"[a-z][a-z0-9+.-]*:", t)]
 

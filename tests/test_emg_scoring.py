@@ -76,8 +76,9 @@ def test_onset_latency_and_rates():
         and never.missed_onsets == 1
         and never.onset_latency_ms is None
     )
-    # Errors split by window start: fist windows starting 0.5-1.5 s after the change (starts 700..890)
-    # against the rest windows (starts 0..500) and the later fist windows (starts 900..1100).
+    # Errors split by window start: fist windows starting 0.5-1.5 s after the change (starts
+    # 700..890) against the rest windows (starts
+    # 0..500) and the later fist windows (starts 900..1100).
     assert score.reaction_error_rate == 0.0 and score.steady_error_rate == 0.0
     assert never.reaction_error_rate == 1.0 and never.steady_error_rate == pytest.approx(
         21 / (51 + 21)
@@ -100,7 +101,8 @@ def test_hysteresis_removes_chatter_but_follows_clear_changes():
 
 def blocks_segment(muscle_lag_s=1.0, weak_block=None, blocks=5, rate=200.0, seed=1):
     """Prompts rest/fist every 5 s (``blocks`` of them, from rest), the muscle following each change
-    ``muscle_lag_s`` late; in prompt block ``weak_block`` (a fist block) the person does not squeeze."""
+    ``muscle_lag_s`` late; in prompt block ``weak_block``
+    (a fist block) the person does not squeeze."""
     rng = np.random.default_rng(seed)
     block = int(5 * rate)
     grip = np.repeat(np.arange(blocks) % 2 == 1, block)
@@ -132,7 +134,8 @@ def test_aligned_labels_follow_the_muscle_and_drop_blocks_without_a_change():
     starts = np.arange(len(targets)) * CFG.hop
     first_fist = starts[targets == FIST][0]
     assert changes[0] + 50 <= first_fist < changes[0] + 60
-    # Against the muscle, a detector that follows it exactly is right; against the prompts it is not.
+    # Against the muscle, a detector that follows it exactly is right;
+    # against the prompts it is not.
     ends = starts + CFG.window - 1
     follows = muscle[ends - 20]
     aligned = score_session("s", [seg], [follows], CFG, [labels])

@@ -4,7 +4,8 @@
 - sync opens the clutch when the robot it drives is lost or replaced;
 - emg drops frames that are not newer than the newest (replayed, reordered, duplicated);
 - the impairment of running processes can be changed (``control=1``), also per key;
-- the fault bench's measurements (speed per robot process, offset at rest, the paper filter offline).
+- the fault bench's measurements
+  (speed per robot process, offset at rest, the paper filter offline).
 """
 
 from __future__ import annotations

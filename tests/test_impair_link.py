@@ -186,7 +186,8 @@ def test_bus_impairs_matching_publishers_only(router_endpoint, zsession):
             lambda m, k: got[k].append(m.seq) if m.seq != probe_seq or not started else None,
         )
         tx = Bus(other, "tx", impairment=Impairment.parse("loss=0.3,dup=0.1,seed=3"))
-        # Subscriptions in place: probes from an unimpaired bus on the same session arrive on both keys.
+        # Subscriptions in place: probes from an unimpaired
+        # bus on the same session arrive on both keys.
         probe = Bus(other, "probe")
         probes = [probe.publisher(KEYS.imu_upper), probe.publisher(KEYS.stats("tx"))]
         deadline = time.monotonic() + 10

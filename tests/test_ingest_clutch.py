@@ -1,4 +1,5 @@
-"""The double-squeeze clutch: what it takes for a gesture, what it refuses, on real recordings too."""
+"""The double-squeeze clutch: what it takes for a gesture, what it refuses,
+on real recordings too."""
 
 from __future__ import annotations
 

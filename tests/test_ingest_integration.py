@@ -93,8 +93,9 @@ def test_kinematics_publishes_increments_from_replayed_quaternions(tmp_path):
     incs, _, _ = run_ingest_and_kinematics(
         tmp_path, "it_ingest_csv", ["--source", "csv", "--imu", str(csv)], module=None
     )
-    # every row after the 1 s calibration; the newest forearm sample may still wait for the upper-arm
-    # sample that would bracket it (its instant is estimated from arrival stamps) when the file ends
+    # every row after the 1 s calibration; the newest forearm sample may still wait for the
+    # upper-arm sample that would bracket it
+    # (its instant is estimated from arrival stamps) when the file ends
     assert len(t) - 51 <= len(incs) <= len(t) - 50
     np.testing.assert_allclose(incs[-1].wrist_position_m, target, atol=1e-6)
     total = np.sum([i.delta_p_m for i in incs], axis=0)

@@ -1,4 +1,5 @@
-"""Paper eq. (1)-(4) as the kinematics service computes them, against scipy and hand-worked cases."""
+"""Paper eq. (1)-(4) as the kinematics service computes them,
+against scipy and hand-worked cases."""
 
 import numpy as np
 import pytest
@@ -71,7 +72,8 @@ def test_eq3_eq4_increments_hand_worked():
 
 
 def test_increments_compose_back_to_the_pose():
-    """Σ Δp = p(end) - p(start) and Π ΔQ ⊗ Q(start) = Q(end), whatever the path (eq. 16-17 inverse)."""
+    """Σ Δp = p(end) - p(start) and Π ΔQ ⊗ Q(start) = Q(end), whatever the path
+    (eq. 16-17 inverse)."""
     rng = np.random.default_rng(3)
     tracker = IncrementTracker()
     rotations = Rotation.random(30, random_state=4)

@@ -1,4 +1,5 @@
-"""`teleop estop / reset / engage / disengage / release` against real robot and sync services over a real router."""
+"""`teleop estop / reset / engage / disengage / release`
+against real robot and sync services over a real router."""
 
 import subprocess
 import sys

@@ -1,4 +1,5 @@
-"""Every service's parameter model: defaults, files, errors, flags over files, and `teleop params`."""
+"""Every service's parameter model: defaults, files, errors, flags over files,
+and `teleop params`."""
 
 import json
 

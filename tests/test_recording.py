@@ -154,7 +154,8 @@ def test_a_truncated_recording_is_a_clear_error(tmp_path, zsession):
 
 
 def _write(path, messages):
-    """An MCAP file of (key, model) pairs, as `teleop record` writes them (log time = publish time)."""
+    """An MCAP file of (key, model) pairs, as `teleop record` writes them
+    (log time = publish time)."""
     from mcap.writer import Writer
 
     with open(path, "wb") as f:

@@ -125,7 +125,8 @@ def peak_speed_m_s(mcap: Path) -> float:
 def _replay_into_fresh(
     mcap: Path, services: list[ServiceSpec], replay_args: list[str], max_deviation_mm: float = 1.0
 ) -> str:
-    """Start ``services`` in session ``again``, replay the recording into it with --compare; the report."""
+    """Start ``services`` in session ``again``, replay the recording into it with --compare;
+    the report."""
     with Stack("again", log_dir=mcap.parent / "logs-again") as stack:
         flags = ["-m", "client", "-e", stack.endpoint, "--no-multicast-scouting"]
         stack.wait_alive([stack.start(spec) for spec in services])
@@ -192,11 +193,11 @@ def test_replayed_increments_drive_a_fresh_sync_and_robot_along_the_recorded_pat
     live_recording,
 ):
     # The sync's target depends on when each increment arrives (it carries the newest estimate
-    # forward until the next comes), so its replay is held to 2.5 mm, not the robot's 1 mm: 0.07-0.14
-    # mm max on a quiet host and beside normal-priority CPU hogs (five runs, 2026-12-14); 1.0-1.5 mm
-    # in 3 of 14 runs beside other processes' real-time loops (the session before); a replay that
-    # loses or misplaces increments is off by tens of mm. A loaded host's late takes are allowed
-    # for as measured (the module doc).
+    # forward until the next comes), so its replay is held to 2.5 mm, not the robot's 1 mm:
+    # 0.07-0.14 mm max on a quiet host and beside normal-priority CPU hogs (five runs, 2026-12-14);
+    # 1.0-1.5 mm in 3 of 14 runs beside other processes' real-time loops (the session before); a
+    # replay that loses or misplaces increments is off by tens of mm. A loaded host's late takes are
+    # allowed for as measured (the module doc).
     report = _replay_into_fresh(
         live_recording,
         [

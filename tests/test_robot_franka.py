@@ -1,4 +1,5 @@
-"""The robot service's franka backend against franky-sim: real processes, the real libfranka protocol.
+"""The robot service's franka backend against franky-sim: real processes,
+the real libfranka protocol.
 
 One simulated FR3 (sim/franky_server.py, on a free loopback address, with a Cartesian reflex floor
 at z = REFLEX_Z_M) and one robot service (``--backend franka``) over a real router serve every test
@@ -39,7 +40,8 @@ REFLEX_Z_M = 0.15
 
 
 class Driver:
-    """Publishes targets at 1 kHz (a function of time, or a fixed pose) and records the robot's states."""
+    """Publishes targets at 1 kHz (a function of time, or a fixed pose)
+    and records the robot's states."""
 
     def __init__(self, stack: Stack):
         self.keys = SessionKeys(SESSION)
@@ -80,7 +82,8 @@ class Driver:
             return [s for s in self.states if s.measured_ts_ns >= t_ns]
 
     def follow(self, path, engaged: bool = True) -> None:
-        """Targets from now on: ``path(t)`` [m, base frame], t [s] from this call; None: stop sending."""
+        """Targets from now on: ``path(t)`` [m, base frame], t [s] from this call; None:
+        stop sending."""
         self._t0 = time.monotonic()
         self.engaged = engaged
         self._path = path
@@ -88,8 +91,8 @@ class Driver:
     def command(
         self, kind: CommandKind, until=None, timeout_s: float = 5.0, what: str = ""
     ) -> None:
-        """Send ``kind``; with ``until``, again every 0.1 s until it holds, as ``teleop estop`` does (a
-        command is a sample like any other: one can be lost)."""
+        """Send ``kind``; with ``until``, again every 0.1 s until it holds, as ``teleop estop`` does
+        (a command is a sample like any other: one can be lost)."""
         deadline = time.monotonic() + timeout_s
         while True:
             self._commands.put(
@@ -109,7 +112,8 @@ class Driver:
                 )
 
     def engage_here(self) -> np.ndarray:
-        """A fresh engagement where the TCP is (as the sync latches one): disengaged targets, then engaged."""
+        """A fresh engagement where the TCP is (as the sync latches one): disengaged targets,
+        then engaged."""
         here = self.tcp()
         self.follow(lambda t: here, engaged=False)
         time.sleep(0.1)

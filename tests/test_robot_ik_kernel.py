@@ -95,8 +95,9 @@ def test_the_rotation_log_is_pinocchios_near_zero_and_pi_too(angle):
 
 
 def test_a_free_step_is_the_damped_least_squares_step_with_the_posture_in_the_null_space(arm):
-    """Far from every limit (and small enough for the joint acceleration limit from rest), the step is exactly V diag(σ / (σ² + λ²)) Uᵀ·task plus the null-space pull
-    (from LAPACK's SVD), and the kinematics left behind are those of the new command."""
+    """Far from every limit (and small enough for the joint acceleration limit from rest), the step
+    is exactly V diag(σ / (σ² + λ²)) Uᵀ·task plus the null-space pull (from LAPACK's SVD),
+    and the kinematics left behind are those of the new command."""
     params = RobotParams()
     ik = DlsIk(arm, params)
     q = panda.HOME_Q + 0.05

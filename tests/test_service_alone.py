@@ -20,7 +20,8 @@ TELEOP = str(Path(sys.executable).with_name("teleop"))
 
 
 def write_recording(path: Path) -> np.ndarray:
-    """An MCAP file like `teleop record` writes: 4 s of both bands at 50 Hz, wrist moving 8 cm in y."""
+    """An MCAP file like `teleop record` writes: 4 s of both bands at 50 Hz,
+    wrist moving 8 cm in y."""
     arm = ArmModel()
     t = np.arange(0.0, 4.0, 0.02)
     s = np.clip((t - 1.5) / 1.5, 0, 1)[:, None]
@@ -84,7 +85,8 @@ def test_kinematics_alone_on_a_replayed_recording(router_endpoint, zsession, tmp
         kin.terminate()
         assert kin.wait(timeout=15) == 0
     assert len(incs) > 100
-    # Calibrated away the unknown yaw offsets: the last increment's absolute wrist is the recorded one.
+    # Calibrated away the unknown yaw offsets: the last
+    # increment's absolute wrist is the recorded one.
     np.testing.assert_allclose(incs[-1].wrist_position_m, wrist[-1], atol=1e-3)
     total = np.sum([i.delta_p_m for i in incs], axis=0)
     np.testing.assert_allclose(

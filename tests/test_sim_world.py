@@ -50,7 +50,8 @@ def test_ideal_body_is_the_estimators_arm_and_realistic_is_not():
     )
     realistic = Body(make_script(person, "square"), profile, rng)
     pose = realistic.pose(t)
-    # The shoulder rises with the upper arm's elevation (it has left the reference pose), at this person's rate.
+    # The shoulder rises with the upper arm's elevation (it has left the reference pose),
+    # at this person's rate.
     elevation = np.array([elevation_deg(q) for q in pose.q_upper])
     moved = np.abs(elevation - 90.0) > 10
     np.testing.assert_allclose(

@@ -1,4 +1,5 @@
-"""`teleop status`: the board's report from messages, and the command against a real router and service."""
+"""`teleop status`: the board's report from messages,
+and the command against a real router and service."""
 
 import json
 import subprocess

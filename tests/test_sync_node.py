@@ -67,7 +67,8 @@ def test_sync_process_turns_increments_into_targets(
         bus.subscribe(keys.robot_target, RobotTarget, on_target)
         bus.subscribe(keys.stats("sync"), ServiceStats, lambda m, _k: stats.append(m))
         # block: the test counts every increment at the sync, so its own sends must not be dropped
-        # when a loaded host leaves zenoh's queue full (CongestionControl.DROP, the services' choice)
+        # when a loaded host leaves zenoh's queue full
+        # (CongestionControl.DROP, the services' choice)
         state_pub, cmd_pub, inc_pub = (
             bus.publisher(k, block=True)
             for k in (keys.robot_state, keys.command, keys.arm_increment)

@@ -1,4 +1,5 @@
-"""The scripted operator's task plans and the virtual haptic device (no simulation, no processes)."""
+"""The scripted operator's task plans and the virtual haptic device
+(no simulation, no processes)."""
 
 from __future__ import annotations
 

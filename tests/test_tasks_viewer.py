@@ -1,4 +1,5 @@
-"""The viewer draws a task: the scene named by the TaskState, the cube where it says, the verdict."""
+"""The viewer draws a task: the scene named by the TaskState, the cube where it says,
+the verdict."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Tracking metrics (paper eq. 18-19) and the alignment of T_H and T_R, against hand-worked values."""
+"""Tracking metrics (paper eq. 18-19) and the alignment of T_H and T_R,
+against hand-worked values."""
 
 import numpy as np
 import pytest
@@ -24,7 +25,8 @@ def test_align_references_both_paths_at_the_engage_and_scores_at_robot_instants(
     # Robot samples every 20 ms, the first two before the engage; engaged from sample 2 (t = 40 ms).
     robot_t = T0 + np.arange(0, 40) * 20 * MS + 5 * MS  # not on the truth grid: interpolated
     engaged = np.arange(40) >= 2
-    # The TCP starts at 0.3 (any start: only displacements count) and follows 10 ms late, at scale 2.
+    # The TCP starts at 0.3 (any start: only displacements count) and follows 10 ms late,
+    # at scale 2.
     t_s = (robot_t - T0) / 1e9
     robot_p = np.column_stack(
         [np.full(40, 0.4), 0.3 + 2 * np.maximum(t_s - 0.045 - 0.010, 0.0), np.zeros(40)]
@@ -32,8 +34,8 @@ def test_align_references_both_paths_at_the_engage_and_scores_at_robot_instants(
     result = align(truth_t, truth_p, robot_t, robot_p, engaged, scale=2.0)
     assert result.t_s[0] == 0.0 and len(result.t_s) == 38
     np.testing.assert_allclose(result.t_s, (robot_t[2:] - robot_t[2]) / 1e9)
-    # T_H = 2 (t − 45 ms) along y; T_R = 2 max(t − 55 ms, 0): the lag costs 2 · 10 ms · 1 m/s = 20 mm.
-    # (Interpolating at epoch nanoseconds in float64 resolves 256 ns: 0.5 µm at 2 m/s.)
+    # T_H = 2 (t − 45 ms) along y; T_R = 2 max(t − 55 ms, 0): the lag costs 2 · 10 ms · 1 m/s =
+    # 20 mm. (Interpolating at epoch nanoseconds in float64 resolves 256 ns: 0.5 µm at 2 m/s.)
     np.testing.assert_allclose(result.human_m[:, 1], 2 * result.t_s, atol=1e-6)
     error = result.error_m
     np.testing.assert_allclose(error[0], 0.0, atol=1e-6)

@@ -22,7 +22,8 @@ from tests.browser import chromium_path, open_page
 
 KEYS = SessionKeys("web")
 TELEOP = str(Path(sys.executable).with_name("teleop"))
-#: Where the 3D view sits in a 1400x900 window with the saved blueprint (left 3/5, below the top bar).
+#: Where the 3D view sits in a 1400x900 window with the saved blueprint
+#: (left 3/5, below the top bar).
 VIEW_3D = (20, 60, 820, 700)
 
 pytestmark = pytest.mark.skipif(
@@ -98,7 +99,8 @@ def test_web_viewer_renders_the_robot(router_endpoint, zsession, tmp_path):
         try:
             png = tmp_path / "web_viewer.png"
             with open_page(web_viewer_url(web_port, grpc_port, host="127.0.0.1")) as page:
-                # The wasm viewer loads, connects and renders on the CPU: look every 5 s, up to 2 min.
+                # The wasm viewer loads, connects and renders on the CPU: look every 5 s,
+                # up to 2 min.
                 for _ in range(24):
                     time.sleep(5)
                     light, mid = view_3d_fractions(page.screenshot(png))

@@ -6,8 +6,9 @@ import pytest
 
 
 def wait_for(condition, timeout_s, what, every=None, poll_s=0.02):
-    """Poll ``condition`` (calling ``every`` meanwhile) until true; fail naming ``what`` after timeout_s
-    (a callable ``what`` is asked then, so the message can show the state at the timeout)."""
+    """Poll ``condition`` (calling ``every`` meanwhile) until true; fail naming ``what`` after
+    timeout_s (a callable ``what`` is asked then, so
+    the message can show the state at the timeout)."""
     deadline = time.monotonic() + timeout_s
     while not condition():
         if time.monotonic() > deadline:
