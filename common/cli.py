@@ -36,7 +36,8 @@ ImpairOpt = Annotated[
     str | None,
     typer.Option(
         "--impair",
-        help="Network impairment of the sensor and increment paths: loss=P,burst=MS,delay=MS,jitter=MS,dup=P,reorder=P (any subset), e.g. loss=0.05,delay=20.",
+        help="Network impairment of the sensor and increment paths: "
+        "loss=P,burst=MS,delay=MS,jitter=MS,dup=P,reorder=P (any subset), e.g. loss=0.05,delay=20.",
     ),
 ]
 

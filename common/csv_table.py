@@ -39,7 +39,8 @@ def read_time_table(path: Path, header: list[str]) -> np.ndarray:
             continue
         if len(row) != len(header):
             raise CsvFormatError(
-                f"{path}: line {line_no}: expected {len(header)} fields, got {len(row)} (truncated?)"
+                f"{path}: line {line_no}: expected {len(header)} "
+                f"fields, got {len(row)} (truncated?)"
             )
         try:
             values = [float(v) for v in row]
@@ -49,7 +50,8 @@ def read_time_table(path: Path, header: list[str]) -> np.ndarray:
             raise CsvFormatError(f"{path}: line {line_no}: non-finite value")
         if rows and values[0] <= rows[-1][0]:
             raise CsvFormatError(
-                f"{path}: line {line_no}: {header[0]} must increase ({values[0]} after {rows[-1][0]})"
+                f"{path}: line {line_no}: {header[0]} must "
+                f"increase ({values[0]} after {rows[-1][0]})"
             )
         rows.append(values)
     if not rows:

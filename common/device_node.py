@@ -199,7 +199,8 @@ DurationOpt = Annotated[
 WaitForOpt = Annotated[
     str | None,
     typer.Option(
-        help="Comma-separated services to wait for (liveliness) before the script starts, e.g. robot,sync,kinematics,emg."
+        help="Comma-separated services to wait for (liveliness) "
+        "before the script starts, e.g. robot,sync,kinematics,emg."
     ),
 ]
 

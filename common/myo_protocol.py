@@ -203,7 +203,8 @@ def encode_emg(samples) -> bytes:
     counts = np.asarray(samples)
     if counts.shape != (EMG_SAMPLES_PER_NOTIFICATION, EMG_CHANNELS):
         raise ValueError(
-            f"an EMG notification holds {EMG_SAMPLES_PER_NOTIFICATION} x {EMG_CHANNELS} samples, got {counts.shape}"
+            f"an EMG notification holds {EMG_SAMPLES_PER_NOTIFICATION} "
+            f"x {EMG_CHANNELS} samples, got {counts.shape}"
         )
     return _EMG.pack(*np.clip(counts, -128, 127).astype(int).ravel().tolist())
 

@@ -110,7 +110,10 @@ def mujoco_urdf_path() -> Path:
 
     def rewrite(source: str) -> str:
         text = _PACKAGE_MESH.sub(r"\1.stl", source)
-        compiler = f'<mujoco><compiler meshdir="{meshdir}" discardvisual="false" fusestatic="false"/></mujoco>'
+        compiler = (
+            f'<mujoco><compiler meshdir="{meshdir}" '
+            'discardvisual="false" fusestatic="false"/></mujoco>'
+        )
         text, n = re.subn(r"(<robot\b[^>]*>)", rf"\1\n    {compiler}", text, count=1)
         if n != 1:
             raise ValueError(f"{urdf_path()}: no <robot> element")

@@ -131,7 +131,10 @@ def _names(model: type[BaseModel], loc: tuple) -> list[str]:
 def param_help(model: type[BaseModel], field: str) -> str:
     """The help of a flag that sets ``field``: its description and the model's default."""
     info = model.model_fields[field]
-    return f"{info.description} (default {info.default}; {model.__name__}.{field}, also in --params FILE)"
+    return (
+        f"{info.description} (default {info.default}; "
+        f"{model.__name__}.{field}, also in --params FILE)"
+    )
 
 
 class Row(typing.NamedTuple):

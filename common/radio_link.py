@@ -7,16 +7,18 @@ is one BLE central's view: either a scan, or one GATT connection to one band.
 Frames are JSON objects, one per line (UTF-8, ``\\n``-terminated); bytes travel as hex strings.
 Requests carry an ``id`` that the answer repeats.
 
-    central -> radio                                  radio -> central
-    {"op": "scan", "id": 1, "timeout_s": 2}           {"op": "adv", "name", "address", "rssi", "service_uuids"} ...
-                                                      {"op": "ok", "id": 1}
-    {"op": "connect", "id", "address"}                {"op": "ok", "id"} | {"op": "error", "id", "message"}
-    {"op": "read", "id", "char"}                      {"op": "value", "id", "data": "hex"}
-    {"op": "write", "id", "char", "data": "hex"}      {"op": "ok", "id"}
-    {"op": "notify", "id", "char"}                    {"op": "ok", "id"}
-    {"op": "interval", "id", "min_ms", "max_ms"}      {"op": "interval", "id", "interval_ms": granted}
-                                                      {"op": "notification", "char", "data": "hex"}  (any time)
-                                                      {"op": "disconnected", "reason"}               (then EOF)
+    central -> radio                               radio -> central
+    {"op": "scan", "id": 1, "timeout_s": 2}        {"op": "adv", "name", "address", "rssi",
+                                                    "service_uuids"} ...
+                                                   {"op": "ok", "id": 1}
+    {"op": "connect", "id", "address"}             {"op": "ok", "id"} | {"op": "error", "id",
+                                                    "message"}
+    {"op": "read", "id", "char"}                   {"op": "value", "id", "data": "hex"}
+    {"op": "write", "id", "char", "data": "hex"}   {"op": "ok", "id"}
+    {"op": "notify", "id", "char"}                 {"op": "ok", "id"}
+    {"op": "interval", "id", "min_ms", "max_ms"}   {"op": "interval", "id", "interval_ms": granted}
+    (unsolicited, any time)                        {"op": "notification", "char", "data": "hex"}
+    (unsolicited, then EOF)                        {"op": "disconnected", "reason"}
 
 A connection event's notifications are written together, so they arrive together, as over the air.
 """

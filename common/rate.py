@@ -92,7 +92,8 @@ def normal_priority() -> Iterator[None]:
             os.sched_setscheduler(0, policy, param)
         except (PermissionError, OSError) as exc:
             log.warning(
-                "could not restore this thread's real-time priority (%s): it runs at normal priority",
+                "could not restore this thread's real-time "
+                "priority (%s): it runs at normal priority",
                 exc,
             )
 

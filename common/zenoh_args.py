@@ -129,7 +129,8 @@ _PARAMS = [
             typer.Option(
                 "--cfg",
                 metavar="KEY:VALUE",
-                help="Configuration change, VALUE in JSON5 (repeatable), e.g. 'scouting/multicast/enabled:false'.",
+                help="Configuration change, VALUE in JSON5 "
+                "(repeatable), e.g. 'scouting/multicast/enabled:false'.",
                 rich_help_panel="Zenoh session",
             ),
         ],

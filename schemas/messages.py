@@ -165,7 +165,8 @@ class CommandKind(str, Enum):
     RESET = "reset"  # clear a latched e-stop (the robot stays disengaged)
     CALIBRATE = "calibrate"  # operator is in the reference pose: re-estimate band offsets
     REZERO = "rezero"  # remove accumulated yaw drift without moving the robot
-    RELEASE = "release"  # open the gripper now (it holds when grasp decisions stop); the next decision rules
+    # open the gripper now (it holds when grasp decisions stop); the next decision rules
+    RELEASE = "release"
 
 
 class Command(Message):

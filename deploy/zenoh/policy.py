@@ -50,7 +50,9 @@ USERS: dict[str, str] = {
     "viewer": "any host: rerun viewer",
     "recorder": "any host: teleop record (mcap)",
     "operator": "operator console: teleop up, commands",
-    "calibrator": "operator host: teleop emg calibrate (records the operator's EMG, uploads a model)",
+    "calibrator": (
+        "operator host: teleop emg calibrate (records the operator's EMG, uploads a model)"
+    ),
 }
 
 #: Services the launcher and docker-compose run (each gets a client configuration).
