@@ -86,7 +86,8 @@ def adapt(
     counts = {"rest": int((y == 0).sum()), "fist": int((y == 1).sum())}
     if min(counts.values()) == 0:
         raise ModelError(
-            f"adaptation data has no scored {' or '.join(k for k, v in counts.items() if v == 0)} windows"
+            "adaptation data has no scored "
+            f"{' or '.join(k for k, v in counts.items() if v == 0)} windows"
         )
     scaler, logreg = model.pipeline[0], model.pipeline[-1]
     w_old, b_old = np.asarray(logreg.coef_[0], dtype=np.float64), float(logreg.intercept_[0])

@@ -51,7 +51,8 @@ class HysteresisDecision:
     def __post_init__(self) -> None:
         if not 0.0 <= self.open_below <= self.close_above <= 1.0:
             raise ValueError(
-                f"need 0 <= open_below <= close_above <= 1, got {self.open_below}, {self.close_above}"
+                "need 0 <= open_below <= close_above <= "
+                f"1, got {self.open_below}, {self.close_above}"
             )
         if self.min_dwell < 1:
             raise ValueError(f"min_dwell must be >= 1 decision, got {self.min_dwell}")

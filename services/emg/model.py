@@ -111,7 +111,8 @@ class GraspModel:
             > SAMPLE_RATE_TOLERANCE * spec.sample_rate_hz
         ):
             raise ModelError(
-                f"model was trained at {self.sample_rate_hz:g} Hz, stream runs at {spec.sample_rate_hz:g} Hz"
+                f"model was trained at {self.sample_rate_hz:g} Hz, "
+                f"stream runs at {spec.sample_rate_hz:g} Hz"
             )
 
 

@@ -55,8 +55,8 @@ def describe(model: GraspModel) -> str:
     return (
         f"window {model.features.window}, hop {model.features.hop}, {model.sample_rate_hz:g} Hz, "
         f"features {'+'.join(model.features.features)}{' (log)' if model.features.log else ''}, "
-        f"decision {model.decision}, cv {'n/a' if cv is None else f'{cv:.3f}'}, "
-        f"trained on {m['training']['duration_s']:.1f} s of {', '.join(m['training']['sources'][:3])}"
+        f"decision {model.decision}, cv {'n/a' if cv is None else f'{cv:.3f}'}, trained on "
+        f"{m['training']['duration_s']:.1f} s of {', '.join(m['training']['sources'][:3])}"
     )
 
 
@@ -275,7 +275,8 @@ def main(
         typer.Option(
             "--calibrate-stream",
             metavar="PLAN",
-            help="Train from the start of the stream, e.g. 'rest:2.5,fist:2.0' = the first 2.5 s are rest, the next 2 s fist.",
+            help="Train from the start of the stream, e.g. 'rest:2.5,fist:2.0' "
+            "= the first 2.5 s are rest, the next 2 s fist.",
         ),
     ] = None,
     params: Annotated[

@@ -94,7 +94,8 @@ def main(
     emg_csv: Annotated[
         Path | None,
         typer.Option(
-            help="Recorded EMG to replay (--source csv): a myo-readings session folder (0.txt, 7.txt) or one file of e1..e8,label lines at 200 Hz."
+            help="Recorded EMG to replay (--source csv): a myo-readings session "
+            "folder (0.txt, 7.txt) or one file of e1..e8,label lines at 200 Hz."
         ),
     ] = None,
     upper_address: Annotated[
@@ -109,7 +110,9 @@ def main(
     radio: Annotated[
         str | None,
         typer.Option(
-            help="How to reach the bands (--source myo): bleak (Bluetooth LE) or tcp/HOST:PORT (simulated bands: python -m sim --bands-listen); default: the saved assignment's, else bleak."
+            help="How to reach the bands (--source myo): bleak (Bluetooth "
+            "LE) or tcp/HOST:PORT (simulated bands: python -m sim "
+            "--bands-listen); default: the saved assignment's, else bleak."
         ),
     ] = None,
     bands: Annotated[
@@ -119,7 +122,8 @@ def main(
     clutch: Annotated[
         str | None,
         typer.Option(
-            help="Hands-free clutch from the EMG: double-squeeze (two short squeezes, onsets within 0.6 s, toggle engage / disengage)."
+            help="Hands-free clutch from the EMG: double-squeeze (two short "
+            "squeezes, onsets within 0.6 s, toggle engage / disengage)."
         ),
     ] = None,
     duration: DurationOpt = None,

@@ -23,8 +23,8 @@ class IngestParams(Params):
 
     source: Literal[SOURCES] = Field(
         "myo",
-        description="myo (two bands over Bluetooth LE), lsl (Lab Streaming Layer inlets) or csv (replay "
-        "--imu and/or --emg-csv); the virtual operator is python -m sim",
+        description="myo (two bands over Bluetooth LE), lsl (Lab Streaming Layer inlets) "
+        "or csv (replay --imu and/or --emg-csv); the virtual operator is python -m sim",
     )
     upper_address: str | None = Field(
         None,
@@ -34,7 +34,8 @@ class IngestParams(Params):
     forearm_address: str | None = Field(
         None,
         max_length=64,
-        description="Bluetooth address of the forearm Myo, which also streams EMG (source myo: needed)",
+        description="Bluetooth address of the forearm "
+        "Myo, which also streams EMG (source myo: needed)",
     )
     lsl_prefix: str = Field(
         DEFAULT_PREFIX,

@@ -223,7 +223,7 @@ class ReferencePoseCalibration:
         return self.result.alignment.correct(q_upper, q_forearm)
 
 
-# -- two poses: hanging, then forward ---------------------------------------------------------------
+# -- two poses: hanging, then forward --------------------------------------------------------------
 @dataclass(frozen=True)
 class TwoPoseBand:
     """One band's two-pose estimate and how well the poses were held."""
@@ -241,12 +241,14 @@ class TwoPoseBand:
         ):
             if spread > MAX_STILL_SPREAD_DEG:
                 out.append(
-                    f"{band} band moved during the {pose} pose ({spread:.1f}° > {MAX_STILL_SPREAD_DEG:g}°)"
+                    f"{band} band moved during the {pose} pose "
+                    f"({spread:.1f}° > {MAX_STILL_SPREAD_DEG:g}°)"
                 )
         if abs(self.forward_elevation_deg) > MAX_ELEVATION_DEG:
             out.append(
-                f"{band} segment was {self.forward_elevation_deg:+.0f}° from horizontal in the forward pose "
-                f"(more than {MAX_ELEVATION_DEG:g}°): was the arm straight forward, and hanging before?"
+                f"{band} segment was {self.forward_elevation_deg:+.0f}° from "
+                f"horizontal in the forward pose (more than {MAX_ELEVATION_DEG:g}°): "
+                "was the arm straight forward, and hanging before?"
             )
         return out
 

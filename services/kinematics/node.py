@@ -65,8 +65,8 @@ class KinematicsNode:
             ctx.log.info("band alignment from the calibration file: no start-up calibration")
         elif self._saved is None:
             ctx.log.info(
-                "calibrating from the first %.2f s of samples: hold the reference pose (arm straight "
-                "forward)",
+                "calibrating from the first %.2f s of samples: "
+                "hold the reference pose (arm straight forward)",
                 pipeline.calibration.duration_ns / 1e9,
             )
         self._pub = ctx.bus.publisher(ctx.keys.arm_increment)
@@ -169,7 +169,8 @@ def main(
     calibration: Annotated[
         Path | None,
         typer.Option(
-            help="Band calibration of `teleop calibrate` (mount and heading of each band); then no start-up calibration window."
+            help="Band calibration of `teleop calibrate` (mount and "
+            "heading of each band); then no start-up calibration window."
         ),
     ] = None,
     rezero_s: Annotated[

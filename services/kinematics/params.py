@@ -34,7 +34,8 @@ class KinematicsParams(Params):
     )
     calibration_s: Duration = Field(
         1.0,
-        description="reference-pose samples averaged for the band offsets at start-up and on CALIBRATE [s]",
+        description="reference-pose samples averaged for "
+        "the band offsets at start-up and on CALIBRATE [s]",
     )
     rezero_s: Duration = Field(
         0.5, description="reference-pose samples averaged by a re-zero (Command REZERO) [s]"
@@ -47,13 +48,13 @@ class KinematicsParams(Params):
     shoulder_rise_m_per_deg: Annotated[float, Field(ge=0, le=3e-3, allow_inf_nan=False)] = Field(
         0.0,
         description="the shoulder model's rise per degree of upper-arm elevation "
-        "(services.kinematics.shoulder; a population figure: DEFAULT_RISE_M_PER_DEG) [m/deg]; 0: the "
-        "paper's fixed shoulder (teleop up turns the model on with the best filter)",
+        "(services.kinematics.shoulder; a population figure: DEFAULT_RISE_M_PER_DEG) [m/deg]; "
+        "0: the paper's fixed shoulder (teleop up turns the model on with the best filter)",
     )
     max_gap_s: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = Field(
         0.1,
-        description="the upper-arm samples that pair a forearm sample lie within this of its time [s] "
-        "(none: it is dropped as unpaired)",
+        description="the upper-arm samples that pair a forearm sample lie "
+        "within this of its time [s] (none: it is dropped as unpaired)",
     )
 
     def pipeline(self, alignment: ArmAlignment | None = None) -> KinematicsPipeline:

@@ -159,7 +159,8 @@ class KinematicsPipeline:
         )  # for `teleop rezero`
         self.counts["last_rezero_forearm_mdeg"] = round(result.delta_forearm_deg * 1000)
         log.info(
-            "re-zeroed from %d samples: heading drift upper %+.2f°, forearm %+.2f° removed (new increment chain)",
+            "re-zeroed from %d samples: heading drift upper "
+            "%+.2f°, forearm %+.2f° removed (new increment chain)",
             result.samples,
             result.delta_upper_deg,
             result.delta_forearm_deg,
@@ -181,7 +182,8 @@ class KinematicsPipeline:
         )
         if not result.still:
             log.warning(
-                "calibration samples spread %.1f° (> %.1f°): was the operator still in the reference pose?",
+                "calibration samples spread %.1f° (> %.1f°): "
+                "was the operator still in the reference pose?",
                 result.spread_deg,
                 MAX_STILL_SPREAD_DEG,
             )

@@ -33,7 +33,9 @@ class Step(str, Enum):
 
 PROMPTS = {
     Step.HANG: "Let the arm hang still at your side, straight and relaxed.",
-    Step.FORWARD: "Raise the straight arm forward to shoulder height, palm down, and hold it still.",
+    Step.FORWARD: (
+        "Raise the straight arm forward to shoulder height, palm down, and hold it still."
+    ),
 }
 
 

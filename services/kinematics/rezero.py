@@ -86,8 +86,8 @@ class RezeroWindow:
             refused = f"the arm moved ({spread:.1f}° > {MAX_STILL_SPREAD_DEG:g}°)"
         elif max(map(abs, elevations)) > MAX_ELEVATION_DEG:
             refused = (
-                f"the arm was not level (segments at {elevations[0]:+.0f}° and {elevations[1]:+.0f}°; "
-                f"limit {MAX_ELEVATION_DEG:g}°)"
+                f"the arm was not level (segments at {elevations[0]:+.0f}° "
+                f"and {elevations[1]:+.0f}°; limit {MAX_ELEVATION_DEG:g}°)"
             )
         elif max(map(abs, deltas)) > MAX_REZERO_DEG:
             refused = (

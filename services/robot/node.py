@@ -245,7 +245,8 @@ def main(
     scene: Annotated[
         str | None,
         typer.Option(
-            help=f"Task scene ({', '.join(SCENES)}): table and objects, and TaskState on teleop/<s>/task."
+            help=f"Task scene ({', '.join(SCENES)}): table "
+            "and objects, and TaskState on teleop/<s>/task."
         ),
     ] = None,
     scene_seed: Annotated[
@@ -262,7 +263,8 @@ def main(
     backend: Annotated[
         str,
         typer.Option(
-            help=f"The arm ({', '.join(BACKENDS)}): the simulated Panda here, or a Franka over libfranka."
+            help=f"The arm ({', '.join(BACKENDS)}): the "
+            "simulated Panda here, or a Franka over libfranka."
         ),
     ] = "mujoco",
     robot_ip: Annotated[
@@ -275,8 +277,9 @@ def main(
     allow_non_realtime: Annotated[
         bool,
         typer.Option(
-            help="Let libfranka run without a real-time kernel (RealtimeConfig.Ignore) on a non-loopback "
-            "address: for trying a real arm from an ordinary kernel, at the risk of its communication reflexes."
+            help="Let libfranka run without a real-time kernel "
+            "(RealtimeConfig.Ignore) on a non-loopback address: for trying a real "
+            "arm from an ordinary kernel, at the risk of its communication reflexes."
         ),
     ] = False,
     limits: Annotated[

@@ -31,9 +31,10 @@ class RobotParams(Params):
     # -- IK (services/robot/ik/) ------------------------------------------------------------
     ik_solver: Literal["dls", "qp"] = Field(
         "dls",
-        description="the IK step: 'dls' (the compiled damped least squares step, services/robot/ik/dls.py, "
-        "the reference) or 'qp' (services/robot/ik/qp.py: joint limits as constraints, position first, "
-        "orientation below it, posture in the null space). Not yet the default: its step does not tell the "
+        description="the IK step: 'dls' (the compiled damped least squares step, "
+        "services/robot/ik/dls.py, the reference) or 'qp' (services/robot/ik/qp.py: "
+        "joint limits as constraints, position first, orientation below it, posture "
+        "in the null space). Not yet the default: its step does not tell the "
         "governor when the joint limits held the TCP back (see docs/ik.md)",
     )
     qp_orientation_weight: NonNegative = Field(
@@ -54,14 +55,15 @@ class RobotParams(Params):
     )
     joint_velocity_limits_rad_s: Joint7 = Field(
         DATASHEET["joint_velocity_limits_rad_s"],
-        description="joint velocity limits [rad/s] (the datasheet's); per tick cap = min(this·dt, joint_step_cap_rad)",
+        description="joint velocity limits [rad/s] (the datasheet's); "
+        "per tick cap = min(this·dt, joint_step_cap_rad)",
     )
     joint_accel_limits_rad_s2: Joint7 = Field(
         (60.0, 30.0, 40.0, 50.0, 60.0, 80.0, 80.0),
         description="joint command acceleration limits [rad/s²], also the braking before position "
         "limits; 4x the Panda datasheet's trajectory-generator limits, which the simulated drives "
-        "(87 / 12 Nm) still follow, so the TCP keeps up with ee_accel_limit_m_s2. Above the datasheet: "
-        "a real arm takes --limits datasheet (services/robot/limit_profiles.py)",
+        "(87 / 12 Nm) still follow, so the TCP keeps up with ee_accel_limit_m_s2. Above the "
+        "datasheet: a real arm takes --limits datasheet (services/robot/limit_profiles.py)",
     )
     joint_limit_margin_rad: NonNegative = Field(
         0.1, description="commands stay this far inside the joint position limits [rad]"
@@ -76,9 +78,9 @@ class RobotParams(Params):
     # -- orientation mapping (services/robot/orientation_mapping.py) ------------------------
     orientation_mode: Literal["full", "yaw", "none"] = Field(
         "full",
-        description="how the operator's forearm rotation since engaging turns the TCP: 'full' "
-        "(the paper's eq. 16-17), 'yaw' (heading only: the rotation's twist about the base z axis), 'none' "
-        "(position only: the TCP keeps the orientation it engaged with)",
+        description="how the operator's forearm rotation since engaging turns the TCP: "
+        "'full' (the paper's eq. 16-17), 'yaw' (heading only: the rotation's twist about the "
+        "base z axis), 'none' (position only: the TCP keeps the orientation it engaged with)",
     )
     orientation_scale: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] = Field(
         1.0, description="scale of the mapped rotation angle (its rotation vector times this)"
@@ -98,15 +100,17 @@ class RobotParams(Params):
     ee_accel_limit_m_s2: Positive = Field(5.0, description="TCP linear acceleration limit [m/s²]")
     ee_angular_speed_limit_rad_s: Positive = Field(
         3.0,
-        description="TCP angular speed limit [rad/s] (above the datasheet's 2.5: see joint_accel_limits_rad_s2)",
+        description="TCP angular speed limit [rad/s] (above "
+        "the datasheet's 2.5: see joint_accel_limits_rad_s2)",
     )
     ee_angular_accel_limit_rad_s2: Positive = Field(
         15.0, description="TCP angular acceleration [rad/s²]"
     )
     goal_velocity_feedforward: bool = Field(
         False,
-        description="the governor feeds the targets' own velocity forward (services/robot/goal_velocity.py): "
-        "a moving target is followed without the braking profile's lag v²/(2·ee_accel_limit_m_s2)",
+        description="the governor feeds the targets' own velocity forward "
+        "(services/robot/goal_velocity.py): a moving target is followed "
+        "without the braking profile's lag v²/(2·ee_accel_limit_m_s2)",
     )
     goal_velocity_time_constant_s: NonNegative = Field(
         0.01, description="low-pass time constant of that velocity estimate [s] (0: none)"
@@ -114,15 +118,17 @@ class RobotParams(Params):
     stale_timeout_s: Positive = Field(0.1, description="no new target for this long: stop [s]")
     target_max_age_s: Positive = Field(
         0.1,
-        description="a target published (publish_ts_ns) longer ago than this when it arrives is "
-        "dropped as stale [s]: held up on the way or replayed; no fresher than the watchdog is useful",
+        description="a target published (publish_ts_ns) longer ago "
+        "than this when it arrives is dropped as stale [s]: held up on "
+        "the way or replayed; no fresher than the watchdog is useful",
     )
     target_max_source_age_s: Positive = Field(
         2.0,
-        description="an engaged target whose sensor sample (source_ts_ns) is older than this when it "
-        "arrives is dropped [s]: the chain from the bands has stalled. Generous: it allows for Bluetooth "
-        "delivery, network delay, sync holding the target through a lost burst of increments (0.3 s) and "
-        "a virtual operator on a loaded host delivering its samples a second or more behind its script",
+        description="an engaged target whose sensor sample (source_ts_ns) is older than "
+        "this when it arrives is dropped [s]: the chain from the bands has stalled. "
+        "Generous: it allows for Bluetooth delivery, network delay, sync holding the "
+        "target through a lost burst of increments (0.3 s) and a virtual operator on a "
+        "loaded host delivering its samples a second or more behind its script",
     )
     stop_decel_m_s2: Positive = Field(
         5.0, description="linear deceleration of a smooth stop [m/s²]"
@@ -149,7 +155,8 @@ class RobotParams(Params):
     )
     gripper_speed_m_s: Positive = Field(
         0.1,
-        description="rate of the commanded finger width [m/s] (Franka Hand: about 0.05 m/s per finger)",
+        description="rate of the commanded finger width "
+        "[m/s] (Franka Hand: about 0.05 m/s per finger)",
     )
     gripper_closed_width_m: NonNegative = Field(
         0.0, description="finger width commanded when closed [m]"
@@ -170,38 +177,41 @@ class RobotParams(Params):
     )
     franka_acceleration_feedforward: bool = Field(
         False,
-        description="add M(q)·q̈ of the IK's command to the franka backend's torques (smooth commands "
-        "only: the torque-rate limit distorts a noisy one)",
+        description="add M(q)·q̈ of the IK's command to the franka backend's "
+        "torques (smooth commands only: the torque-rate limit distorts a noisy one)",
     )
     franka_max_torque_step_nm: Positive = Field(
         1.0,
-        description="largest change of a commanded joint torque per 1 ms cycle [Nm] (franky's max_delta_tau)",
+        description="largest change of a commanded joint "
+        "torque per 1 ms cycle [Nm] (franky's max_delta_tau)",
     )
     franka_start_dynamics_factor: Annotated[float, Field(gt=0, le=1)] = Field(
         0.1,
-        description="share of the arm's velocity, acceleration and jerk limits of the move to the start "
-        "pose, before teleoperation (only when a start pose is asked for)",
+        description="share of the arm's velocity, acceleration and jerk limits of the move "
+        "to the start pose, before teleoperation (only when a start pose is asked for)",
     )
 
     # -- start pose ---------------------------------------------------------------------------
     start_tcp_position_m: Point3 | None = Field(
         None,
-        description="start with the TCP here [m, Σ_MB], pointing down as at the ready pose "
-        "(common.panda.HOME_Q), solved by IK from it; also the posture the IK keeps. None: the ready pose "
-        "(TCP at 0.307, 0, 0.487). Places the operator's workspace in the arm's dexterous region: with the "
-        "TCP pointing down, the Panda nears a singularity above z ~0.7 m",
+        description="start with the TCP here [m, Σ_MB], pointing down as at "
+        "the ready pose (common.panda.HOME_Q), solved by IK from it; also the "
+        "posture the IK keeps. None: the ready pose (TCP at 0.307, 0, 0.487). "
+        "Places the operator's workspace in the arm's dexterous region: with "
+        "the TCP pointing down, the Panda nears a singularity above z ~0.7 m",
     )
 
     # -- node ---------------------------------------------------------------------------------
     state_publish_hz: Positive = Field(100.0, description="RobotState publish rate [Hz]")
     control_phase_s: Annotated[float, Field(ge=0, lt=CONTROL_PERIOD_S)] | None = Field(
         0.0008,
-        description="when in each period of the host's monotonic clock the control tick runs [s]. "
-        "The sync's control loop ticks at phase 0 (services/sync/node.py), so its target is here by the "
-        "robot's next tick: its tick and the hop through the router took 0.2-0.7 ms on a 2-core VM (at "
-        "0.65 ms over 1 % of the targets came a tick late). The hop then costs the same every run, not "
-        "0-1 ms more depending on when the two processes started. Sync on another host: the clocks are "
-        "unrelated and the offset arbitrary. None: the loop keeps the phase it started with",
+        description="when in each period of the host's monotonic clock the control tick "
+        "runs [s]. The sync's control loop ticks at phase 0 (services/sync/node.py), so "
+        "its target is here by the robot's next tick: its tick and the hop through the "
+        "router took 0.2-0.7 ms on a 2-core VM (at 0.65 ms over 1 % of the targets came a "
+        "tick late). The hop then costs the same every run, not 0-1 ms more depending on "
+        "when the two processes started. Sync on another host: the clocks are unrelated "
+        "and the offset arbitrary. None: the loop keeps the phase it started with",
     )
 
     @model_validator(mode="after")

@@ -45,8 +45,8 @@ class SyncParams(Params):
 
     filter: Literal["paper", "best"] = Field(
         "best",
-        description="smoother: paper (eq. 12-17, sliding average of N increments) or best (absolute "
-        "pose, adaptive Kalman, prediction; its tuning under best)",
+        description="smoother: paper (eq. 12-17, sliding average of N increments) "
+        "or best (absolute pose, adaptive Kalman, prediction; its tuning under best)",
     )
     scale: Positive = Field(
         1.0, description="mapping scale, human wrist motion to robot TCP motion [m/m]"

@@ -165,8 +165,8 @@ class Synchroniser:
                 self._grip_stale_reported = self.grip.stale_episodes
                 if _log_sparsely(self._grip_stale_reported):
                     log.warning(
-                        "grasp decisions stopped while the arm's increments keep coming: the gripper "
-                        "holds its last state (stale episode %d)",
+                        "grasp decisions stopped while the arm's increments keep "
+                        "coming: the gripper holds its last state (stale episode %d)",
                         self._grip_stale_reported,
                     )
             while self._queue:

@@ -18,8 +18,8 @@ class ViewerParams(Params):
 
     scale: Annotated[float, Field(gt=0, allow_inf_nan=False)] = Field(
         1.0,
-        description="mapping scale of the sync (human wrist to robot TCP), to overlay the operator's wrist "
-        "trail on the robot's [m/m]",
+        description="mapping scale of the sync (human wrist to robot "
+        "TCP), to overlay the operator's wrist trail on the robot's [m/m]",
     )
     flush_hz: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = Field(
         10.0, description="how often the buffered messages are sent to rerun [Hz]"

@@ -105,7 +105,8 @@ class BleakTransport:
         await self._client.start_notify(char_uuid, lambda _char, data: callback(bytes(data)))
 
     async def request_connection_interval(self, min_ms: float, max_ms: float) -> float | None:
-        return None  # set before connecting (BleakRadio.request_connection_interval); bleak cannot query it
+        # set before connecting (BleakRadio.request_connection_interval); bleak cannot query it
+        return None
 
 
 def bluez_interval_settings(
@@ -121,22 +122,25 @@ def bluez_interval_settings(
         adapters = []
     if not adapters:
         return [
-            f"cannot see {debugfs}/hci*/conn_min_interval (debugfs not mounted, or not root): to stream EMG at "
-            f"200 Hz set conn_min_interval to {units[0]} and conn_max_interval to {units[1]} there as root, "
-            f"or MinConnectionInterval={units[0]} and MaxConnectionInterval={units[1]} in the [LE] section of "
-            "/etc/bluetooth/main.conf (BlueZ >= 5.55, then restart bluetoothd); see docs/devices.md"
+            f"cannot see {debugfs}/hci*/conn_min_interval (debugfs not mounted, or not root): "
+            f"to stream EMG at 200 Hz set conn_min_interval to {units[0]} and conn_max_interval "
+            f"to {units[1]} there as root, or MinConnectionInterval={units[0]} and "
+            f"MaxConnectionInterval={units[1]} in the [LE] section of /etc/bluetooth/main.conf "
+            "(BlueZ >= 5.55, then restart bluetoothd); see docs/devices.md"
         ]
     for adapter in adapters:
         try:  # max first: the kernel refuses a min above the current max
             (adapter / "conn_max_interval").write_text(str(units[1]))
             (adapter / "conn_min_interval").write_text(str(units[0]))
             lines.append(
-                f"{adapter.name}: connection interval {units[0] * 1.25:g}-{units[1] * 1.25:g} ms for new connections"
+                f"{adapter.name}: connection interval "
+                f"{units[0] * 1.25:g}-{units[1] * 1.25:g} ms for new connections"
             )
         except OSError as exc:
             lines.append(
-                f"{adapter.name}: cannot set {adapter}/conn_min_interval, conn_max_interval ({exc}); "
-                f"as root: echo {units[1]} > {adapter}/conn_max_interval; echo {units[0]} > {adapter}/conn_min_interval"
+                f"{adapter.name}: cannot set {adapter}/conn_min_interval, conn_max_interval "
+                f"({exc}); as root: echo {units[1]} > {adapter}/conn_max_interval; echo "
+                f"{units[0]} > {adapter}/conn_min_interval"
             )
     return lines
 
@@ -191,7 +195,8 @@ class LocalTransport:
             reader, self._writer = await asyncio.open_connection(self._host, self._port)
         except OSError as exc:
             raise LinkError(
-                f"no local radio at tcp/{self._host}:{self._port} ({exc}): is `python -m sim --bands-listen` running?"
+                f"no local radio at tcp/{self._host}:{self._port} "
+                f"({exc}): is `python -m sim --bands-listen` running?"
             ) from exc
         self._reader_task = asyncio.create_task(self._read_loop(reader))
 
@@ -311,5 +316,6 @@ def make_radio(spec: str) -> Radio:
     if spec.startswith("tcp/"):
         return LocalRadio(spec)
     raise ValueError(
-        f"unknown radio {spec!r}: bleak (Bluetooth LE) or tcp/HOST:PORT (simulated bands: python -m sim --bands-listen)"
+        f"unknown radio {spec!r}: bleak (Bluetooth LE) or "
+        "tcp/HOST:PORT (simulated bands: python -m sim --bands-listen)"
     )

@@ -3,13 +3,13 @@
 
 Stream layout (``<prefix>`` defaults to ``armband``; both directions use it)
 
-    ==================  ==========  ========  ==========  =======  ==================================
+    ==================  ==========  ========  ==========  =======  =================================
     name                type        channels  rate [Hz]   format   content
-    ==================  ==========  ========  ==========  =======  ==================================
+    ==================  ==========  ========  ==========  =======  =================================
     <prefix>-upper      Quaternion  4         50          float32  qw, qx, qy, qz: upper-arm band
     <prefix>-forearm    Quaternion  4         50          float32  qw, qx, qy, qz: forearm band
     <prefix>-emg        EMG         8         200         int16    e1..e8: forearm sEMG, Myo counts
-    ==================  ==========  ========  ==========  =======  ==================================
+    ==================  ==========  ========  ==========  =======  =================================
 
 One stream per band, not one 8-channel stream for both: the two bands sample on their own
 clocks, and each sample keeps its own timestamp. Quaternions are (w, x, y, z) of the band w.r.t.

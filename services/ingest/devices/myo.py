@@ -200,7 +200,8 @@ class MyoDevice(Device):
             if not link.connected.is_set():
                 self.disconnect()
                 raise ConnectionError(
-                    f"{link.band.value} band {link.address}: not connected within {self.connect_timeout_s:g} s"
+                    f"{link.band.value} band {link.address}: not "
+                    f"connected within {self.connect_timeout_s:g} s"
                     + (f" (last error: {link.last_error})" if link.last_error else "")
                     + "; is it charged, awake (shake it) and in range?"
                 )
@@ -378,8 +379,8 @@ class MyoDevice(Device):
                     last_log = now
                     interval = f"{link.interval_ms:g} ms" if link.interval_ms else "unknown"
                     log.warning(
-                        "%s band %s: EMG at %.0f Hz, below %.0f Hz for a second (connection interval %s): "
-                        "shorten the Bluetooth connection interval (docs/devices.md)",
+                        "%s band %s: EMG at %.0f Hz, below %.0f Hz for a second (connection "
+                        "interval %s): shorten the Bluetooth connection interval (docs/devices.md)",
                         link.band.value,
                         link.address,
                         rate,

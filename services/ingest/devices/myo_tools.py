@@ -140,6 +140,7 @@ def decide_upper(rates_dps: dict[str, float]) -> str:
         )
     if ra < SHAKE_RATIO * rb:
         raise ValueError(
-            f"both bands moved ({a}: {ra:.0f} deg/s, {b}: {rb:.0f} deg/s): shake only the upper-arm band"
+            f"both bands moved ({a}: {ra:.0f} deg/s, {b}: "
+            f"{rb:.0f} deg/s): shake only the upper-arm band"
         )
     return a

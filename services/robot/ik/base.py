@@ -58,13 +58,14 @@ def revolute_chain(model: pin.Model, frame: str) -> tuple[np.ndarray, np.ndarray
     tip = model.frames[model.getFrameId(frame)]
     if model.njoints - 1 != 7:
         raise ValueError(
-            f"the IK kernel needs 7 joints (6-D task + 1 redundant); the model has {model.njoints - 1}"
+            "the IK kernel needs 7 joints (6-D task + "
+            f"1 redundant); the model has {model.njoints - 1}"
         )
     for j in range(1, model.njoints):
         if model.joints[j].shortname() != "JointModelRZ" or model.parents[j] != j - 1:
             raise ValueError(
-                f"the IK kernel needs a serial chain of revolute-z joints; joint {model.names[j]!r} "
-                f"is {model.joints[j].shortname()} on parent {model.parents[j]}"
+                "the IK kernel needs a serial chain of revolute-z joints; joint "
+                f"{model.names[j]!r} is {model.joints[j].shortname()} on parent {model.parents[j]}"
             )
     if tip.parentJoint != model.njoints - 1:
         raise ValueError(f"frame {frame!r} is not on the last joint of the chain")
@@ -200,8 +201,9 @@ class DifferentialIk(ABC):
                 self.stop()
                 return q
         raise UnreachablePose(
-            f"TCP pose at {np.round(position, 3).tolist()} m not reached from the start "
-            f"configuration ({result.position_error_m * 1e3:.1f} mm off, status {result.status.name})"
+            f"TCP pose at {np.round(position, 3).tolist()} m not reached from "
+            f"the start configuration ({result.position_error_m * 1e3:.1f} mm "
+            f"off, status {result.status.name})"
         )
 
     def stop(self) -> None:
