@@ -1,5 +1,4 @@
-"""A simulated Franka FR3 behind the libfranka network protocol (franky-sim),
-for the franka backend.
+"""A simulated Franka FR3 behind libfranka's network protocol (franky-sim), for the franka backend.
 
 ``python -m sim.franky_server --hostname 127.0.0.1`` serves one MuJoCo FR3 with its hand where a
 real robot's FCI address would be: a ``franky.Robot`` (libfranka) cannot tell it from hardware, so

@@ -99,8 +99,9 @@ class HapticOperator(Device):
         )
         if np.any(reach > params.workspace_half_m):
             raise ValueError(
-                f"the plan needs ±{np.round(reach * 1000, 1)} mm of stylus travel at scale {scale:g}, "
-                f"more than the workspace's ±{np.round(np.array(params.workspace_half_m) * 1000)} mm"
+                f"the plan needs ±{np.round(reach * 1000, 1)} mm of stylus "
+                f"travel at scale {scale:g}, more than the workspace's "
+                f"±{np.round(np.array(params.workspace_half_m) * 1000)} mm"
             )
         self._period_ns = int(1e9 / params.rate_hz)
         self._truth_period_ns = 10_000_000  # 100 Hz, as the virtual operator's

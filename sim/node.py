@@ -69,7 +69,8 @@ def main(
     shape: Annotated[
         str,
         typer.Option(
-            help=f"Shape the virtual operator traces: {', '.join(SHAPES)}; or calibration (arm hanging, then forward: for teleop calibrate)."
+            help=f"Shape the virtual operator traces: {', '.join(SHAPES)}; or "
+            "calibration (arm hanging, then forward: for teleop calibrate)."
         ),
     ] = "square",
     path: Annotated[
@@ -84,7 +85,8 @@ def main(
     sensor_profile: Annotated[
         Path | None,
         typer.Option(
-            help="Sensor profile file (YAML or JSON of sim.profile.SensorProfile fields, optional base: NAME); wins over --profile."
+            help="Sensor profile file (YAML or JSON of sim.profile.SensorProfile "
+            "fields, optional base: NAME); wins over --profile."
         ),
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the virtual operator's random processes.")] = 0,
@@ -97,37 +99,44 @@ def main(
     task: Annotated[
         str | None,
         typer.Option(
-            help=f"Perform a task instead of a shape: {', '.join(TASKS)} (the robot runs --scene of the same name and seed)."
+            help=f"Perform a task instead of a shape: {', '.join(TASKS)} "
+            "(the robot runs --scene of the same name and seed)."
         ),
     ] = None,
     interface: Annotated[
         str,
         typer.Option(
-            help=f"With --task: {' or '.join(INTERFACES)} (a virtual Omega.7-like stylus: publishes increments and grip itself)."
+            help=f"With --task: {' or '.join(INTERFACES)} (a virtual "
+            "Omega.7-like stylus: publishes increments and grip itself)."
         ),
     ] = "armband",
     scale: Annotated[
         float | None,
         typer.Option(
-            help="With --task: the mapping scale the operator's plan assumes, as the sync's --scale (default 1 armband, 100 haptic)."
+            help="With --task: the mapping scale the operator's plan "
+            "assumes, as the sync's --scale (default 1 armband, 100 haptic)."
         ),
     ] = None,
     bands_listen: Annotated[
         str | None,
         typer.Option(
-            help="Play the hardware: serve two simulated Myo bands on this local radio endpoint (tcp/127.0.0.1:PORT) for the ingest's driver (--source myo --radio ...); the bus gets only ground truth and the script's commands, from the service 'sim'."
+            help="Play the hardware: serve two simulated Myo bands on this local radio "
+            "endpoint (tcp/127.0.0.1:PORT) for the ingest's driver (--source myo --radio ...); "
+            "the bus gets only ground truth and the script's commands, from the service 'sim'."
         ),
     ] = None,
     shake_upper: Annotated[
         bool,
         typer.Option(
-            help="With --bands-listen: the person shakes the upper-arm band once both bands stream (teleop bands assign's prompt)."
+            help="With --bands-listen: the person shakes the upper-arm "
+            "band once both bands stream (teleop bands assign's prompt)."
         ),
     ] = False,
     swapped: Annotated[
         bool,
         typer.Option(
-            help="With --bands-listen: the bands are worn swapped (the upper-arm address on the forearm)."
+            help="With --bands-listen: the bands are worn "
+            "swapped (the upper-arm address on the forearm)."
         ),
     ] = False,
     firmware: Annotated[
@@ -137,13 +146,15 @@ def main(
     stack_min_interval_ms: Annotated[
         float,
         typer.Option(
-            help="With --bands-listen: the shortest connection interval the simulated Bluetooth stack allows [ms] (30: an unconfigured BlueZ)."
+            help="With --bands-listen: the shortest connection interval the "
+            "simulated Bluetooth stack allows [ms] (30: an unconfigured BlueZ)."
         ),
     ] = RadioParams.stack_min_interval_ms,
     packets_per_event: Annotated[
         int,
         typer.Option(
-            help="With --bands-listen: notifications per connection event the simulated adapter carries."
+            help="With --bands-listen: notifications per "
+            "connection event the simulated adapter carries."
         ),
     ] = RadioParams.packets_per_event,
 ) -> None:

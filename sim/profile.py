@@ -42,7 +42,8 @@ class SensorProfile(BaseModel):
         0.0,
         ge=0.0,
         le=20000.0,
-        description="band sample clock rate error w.r.t. the host's, uniform in ±max per band [ppm]",
+        description="band sample clock rate error w.r.t. "
+        "the host's, uniform in ±max per band [ppm]",
     )
     max_yaw_offset_deg: float = Field(
         0.0,
@@ -95,7 +96,8 @@ class SensorProfile(BaseModel):
         1.0,
         ge=0.0,
         le=1.0,
-        description="fraction of the humerus' axial rotation the upper-arm band follows (soft tissue)",
+        description="fraction of the humerus' axial "
+        "rotation the upper-arm band follows (soft tissue)",
     )
     forearm_pronation_follow: float = Field(
         1.0,
@@ -311,7 +313,8 @@ def load_profile(path: Path) -> SensorProfile:
         raise ValueError(f"cannot read the sensor profile {path}: {exc}") from exc
     if not isinstance(data, dict):
         raise ValueError(
-            f"sensor profile {path}: expected a mapping of profile fields, got {type(data).__name__}"
+            f"sensor profile {path}: expected a mapping "
+            f"of profile fields, got {type(data).__name__}"
         )
     base = data.pop("base", "ideal")
     if base not in PROFILES:

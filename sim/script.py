@@ -82,6 +82,6 @@ class OperatorScript:
         if np.any(bad):
             i = int(np.argmax(bad))
             raise ValueError(
-                f"the wrist path leaves the arm's reach at t = {t[i]:.2f} s: shoulder-wrist distance "
-                f"{d[i]:.3f} m, reachable {lo + 0.02:.3f}-{self.arm.reach_m:.3f} m"
+                f"the wrist path leaves the arm's reach at t = {t[i]:.2f} s: shoulder-wrist "
+                f"distance {d[i]:.3f} m, reachable {lo + 0.02:.3f}-{self.arm.reach_m:.3f} m"
             )
