@@ -45,7 +45,8 @@ err = Console(stderr=True)
 RadioOpt = Annotated[
     str,
     typer.Option(
-        help="bleak (Bluetooth LE) or tcp/HOST:PORT (simulated bands: python -m sim --bands-listen)."
+        help="bleak (Bluetooth LE) or tcp/HOST:PORT "
+        "(simulated bands: python -m sim --bands-listen)."
     ),
 ]
 BandsFileOpt = Annotated[
@@ -73,8 +74,8 @@ def _run(coroutine, what: str):
         raise typer.Exit(1) from None
     except Exception as exc:  # bleak: BleakError / FileNotFoundError (no BlueZ), OSError, ...
         err.print(
-            f"[red]cannot {what}: {type(exc).__name__}: {exc}[/red] (is a Bluetooth adapter present and on, "
-            "or the simulated bands' radio running?)"
+            f"[red]cannot {what}: {type(exc).__name__}: {exc}[/red] (is a Bluetooth "
+            "adapter present and on, or the simulated bands' radio running?)"
         )
         raise typer.Exit(1) from None
 
@@ -186,7 +187,8 @@ def assign(
         err.print("[red]need exactly two bands[/red] (--addresses A,B to choose)")
         raise typer.Exit(1)
     err.print(
-        f"[bold]Shake the band on your {arm} upper arm now[/bold], keep the forearm still (watching {watch:g} s)"
+        f"[bold]Shake the band on your {arm} upper arm now[/bold], "
+        f"keep the forearm still (watching {watch:g} s)"
     )
     rates = _run(rotation_rates(r, pair, watch), "watch the bands")
     try:
@@ -196,7 +198,8 @@ def assign(
         raise typer.Exit(1) from None
     forearm = next(a for a in pair if a != upper)
     err.print(
-        f"upper arm: {upper} ({rates[upper]:.0f} deg/s); forearm: {forearm} ({rates[forearm]:.0f} deg/s)"
+        f"upper arm: {upper} ({rates[upper]:.0f} deg/s); "
+        f"forearm: {forearm} ({rates[forearm]:.0f} deg/s)"
     )
     path = assignment.save(
         assignment.BandAssignment(
@@ -208,5 +211,6 @@ def assign(
         identify_band(r, upper, "upper"), f"identify {upper}"
     )  # the user sees it: blue on the upper arm
     err.print(
-        f"saved {path}; the upper-arm band now shows blue. Next: teleop calibrate, then teleop up --device myo"
+        f"saved {path}; the upper-arm band now shows blue. "
+        "Next: teleop calibrate, then teleop up --device myo"
     )

@@ -72,7 +72,8 @@ def calibrate(
     check_swap: Annotated[
         bool,
         typer.Option(
-            help="Last, ask for an elbow bend and check from the motion that the upper-arm and forearm bands are not swapped."
+            help="Last, ask for an elbow bend and check from the motion "
+            "that the upper-arm and forearm bands are not swapped."
         ),
     ] = True,
 ) -> None:
@@ -117,7 +118,8 @@ def calibrate(
                 hint = (
                     "no IMU data from the bands: is ingest running, on this session?"
                     if not all(seen.values())
-                    else f"the pose was not held still (spread {procedure.last_spread_deg:.1f}° > {max_spread_deg:g}°)"
+                    else "the pose was not held still (spread "
+                    f"{procedure.last_spread_deg:.1f}° > {max_spread_deg:g}°)"
                 )
                 err.print(f"[red]no {step.value} pose within {timeout:g} s[/red]: {hint}")
                 raise typer.Exit(1)
@@ -180,7 +182,8 @@ def _check_not_swapped(
     from common.quaternion import angle_between
 
     err.print(
-        "[bold]Now bend the elbow: forearm straight up, the upper arm still[/bold] (checks which band is where)"
+        "[bold]Now bend the elbow: forearm straight up, the "
+        "upper arm still[/bold] (checks which band is where)"
     )
     with lock:
         reference = dict(latest)
@@ -197,20 +200,20 @@ def _check_not_swapped(
         raise typer.Exit(130)
     if max(turns.values()) < BEND_DEG:
         err.print(
-            f"[red]no elbow bend within {timeout:g} s[/red] (the bands turned {turns[Band.UPPER]:.0f}° and "
-            f"{turns[Band.FOREARM]:.0f}°); repeat, or --no-check-swap"
+            f"[red]no elbow bend within {timeout:g} s[/red] (the bands turned "
+            f"{turns[Band.UPPER]:.0f}° and {turns[Band.FOREARM]:.0f}°); repeat, or --no-check-swap"
         )
         raise typer.Exit(1)
     if bands_swapped(turns[Band.UPPER], turns[Band.FOREARM]):
         err.print(
-            f"[red]the bands look swapped[/red]: at the elbow bend the band streaming as the upper arm's turned "
-            f"{turns[Band.UPPER]:.0f}°, the forearm's {turns[Band.FOREARM]:.0f}°. Swap them on the arm, or run "
-            "`teleop bands assign` again; not saved"
+            "[red]the bands look swapped[/red]: at the elbow bend the band streaming as the upper "
+            f"arm's turned {turns[Band.UPPER]:.0f}°, the forearm's {turns[Band.FOREARM]:.0f}°. "
+            "Swap them on the arm, or run `teleop bands assign` again; not saved"
         )
         raise typer.Exit(1)
     err.print(
-        f"  the bands are where they should be (forearm turned {turns[Band.FOREARM]:.0f}°, upper arm "
-        f"{turns[Band.UPPER]:.0f}°)"
+        "  the bands are where they should be (forearm turned "
+        f"{turns[Band.FOREARM]:.0f}°, upper arm {turns[Band.UPPER]:.0f}°)"
     )
 
 
@@ -276,7 +279,7 @@ def rezero(
         )
     else:
         err.print(
-            f"[red]re-zero {changed[0].split('_')[1]}[/red]: see the kinematics log (hold the arm straight "
-            "forward and level, still, and try again)"
+            f"[red]re-zero {changed[0].split('_')[1]}[/red]: see the kinematics "
+            "log (hold the arm straight forward and level, still, and try again)"
         )
         raise typer.Exit(1)

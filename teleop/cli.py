@@ -161,7 +161,8 @@ def replay(
     only: Annotated[
         list[str] | None,
         typer.Option(
-            help="Replay only keys matching this glob on the part after teleop/<s>/, e.g. 'imu/*' (repeatable)."
+            help="Replay only keys matching this glob on the "
+            "part after teleop/<s>/, e.g. 'imu/*' (repeatable)."
         ),
     ] = None,
     exclude: Annotated[
@@ -173,7 +174,10 @@ def replay(
     compare: Annotated[
         bool,
         typer.Option(
-            help="Replay the robot host's inputs (default --only: arm/increment, grip, cmd) into a fresh sync + robot, or with --only robot/target --only cmd the robot bridge's into a fresh robot alone, and compare the robot's path with the recorded one; exit code 1 beyond --tolerance-mm."
+            help="Replay the robot host's inputs (default --only: arm/increment, "
+            "grip, cmd) into a fresh sync + robot, or with --only robot/target "
+            "--only cmd the robot bridge's into a fresh robot alone, and compare the "
+            "robot's path with the recorded one; exit code 1 beyond --tolerance-mm."
         ),
     ] = False,
     tolerance_mm: Annotated[
@@ -221,7 +225,8 @@ def replay(
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="FILE") from exc
     console.print(
-        f"replayed {result.count} messages from {file} (at most {result.max_late_s * 1e3:.1f} ms late)"
+        f"replayed {result.count} messages from {file} "
+        f"(at most {result.max_late_s * 1e3:.1f} ms late)"
     )
     if check is not None:
         if missing := check.missing_summary():
@@ -246,7 +251,8 @@ def up(
     duration: Annotated[
         float | None,
         typer.Option(
-            help="Length of the operator's script [s] (default 20 s; with --device myo or lsl: until Ctrl-C)."
+            help="Length of the operator's script [s] (default "
+            "20 s; with --device myo or lsl: until Ctrl-C)."
         ),
     ] = None,
     shape: Annotated[str, typer.Option(help="square, triangle, circle or pentagram.")] = "square",
@@ -282,19 +288,22 @@ def up(
     device: Annotated[
         str,
         typer.Option(
-            help="The input: sim (the virtual operator), myo (two Myo bands, from the saved assignment: teleop bands assign) or lsl (LSL streams)."
+            help="The input: sim (the virtual operator), myo (two Myo bands, from "
+            "the saved assignment: teleop bands assign) or lsl (LSL streams)."
         ),
     ] = "sim",
     sim_bands: Annotated[
         bool,
         typer.Option(
-            help="With --device myo: the virtual operator wears simulated Myo bands, read by the real driver over the local radio."
+            help="With --device myo: the virtual operator wears simulated "
+            "Myo bands, read by the real driver over the local radio."
         ),
     ] = False,
     bands: Annotated[
         Path | None,
         typer.Option(
-            help="With --device myo: the band assignment file (default ~/.config/armband-teleop/bands.json)."
+            help="With --device myo: the band assignment file "
+            "(default ~/.config/armband-teleop/bands.json)."
         ),
     ] = None,
     calibration: Annotated[
@@ -304,7 +313,8 @@ def up(
     clutch: Annotated[
         str | None,
         typer.Option(
-            help="With --device myo: hands-free clutch from the forearm's EMG: double-squeeze (two short squeezes within 0.6 s engage / disengage)."
+            help="With --device myo: hands-free clutch from the forearm's EMG: "
+            "double-squeeze (two short squeezes within 0.6 s engage / disengage)."
         ),
     ] = None,
 ) -> None:

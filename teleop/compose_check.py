@@ -7,8 +7,10 @@ its shape; exit code 1 with what was wrong at the first fault, or when the time 
 ``--refused``: the opposite, the router must not let this session in
 (the secure stack without credentials).
 
-    python -m teleop.compose_check [--timeout S] -- -c deploy/zenoh/open/client.json5 -e tcp/127.0.0.1:7447
-    eval "$(python -m teleop.compose_check --env)"   # image names, free host ports, ... for the script
+    python -m teleop.compose_check [--timeout S] -- ZENOH_FLAGS
+        (e.g. -c deploy/zenoh/open/client.json5 -e tcp/127.0.0.1:7447)
+    # image names, free host ports, ... for the script:
+    eval "$(python -m teleop.compose_check --env)"
 """
 
 from __future__ import annotations
@@ -93,8 +95,8 @@ def wait_healthy(zenoh_flags: list[str], timeout_s: float, hold_s: float) -> int
             if elapsed - healthy_since >= hold_s:
                 robot = report["robot"]
                 print(
-                    f"healthy from {healthy_since:.0f} s to {elapsed:.0f} s: {', '.join(expected)} alive and "
-                    f"reporting; robot {robot['status']}, engaged; no faults counted"
+                    f"healthy from {healthy_since:.0f} s to {elapsed:.0f} s: {', '.join(expected)} "
+                    f"alive and reporting; robot {robot['status']}, engaged; no faults counted"
                 )
                 return 0
         elif report is not None and (healthy_since is not None or fault_counters(report)):
@@ -141,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--env",
         action="store_true",
-        help="Print what deploy/test_compose.sh needs as shell assignments (free host ports too) and exit.",
+        help="Print what deploy/test_compose.sh needs as "
+        "shell assignments (free host ports too) and exit.",
     )
     parser.add_argument("zenoh", nargs="*", help="teleop status's zenoh flags (after --).")
     args = parser.parse_args(argv)
@@ -150,8 +153,8 @@ def main(argv: list[str] | None = None) -> int:
             f"TELEOP_HOST_PORT_{p}" for s in DEMO.specs() for p in s.ports
         ]
         print(
-            f"image={IMAGE} router_image={ROUTER_IMAGE} realtime_us={sum(REALTIME_BUDGET_US.values())} "
-            f"containers={len(DEMO.specs()) + 1}"
+            f"image={IMAGE} router_image={ROUTER_IMAGE} "
+            f"realtime_us={sum(REALTIME_BUDGET_US.values())} containers={len(DEMO.specs()) + 1}"
         )
         print("export " + " ".join(f"{name}={free_tcp_port()}" for name in ports))
         return 0

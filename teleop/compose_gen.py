@@ -247,26 +247,33 @@ def generated_files() -> dict[Path, str]:
     return {
         Path("docker-compose.yml"): _yaml(
             "# The stack as containers on one host: `docker-compose up`, the web viewer on\n"
-            "# http://localhost:9090. The router is reachable from this host only; from other hosts\n"
+            "# http://localhost:9090. The router is reachable "
+            "from this host only; from other hosts\n"
             "# use deploy/compose.secure.yml. No registry? deploy/README.md.\n",
             open_compose(),
         ),
         Path("deploy/compose.secure.yml"): _yaml(
             "# The stack for other hosts: TLS, a user and password per service, default-deny ACL.\n"
-            "#   python -m deploy.zenoh.make_credentials --tls                      # out/zenoh/ (secrets)\n"
-            "#   sh deploy/zenoh/make_test_certs.sh out/zenoh/certs router localhost  # or your CA's\n"
+            "#   python -m deploy.zenoh.make_credentials --tls "
+            "                     # out/zenoh/ (secrets)\n"
+            "#   sh deploy/zenoh/make_test_certs.sh "
+            "out/zenoh/certs router localhost  # or your CA's\n"
             "#   docker-compose -f deploy/compose.secure.yml up\n",
             secure_compose(),
         ),
         Path("deploy/compose.router-image.yml"): _yaml(
-            "# Where the zenoh image cannot be pulled: the router as `teleop router` from our image.\n"
+            "# Where the zenoh image cannot be pulled: the "
+            "router as `teleop router` from our image.\n"
             "#   docker-compose -f docker-compose.yml -f deploy/compose.router-image.yml up\n",
             router_image_override(),
         ),
         Path("deploy/compose.realtime.yml"): _yaml(
-            "# Real-time loops in containers where the kernel schedules real-time groups (cgroup v1):\n"
-            "# without a budget SCHED_FIFO is refused and the loops run at normal priority. dockerd must\n"
-            f"# grant the sum to its containers' parent: dockerd --cpu-rt-runtime={sum(REALTIME_BUDGET_US.values())}\n"
+            "# Real-time loops in containers where the "
+            "kernel schedules real-time groups (cgroup v1):\n"
+            "# without a budget SCHED_FIFO is refused and "
+            "the loops run at normal priority. dockerd must\n"
+            "# grant the sum to its containers' parent: dockerd "
+            f"--cpu-rt-runtime={sum(REALTIME_BUDGET_US.values())}\n"
             "#   docker-compose -f docker-compose.yml -f deploy/compose.realtime.yml up\n",
             realtime_override(),
         ),

@@ -136,8 +136,9 @@ def _run(zconf: zenoh.Config, session: str, kind: CommandKind, timeout: float) -
         hint = " Use the arm's hardware e-stop." if kind is CommandKind.ESTOP else ""
         source = "sync" if CONFIRMS[kind].model is RobotTarget else "robot"
         err.print(
-            f"[red]{kind.value} not confirmed[/red] within {timeout:g} s: nothing on session {session!r} "
-            f"showed that {what} (is the {source} service running, on this session?).{hint}"
+            f"[red]{kind.value} not confirmed[/red] within {timeout:g} s: "
+            f"nothing on session {session!r} showed that {what} (is the "
+            f"{source} service running, on this session?).{hint}"
         )
         raise typer.Exit(1)
     err.print(f"{kind.value}: {what} (confirmed after {took:.2f} s)")
@@ -159,7 +160,8 @@ def _command(kind: CommandKind, default_timeout_s: float, doc: str):
 estop = _command(
     CommandKind.ESTOP,
     2.0,
-    "Emergency stop: the robot holds and ignores ENGAGE until `teleop reset` (not a safety function).",
+    "Emergency stop: the robot holds and ignores ENGAGE "
+    "until `teleop reset` (not a safety function).",
 )
 reset = _command(
     CommandKind.RESET,
@@ -177,5 +179,6 @@ disengage = _command(
 release = _command(
     CommandKind.RELEASE,
     2.0,
-    "Open the gripper (it holds when the grasp decisions stop); the next grasp decision rules again.",
+    "Open the gripper (it holds when the grasp decisions "
+    "stop); the next grasp decision rules again.",
 )

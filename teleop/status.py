@@ -280,7 +280,8 @@ def status(
     once: Annotated[
         float | None,
         typer.Option(
-            help="Listen this many seconds, print one report and exit (code 1 when no service answered)."
+            help="Listen this many seconds, print one report "
+            "and exit (code 1 when no service answered)."
         ),
     ] = None,
     json_out: Annotated[
@@ -289,8 +290,8 @@ def status(
     expect: Annotated[
         list[str] | None,
         typer.Option(
-            help="With --once: exit code 1 unless this service is alive and reporting (repeatable; a container "
-            "health check)."
+            help="With --once: exit code 1 unless this service is alive "
+            "and reporting (repeatable; a container health check)."
         ),
     ] = None,
 ) -> None:

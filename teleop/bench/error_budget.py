@@ -106,7 +106,8 @@ def run_budget(
             console.print(
                 f"  {source} / {args[1]} / {args[0]} seed {args[3]}: "
                 + " ".join(f"{a.upper()} {1e3 * metrics[a]['rmse_m']:.2f}" for a in "xyz")
-                + f" mm, {metrics['orientation_rmse_deg']:.2f}°, {metrics['motion_delay_ms']:.0f} ms"
+                + f" mm, {metrics['orientation_rmse_deg']:.2f}°, "
+                f"{metrics['motion_delay_ms']:.0f} ms"
             )
     return out
 

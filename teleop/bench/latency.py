@@ -279,7 +279,8 @@ def latency(
     plot: Annotated[
         Path | None,
         typer.Option(
-            help="Write one PNG per session into this folder: latency distributions, loop jitter per second."
+            help="Write one PNG per session into this folder: "
+            "latency distributions, loop jitter per second."
         ),
     ] = None,
     backend: BackendOpt = "mujoco",
@@ -415,8 +416,9 @@ def _print_tables(report: dict, per_session: dict) -> None:
         if rep["ik_us"]:
             ik = rep["ik_us"]
             console.print(
-                f"IK per tick: p50 {ik['p50']:.1f} µs, p99 {ik['p99']:.1f} µs (of all ticks; the worst "
-                f"second's {ik['p99_worst_second']:.1f}, the median second's {ik['p99_median_second']:.1f})"
+                f"IK per tick: p50 {ik['p50']:.1f} µs, p99 {ik['p99']:.1f} µs (of "
+                f"all ticks; the worst second's {ik['p99_worst_second']:.1f}, the "
+                f"median second's {ik['p99_median_second']:.1f})"
             )
         if rep["kinematics_sample_us"]:
             ks = rep["kinematics_sample_us"]

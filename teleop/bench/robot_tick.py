@@ -102,8 +102,8 @@ def main(
     warm_twin: Annotated[
         bool,
         typer.Option(
-            help="Tick an identical second core just before each measured tick (untimed): the measured "
-            "one then runs with warm caches."
+            help="Tick an identical second core just before each measured "
+            "tick (untimed): the measured one then runs with warm caches."
         ),
     ] = False,
     ik: Annotated[str, typer.Option(help="The IK step: qp or dls.")] = "qp",

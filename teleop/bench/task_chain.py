@@ -1,9 +1,10 @@
 """A task trial with the closed-loop operator, in virtual time, without processes or network.
 
-    person (sim.human) ─▶ bands + EMG (virtual operator, sensor + Bluetooth model)  ─▶ kinematics ─┐
-          ▲              or stylus (sim.haptic: tremor, encoders, clutch)          ──────────────▶ sync ─▶ robot (MuJoCo)
-          │                                       recorded EMG ─▶ emg detector (stream-calibrated) ─┘        │
-          └──────────────── the scene, seen late (visual delay) and noisily ◀──────────────────────────────┘
+    person (sim.human) ─▶ bands + EMG (virtual operator, sensor + Bluetooth model) ─▶ kinematics ─┐
+          ▲              or stylus (sim.haptic: tremor, encoders, clutch) ───────────────▶ sync ◀─┤
+          │                    recorded EMG ─▶ emg detector (stream-calibrated) ──────────────────┘
+          │                                                                                 │
+          └──────────────── the scene, seen late (visual delay) and noisily ◀── robot (MuJoCo) ◀┘
 
 The services' own logic, stepped together at 1 kHz of simulated time as in
 ``teleop.bench.offline_chain`` (every bus hop costs ``hop_ms``; the sync checks every 4th tick;

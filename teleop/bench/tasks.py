@@ -394,7 +394,8 @@ class TaskProbe:
         self._lock = threading.Lock()
         self.state: TaskState | None = None
         self.margin = np.inf
-        self.stall_ms = 0.0  # longest ingest publish lateness before the verdict or RobotState gap while running [ms]
+        # longest ingest publish lateness before the verdict, or RobotState gap while running [ms]
+        self.stall_ms = 0.0
         self._last_state_ns: int | None = None
         self._running = False  # engaged, no verdict yet
         self._final_at: float | None = None
@@ -573,13 +574,15 @@ def tasks(
     operator: Annotated[
         str,
         typer.Option(
-            help="closed-loop (a person who sees the robot; virtual time) or scripted (the open-loop plan through the processes; regression tests only)."
+            help="closed-loop (a person who sees the robot; virtual time) or scripted "
+            "(the open-loop plan through the processes; regression tests only)."
         ),
     ] = "closed-loop",
     direct: Annotated[
         bool,
         typer.Option(
-            help="Scripted only: without processes or sensors, the operator's true pose as the target."
+            help="Scripted only: without processes or "
+            "sensors, the operator's true pose as the target."
         ),
     ] = False,
     profile: ProfileOpt = "paper",
@@ -588,7 +591,8 @@ def tasks(
         str,
         typer.Option(
             "--filter",
-            help="Sync filter: paper, best or both (the haptic device's best is tuned for the stylus).",
+            help="Sync filter: paper, best or both (the "
+            "haptic device's best is tuned for the stylus).",
         ),
     ] = "both",
     jobs: Annotated[int, typer.Option(help="Closed loop: trials run at once (processes).")] = 1,
@@ -691,9 +695,10 @@ def tasks(
         )
         when = "" if result.completion_time_s is None else f" at {result.completion_time_s:.1f} s"
         console.print(
-            f"{result.task} {result.interface} [{result.filter}] seed {result.seed}: {verdict}{when} "
-            f"({result.detail}); joint margin {result.joint_limit_margin_rad:.3f} rad; "
-            f"longest stall {result.host_stall_ms:.0f} ms; {result.wall_s:.0f} s"
+            f"{result.task} {result.interface} [{result.filter}] seed "
+            f"{result.seed}: {verdict}{when} ({result.detail}); joint "
+            f"margin {result.joint_limit_margin_rad:.3f} rad; longest "
+            f"stall {result.host_stall_ms:.0f} ms; {result.wall_s:.0f} s"
         )
         if trials_out is not None:
             trials_out.parent.mkdir(parents=True, exist_ok=True)

@@ -152,8 +152,8 @@ def tracking(
     family: Annotated[
         str | None,
         typer.Option(
-            help="'human': the generated fast, large arm motions of sim/human_motions.py instead of shapes "
-            "(with the time per robot status code and the motion-to-motion delay)."
+            help="'human': the generated fast, large arm motions of sim/human_motions.py instead "
+            "of shapes (with the time per robot status code and the motion-to-motion delay)."
         ),
     ] = None,
     ik: Annotated[str | None, typer.Option(help="The robot's IK: qp or dls.")] = None,
@@ -291,7 +291,8 @@ def tracking(
             for name, inputs in runs.items()
         }
         console.print(
-            f"[bold]{len(jobs_list)} offline runs[/bold]: {label}, seeds {seed_list}, {jobs} at a time"
+            f"[bold]{len(jobs_list)} offline runs[/bold]: "
+            f"{label}, seeds {seed_list}, {jobs} at a time"
         )
         with ProcessPoolExecutor(jobs) if jobs > 1 else _InProcess() as pool:
             for (s, name, _), (tcp, target) in zip(
@@ -443,7 +444,8 @@ def motion_table(
     statuses and in each other one that occurred."""
     statuses = sorted({s for r in results.values() for s in r.status_share} - {"OK", *HALTS})
     table = Table(
-        title="Per run: S_RMSE [mm], motion-to-motion delay, time per robot status [% since engaging]"
+        title="Per run: S_RMSE [mm], motion-to-motion "
+        "delay, time per robot status [% since engaging]"
     )
     columns = [
         "run",

@@ -252,7 +252,8 @@ def recalibration_part(session: Session) -> tuple[Segment, Parts]:
     limit = int(RECALIBRATION_MAX_S * squeezes.sample_rate_hz)
     if len(falls) < RECALIBRATION_SQUEEZES or falls[RECALIBRATION_SQUEEZES - 1] > limit:
         raise ModelError(
-            f"{squeezes.name}: fewer than {RECALIBRATION_SQUEEZES} squeezes in its first {RECALIBRATION_MAX_S:g} s"
+            f"{squeezes.name}: fewer than {RECALIBRATION_SQUEEZES} "
+            f"squeezes in its first {RECALIBRATION_MAX_S:g} s"
         )
     cut = int(falls[RECALIBRATION_SQUEEZES - 1])
     return _cut(squeezes, 0, cut), [*whole(session)[:-1], (cut, len(squeezes))]

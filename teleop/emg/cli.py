@@ -117,10 +117,11 @@ def _summary_table(title: str, rows: list[tuple[str, str, str, dict]]) -> Table:
     """One row per run and split (dev: development participants, eval: evaluation participants)."""
     table = Table(
         title=title,
-        caption="BA balanced accuracy; FCR false-close rate; FA/min false activations (closing "
-        "decisions) per minute at rest, median/p90 over sessions; latency: onset latency (ms), median over "
-        "sessions/p90 over onsets; unscored: blocks not scored/blocks; by prompts: sessions whose muscle envelope does "
-        "not separate squeeze from rest, scored by the prompts; switches: decision toggles/label changes",
+        caption="BA balanced accuracy; FCR false-close rate; FA/min false activations "
+        "(closing decisions) per minute at rest, median/p90 over sessions; latency: onset "
+        "latency (ms), median over sessions/p90 over onsets; unscored: blocks not "
+        "scored/blocks; by prompts: sessions whose muscle envelope does not separate "
+        "squeeze from rest, scored by the prompts; switches: decision toggles/label changes",
     )
     for col in (
         "protocol",
@@ -152,7 +153,8 @@ def _summary_table(title: str, rows: list[tuple[str, str, str, dict]]) -> Table:
             _fmt(s["median_balanced_accuracy"], ".4f"),
             _fmt(s["p10_balanced_accuracy"], ".4f"),
             _fmt(s["median_false_close_rate"], ".4f"),
-            f"{_fmt(s['false_activations_per_min'], '.2f')}/{_fmt(s['false_activations_per_min_p90'], '.2f')}",
+            f"{_fmt(s['false_activations_per_min'], '.2f')}/"
+            f"{_fmt(s['false_activations_per_min_p90'], '.2f')}",
             f"{_fmt(s['median_onset_latency_ms'], '.0f')}/{_fmt(s['p90_onset_latency_ms'], '.0f')}",
             f"{s['unscorable_blocks']}/{s['blocks']}",
             str(s["labelled_by_prompts"]),
@@ -229,13 +231,14 @@ def train(
     m = model.metadata
     cv = m["cv_balanced_accuracy"]
     out.print(
-        f"model: {out_path} ({detector.value}: window {m['window']}, hop {m['hop']}, {m['sample_rate_hz']:g} Hz, "
-        f"{len(m['feature_names'])} features, decision {m['decision']})"
+        f"model: {out_path} ({detector.value}: window {m['window']}, hop {m['hop']}, "
+        f"{m['sample_rate_hz']:g} Hz, {len(m['feature_names'])} features, decision {m['decision']})"
     )
     out.print(
-        f"trained on {m['training']['duration_s']:.1f} s of {len(sessions)} session(s): "
-        f"{m['training']['windows']['rest']} rest + {m['training']['windows']['fist']} fist windows; "
-        f"cross-validated balanced accuracy {_fmt(cv, '.4f')} ({m['cv_folds']} block folds)"
+        f"trained on {m['training']['duration_s']:.1f} s of {len(sessions)} "
+        f"session(s): {m['training']['windows']['rest']} rest + "
+        f"{m['training']['windows']['fist']} fist windows; cross-validated "
+        f"balanced accuracy {_fmt(cv, '.4f')} ({m['cv_folds']} block folds)"
     )
 
 
@@ -333,8 +336,9 @@ def bench(
         list[Protocol] | None,
         typer.Option(
             "--protocol",
-            help="within-session, cross-session or recalibrated (repeatable; default all three); "
-            "within-session-ceiling: diagnostic, the within-session test parts scored by a model fitted on them.",
+            help="within-session, cross-session or recalibrated (repeatable; "
+            "default all three); within-session-ceiling: diagnostic, the "
+            "within-session test parts scored by a model fitted on them.",
         ),
     ] = None,
     detector: Annotated[
@@ -435,10 +439,12 @@ def _plot_bench(folder: Path, results: list, sessions: list, fraction: float) ->
             lb.part(a, b)
             for lb, (a, b) in zip(session_labels(list(session.segments), "aligned"), parts)
         ]
-        title = f"within-session, {run.config}: {score.session} test part (BA {score.balanced_accuracy:.3f} against the muscle)"
-        err.print(
-            f"plot: {plot_timeline(title, test, model, folder / f'emg_within_{score.session}.png', labels=labels)}"
+        title = (
+            f"within-session, {run.config}: {score.session} test part "
+            f"(BA {score.balanced_accuracy:.3f} against the muscle)"
         )
+        png = folder / f"emg_within_{score.session}.png"
+        err.print(f"plot: {plot_timeline(title, test, model, png, labels=labels)}")
 
 
 @emg_app.command()
@@ -565,12 +571,13 @@ def calibrate(
         cv = model.metadata["cv_balanced_accuracy"]
         how = f"adapted {adapt_from.name}" if earlier is not None else "trained"
         out.print(
-            f"recorded {segment.duration_s:.1f} s, {how}; cross-validated balanced accuracy {_fmt(cv, '.3f')}"
+            f"recorded {segment.duration_s:.1f} s, {how}; "
+            f"cross-validated balanced accuracy {_fmt(cv, '.3f')}"
         )
         if cv is not None and cv < min_cv:
             err.print(
-                f"[red]calibration too poor (cv {cv:.3f} < --min-cv {min_cv}): the running model is kept; "
-                "try again, relaxing fully and squeezing firmly on the prompts[/]"
+                f"[red]calibration too poor (cv {cv:.3f} < --min-cv {min_cv}): the running model "
+                "is kept; try again, relaxing fully and squeezing firmly on the prompts[/]"
             )
             raise typer.Exit(1)
         if out_path:
@@ -588,7 +595,8 @@ def calibrate(
         )
         if before is None:
             err.print(
-                f"[yellow]published the model on {keys.emg_model}, but no emg service reports on {keys.stats('emg')}[/]"
+                f"[yellow]published the model on {keys.emg_model}, "
+                f"but no emg service reports on {keys.stats('emg')}[/]"
             )
             return
         deadline = time.monotonic() + 3.0
@@ -599,5 +607,6 @@ def calibrate(
                     return
             time.sleep(0.1)
         err.print(
-            "[yellow]published the model, but the emg service did not report accepting it within 3 s[/]"
+            "[yellow]published the model, but the emg service "
+            "did not report accepting it within 3 s[/]"
         )

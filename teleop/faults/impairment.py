@@ -30,7 +30,8 @@ from teleop.faults.harness import FaultHarness
 IMPAIRMENTS: dict[str, str] = {
     "none": "",
     "loss_20pct": "loss=0.2",
-    "burst_300ms": "loss=1",  # for BURST_S in each move, the sensor path then the increment path: _steps
+    # for BURST_S in each move, the sensor path then the increment path: _steps
+    "burst_300ms": "loss=1",
     "delay_50ms_jitter_50ms": "delay=50,jitter=50",
     "duplication_20pct": "dup=0.2",
     "reordering_20pct": "reorder=0.2",
@@ -122,7 +123,8 @@ def report(h: FaultHarness, phases: list[_Phase]) -> dict[str, dict]:
         out[phase.name] = {
             "pass": bool(offset_m <= MAX_OFFSET_M and speed <= SPEED_TOLERANCE * limit),
             "spec": (
-                f"{phase.spec} for {BURST_S:g} s: sensor path in one move, increment path in the next"
+                f"{phase.spec} for {BURST_S:g} s: sensor path "
+                "in one move, increment path in the next"
                 if phase.name == "burst_300ms"
                 else phase.spec or "none"
             ),

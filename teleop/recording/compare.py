@@ -113,13 +113,16 @@ class PathComparison:
     max_deviation_m: float
     rms_deviation_m: float
     max_at_s: float  # when the largest deviation was, from the span's start [s]
-    shared_sources: float  # fraction of the recorded engaged states' source instants (of the replayed increments) that replayed states derive from too
+    #: fraction of the recorded engaged states' source instants (of the replayed increments) that
+    #: replayed states derive from too
+    shared_sources: float
 
     def summary(self) -> str:
         return (
-            f"robot path: {self.compared} recorded states over {self.span_s:.1f} s, TCP travel "
-            f"{self.travel_m * 1e3:.1f} mm; replayed path within {self.max_deviation_m * 1e3:.3f} mm "
-            f"(max, at {self.max_at_s:.2f} s; RMS {self.rms_deviation_m * 1e3:.3f} mm); "
+            f"robot path: {self.compared} recorded states over "
+            f"{self.span_s:.1f} s, TCP travel {self.travel_m * 1e3:.1f} mm; "
+            f"replayed path within {self.max_deviation_m * 1e3:.3f} mm (max, at "
+            f"{self.max_at_s:.2f} s; RMS {self.rms_deviation_m * 1e3:.3f} mm); "
             f"{self.shared_sources:.0%} of the recorded source instants shared"
         )
 
@@ -309,8 +312,8 @@ class ReplayCheck:
         if self.robot_alone:
             return (
                 (
-                    f"the replayed robot applied {applied.size} increments' targets {_within(applied)} "
-                    "of when the recorded one did"
+                    f"the replayed robot applied {applied.size} increments' "
+                    f"targets {_within(applied)} of when the recorded one did"
                 )
                 if applied.size
                 else None
@@ -318,7 +321,10 @@ class ReplayCheck:
         offsets = abs(self.take_offsets_ms(clock))
         if not offsets.size:
             return None
-        line = f"the replayed sync took {offsets.size} increments {_within(offsets)} of when the recorded one did"
+        line = (
+            f"the replayed sync took {offsets.size} increments "
+            f"{_within(offsets)} of when the recorded one did"
+        )
         if applied.size:
             line += f", the replayed robot applied {applied.size} of them {_within(applied)}"
         return line
