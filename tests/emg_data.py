@@ -16,7 +16,8 @@ def myo_root() -> Path:
         if root.is_dir():
             return root.resolve()
     pytest.skip(
-        "real EMG recordings not found: expected ../shared/data/emg/myo-readings beside the repository"
+        "real EMG recordings not found: expected "
+        "../shared/data/emg/myo-readings beside the repository"
     )
 
 

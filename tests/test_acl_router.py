@@ -395,7 +395,7 @@ def test_increments_and_grip_reach_sync(sessions):
     )
 
 
-# -- TLS between hosts ------------------------------------------------------------------------------
+# -- TLS between hosts -----------------------------------------------------------------------------
 def test_tls_router_accepts_clients_that_trust_its_ca(tmp_path):
     certs = tmp_path / "certs"
     subprocess.run(

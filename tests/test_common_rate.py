@@ -47,7 +47,8 @@ def test_realtime_io_is_inherited_by_new_threads_and_not_taken_by_a_niced_proces
     probe = (
         "import os, threading; from common.rate import request_realtime_io\n"
         "ok = request_realtime_io(); seen = []\n"
-        "t = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0))); t.start(); t.join()\n"
+        "t = threading.Thread(target=lambda: "
+        "seen.append(os.sched_getscheduler(0))); t.start(); t.join()\n"
         "print(int(ok), os.sched_getscheduler(0), seen[0])"
     )
 

@@ -86,7 +86,8 @@ def test_real_defect_in_shared_data_is_skipped():
 def test_blanks_around_separators_and_crlf(tmp_path):
     path = tmp_path / "7.txt"
     path.write_bytes(
-        b"1, 2, 3, 4, 5, 6, 7, 8, 0\r\n-1 ,-2,\t-3, -4, -5, -6, -7, -8, 7\r\n  9,9,9,9,9,9,9,9,7  \r\n"
+        b"1, 2, 3, 4, 5, 6, 7, 8, 0\r\n-1 ,-2,\t-3, "
+        b"-4, -5, -6, -7, -8, 7\r\n  9,9,9,9,9,9,9,9,7  \r\n"
     )
     segment, bad = load_file(path)
     assert bad == []

@@ -172,7 +172,8 @@ def test_the_demo_runs_across_two_hosts_joined_by_a_veth_pair(two_hosts, tmp_pat
         while procs["ingest"].poll() is None:
             for name, proc in procs.items():
                 assert proc.poll() is None or name == "ingest", (
-                    f"{name} exited ({proc.returncode}): {(tmp_path / f'{name}.log').read_text()[-2000:]}"
+                    f"{name} exited ({proc.returncode}): "
+                    f"{(tmp_path / f'{name}.log').read_text()[-2000:]}"
                 )
             assert time.monotonic() < deadline, "the operator did not finish in time"
             time.sleep(0.5)

@@ -105,7 +105,8 @@ def test_a_poller_stops_when_its_holder_dies():
             sys.executable,
             "-c",
             "import os, subprocess, sys, time\n"
-            "body = 'from teleop.idle_poll import poll_forever; poll_forever(0, %d)' % os.getpid()\n"
+            "body = 'from teleop.idle_poll import "
+            "poll_forever; poll_forever(0, %d)' % os.getpid()\n"
             "p = subprocess.Popen([sys.executable, '-c', body])\n"
             "print(p.pid, flush=True); time.sleep(60)",
         ],

@@ -286,5 +286,6 @@ def test_a_service_status_is_shown_and_a_fault_status_is_a_problem():
 
 def test_an_empty_board_says_where_to_look():
     assert StatusBoard("nobody").report(0)["problems"] == [
-        "no service of session 'nobody' seen: is the router reachable (-e) and the session id right (--session)?"
+        "no service of session 'nobody' seen: is the router "
+        "reachable (-e) and the session id right (--session)?"
     ]
