@@ -1,4 +1,4 @@
-# Two entry points: `make demo` (the main job) and `make test` (the suite; .ci/run calls it).
+# Two entry points: `make demo` (the main job) and `make test` (lint, then the suite; .ci/run calls it).
 # Both create .venv from requirements.lock on first use; nothing needs to be installed by hand.
 PYTHON ?= python3
 VENV   := .venv
@@ -24,6 +24,8 @@ demo: venv
 	$(BIN)/teleop up --duration 20 --shape square --profile realistic --rerun save:demo.rrd
 
 test: venv browser
+	$(BIN)/ruff check .  # lint first (seconds; [tool.ruff] in pyproject.toml): a finding fails the suite
+	$(BIN)/ruff format --check .  # the code as ruff format writes it
 	$(BIN)/python -m pytest -q -rs  # -rs: each skipped test with its reason
 
 # The containers, run: build the image, bring up docker-compose.yml and deploy/compose.secure.yml, check
