@@ -273,6 +273,22 @@ def test_reconnects_after_a_drop_reconfigures_and_counts_it(radio_and_device, ca
     assert [s.band for s in device.read().imu] == [Band.FOREARM]
 
 
+def test_a_late_disconnect_of_a_closed_connection_leaves_the_current_one(radio_and_device):
+    radio, device = radio_and_device
+    first = radio.current(FOREARM)
+    first.drop()
+    assert wait_until(
+        lambda: (
+            len(radio.connected(FOREARM)) == 2 and device.counters()["myo_forearm_connected"] == 1
+        )
+    )
+    first.drop()  # the stack reports the closed link's disconnect again, after the reconnect
+    time.sleep(0.3)  # a wrongly lost connection would be dropped and retried within 0.05 s
+    c = device.counters()
+    assert (c["myo_forearm_drops"], c["myo_forearm_connected"]) == (1, 1)
+    assert len(radio.connected(FOREARM)) == 2
+
+
 def test_backs_off_while_attempts_fail_then_connects(caplog):
     caplog.set_level(logging.WARNING, logger="services.ingest.devices.myo")
     radio = FakeRadio(refuse={UPPER: 3})
