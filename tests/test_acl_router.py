@@ -93,9 +93,9 @@ def _start(tmp: Path, proto: str = "tcp", tls_dir: str | None = None) -> SecureR
     router = SecureRouter(tmp, endpoint, conf, passwords)
     try:
         wait_for_tcp("127.0.0.1", port, timeout_s=15)
-    except TimeoutError:
+    except TimeoutError as exc:
         router.stop()
-        raise AssertionError(f"router did not start: {router.log.read_text()}")
+        raise AssertionError(f"router did not start: {router.log.read_text()}") from exc
     return router
 
 
@@ -261,7 +261,7 @@ def test_only_listed_users_may_read_raw_emg(sessions):
     ingest.publisher(KEYS.command).put(_cmd("ingest-marker"))
 
     for name, inbox in readers.items():
-        assert _wait(lambda: len(inbox.issuers(KEYS.emg_raw)) == 3), name
+        assert _wait(lambda inbox=inbox: len(inbox.issuers(KEYS.emg_raw)) == 3), name
     assert _wait(lambda: kinematics.issuers(KEYS.command) == ["ingest-marker"])
     assert kinematics.issuers(KEYS.emg_raw) == []
     assert guest.issuers(KEYS.emg_raw) == []
@@ -269,7 +269,8 @@ def test_only_listed_users_may_read_raw_emg(sessions):
 
 def test_only_ingest_may_publish_sensor_data(sessions):
     emg = Inbox(sessions("emg"), "emg").watch(KEYS.emg_raw, EmgFrame)
-    # The recorder reads the whole session; the emg service reads no commands, so it sees the marker.
+    # The recorder reads the whole session; the emg service reads no commands,
+    # so it sees the marker.
     witness = (
         Inbox(sessions("recorder"), "recorder")
         .watch(KEYS.emg_raw, EmgFrame)
@@ -394,7 +395,7 @@ def test_increments_and_grip_reach_sync(sessions):
     )
 
 
-# -- TLS between hosts ------------------------------------------------------------------------------
+# -- TLS between hosts -----------------------------------------------------------------------------
 def test_tls_router_accepts_clients_that_trust_its_ca(tmp_path):
     certs = tmp_path / "certs"
     subprocess.run(

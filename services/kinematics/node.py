@@ -65,8 +65,8 @@ class KinematicsNode:
             ctx.log.info("band alignment from the calibration file: no start-up calibration")
         elif self._saved is None:
             ctx.log.info(
-                "calibrating from the first %.2f s of samples: hold the reference pose (arm straight "
-                "forward)",
+                "calibrating from the first %.2f s of samples: "
+                "hold the reference pose (arm straight forward)",
                 pipeline.calibration.duration_ns / 1e9,
             )
         self._pub = ctx.bus.publisher(ctx.keys.arm_increment)
@@ -169,7 +169,8 @@ def main(
     calibration: Annotated[
         Path | None,
         typer.Option(
-            help="Band calibration of `teleop calibrate` (mount and heading of each band); then no start-up calibration window."
+            help="Band calibration of `teleop calibrate` (mount and "
+            "heading of each band); then no start-up calibration window."
         ),
     ] = None,
     rezero_s: Annotated[
@@ -179,7 +180,8 @@ def main(
         float | None, typer.Option(help=param_help(KinematicsParams, "shoulder_rise_m_per_deg"))
     ] = None,
 ) -> None:
-    """Kinematics: pairs the two bands' IMU samples, calibrates their offsets, publishes arm increments."""
+    """Kinematics: pairs the two bands' IMU samples, calibrates their offsets,
+    publishes arm increments."""
     p = load_params(
         KinematicsParams,
         params,

@@ -7,7 +7,8 @@
 - ``recalibrated``: as cross-session, but the first wearing's model is adapted
   (:func:`services.emg.adapt`) to the start of the new wearing's ``7.txt`` up to the end of its
   second squeeze (rest, squeeze, rest, squeeze, as ``teleop emg calibrate`` prompts; at most
-  ``RECALIBRATION_MAX_S``), and tested on the rest of that session (``0.txt`` and ``7.txt`` after it).
+  ``RECALIBRATION_MAX_S``), and tested on the rest of that session (``0.txt``
+  and ``7.txt`` after it).
 
 ``within-session-ceiling`` is a diagnostic, not a protocol: the same test parts as
 ``within-session``, scored by a model fitted on the test part itself. It is an optimistic bound
@@ -64,7 +65,8 @@ Parts = list[tuple[int, int]]
 def decisions(
     model: GraspModel, probabilities: np.ndarray, decision: str | None = None
 ) -> np.ndarray:
-    """Causal decisions of ``model``'s rule (or ``decision``), from reset, over time-ordered probabilities."""
+    """Causal decisions of ``model``'s rule (or ``decision``), from reset,
+    over time-ordered probabilities."""
     return run(make_decision(decision or model.decision, model.decision_period_s), probabilities)
 
 
@@ -221,7 +223,8 @@ def within_session(
     progress: Progress | None = None,
     ceiling: bool = False,
 ) -> BenchResult:
-    """Calibrate on the first ``fraction`` of every file, test on the rest (``ceiling``: fit on the test part)."""
+    """Calibrate on the first ``fraction`` of every file, test on the rest
+    (``ceiling``: fit on the test part)."""
     result = BenchResult(CEILING if ceiling else "within-session", config_name)
     for session in sessions:
         try:
@@ -249,7 +252,8 @@ def recalibration_part(session: Session) -> tuple[Segment, Parts]:
     limit = int(RECALIBRATION_MAX_S * squeezes.sample_rate_hz)
     if len(falls) < RECALIBRATION_SQUEEZES or falls[RECALIBRATION_SQUEEZES - 1] > limit:
         raise ModelError(
-            f"{squeezes.name}: fewer than {RECALIBRATION_SQUEEZES} squeezes in its first {RECALIBRATION_MAX_S:g} s"
+            f"{squeezes.name}: fewer than {RECALIBRATION_SQUEEZES} "
+            f"squeezes in its first {RECALIBRATION_MAX_S:g} s"
         )
     cut = int(falls[RECALIBRATION_SQUEEZES - 1])
     return _cut(squeezes, 0, cut), [*whole(session)[:-1], (cut, len(squeezes))]
@@ -263,12 +267,13 @@ def cross_session(
     recalibrate: bool = False,
     adapt_l2: float = ADAPT_L2,
 ) -> BenchResult:
-    """Train on each participant's first session, test on the others (``recalibrate``: adapted first)."""
+    """Train on each participant's first session, test on the others
+    (``recalibrate``: adapted first)."""
     result = BenchResult("recalibrated" if recalibrate else "cross-session", config_name)
     by_participant: dict[str, list[Session]] = defaultdict(list)
     for session in sessions:
         by_participant[session.participant].append(session)
-    for participant, own in by_participant.items():
+    for own in by_participant.values():
         own = sorted(own, key=lambda s: session_key(s.name))
         first, others = own[0], own[1:]
         if not others:

@@ -1,4 +1,5 @@
-"""Replay a recording into a fresh sync + robot (or robot alone) and compare the robot's path with the recorded one."""
+"""Replay a recording into a fresh sync + robot (or robot alone)
+and compare the robot's path with the recorded one."""
 
 from __future__ import annotations
 
@@ -112,13 +113,16 @@ class PathComparison:
     max_deviation_m: float
     rms_deviation_m: float
     max_at_s: float  # when the largest deviation was, from the span's start [s]
-    shared_sources: float  # fraction of the recorded engaged states' source instants (of the replayed increments) that replayed states derive from too
+    #: fraction of the recorded engaged states' source instants (of the replayed increments) that
+    #: replayed states derive from too
+    shared_sources: float
 
     def summary(self) -> str:
         return (
-            f"robot path: {self.compared} recorded states over {self.span_s:.1f} s, TCP travel "
-            f"{self.travel_m * 1e3:.1f} mm; replayed path within {self.max_deviation_m * 1e3:.3f} mm "
-            f"(max, at {self.max_at_s:.2f} s; RMS {self.rms_deviation_m * 1e3:.3f} mm); "
+            f"robot path: {self.compared} recorded states over "
+            f"{self.span_s:.1f} s, TCP travel {self.travel_m * 1e3:.1f} mm; "
+            f"replayed path within {self.max_deviation_m * 1e3:.3f} mm (max, at "
+            f"{self.max_at_s:.2f} s; RMS {self.rms_deviation_m * 1e3:.3f} mm); "
             f"{self.shared_sources:.0%} of the recorded source instants shared"
         )
 
@@ -239,7 +243,8 @@ class ReplayCheck:
             else sync_takes(m.data for m in read_recording(path, include=["robot/target"]))
         )
         #: of missing increments, the ones the recorded sync took (the others it lost too: a replay
-        #: without them is faithful). A missing 1 kHz target only holds the previous one a tick longer.
+        #: without them is faithful). A missing 1 kHz target
+        #: only holds the previous one a tick longer.
         self.missing_taken = len(set(self._recorded_takes) - self.sources)
         self.keys = SessionKeys(to_session or recorded_session)
         self.replayed: list[RobotState] = []
@@ -307,8 +312,8 @@ class ReplayCheck:
         if self.robot_alone:
             return (
                 (
-                    f"the replayed robot applied {applied.size} increments' targets {_within(applied)} "
-                    "of when the recorded one did"
+                    f"the replayed robot applied {applied.size} increments' "
+                    f"targets {_within(applied)} of when the recorded one did"
                 )
                 if applied.size
                 else None
@@ -316,7 +321,10 @@ class ReplayCheck:
         offsets = abs(self.take_offsets_ms(clock))
         if not offsets.size:
             return None
-        line = f"the replayed sync took {offsets.size} increments {_within(offsets)} of when the recorded one did"
+        line = (
+            f"the replayed sync took {offsets.size} increments "
+            f"{_within(offsets)} of when the recorded one did"
+        )
         if applied.size:
             line += f", the replayed robot applied {applied.size} of them {_within(applied)}"
         return line
