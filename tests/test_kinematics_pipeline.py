@@ -233,3 +233,13 @@ def test_pipeline_on_the_virtual_operator_with_the_paper_profile():
     error = np.linalg.norm(p_inc - expected, axis=1)
     assert np.sqrt(np.mean(error**2)) < 0.006  # noise 0.3°/axis: ~2 mm per axis
     assert len(incs) > 0.9 * (12 - 1) * 50  # at the IMU rate, minus the 1 % lost
+
+
+def test_without_numbers_only_an_older_stamp_is_dropped():
+    pipeline = KinematicsPipeline(ARM, calibration_s=0.02)
+    for stamp in (0, 0, 20 * MS, 20 * MS):
+        pipeline.add_sample(Band.FOREARM, stamp, IDENTITY)
+    pipeline.add_sample(Band.FOREARM, 0, IDENTITY)
+    counts = pipeline.counters()
+    assert counts.get("dropped_duplicate_forearm", 0) == 0
+    assert counts["dropped_stale_forearm"] == 1

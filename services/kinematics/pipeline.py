@@ -86,8 +86,10 @@ class KinematicsPipeline:
         if not 0.5 < norm < 1.5:  # also NaN or inf in q
             self.counts["dropped_unusable"] += 1
             return []
-        order = (source_ts_ns, -1 if seq is None else seq)
         last = self._last_arrival.get(band)
+        if seq is None:  # an in-process caller: no numbers and no duplicates, the stamp orders
+            seq = 0 if last is None else last[1] + 1
+        order = (source_ts_ns, seq)
         if last is not None and order <= last:
             self.counts[f"dropped_{'duplicate' if order == last else 'stale'}_{band.value}"] += 1
             return []
