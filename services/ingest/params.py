@@ -2,7 +2,8 @@
 
 The recordings to replay (``--imu``, ``--emg-csv``) are inputs of one run, not settings, and stay
 flags. Override any subset from a JSON or YAML file: ``python -m services.ingest --params
-lab.yaml`` (e.g. the lab's band addresses); ``teleop params ingest --yaml`` writes one to start from.
+lab.yaml`` (e.g. the lab's band addresses);
+``teleop params ingest --yaml`` writes one to start from.
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ class IngestParams(Params):
 
     source: Literal[SOURCES] = Field(
         "myo",
-        description="myo (two bands over Bluetooth LE), lsl (Lab Streaming Layer inlets) or csv (replay "
-        "--imu and/or --emg-csv); the virtual operator is python -m sim",
+        description="myo (two bands over Bluetooth LE), lsl (Lab Streaming Layer inlets) "
+        "or csv (replay --imu and/or --emg-csv); the virtual operator is python -m sim",
     )
     upper_address: str | None = Field(
         None,
@@ -33,7 +34,8 @@ class IngestParams(Params):
     forearm_address: str | None = Field(
         None,
         max_length=64,
-        description="Bluetooth address of the forearm Myo, which also streams EMG (source myo: needed)",
+        description="Bluetooth address of the forearm "
+        "Myo, which also streams EMG (source myo: needed)",
     )
     lsl_prefix: str = Field(
         DEFAULT_PREFIX,

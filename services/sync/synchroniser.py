@@ -165,8 +165,8 @@ class Synchroniser:
                 self._grip_stale_reported = self.grip.stale_episodes
                 if _log_sparsely(self._grip_stale_reported):
                     log.warning(
-                        "grasp decisions stopped while the arm's increments keep coming: the gripper "
-                        "holds its last state (stale episode %d)",
+                        "grasp decisions stopped while the arm's increments keep "
+                        "coming: the gripper holds its last state (stale episode %d)",
                         self._grip_stale_reported,
                     )
             while self._queue:
@@ -272,7 +272,8 @@ class Synchroniser:
 
     # -- 1 kHz control loop ----------------------------------------------------------------------
     def control(self, now_ns: int) -> TargetPose | None:
-        """The target of this tick; None while there is nothing safe to publish (no robot pose yet)."""
+        """The target of this tick; None while there is nothing safe to publish
+        (no robot pose yet)."""
         with self._lock:
             if self.clutch.engaged:
                 if self._awaiting_reference:

@@ -1,4 +1,5 @@
-"""``teleop bench budget``: each error source of the ``realistic`` profile alone on top of ``ideal``.
+"""``teleop bench budget``: each error source of the
+``realistic`` profile alone on top of ``ideal``.
 
 Runs the offline chain (``teleop.bench.offline_chain``: the services' logic in simulated time,
 deterministic) once per source, filter, shape and seed, with ``ideal`` plus that source's fields
@@ -105,7 +106,8 @@ def run_budget(
             console.print(
                 f"  {source} / {args[1]} / {args[0]} seed {args[3]}: "
                 + " ".join(f"{a.upper()} {1e3 * metrics[a]['rmse_m']:.2f}" for a in "xyz")
-                + f" mm, {metrics['orientation_rmse_deg']:.2f}°, {metrics['motion_delay_ms']:.0f} ms"
+                + f" mm, {metrics['orientation_rmse_deg']:.2f}°, "
+                f"{metrics['motion_delay_ms']:.0f} ms"
             )
     return out
 
@@ -116,7 +118,7 @@ def _median(runs: list[dict], key) -> float:
 
 def _summary(runs: list[dict]) -> dict:
     return {
-        **{axis: 1e3 * _median(runs, lambda r: r[axis]["rmse_m"]) for axis in "xyz"},
+        **{axis: 1e3 * _median(runs, lambda r, a=axis: r[a]["rmse_m"]) for axis in "xyz"},
         "orientation_rmse_deg": _median(runs, lambda r: r["orientation_rmse_deg"]),
         "motion_delay_ms": _median(runs, lambda r: r["motion_delay_ms"]),
     }
@@ -134,7 +136,7 @@ def budget(
     source: Annotated[
         list[str],
         typer.Option(help="Only this source (repeatable); default all, plus none and all at once."),
-    ] = [],
+    ] = (),
     jobs: Annotated[int, typer.Option(min=1, max=8, help="Runs in parallel processes.")] = 1,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print JSON instead of a table.")

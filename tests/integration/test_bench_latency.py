@@ -27,7 +27,8 @@ def test_the_reference_loop_reports_each_second_and_is_summarised_over_the_span_
 
 
 def _probe_and_publishers(zsession, session: str, *key_names: str):
-    """A LatencyProbe of ``session`` over a real router, and a publisher on each of its keys named."""
+    """A LatencyProbe of ``session`` over a real router,
+    and a publisher on each of its keys named."""
     import time
 
     from common.bus import Bus
@@ -53,7 +54,8 @@ def _hop_ms(probe, hop: str, count: int) -> list[float]:
 
 
 def test_emg_to_robot_pairs_each_real_flip_with_the_first_target_carrying_it(zsession):
-    """Over a real router: the first decision (relaxed, as the targets were all along) is no flip."""
+    """Over a real router: the first decision
+    (relaxed, as the targets were all along) is no flip."""
     import time
 
     from schemas.messages import GripState, RobotTarget

@@ -19,7 +19,8 @@ from tests.unit.test_devices_lsl import read_until, unique_prefix
 
 
 def test_outlet_command_offers_the_bus_streams_to_lsl(router_endpoint):
-    """Bus -> teleop lsl-outlet -> LSL -> our inlet device: values and timestamps survive the trip."""
+    """Bus -> teleop lsl-outlet -> LSL -> our inlet device:
+    values and timestamps survive the trip."""
     prefix, session = unique_prefix(), "lsl_outlet_test"
     keys = SessionKeys(session)
     with ServiceContext(

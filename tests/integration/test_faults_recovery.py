@@ -1,10 +1,8 @@
-"""What makes recovery from faults possible, piece by piece (the fault bench checks them together):
+"""Recovery from faults with the services' nodes on a real router:
 
-- a restarted kinematics or emg process keeps the run's calibration (ServiceContext state files);
-- sync opens the clutch when the robot it drives is lost or replaced;
-- emg drops frames that are not newer than the newest (replayed, reordered, duplicated);
-- the impairment of running processes can be changed (``control=1``), also per key;
-- the fault bench's measurements (speed per robot process, offset at rest, the paper filter offline).
+- a restarted kinematics or emg node keeps the run's calibration or model (ServiceContext state
+  files); emg drops frames that are not newer than the newest (replayed, reordered, duplicated);
+- the impairment of a running service can be changed (``control=1``), also per key.
 """
 
 from __future__ import annotations

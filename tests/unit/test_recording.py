@@ -67,7 +67,8 @@ def test_compare_paths_aligns_on_the_replay_clock():
 
 
 def _write(path, messages):
-    """An MCAP file of (key, model) pairs, as `teleop record` writes them (log time = publish time)."""
+    """An MCAP file of (key, model) pairs, as `teleop record` writes them
+    (log time = publish time)."""
     from mcap.writer import Writer
 
     with open(path, "wb") as f:
