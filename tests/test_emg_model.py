@@ -106,14 +106,32 @@ def test_adaptation_keeps_the_old_weights_as_prior_and_saves_as_a_model(session,
         since_change=calibration.since_change,
     )
     old_w = model.pipeline[-1].coef_[0]
-    stiff = adapt(model, [louder], l2=1e6, cross_validate=False)
+    stiff = adapt(model, [louder], l2=1e6, cross_validate=False, fresh_share=0.0)
     np.testing.assert_allclose(
         stiff.pipeline[-1].coef_[0], old_w, atol=1e-3
     )  # only the intercept moves
     assert stiff.pipeline[-1].intercept_[0] != pytest.approx(
         model.pipeline[-1].intercept_[0], abs=1e-3
     )
+    # The blend: half the adapted logit, half that of a fresh model of the new recording alone.
+    x = window_features(louder.emg, model.features)
+    prior = adapt(model, [louder], cross_validate=False, fresh_share=0.0)
+    fresh = train([louder], model.config, cross_validate=False)
+    half = adapt(model, [louder], cross_validate=False, fresh_share=0.5)
+    np.testing.assert_allclose(
+        half.pipeline.decision_function(x),
+        0.5 * (prior.pipeline.decision_function(x) + fresh.pipeline.decision_function(x)),
+        rtol=1e-9,
+        atol=1e-9,
+    )
+    only_fresh = adapt(model, [louder], cross_validate=False, fresh_share=1.0)
+    np.testing.assert_allclose(
+        only_fresh.pipeline.decision_function(x), fresh.pipeline.decision_function(x), atol=1e-9
+    )
+    with pytest.raises(ModelError, match="fresh_share"):
+        adapt(model, [louder], fresh_share=1.5)
     adapted = adapt(model, [louder], sources=["10000-2 start"])
+    assert adapted.metadata["adaptation"]["fresh_share"] == 0.5
     assert np.linalg.norm(adapted.pipeline[-1].coef_[0] - old_w) > 1e-3
     m = adapted.metadata
     assert m["adaptation"]["sources"] == ["10000-2 start"] and m["adaptation"]["adapted_from"] == [

@@ -11,8 +11,15 @@ prior (maximum a posteriori):
 
 over w and b, z = the old scaler's standardised features, c_i balanced class weights (mean 1).
 ``l2`` is in the same units as ``DetectorConfig.l2_per_window`` (the penalty per training window):
-large keeps the old weights and moves only the intercept, 0 forgets them. No old recording is
-needed, so a saved model can be adapted on the user's machine.
+large keeps the old weights and moves only the intercept, 0 forgets them.
+
+The adapted model is then blended with a fresh model of the same configuration fitted on the new
+recording alone: the logit is ``(1 - fresh_share)`` times the adapted one plus ``fresh_share``
+times the fresh one. Both are linear in the features, so the blend is again one standardisation
+and one logistic regression (the fresh weights re-expressed in the old scaler's units). The prior
+keeps what the old wearing knew; the fresh fit follows where the new wearing differs more than the
+prior lets the weights move. No old recording is needed, so a saved model can be adapted on the
+user's machine.
 """
 
 from __future__ import annotations
@@ -26,11 +33,12 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.pipeline import Pipeline
 
 from common.myo_readings import Segment
-from services.emg.model import GraspModel, ModelError, block_cv, labelled_windows
+from services.emg.model import GraspModel, ModelError, block_cv, labelled_windows, make_pipeline
 
-#: Pull towards the old model's weights, per training window (chosen on the development
-#: participants, docs/emg.md "Recalibration").
+#: Pull towards the old model's weights, per training window, and the fresh model's share of the
+#: blended logit (both chosen on the development participants, docs/emg.md "Recalibration").
 ADAPT_L2 = 0.1
+FRESH_SHARE = 0.5
 
 
 def _balanced_weights(y: np.ndarray) -> np.ndarray:
@@ -59,6 +67,29 @@ def _fit(
     return result.x[:-1], float(result.x[-1])
 
 
+def _blend(
+    x: np.ndarray,
+    y: np.ndarray,
+    model: GraspModel,
+    l2: float,
+    fresh_share: float,
+) -> tuple[np.ndarray, float]:
+    """Weights and intercept, in ``model``'s standardised units, of the adapted model blended
+    with a fresh fit on raw features ``x`` (see the module docstring)."""
+    scaler, logreg = model.pipeline[0], model.pipeline[-1]
+    w_old, b_old = np.asarray(logreg.coef_[0], dtype=np.float64), float(logreg.intercept_[0])
+    w, b = _fit(scaler.transform(x), y, w_old, b_old, l2)
+    if fresh_share == 0:
+        return w, b
+    fresh = make_pipeline(model.config, len(y)).fit(x, y)
+    mean, scale = fresh[0].mean_, fresh[0].scale_
+    w_fresh, b_fresh = fresh[-1].coef_[0], float(fresh[-1].intercept_[0])
+    # w_f . (x - mean_f) / scale_f + b_f with x = mean_old + scale_old * z.
+    w_f = w_fresh * scaler.scale_ / scale
+    b_f = b_fresh + float(w_fresh @ ((scaler.mean_ - mean) / scale))
+    return (1 - fresh_share) * w + fresh_share * w_f, (1 - fresh_share) * b + fresh_share * b_f
+
+
 def _logreg(like: LogisticRegression, w: np.ndarray, b: float) -> LogisticRegression:
     """A fitted LogisticRegression with ``like``'s settings and the given parameters."""
     out = copy.deepcopy(like)
@@ -72,6 +103,7 @@ def adapt(
     l2: float = ADAPT_L2,
     sources: list[str] | None = None,
     cross_validate: bool = True,
+    fresh_share: float = FRESH_SHARE,
 ) -> GraspModel:
     """``model`` adapted to the labelled ``segments`` of a new wearing (ModelError if unusable)."""
     if not segments:
@@ -82,26 +114,28 @@ def adapt(
         raise ModelError(f"adaptation data is not at the model's {model.sample_rate_hz:g} Hz")
     if not l2 >= 0:
         raise ModelError(f"adaptation l2 must be >= 0, got {l2}")
-    x, y, groups = labelled_windows(segments, model.features)
+    if not 0 <= fresh_share <= 1:
+        raise ModelError(f"fresh_share must be in [0, 1], got {fresh_share}")
+    config = model.config
+    x, y, groups = labelled_windows(segments, model.features, config.settle_s, config.lead_s)
     counts = {"rest": int((y == 0).sum()), "fist": int((y == 1).sum())}
     if min(counts.values()) == 0:
         raise ModelError(
             f"adaptation data has no scored {' or '.join(k for k, v in counts.items() if v == 0)} windows"
         )
     scaler, logreg = model.pipeline[0], model.pipeline[-1]
-    w_old, b_old = np.asarray(logreg.coef_[0], dtype=np.float64), float(logreg.intercept_[0])
-    z = scaler.transform(x)
-    w, b = _fit(z, y, w_old, b_old, l2)
+    w, b = _blend(x, y, model, l2, fresh_share)
 
-    def fit_predict(zf: np.ndarray, yf: np.ndarray, zt: np.ndarray) -> np.ndarray:
-        wf, bf = _fit(zf, yf, w_old, b_old, l2)
-        return (zt @ wf + bf > 0).astype(np.int64)
+    def fit_predict(xf: np.ndarray, yf: np.ndarray, xt: np.ndarray) -> np.ndarray:
+        wf, bf = _blend(xf, yf, model, l2, fresh_share)
+        return (scaler.transform(xt) @ wf + bf > 0).astype(np.int64)
 
-    cv, folds = block_cv(z, y, groups, fit_predict) if cross_validate else (None, 0)
+    cv, folds = block_cv(x, y, groups, fit_predict) if cross_validate else (None, 0)
     metadata = copy.deepcopy(model.metadata)
     metadata["adaptation"] = {
         "sources": sources or sorted({s.name for s in segments}),
         "l2_to_model": l2,
+        "fresh_share": fresh_share,
         "duration_s": round(sum(s.duration_s for s in segments), 3),
         "windows": counts,
         "adapted_from": model.metadata["training"]["sources"],

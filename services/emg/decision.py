@@ -14,7 +14,9 @@ from typing import Protocol
 
 import numpy as np
 
-DECISIONS = ("paper", "hysteresis")
+DECISIONS = ("paper", "hysteresis", "hysteresis-wide")
+#: (close_above, open_below) of the hysteresis rules.
+HYSTERESIS_THRESHOLDS = {"hysteresis": (0.6, 0.4), "hysteresis-wide": (0.7, 0.3)}
 
 
 class Decision(Protocol):
@@ -79,9 +81,12 @@ def make_decision(name: str, decision_period_s: float, min_dwell_s: float = 0.1)
     """A fresh decision rule by name; ``min_dwell_s`` is rounded up to whole decision periods."""
     if name == "paper":
         return PaperDecision()
-    if name == "hysteresis":
+    if name in HYSTERESIS_THRESHOLDS:
+        close_above, open_below = HYSTERESIS_THRESHOLDS[name]
         return HysteresisDecision(
-            min_dwell=max(1, int(np.ceil(min_dwell_s / decision_period_s - 1e-9)))
+            close_above,
+            open_below,
+            min_dwell=max(1, int(np.ceil(min_dwell_s / decision_period_s - 1e-9))),
         )
     raise ValueError(f"unknown decision {name!r}: choose one of {', '.join(DECISIONS)}")
 

@@ -27,7 +27,7 @@ from sklearn.preprocessing import StandardScaler
 from common.myo_readings import Segment
 from services.emg.configs import DetectorConfig
 from services.emg.features import FeatureConfig, window_features
-from services.emg.labels import FIST, UNSCORED, window_targets
+from services.emg.labels import FIST, SETTLE_S, UNSCORED, window_targets
 
 FORMAT = "armband-teleop/emg-grasp-model"
 FORMAT_VERSION = 1
@@ -84,6 +84,19 @@ class GraspModel:
         return str(self.metadata.get("decision", "paper"))
 
     @property
+    def config(self) -> DetectorConfig:
+        """The detector configuration the model was trained with (as far as its metadata says)."""
+        m = self.metadata
+        return DetectorConfig(
+            features=self.features,
+            decision=self.decision,
+            l2_per_window=m.get("l2_per_window"),
+            balanced=bool(m.get("balanced", False)),
+            settle_s=float(m.get("settle_s", SETTLE_S)),
+            lead_s=float(m.get("lead_s", 0.0)),
+        )
+
+    @property
     def decision_period_s(self) -> float:
         return self.features.hop / self.sample_rate_hz
 
@@ -116,9 +129,10 @@ class GraspModel:
 
 
 def labelled_windows(
-    segments: list[Segment], config: FeatureConfig
+    segments: list[Segment], config: FeatureConfig, settle_s: float = SETTLE_S, lead_s: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Features X, labels y (1 = fist) and block ids of every scored window of ``segments``.
+    """Features X, labels y (1 = fist) and block ids of every labelled window of ``segments``
+    (``settle_s``, ``lead_s``: see :func:`services.emg.labels.window_targets`).
 
     Windows overlap, so cross-validation must split by block (a run of one label in one
     segment), never by window.
@@ -126,7 +140,7 @@ def labelled_windows(
     xs, ys, groups = [], [], []
     next_group = 0
     for segment in segments:
-        targets = window_targets(segment, config)
+        targets = window_targets(segment, config, settle_s, lead_s)
         keep = targets != UNSCORED
         if not keep.any():
             continue
@@ -189,7 +203,7 @@ def train(
     rates = {s.sample_rate_hz for s in segments}
     if len(rates) != 1:
         raise ModelError(f"training segments have different sample rates: {sorted(rates)}")
-    x, y, groups = labelled_windows(segments, config.features)
+    x, y, groups = labelled_windows(segments, config.features, config.settle_s, config.lead_s)
     counts = {"rest": int((y == 0).sum()), "fist": int((y == 1).sum())}
     if min(counts.values()) == 0:
         missing = [k for k, v in counts.items() if v == 0]
@@ -216,6 +230,8 @@ def train(
         "l2_per_window": config.l2_per_window,
         "logreg_c": config.logreg_c(len(y)),
         "balanced": config.balanced,
+        "settle_s": config.settle_s,
+        "lead_s": config.lead_s,
         "training": {
             "sources": sources or sorted({s.name for s in segments}),
             "segments": len(segments),

@@ -44,7 +44,16 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from common.myo_readings import Segment, samples_since_change
-from services.emg import FIST, REST, SETTLE_S, UNSCORED, FeatureConfig, window_ends, window_labels
+from services.emg import (
+    FIST,
+    REST,
+    SETTLE_S,
+    UNSCORED,
+    FeatureConfig,
+    samples_until_change,
+    window_ends,
+    window_labels,
+)
 
 #: Bench protocols (see bench.py), and a diagnostic that is not a protocol: the within-session
 #: test part scored by a model fitted on that very test part (what the labels allow).
@@ -95,11 +104,6 @@ def activation(
     return (csum[idx] - csum[lo]) / (idx - lo)
 
 
-def _samples_until_change(grip: np.ndarray) -> np.ndarray:
-    """For each sample, how many samples until the label next changes (large after the last)."""
-    return samples_since_change(np.asarray(grip)[::-1])[::-1]
-
-
 @dataclass(frozen=True)
 class Labels:
     """What one segment's samples are scored against.
@@ -125,7 +129,7 @@ class Labels:
     def __post_init__(self) -> None:
         if self.since_change is None:
             object.__setattr__(self, "since_change", samples_since_change(self.grip))
-        object.__setattr__(self, "_until_change", _samples_until_change(self.grip))
+        object.__setattr__(self, "_until_change", samples_until_change(self.grip))
 
     def __len__(self) -> int:
         return len(self.grip)
