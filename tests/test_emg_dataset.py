@@ -150,3 +150,29 @@ def test_bench_skips_a_session_with_nothing_valid_and_finishes(tmp_path):
     assert runs["cross-session"]["tested"] == 1 and runs["recalibrated"]["tested"] == 1
     assert [s["session"] for s in runs["cross-session"]["sessions"]] == ["anna.k-2"]
     assert runs["cross-session"]["sessions"][0]["split"] == "evaluation"
+
+
+def test_bench_on_the_development_participants_only(tmp_path):
+    root = tmp_path / "readings" / "right_hand"
+    real_as_written_elsewhere(session_dir("10000-1"), root / "10000-1")  # a development one
+    real_as_written_elsewhere(session_dir("10000-2"), root / "anna.k-1")  # an evaluation one
+    result = CliRunner().invoke(
+        emg_app,
+        [
+            "bench",
+            "--data",
+            str(tmp_path / "readings"),
+            "--split",
+            "development",
+            "--protocol",
+            "within-session",
+            "--detector",
+            "steady",
+            "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    run = json.loads(result.stdout)
+    assert run["split"] == "development" and run["tested"] == 1
+    assert [s["session"] for s in run["sessions"]] == ["10000-1"]
+    assert run["by_split"]["evaluation"]["tested"] == 0

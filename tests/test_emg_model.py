@@ -28,7 +28,7 @@ def session():
     return load_session(session_dir("10000-1"))
 
 
-@pytest.mark.parametrize("name", ["paper", "robust"])
+@pytest.mark.parametrize("name", ["paper", "robust", "steady"])
 def test_round_trip_through_skops(session, tmp_path, name):
     model = train(list(session.segments), CONFIGS[name], sources=[session.name])
     path = tmp_path / "grasp.skops"
@@ -51,6 +51,8 @@ def test_round_trip_through_skops(session, tmp_path, name):
     assert m["training"]["sources"] == ["10000-1"] and m["training"]["windows"]["fist"] > 100
     assert 0.9 < m["cv_balanced_accuracy"] <= 1.0 and m["cv_folds"] == 5
     assert m["decision"] == CONFIGS[name].decision
+    # What adaptation needs from the configuration comes back from the file.
+    assert again.config == CONFIGS[name]
 
 
 def test_model_for_another_stream_is_refused(session):
@@ -89,6 +91,12 @@ def test_cross_validation_groups_are_label_blocks(session):
     # 7.txt alternates six rest and six fist blocks: 12 groups, each of one label.
     assert len(np.unique(groups)) == 12
     assert all(len(np.unique(y[groups == g])) == 1 for g in np.unique(groups))
+    # steady trains on the middle of each block only: the same blocks, fewer windows.
+    steady = CONFIGS["steady"]
+    xs, ys, gs = labelled_windows(
+        [session.segments[1]], steady.features, steady.settle_s, steady.lead_s
+    )
+    assert len(np.unique(gs)) == 12 and len(ys) < len(y)
 
 
 def test_adaptation_keeps_the_old_weights_as_prior_and_saves_as_a_model(session, tmp_path):

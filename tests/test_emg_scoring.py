@@ -13,6 +13,7 @@ from services.emg.calibration import (
 from services.emg.configs import CONFIGS
 from services.emg.decision import HysteresisDecision, PaperDecision, make_decision, run
 from services.emg.features import FeatureConfig
+from services.emg.labels import window_targets as training_targets
 from services.emg.model import train
 from services.emg.stream import GraspStream, RingBuffer, sample_times_ns
 from teleop.emg.bench import cross_session, decide, recalibration_part, run_protocol, within_session
@@ -57,6 +58,17 @@ def test_window_targets_follow_the_settle_rule():
     assert np.all(t[starts >= 700] == FIST)
 
 
+def test_training_targets_can_leave_out_the_reaction_and_the_anticipation():
+    seg = step_segment()
+    t = training_targets(seg, CFG, settle_s=1.5, lead_s=0.5)
+    starts = np.arange(len(t)) * 10
+    ends = starts + 99
+    # Rest windows ending less than 0.5 s before the change (sample 600) are left out...
+    assert np.all(t[ends < 500] == REST) and np.all(t[(ends >= 500) & (starts < 900)] == UNSCORED)
+    # ...fist windows start 1.5 s after it; the last block has no next change to anticipate.
+    assert np.all(t[starts >= 900] == FIST) and t[-1] == FIST
+
+
 def test_onset_latency_and_rates():
     seg = step_segment()
     n = len(window_targets(seg, CFG))
@@ -94,6 +106,12 @@ def test_hysteresis_removes_chatter_but_follows_clear_changes():
     # 0.8 blip closes it and the dwell keeps it closed for 2 decisions.
     np.testing.assert_array_equal(h, [0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 0])
     assert make_decision("hysteresis", 0.05, min_dwell_s=0.1).min_dwell == 2
+    wide = make_decision("hysteresis-wide", 0.05)
+    assert (wide.close_above, wide.open_below, wide.min_dwell) == (0.7, 0.3, 2)
+    # 0.65 does not close it; once closed, 0.35 does not open it.
+    np.testing.assert_array_equal(
+        run(wide, np.array([0.65, 0.8, 0.35, 0.35, 0.2])), [0, 1, 1, 1, 0]
+    )
     with pytest.raises(ValueError, match="unknown decision"):
         make_decision("vote", 0.05)
 

@@ -149,6 +149,9 @@ class BenchResult:
     config: str
     scores: dict[str, list[SessionScore]] = field(default_factory=lambda: {s: [] for s in SCORINGS})
     skipped: list[dict] = field(default_factory=list)
+    #: The split of the top-level JSON figures (the goals: evaluation; a development-only run:
+    #: development).
+    headline: str = "evaluation"
 
     def add(self, by_scoring: dict[str, SessionScore]) -> None:
         for scoring, score in by_scoring.items():
@@ -169,7 +172,8 @@ class BenchResult:
         return summarise(self.sessions(split, scoring)) | {"skipped": skipped}
 
     def to_dict(self) -> dict:
-        """The evaluation participants' aligned summary at the top, the rest beside it."""
+        """The headline split's aligned summary at the top (evaluation unless a development-only
+        run), the rest beside it."""
 
         def both(split: str) -> dict:
             return self.summary(split) | {"prompt_aligned": self.summary(split, "prompt")}
@@ -179,8 +183,8 @@ class BenchResult:
             "protocol": self.protocol,
             "config": self.config,
             "scoring": "aligned",
-            "split": "evaluation",
-            **both("evaluation"),
+            "split": self.headline,
+            **both(self.headline),
             "by_split": {split: both(split) for split in SPLITS},
             "sessions": [
                 s.to_dict()

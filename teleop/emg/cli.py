@@ -26,6 +26,7 @@ from common.cli import DEFAULT, SessionOpt
 from common.zenoh_args import zenoh_command
 from services.emg import CONFIGS, DECISIONS, detector_config
 from teleop.emg.scoring import CEILING, PROTOCOLS
+from teleop.emg.splits import SPLITS
 
 emg_app = typer.Typer(
     no_args_is_help=True,
@@ -39,6 +40,7 @@ err = Console(stderr=True)
 Protocol = Enum("Protocol", {p: p for p in PROTOCOLS + (CEILING,)}, type=str)
 Decision = Enum("Decision", {d: d for d in DECISIONS}, type=str)
 Detector = Enum("Detector", {d: d for d in CONFIGS}, type=str)
+Split = Enum("Split", {s: s for s in SPLITS}, type=str)
 
 DataOpt = Annotated[
     list[Path],
@@ -353,6 +355,14 @@ def bench(
     json_out: Annotated[
         bool, typer.Option("--json", help="Print JSON: one object per run (a list if several).")
     ] = False,
+    split: Annotated[
+        Split | None,
+        typer.Option(
+            "--split",
+            help="Only the participants of this split (development: the one to make choices on; "
+            "its figures then head the JSON). Default: both.",
+        ),
+    ] = None,
     plot: PlotOpt = None,
 ) -> None:
     """Benchmark configurations on every participant under ROOT, scored against the muscle.
@@ -363,12 +373,14 @@ def bench(
     """
     from common.myo_readings import NotASessionError, find_sessions
     from teleop.emg.bench import run_protocol
-    from teleop.emg.splits import SPLITS
+    from teleop.emg.splits import split_of_session
 
     try:
         folders = find_sessions(data)
     except NotASessionError as exc:
         raise typer.BadParameter(str(exc), param_hint="--data") from exc
+    splits = [split.value] if split else list(SPLITS)
+    folders = [f for f in folders if split_of_session(f.name) in splits]
     not_loaded: list[dict] = []
     sessions = _load_sessions(folders, skipped=not_loaded)
     protocols = [p.value for p in protocol] if protocol else list(PROTOCOLS)
@@ -387,6 +399,7 @@ def bench(
                     progress=lambda item, t=task: progress.update(t, advance=1, item=item),
                 )
                 result.skipped[:0] = not_loaded
+                result.headline = splits[-1]
                 results.append(result)
     if plot:
         _plot_bench(plot, results, sessions, calibration_fraction)
@@ -395,13 +408,18 @@ def bench(
         print(json.dumps(dicts[0] if len(dicts) == 1 else dicts, indent=2))
         return
     for scoring, label in (
-        ("aligned", "against the muscle (the goals: evaluation)"),
+        (
+            "aligned",
+            "against the muscle ("
+            + ("the goals: evaluation" if "evaluation" in splits else "development only")
+            + ")",
+        ),
         ("prompt", "against the prompts"),
     ):
         rows = [
             (r.protocol, r.config, split, r.summary(split, scoring))
             for r in results
-            for split in SPLITS
+            for split in splits
         ]
         out.print(
             _summary_table(
