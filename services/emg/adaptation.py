@@ -37,7 +37,7 @@ from services.emg.model import GraspModel, ModelError, block_cv, labelled_window
 
 #: Pull towards the old model's weights, per training window, and the fresh model's share of the
 #: blended logit (both chosen on the development participants, docs/emg.md "Recalibration").
-ADAPT_L2 = 0.1
+ADAPT_L2 = 0.03
 FRESH_SHARE = 0.5
 
 
