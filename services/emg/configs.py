@@ -48,9 +48,9 @@ class DetectorConfig:
 #: hysteresis against chatter (chosen before the development/evaluation split, docs/emg.md).
 #: ``steady``: robust trained only on the steady middle of each prompt block (1.5 s after a
 #: change, 0.5 s before the next: no reaction time or anticipation labelled as the wrong class),
-#: deciding with the wider hysteresis; it needs blocks of at least 2.5 s of windows, as
-#: ``teleop emg calibrate`` records (not the 2 s squeeze of ``teleop up``'s stream calibration).
-#: Chosen on the development participants (docs/emg.md, "Fourth round").
+#: deciding with the wider hysteresis; it needs prompt blocks well over 2.5 s (1.5 + 0.5 s and a
+#: 0.5 s window), as ``teleop emg calibrate`` records (5 s), not the 2 s squeeze of ``teleop up``'s
+#: stream calibration. Chosen on the development participants (docs/emg.md, "Fourth round").
 _ROBUST = DetectorConfig(
     features=FeatureConfig(log=True), decision="hysteresis", l2_per_window=0.03, balanced=True
 )
