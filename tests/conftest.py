@@ -3,7 +3,9 @@
 The suite's two kinds, by folder: ``tests/unit`` (pure logic, in this process, fast: ``make
 test-fast``) and ``tests/integration`` (processes, a real router or sessions, franky-sim, a
 browser, network namespaces, long simulations). Every test under ``tests/integration`` carries the
-``integration`` marker, so ``-m "not integration"`` selects what ``tests/unit`` holds."""
+``integration`` marker, so ``-m "not integration"`` selects what ``tests/unit`` holds. ``tests`` is
+a package: the helpers beside this file import as ``tests.waiting``, a test module's as
+``tests.unit.test_x``, whichever folder the importer is in."""
 
 from __future__ import annotations
 
@@ -41,7 +43,9 @@ def pytest_collection_modifyitems(config, items):
         elif item.get_closest_marker("integration"):
             misplaced.append(f"{item.nodeid}: marked integration but under tests/unit")
     if misplaced:
-        raise pytest.UsageError("\n".join(misplaced))
+        raise pytest.UsageError(
+            "\n".join([*misplaced, "git mv each to the folder of its kind (see tests/conftest.py)"])
+        )
 
 
 def shared_dir() -> Path:
