@@ -7,11 +7,20 @@ upper arm, elbow -> wrist for the forearm), so p_SE^E = [l_U, 0, 0] and p_EW^W =
 The calibration REFERENCE POSE (initial pose correction, P1) is what the operator holds at start:
 both segments straight forward, band z up, i.e. Q_U = Q_F = identity and the wrist at
 (l_U + l_F, 0, 0).
+
+The same frames serve the LEFT arm (``ArmSide``; docs/calibration.md, "The left arm"): x still
+runs along the segment distally and z is up in the reference pose (palm down), so y = z × x points
+left on both arms (medially on the right arm, laterally on the left). Each limb frame is a proper
+rotation, eq. (2) and the reference pose are the same on both arms, and a left arm that is the
+mirror image (y -> -y) of a right arm has the mirrored p_SW. What the side changes lies elsewhere:
+the forearm band's EMG channel order relative to the muscles (``services.emg.laterality``) and,
+in the world, the body itself (``sim.laterality``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -20,6 +29,10 @@ from common.quaternion import IDENTITY, rotation_matrix
 #: Q_U and Q_F of the reference pose (w, x, y, z): both segments forward, band z up.
 REFERENCE_QUATERNION = IDENTITY.copy()
 REFERENCE_QUATERNION.flags.writeable = False
+
+#: The arm the bands are worn on.
+ArmSide = Literal["right", "left"]
+ARM_SIDES: tuple[str, ...] = ("right", "left")
 
 DEFAULT_UPPER_ARM_M = 0.30
 DEFAULT_FOREARM_M = 0.25

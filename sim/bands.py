@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from common.arm_model import ArmSide
 from common.device import Device, Reading
 from common.myo_protocol import FirmwareVersion
 from common.quaternion import from_rotation, to_rotation
@@ -90,10 +91,13 @@ class SimulatedBands(Device):
         endpoint: str = "tcp/127.0.0.1:0",
         params: BandsParams = BandsParams(),
         radio: RadioParams = RadioParams(),
+        arm_side: ArmSide = "right",
     ):
         super().__init__()
         profile = get_profile(profile) if isinstance(profile, str) else profile
-        self.operator = VirtualOperator(script, no_link(profile), seed, clock=self._band_clock)
+        self.operator = VirtualOperator(
+            script, no_link(profile), seed, clock=self._band_clock, arm_side=arm_side
+        )
         self.params = params
         firmware = FirmwareVersion(*params.firmware)
         self.bands = {

@@ -12,7 +12,7 @@ from typing import Annotated
 import typer
 import zenoh
 
-from common.arm_model import DEFAULT_FOREARM_M, DEFAULT_UPPER_ARM_M, ArmModel
+from common.arm_model import ARM_SIDES, DEFAULT_FOREARM_M, DEFAULT_UPPER_ARM_M, ArmModel, ArmSide
 from common.cli import DEFAULT, SessionOpt
 from common.csv_table import CsvFormatError
 from common.device import Device
@@ -39,16 +39,18 @@ def make_device(
     bands_listen: str | None = None,
     bands: BandsParams = BandsParams(),
     radio: RadioParams = RadioParams(),
+    arm_side: ArmSide = "right",
 ) -> Device:
     """The simulated device the options ask for; ValueError (with a clear message) for bad options or files.
 
     With ``bands_listen`` the operator wears simulated Myo bands served on that endpoint
-    (``sim.bands``) instead of handing its samples to the bus."""
+    (``sim.bands``) instead of handing its samples to the bus. ``arm_side``: the arm the person
+    wears the bands on (``sim.laterality``)."""
     profile = resolve_profile(profile)
     if task is not None:
         if bands_listen:
             raise ValueError("--bands-listen plays a shape or the calibration poses, not a --task")
-        return task_device(task, interface, arm, profile, seed, scale)
+        return task_device(task, interface, arm, profile, seed, scale, arm_side)
     if shape == "calibration":
         script = CalibrationPoseScript(arm)
     elif shape not in SHAPES:
@@ -56,8 +58,8 @@ def make_device(
     else:
         script = make_script(arm, shape, path)
     if bands_listen:
-        return SimulatedBands(script, profile, seed, bands_listen, bands, radio)
-    return VirtualOperator(script, profile, seed)
+        return SimulatedBands(script, profile, seed, bands_listen, bands, radio, arm_side)
+    return VirtualOperator(script, profile, seed, arm_side=arm_side)
 
 
 @zenoh_command
@@ -90,6 +92,13 @@ def main(
         float, typer.Option(help="Upper arm length l_U [m].")
     ] = DEFAULT_UPPER_ARM_M,
     forearm_m: Annotated[float, typer.Option(help="Forearm length l_F [m].")] = DEFAULT_FOREARM_M,
+    arm: Annotated[
+        str,
+        typer.Option(
+            help="The arm the person wears the bands on: right or left (the mirror image of a "
+            "right arm; the shape is drawn in the same place)."
+        ),
+    ] = "right",
     duration: DurationOpt = None,
     wait_for: WaitForOpt = None,
     task: Annotated[
@@ -146,6 +155,8 @@ def main(
     ] = RadioParams.packets_per_event,
 ) -> None:
     """The virtual operator: simulated band IMU, EMG, ground truth and the script's commands."""
+    if arm not in ARM_SIDES:
+        raise typer.BadParameter("right or left", param_hint="--arm")
     if scale is not None and not scale > 0:
         raise typer.BadParameter("must be positive", param_hint="--scale")
     try:
@@ -177,6 +188,7 @@ def main(
             bands_listen,
             bands,
             radio,
+            arm,
         )
     except (ValueError, CsvFormatError) as exc:
         raise typer.BadParameter(str(exc)) from exc

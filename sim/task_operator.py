@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from common.arm_model import ArmModel
+from common.arm_model import ArmModel, ArmSide
 from common.panda import HOME_Q, TCP_FRAME, load_pinocchio_arm
 from common.task_layout import (
     ARC_CENTER_XY_M,
@@ -304,7 +304,13 @@ INTERFACES = ("armband", "haptic")
 
 
 def task_device(
-    task: str, interface: str, arm: ArmModel, profile: str, seed: int, scale: float | None = None
+    task: str,
+    interface: str,
+    arm: ArmModel,
+    profile: str,
+    seed: int,
+    scale: float | None = None,
+    arm_side: ArmSide = "right",
 ):
     """``sim --task``: the virtual operator (armbands) or the haptic device performing trial
     ``seed`` of ``task``; ``scale`` is the mapping's (default: 1 for the armbands, 100 haptic)."""
@@ -312,7 +318,9 @@ def task_device(
         raise ValueError(f"unknown task {task!r}; choose from {', '.join(TASKS)}")
     plan = make_plan(task, seed)
     if interface == "armband":
-        return VirtualOperator(armband_script(arm, plan, scale or 1.0), profile, seed)
+        return VirtualOperator(
+            armband_script(arm, plan, scale or 1.0), profile, seed, arm_side=arm_side
+        )
     if interface == "haptic":
         return HapticOperator(plan, scale or HAPTIC_SCALE, seed)
     raise ValueError(f"unknown interface {interface!r}; choose from {', '.join(INTERFACES)}")

@@ -24,12 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from common.arm_model import ArmModel
+from common.arm_model import ArmModel, ArmSide
 from common.counters import Counters
 from common.device import BandSample, Device, EmgChunk, Reading, ScriptCommand, TruthSample
 from schemas.messages import Band, CommandKind
 from sim.body import Body, BodyPose, true_arm
 from sim.emg_synth import EMG_RATE_HZ, EmgSynth
+from sim.laterality import MirroredScript, mirror_positions, mirror_quaternions, mirrored_muscles
 from sim.paths import FreehandPath, load_path_csv, shape_path
 from sim.profile import SensorProfile, resolve_profile
 from sim.script import ENGAGE_TIMES_S, OperatorScript
@@ -71,8 +72,15 @@ class VirtualOperator(Device):
         profile: SensorProfile | str = "paper",
         seed: int = 0,
         clock: Callable[[], int] = time.time_ns,
+        arm_side: ArmSide = "right",
     ):
+        """``arm_side``: the arm the person wears the bands on; a left arm is the mirror image of
+        a right one drawing the mirrored path (``sim.laterality``), the script stays in Σ_S."""
         super().__init__()
+        if arm_side not in ("right", "left"):
+            raise ValueError(f"arm_side must be right or left, got {arm_side!r}")
+        self.arm_side = arm_side
+        self._left = arm_side == "left"
         self.profile = resolve_profile(profile)
         self._clock = clock
         rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(11)]
@@ -82,7 +90,9 @@ class VirtualOperator(Device):
             script = replace(script, path=script.path.with_wander(rngs[8]))
         # The person: their own segment lengths (the script's are what the kinematics is told).
         self.script = replace(script, arm=true_arm(script.arm, self.profile, rngs[9]))
-        self.body = Body(self.script, self.profile, rngs[6])
+        self.body = Body(
+            MirroredScript(self.script) if self._left else self.script, self.profile, rngs[6]
+        )
         self.imus = {
             Band.UPPER: BandImu(self.profile, rngs[0]),
             Band.FOREARM: BandImu(self.profile, rngs[1]),
@@ -165,6 +175,12 @@ class VirtualOperator(Device):
     def true_pose(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Wrist reached [m], Q_U and the hand's Q_F (pronation included) in Σ_S at times ``t_s`` (n,)."""
         pose = self.body.pose(t_s)
+        if self._left:
+            return (
+                mirror_positions(pose.wrist_m),
+                mirror_quaternions(pose.q_upper),
+                mirror_quaternions(pose.q_hand),
+            )
         return pose.wrist_m, pose.q_upper, pose.q_hand
 
     def _push(self, delivery_ns: int, kind: str, item) -> None:
@@ -212,6 +228,8 @@ class VirtualOperator(Device):
             measured = self.imus[band].measure(
                 self.t_s(ts), pose.q_upper_band if upper else pose.q_forearm_band, accel
             )
+            if self._left:
+                measured = mirror_quaternions(measured)
             for stamp, q in zip(ts.tolist(), measured):
                 for delivery, sample in self._links[band].send(stamp, (band, q)):
                     self._push(delivery, "imu", sample)
@@ -225,22 +243,22 @@ class VirtualOperator(Device):
         if len(frame_ts):
             first_sample = (self._next["emg"] - len(frame_ts)) * EMG_FRAME_SAMPLES
             t = (first_sample + np.arange(len(frame_ts) * EMG_FRAME_SAMPLES)) / EMG_RATE_HZ
-            samples = self._emg.generate(self.script.grip_intent(t)).reshape(
-                len(frame_ts), EMG_FRAME_SAMPLES, -1
-            )
+            samples = self._emg.generate(self.script.grip_intent(t))
+            if self._left:
+                samples = samples[:, mirrored_muscles(samples.shape[1])]
+            samples = samples.reshape(len(frame_ts), EMG_FRAME_SAMPLES, -1)
             for stamp, frame in zip(frame_ts.tolist(), samples):
                 for delivery, chunk in self._links["emg"].send(stamp, frame):
                     self._push(delivery, "emg", chunk)
         truth_ts = stamps["truth"]
         if len(truth_ts):
             pose = poses["truth"]
+            wrist, hand = pose.wrist_m, pose.q_hand
+            if self._left:
+                wrist, hand = mirror_positions(wrist), mirror_quaternions(hand)
             intent = self.script.grip_intent(self.t_s(truth_ts))
             for i, stamp in enumerate(truth_ts.tolist()):
-                self._push(
-                    stamp,
-                    "truth",
-                    TruthSample(stamp, pose.wrist_m[i], pose.q_hand[i], bool(intent[i])),
-                )
+                self._push(stamp, "truth", TruthSample(stamp, wrist[i], hand[i], bool(intent[i])))
         while self._next_command < len(ENGAGE_TIMES_S):
             stamp = self.t0_ns + int(ENGAGE_TIMES_S[self._next_command] * 1e9)
             if stamp >= end_ns:

@@ -34,6 +34,7 @@ from services.ingest import (
     scan_myos,
 )
 from services.ingest import identify as identify_band
+from teleop.arm_side import resolve_arm
 
 bands_app = typer.Typer(
     no_args_is_help=True,
@@ -167,13 +168,15 @@ def assign(
         float, typer.Option(help="Seconds to watch the bands while the user shakes one.")
     ] = 6.0,
     arm: Annotated[
-        str, typer.Option(help="The arm the bands are worn on: right or left.")
+        str,
+        typer.Option(
+            help="The arm the bands are worn on: right or left (saved: calibrate and up use it)."
+        ),
     ] = "right",
     out: BandsFileOpt = None,
 ) -> None:
     """Shake the band on your upper arm: the one that moves is the upper-arm band; save the pair."""
-    if arm not in ("right", "left"):
-        raise typer.BadParameter("right or left", param_hint="--arm")
+    arm = resolve_arm(arm)  # checks it
     r = _radio(radio)
     if addresses:
         pair = [a.strip() for a in addresses.split(",") if a.strip()]

@@ -41,6 +41,7 @@ from common.zenoh_args import zenoh_command
 from schemas.keys import SessionKeys
 from schemas.messages import Band, Command, CommandKind, ImuSample, ServiceStats
 from services.kinematics import PROMPTS, GuidedCalibration, ImuPairer, Step, calibration_file
+from teleop.arm_side import ArmOpt, resolve_arm
 
 err = Console(stderr=True)
 
@@ -75,8 +76,10 @@ def calibrate(
             help="Last, ask for an elbow bend and check from the motion that the upper-arm and forearm bands are not swapped."
         ),
     ] = True,
+    arm: ArmOpt = None,
 ) -> None:
     """Calibrate the bands (heading offset and how each sits on the arm) from two poses; save it per person."""
+    arm = resolve_arm(arm)
     person = person or getpass.getuser()
     if not re.fullmatch(calibration_file.PERSON_PATTERN, person):
         raise typer.BadParameter("use 1-64 of letters, digits, _ . -", param_hint="--person")
@@ -103,7 +106,7 @@ def calibrate(
             )
         ctx.ready()  # the liveliness token: a scripted operator waiting for us starts now
         for step in (Step.HANG, Step.FORWARD):
-            err.print(f"[bold]{PROMPTS[step]}[/bold] (hold {hold:g} s)")
+            err.print(f"[bold]{PROMPTS[step]}[/bold] ({arm} arm; hold {hold:g} s)")
             deadline = time.monotonic() + timeout
             while procedure.step is step and ctx.running and time.monotonic() < deadline:
                 captured.wait(0.5)
@@ -131,12 +134,12 @@ def calibrate(
         err.print("[red]not saved[/red]: repeat the calibration (or --force)")
         raise typer.Exit(1)
     saved = calibration_file.save(
-        calibration_file.CalibrationFile.from_result(person, result), path
+        calibration_file.CalibrationFile.from_result(person, result, arm), path
     )
     if json_out:
         print(saved.read_text(), end="")
         return
-    table = Table(title=f"Band calibration of {person}")
+    table = Table(title=f"Band calibration of {person} ({arm} arm)")
     for column in (
         "band",
         "heading offset [deg]",
@@ -157,7 +160,9 @@ def calibrate(
             f"{band.hang_spread_deg:.1f} / {band.forward_spread_deg:.1f}",
         )
     Console().print(table)
-    err.print(f"saved {saved}; use it with: teleop service kinematics --calibration {saved}")
+    err.print(
+        f"saved {saved}; use it with: teleop service kinematics --arm {arm} --calibration {saved}"
+    )
 
 
 #: The elbow bend the swap check waits for: the band that turned this far first is the forearm's [deg].

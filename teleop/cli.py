@@ -25,6 +25,7 @@ from common.cli import (
 from common.zenoh_args import zenoh_command
 from schemas.keys import SessionKeys
 from teleop import router as router_module
+from teleop.arm_side import ArmOpt, resolve_arm
 from teleop.bench.options import ProfileOpt, SensorProfileFileOpt, check_profile
 from teleop.lazy_group import lazy_group
 
@@ -307,6 +308,7 @@ def up(
             help="With --device myo: hands-free clutch from the forearm's EMG: double-squeeze (two short squeezes within 0.6 s engage / disengage)."
         ),
     ] = None,
+    arm: ArmOpt = None,
 ) -> None:
     """Start a router and every service as processes, run the operator's script, print a summary."""
     from teleop.idle_poll import idle_polling
@@ -330,6 +332,12 @@ def up(
             "the EMG clutch reads the forearm band: --device myo", param_hint="--clutch"
         )
     real = device != "sim" and not sim_bands
+    # the saved assignment says which arm the real bands are on; the virtual operator's is --arm
+    arm = (
+        resolve_arm(arm, bands)
+        if device == "myo" and not sim_bands
+        else resolve_arm(arm or "right")
+    )
     opts = StackOptions(
         session=session,
         shape=shape,
@@ -353,6 +361,7 @@ def up(
         bands=bands,
         calibration=calibration,
         ingest_args=("--clutch", clutch) if clutch else (),
+        arm=arm,
     )
     console = Console()
     if real:
@@ -380,6 +389,7 @@ def up(
                     "shape": shape,
                     "filter": filter,
                     "profile": profile,
+                    "arm": arm,
                     "tracking": metrics,
                     "restarts": stack.restarts,
                     "faults": faults,
@@ -390,7 +400,8 @@ def up(
         return
     console.print(
         tracking_table(
-            f"Tracking: operator wrist vs robot TCP ({filter} filter, {profile} profile)",
+            f"Tracking: operator wrist vs robot TCP ({filter} filter, {profile} profile, "
+            f"{arm} arm)",
             {str(path or imu or shape): result},
         )
     )

@@ -108,6 +108,12 @@ class StackOptions:
     shoulder_rise_m_per_deg: float | None = (
         None  # the kinematics' shoulder model [m/deg]; None: the filter's
     )
+    #: The arm the bands are worn on: the virtual operator's (the world's) and, told separately,
+    #: the kinematics' and the emg service's.
+    arm: str = "right"
+
+    def _arm_args(self) -> list[str]:
+        return [] if self.arm == "right" else ["--arm", self.arm]
 
     @property
     def real_input(self) -> bool:
@@ -147,6 +153,7 @@ class StackOptions:
                 "--seed",
                 str(self.seed),
                 *duration,
+                *self._arm_args(),
             ]
             world += (
                 ["--path", str(self.path)] if self.path is not None else ["--shape", self.shape]
@@ -171,7 +178,7 @@ class StackOptions:
             ingest += ["--source", "csv", "--imu", str(self.imu)]
             operator_module = None
         else:
-            ingest += ["--profile", self.profile, "--seed", str(self.seed)]
+            ingest += ["--profile", self.profile, "--seed", str(self.seed), *self._arm_args()]
             if self.sensor_profile is not None:
                 ingest += ["--sensor-profile", str(self.sensor_profile)]
             if self.task is not None:
@@ -191,7 +198,7 @@ class StackOptions:
             ["--model", str(self.emg_model)]
             if self.emg_model
             else ["--calibrate-stream", DEMO_EMG_CALIBRATION, "--detector", "robust"]
-        )
+        ) + self._arm_args()
         robot = ["--scene", self.task, "--scene-seed", str(self.seed)] if self.task else []
         if (
             self.task is None
@@ -205,6 +212,7 @@ class StackOptions:
             if (robot_ip := robot_ip or self.robot_ip) is not None:
                 robot += ["--robot-ip", robot_ip]
         kinematics = ["--calibration", str(self.calibration)] if self.calibration else []
+        kinematics += self._arm_args()
         specs = [
             ServiceSpec("robot", robot + list(self.robot_args)),
             ServiceSpec("sync", ["--filter", self.filter, "--scale", f"{self.scale:g}"]),

@@ -182,8 +182,10 @@ def train(
     config: DetectorConfig = DetectorConfig(),
     sources: list[str] | None = None,
     cross_validate: bool = True,
+    arm: str = "right",
 ) -> GraspModel:
-    """Fit a model on the scored windows of labelled segments (all at one sample rate)."""
+    """Fit a model on the scored windows of labelled segments (all at one sample rate), recorded
+    on the forearm of ``arm`` (``services.emg.laterality``; the shared recordings: right)."""
     if not segments:
         raise ModelError("no training data")
     rates = {s.sample_rate_hz for s in segments}
@@ -212,6 +214,7 @@ def train(
         "hop": fc.hop,
         "sample_rate_hz": float(rates.pop()),
         "channels": fc.channels,
+        "arm": arm,
         "decision": config.decision,
         "l2_per_window": config.l2_per_window,
         "logreg_c": config.logreg_c(len(y)),

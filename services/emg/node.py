@@ -31,6 +31,7 @@ from schemas.status import EmgStatus
 from services.emg.calibration import StreamCalibrator, parse_plan
 from services.emg.configs import CONFIGS, detector_config
 from services.emg.decision import DECISIONS
+from services.emg.laterality import for_arm, model_arm
 from services.emg.model import GraspModel, ModelError, StreamSpec, dumps, load, loads, train
 from services.emg.params import EmgParams
 from services.emg.stream import GraspStream, sample_times_ns
@@ -71,9 +72,12 @@ class EmgNode:
         decision: str | None = None,
         calibrate_plan: list[tuple[str, float]] | None = None,
         config_name: str = "paper",
+        arm: str = "right",
     ):
+        """``arm``: the arm the band is on; a model of the other arm is mirrored to it."""
         self.ctx = ctx
         self.spec = spec
+        self.arm = arm
         self.stream = GraspStream(spec.channels, decision_override=decision)
         self._config_name = config_name
         self._lock = threading.Lock()
@@ -211,8 +215,13 @@ class EmgNode:
             return None
 
     def _switch(self, model: GraspModel, source: str) -> None:
-        """Use ``model`` from now on and save it for a restarted process (skops, a file:
-        milliseconds; every caller runs it under normal_priority)."""
+        """Use ``model`` (mirrored if of the other arm) from now on and save it for a restarted
+        process (skops, a file: milliseconds; every caller runs it under normal_priority)."""
+        if model_arm(model) != self.arm:
+            log.info(
+                "model of the %s arm: channels mirrored to the %s arm", model_arm(model), self.arm
+            )
+            model = for_arm(model, self.arm)
         try:
             self.stream.set_model(model)
         except ValueError as exc:
@@ -230,7 +239,10 @@ class EmgNode:
             segment = self._calibrator.segment()
             try:
                 model = train(
-                    [segment], detector_config(self._config_name), sources=["stream calibration"]
+                    [segment],
+                    detector_config(self._config_name),
+                    sources=["stream calibration"],
+                    arm=self.arm,
                 )
             except ModelError as exc:
                 log.error(
@@ -295,6 +307,7 @@ def main(
     sample_rate: Annotated[
         float | None, typer.Option("--sample-rate", help=param_help(EmgParams, "sample_rate_hz"))
     ] = None,
+    arm: Annotated[str | None, typer.Option("--arm", help=param_help(EmgParams, "arm"))] = None,
 ) -> None:
     """Grasp recognition: EMG frames in, gripper state (eq. 9-11) out."""
     if model is not None and calibrate_stream is not None:
@@ -306,6 +319,7 @@ def main(
         sample_rate_hz=sample_rate,
         decision=decision.value if decision else None,
         detector=detector.value if detector else None,
+        arm=arm,
     )
     spec = p.spec()
     try:
@@ -316,5 +330,5 @@ def main(
     # its zenoh threads (each frame's decision: ~0.1 ms) at the path's priority; training and model
     # loading drop to normal priority while they run (common.rate.normal_priority)
     with ServiceContext("emg", zconf, session, realtime_io=True) as ctx:
-        EmgNode(ctx, spec, loaded, p.decision, plan, p.detector)
+        EmgNode(ctx, spec, loaded, p.decision, plan, p.detector, p.arm)
         ctx.run_until_stopped()

@@ -12,6 +12,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
+from common.arm_model import ArmSide
 from common.params import Params
 from services.emg.configs import CONFIGS
 from services.emg.decision import DECISIONS
@@ -28,6 +29,11 @@ class EmgParams(Params):
     decision: Literal[DECISIONS] | None = Field(
         None,
         description=f"decision rule ({', '.join(DECISIONS)}); null: the one stored in the model",
+    )
+    arm: ArmSide = Field(
+        "right",
+        description="the arm the forearm band is worn on; a model of the other arm's data is "
+        "mirrored to it (services.emg.laterality)",
     )
     detector: Literal[tuple(CONFIGS)] = Field(
         "paper",

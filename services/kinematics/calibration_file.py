@@ -22,6 +22,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from common.arm_model import ArmSide
 from schemas.messages import Finite, Quaternion
 from services.kinematics.alignment import ArmAlignment, BandAlignment
 from services.kinematics.calibration import TwoPoseBand, TwoPoseResult
@@ -79,22 +80,33 @@ class CalibrationFile(BaseModel):
     format: Literal["armband-teleop/calibration"] = FORMAT
     version: Literal[1] = 1
     person: str = Field(pattern=PERSON_PATTERN)
+    #: A band's mount is how it sits on one arm: the other arm's is another calibration.
+    arm: ArmSide = "right"
     created_utc: str
     procedure: Literal["hang+forward"] = "hang+forward"
     upper: BandCalibration
     forearm: BandCalibration
 
     @classmethod
-    def from_result(cls, person: str, result: TwoPoseResult) -> CalibrationFile:
+    def from_result(
+        cls, person: str, result: TwoPoseResult, arm: ArmSide = "right"
+    ) -> CalibrationFile:
         now = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
         return cls(
             person=person,
+            arm=arm,
             created_utc=now,
             upper=BandCalibration.from_estimate(result.upper),
             forearm=BandCalibration.from_estimate(result.forearm),
         )
 
-    def alignment(self) -> ArmAlignment:
+    def alignment(self, arm: ArmSide | None = None) -> ArmAlignment:
+        """The bands' alignment; ValueError if ``arm`` is given and the file is of the other arm."""
+        if arm is not None and arm != self.arm:
+            raise ValueError(
+                f"the calibration of {self.person} is of the {self.arm} arm, the bands are on the "
+                f"{arm} arm: run `teleop calibrate --arm {arm}` with the bands where they are now"
+            )
         return ArmAlignment(self.upper.alignment(), self.forearm.alignment())
 
 

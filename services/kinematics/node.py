@@ -166,6 +166,7 @@ def main(
     pair_wait_s: Annotated[
         float | None, typer.Option(help=param_help(KinematicsParams, "pair_wait_s"))
     ] = None,
+    arm: Annotated[str | None, typer.Option(help=param_help(KinematicsParams, "arm"))] = None,
     calibration: Annotated[
         Path | None,
         typer.Option(
@@ -183,6 +184,7 @@ def main(
     p = load_params(
         KinematicsParams,
         params,
+        arm=arm,
         upper_arm_m=upper_arm_m,
         forearm_m=forearm_m,
         calibration_s=calibration_s,
@@ -191,10 +193,13 @@ def main(
         shoulder_rise_m_per_deg=shoulder_rise_m_per_deg,
     )
     try:
-        alignment = None if calibration is None else calibration_file.load(calibration).alignment()
+        alignment = (
+            None if calibration is None else calibration_file.load(calibration).alignment(p.arm)
+        )
         pipeline = p.pipeline(alignment)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc
     with ServiceContext("kinematics", zconf, session, realtime_io=True) as ctx:
+        ctx.log.info("bands on the %s arm", p.arm)
         KinematicsNode(ctx, pipeline)
         ctx.run_until_stopped()

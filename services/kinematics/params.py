@@ -12,7 +12,7 @@ from typing import Annotated
 
 from pydantic import Field
 
-from common.arm_model import DEFAULT_FOREARM_M, DEFAULT_UPPER_ARM_M, ArmModel
+from common.arm_model import DEFAULT_FOREARM_M, DEFAULT_UPPER_ARM_M, ArmModel, ArmSide
 from common.params import Params
 from services.kinematics.alignment import ArmAlignment
 from services.kinematics.pairing import DEFAULT_PAIR_WAIT_S
@@ -26,6 +26,12 @@ Duration = Annotated[float, Field(gt=0, le=60, allow_inf_nan=False)]
 class KinematicsParams(Params):
     """Parameters of the kinematics service (units in each name)."""
 
+    arm: ArmSide = Field(
+        "right",
+        description="the arm the bands are worn on; eq. (2), the reference pose and the "
+        "calibrations are the same on both (segment x distal, z up in the reference pose: "
+        "docs/calibration.md), a calibration file must be of this arm",
+    )
     upper_arm_m: Segment = Field(
         DEFAULT_UPPER_ARM_M, description="upper arm length l_U, shoulder to elbow [m]"
     )

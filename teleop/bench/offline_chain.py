@@ -49,6 +49,7 @@ class OfflineOptions:
         None  # the kinematics' shoulder model; None: the filter's own
     )
     hop_ms: float = 1.0  # bus delay of each hop (kinematics -> sync -> robot, robot -> sync)
+    arm: str = "right"  # the arm the virtual operator wears the bands on
 
 
 def run_offline(
@@ -58,7 +59,11 @@ def run_offline(
     now = [1_700_000_000_000_000_000]
     arm = ArmModel()
     operator = VirtualOperator(
-        make_script(arm, opts.shape, opts.path), opts.profile, opts.seed, clock=lambda: now[0]
+        make_script(arm, opts.shape, opts.path),
+        opts.profile,
+        opts.seed,
+        clock=lambda: now[0],
+        arm_side=opts.arm,
     )
     rise = (
         shoulder_rise_m_per_deg(opts.filter)

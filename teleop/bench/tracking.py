@@ -19,7 +19,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from common.arm_model import ArmModel
+from common.arm_model import ARM_SIDES, ArmModel
 from common.bus import Bus
 from common.cli import BackendOpt, ImpairOpt, RobotIpOpt, parse_impair
 from schemas.keys import SessionKeys
@@ -213,6 +213,13 @@ def tracking(
     log_dir: Annotated[Path, typer.Option(help="Per-process logs.")] = Path("out/bench-tracking"),
     backend: BackendOpt = "mujoco",
     robot_ip: RobotIpOpt = None,
+    arm: Annotated[
+        str,
+        typer.Option(
+            help="The arm the bands are worn on (right or left): the virtual operator's (the "
+            "shapes are drawn in the same place), told to the kinematics and emg services too."
+        ),
+    ] = "right",
 ) -> None:
     """Per shape, S_RMSE and S_MAE per axis between the operator's wrist and the robot's TCP [m],
     over the drawn path (every sample after the engage counts), the TCP's orientation error, the
@@ -222,6 +229,8 @@ def tracking(
             f"unknown shape {shape!r}; choose from {', '.join(SHAPES)} or all", param_hint="--shape"
         )
     check_backend(backend, robot_ip)
+    if arm not in ARM_SIDES:
+        raise typer.BadParameter("right or left", param_hint="--arm")
     if offline and backend != "mujoco":
         raise typer.BadParameter(
             "--offline runs the MuJoCo Panda in simulated time", param_hint="--offline"
@@ -257,7 +266,7 @@ def tracking(
     else:
         runs = {s: dict(shape=s) for s in (SHAPES if shape == "all" else (shape,))}
     console = Console(stderr=True)
-    label = f"filter {filter}, profile {resolved.name}"
+    label = f"filter {filter}, profile {resolved.name}, {arm} arm"
     results: dict[int, dict] = {s: {} for s in seed_list}
     targets: dict[int, dict] = {s: {} for s in seed_list}
     if offline:
@@ -275,6 +284,7 @@ def tracking(
                     duration_s=duration
                     if duration is not None
                     else lengths.get(name) or _offline_duration(inputs),
+                    arm=arm,
                 ),
             )
             for s in seed_list
@@ -314,6 +324,7 @@ def tracking(
                     backend=backend,
                     robot_ip=robot_ip,
                     robot_args=tuple(args),
+                    arm=arm,
                     **inputs,
                 )
                 probe = (
@@ -343,6 +354,7 @@ def tracking(
         out = {
             "filter": filter,
             "profile": resolved.name,
+            "arm": arm,
             "seed": first,
             "scale": scale,
             "offline": offline,

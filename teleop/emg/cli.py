@@ -25,6 +25,7 @@ from rich.table import Table
 from common.cli import DEFAULT, SessionOpt
 from common.zenoh_args import zenoh_command
 from services.emg import CONFIGS, DECISIONS, detector_config
+from teleop.arm_side import ArmOpt, resolve_arm
 from teleop.emg.scoring import CEILING, PROTOCOLS
 
 emg_app = typer.Typer(
@@ -474,6 +475,7 @@ def calibrate(
             "a new one (--detector is then the model's).",
         ),
     ] = None,
+    arm: ArmOpt = None,
 ) -> None:
     """Record from the EMG stream while prompting relax/squeeze, train (or adapt a model), hand it to the emg service."""
     import numpy as np
@@ -494,10 +496,14 @@ def calibrate(
     )
     from services.emg import train as fit
 
+    from services.emg.laterality import for_arm
+
+    arm = resolve_arm(arm)
     earlier = None
     if adapt_from is not None:
         try:
-            earlier = load(adapt_from, expect=StreamSpec(sample_rate_hz=sample_rate))
+            # a model of the other arm (the shared recordings' right) is mirrored before adapting
+            earlier = for_arm(load(adapt_from, expect=StreamSpec(sample_rate_hz=sample_rate)), arm)
         except ModelError as exc:
             raise typer.BadParameter(str(exc), param_hint="--adapt") from exc
 
@@ -553,7 +559,12 @@ def calibrate(
             model = (
                 adapt(earlier, [segment], sources=["live calibration"])
                 if earlier is not None
-                else fit([segment], detector_config(detector.value), sources=["live calibration"])
+                else fit(
+                    [segment],
+                    detector_config(detector.value),
+                    sources=["live calibration"],
+                    arm=arm,
+                )
             )
             model.check_stream(StreamSpec(sample_rate_hz=sample_rate))
         except ModelError as exc:
