@@ -12,7 +12,8 @@ regression's weights) permuted the same way: :func:`for_arm`. The shared recordi
 (``myo-readings``) are of right forearms: a model trained on them carries ``arm: right``; one
 trained or adapted on the user's own arm (``teleop emg calibrate --arm``, the stream calibration)
 carries the user's. Which pod carries the logo is not in the protocol; pod 4 of 1-8 is what a
-public Myo visualisation draws (docs/emg.md, "Left arm", measures what a wrong guess costs).
+public Myo visualisation draws (docs/devices.md, "The left arm", measures what a wrong guess
+costs).
 """
 
 from __future__ import annotations
