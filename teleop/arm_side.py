@@ -26,7 +26,7 @@ def resolve_arm(arm: str | None, bands: Path | None = None) -> str:
     """``arm`` checked, else the arm of the assignment in ``bands`` (default: the user's), else
     right; typer.BadParameter for anything but right or left."""
     if arm is None:
-        from services.ingest.devices import assignment  # a Bluetooth stack: only when needed
+        from services.ingest import assignment  # a Bluetooth stack: only when needed
 
         try:
             return assignment.load(bands).arm

@@ -14,6 +14,7 @@ _WHERE = {
     "configs": ("CONFIGS", "DetectorConfig", "detector_config"),
     "decision": ("DECISIONS", "make_decision", "run"),
     "features": ("FeatureConfig", "window_count", "window_ends", "window_features"),
+    "laterality": ("for_arm", "model_arm"),
     "labels": ("FIST", "REST", "SETTLE_S", "UNSCORED", "window_labels", "window_targets"),
     "model": ("GraspModel", "ModelError", "StreamSpec", "dumps", "load", "loads", "save", "train"),
     "stream": ("GraspStream", "sample_times_ns"),

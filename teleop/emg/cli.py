@@ -488,6 +488,7 @@ def calibrate(
         StreamSpec,
         adapt,
         dumps,
+        for_arm,
         label_by_schedule,
         load,
         prompt_schedule,
@@ -495,8 +496,6 @@ def calibrate(
         save,
     )
     from services.emg import train as fit
-
-    from services.emg.laterality import for_arm
 
     arm = resolve_arm(arm)
     earlier = None
