@@ -4,9 +4,18 @@ import time
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from common.arm_model import ArmModel
+from schemas.messages import Band
+from services.ingest import assignment
+from services.kinematics import calibration_file
+from sim.calibration_poses import CalibrationPoseScript
+from sim.virtual import VirtualOperator
+from teleop.stack import ServiceSpec, Stack
 from teleop.status import attach_board, fault_counters
 from teleop.up import StackOptions, run_stack
+from tests.test_calibration_cli import SEED, keep_signal_handlers  # noqa: F401 (a fixture)
 from tests.test_integration_stack import write_line_path
 
 pytestmark = pytest.mark.integration
@@ -36,3 +45,35 @@ def test_the_robot_follows_a_left_arm_moving_to_its_left(tmp_path):
     assert run.stack.restarts == {}
     assert fault_counters(run.probes[opts.session].report(time.time_ns())) == {}
     assert "bands on the left arm" in (tmp_path / "logs" / "kinematics.log").read_text()
+
+
+@pytest.mark.usefixtures("keep_signal_handlers")
+def test_teleop_calibrate_on_the_left_arm_takes_the_side_from_the_saved_assignment(
+    tmp_path, monkeypatch
+):
+    """`teleop bands assign --arm left` saved the side; `teleop calibrate` (no --arm) calibrates the
+    left-armed virtual operator's bands, records the arm, and finds the mirrored draws."""
+    from teleop.cli import app
+
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    assignment.save(assignment.BandAssignment(upper_address="A", forearm_address="B", arm="left"))
+    out = tmp_path / "lefty.json"
+    with Stack("calibrate_left", log_dir=tmp_path / "logs") as stack:
+        world = ["--shape", "calibration", "--profile", "worn", "--seed", str(SEED)]
+        world += ["--arm", "left", "--duration", "25", "--wait-for", "calibrate"]
+        stack.start(ServiceSpec("ingest", world, module="sim", restart=False))
+        cli = CliRunner().invoke(
+            app,
+            ["calibrate", "-m", "client", "-e", stack.endpoint, "--no-multicast-scouting"]
+            + ["-s", "calibrate_left", "--person", "lefty", "--out", str(out)],
+        )
+    assert cli.exit_code == 0, cli.output[-2000:]
+    assert "(left arm; hold" in cli.stderr and "the bands are where they should be" in cli.stderr
+    saved = calibration_file.load(out)
+    assert saved.arm == "left"
+    truth = VirtualOperator(CalibrationPoseScript(ArmModel()), "worn", SEED, arm_side="left").imus
+    for band, estimate in ((Band.UPPER, saved.upper), (Band.FOREARM, saved.forearm)):
+        imu = truth[band]  # the right arm's draws; the left arm is their mirror image
+        heading_at_forward_capture = imu.yaw_offset_deg + imu.drift_rate_deg_per_s * 7.5
+        assert estimate.heading_offset_deg == pytest.approx(-heading_at_forward_capture, abs=0.3)
+        assert estimate.mount_roll_deg == pytest.approx(-imu.mount_roll_deg, abs=0.3)
