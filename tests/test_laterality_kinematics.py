@@ -182,3 +182,17 @@ def test_a_calibration_of_one_arm_is_refused_for_the_other(tmp_path):
     loaded.alignment("left")
     with pytest.raises(ValueError, match="left arm, the bands are on the right arm"):
         loaded.alignment("right")
+
+
+def test_the_side_defaults_to_the_saved_assignment(tmp_path, monkeypatch):
+    import typer
+
+    from services.ingest import assignment
+    from teleop.arm_side import resolve_arm
+
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
+    assert resolve_arm(None) == "right"  # nothing saved
+    assignment.save(assignment.BandAssignment(upper_address="A", forearm_address="B", arm="left"))
+    assert resolve_arm(None) == "left" and resolve_arm("right") == "right"
+    with pytest.raises(typer.BadParameter):
+        resolve_arm("both")
