@@ -129,7 +129,7 @@ class Session:
 
 
 #: A well-formed line: 9 integer fields, any blanks around the commas (range checked below).
-_LINE_RE = re.compile(r"[ \t]*-?\d{1,3}(?:[ \t]*,[ \t]*-?\d{1,3}){%d}[ \t]*" % CHANNELS)
+_LINE_RE = re.compile(rf"[ \t]*-?\d{{1,3}}(?:[ \t]*,[ \t]*-?\d{{1,3}}){{{CHANNELS}}}[ \t]*")
 _BLANKS = str.maketrans("", "", " \t")
 
 
@@ -231,7 +231,8 @@ def load_session(folder: str | Path) -> Session:
 
 
 def find_sessions(root: str | Path) -> list[Path]:
-    """Every session folder under ``root`` (which may itself be one), sorted by participant, session."""
+    """Every session folder under ``root`` (which may itself be one), sorted by participant,
+    session."""
     root = Path(root)
     if not root.is_dir():
         raise NotASessionError(f"{root} is not a directory")

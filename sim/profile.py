@@ -2,7 +2,8 @@
 
 Profiles (``PROFILES``):
 
-- ``ideal``: exact quaternions, rigid arm of the typed lengths, fixed shoulder, exact 50 Hz, no delay.
+- ``ideal``: exact quaternions, rigid arm of the typed lengths, fixed shoulder, exact 50 Hz,
+  no delay.
 - ``paper``: what the paper's hardware (two Myo bands over Bluetooth LE) plausibly saw, on the
   idealised arm: heading offsets and drift, white noise, quantisation, tremor, Bluetooth timing.
 - ``worn``: ``paper`` with each band also turned about its limb by up to ±30°.
@@ -25,7 +26,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 
 class SensorProfile(BaseModel):
-    """The world's parameters, with units. Ranges are what the model can represent, not what is likely."""
+    """The world's parameters, with units. Ranges are what the model can represent,
+    not what is likely."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -40,7 +42,8 @@ class SensorProfile(BaseModel):
         0.0,
         ge=0.0,
         le=20000.0,
-        description="band sample clock rate error w.r.t. the host's, uniform in ±max per band [ppm]",
+        description="band sample clock rate error w.r.t. "
+        "the host's, uniform in ±max per band [ppm]",
     )
     max_yaw_offset_deg: float = Field(
         0.0,
@@ -93,7 +96,8 @@ class SensorProfile(BaseModel):
         1.0,
         ge=0.0,
         le=1.0,
-        description="fraction of the humerus' axial rotation the upper-arm band follows (soft tissue)",
+        description="fraction of the humerus' axial "
+        "rotation the upper-arm band follows (soft tissue)",
     )
     forearm_pronation_follow: float = Field(
         1.0,
@@ -290,7 +294,8 @@ PROFILES: dict[str, SensorProfile] = {
 
 
 def get_profile(name: str, **overrides) -> SensorProfile:
-    """A built-in profile by name, with ``overrides`` (validated); ValueError for an unknown name."""
+    """A built-in profile by name, with ``overrides`` (validated);
+    ValueError for an unknown name."""
     if name not in PROFILES:
         raise ValueError(f"unknown sensor profile {name!r}; choose from {', '.join(PROFILES)}")
     return PROFILES[name].with_changes(**overrides) if overrides else PROFILES[name]
@@ -308,7 +313,8 @@ def load_profile(path: Path) -> SensorProfile:
         raise ValueError(f"cannot read the sensor profile {path}: {exc}") from exc
     if not isinstance(data, dict):
         raise ValueError(
-            f"sensor profile {path}: expected a mapping of profile fields, got {type(data).__name__}"
+            f"sensor profile {path}: expected a mapping "
+            f"of profile fields, got {type(data).__name__}"
         )
     base = data.pop("base", "ideal")
     if base not in PROFILES:

@@ -35,7 +35,8 @@ from schemas.keys import SessionKeys
 from schemas.messages import CounterKind, GripState, RobotState, ServiceStats
 from schemas.status import FAULTS, is_fault_status
 
-#: Stats older than this (a service publishes them every second) mean the service is not reporting [s].
+#: Stats older than this (a service publishes them every second)
+#: mean the service is not reporting [s].
 STATS_STALE_S = 3.0
 #: Robot state older than this: the robot is not reporting (it publishes at 100 Hz) [s].
 ROBOT_STALE_S = 0.5
@@ -220,12 +221,13 @@ def render(report: dict) -> Group:
             else Text(f"{age:.1f} s", "red" if age > STATS_STALE_S else "")
         )
         loops = "\n".join(
-            f"{n} {l['rate_hz']:.0f} Hz · {l['jitter_p99_us']:.0f} µs · {l['overruns']}"
-            for n, l in s["loops"].items()
+            f"{n} {loop['rate_hz']:.0f} Hz · {loop['jitter_p99_us']:.0f} µs · {loop['overruns']}"
+            for n, loop in s["loops"].items()
         )
         counters = Text()
         for k, v in s["counters"].items():
-            # Traffic totals (received:<key>) stay in the JSON; per-key drops lose the session prefix.
+            # Traffic totals (received:<key>) stay in the JSON;
+            # per-key drops lose the session prefix.
             if v and not k.startswith("received:"):
                 fault = s["counter_kinds"].get(k) == CounterKind.FAULT.value
                 counters.append(
@@ -278,7 +280,8 @@ def status(
     once: Annotated[
         float | None,
         typer.Option(
-            help="Listen this many seconds, print one report and exit (code 1 when no service answered)."
+            help="Listen this many seconds, print one report "
+            "and exit (code 1 when no service answered)."
         ),
     ] = None,
     json_out: Annotated[
@@ -287,12 +290,13 @@ def status(
     expect: Annotated[
         list[str] | None,
         typer.Option(
-            help="With --once: exit code 1 unless this service is alive and reporting (repeatable; a container "
-            "health check)."
+            help="With --once: exit code 1 unless this service is alive "
+            "and reporting (repeatable; a container health check)."
         ),
     ] = None,
 ) -> None:
-    """Health of a running session: services alive, loop timing, fault counters, robot status, gripper."""
+    """Health of a running session: services alive, loop timing, fault counters, robot status,
+    gripper."""
     for flag, given in (("--json", json_out), ("--expect", expect)):
         if given and once is None:
             raise typer.BadParameter(f"{flag} needs --once SECONDS", param_hint=flag)

@@ -86,7 +86,8 @@ def test_real_defect_in_shared_data_is_skipped():
 def test_blanks_around_separators_and_crlf(tmp_path):
     path = tmp_path / "7.txt"
     path.write_bytes(
-        b"1, 2, 3, 4, 5, 6, 7, 8, 0\r\n-1 ,-2,\t-3, -4, -5, -6, -7, -8, 7\r\n  9,9,9,9,9,9,9,9,7  \r\n"
+        b"1, 2, 3, 4, 5, 6, 7, 8, 0\r\n-1 ,-2,\t-3, "
+        b"-4, -5, -6, -7, -8, 7\r\n  9,9,9,9,9,9,9,9,7  \r\n"
     )
     segment, bad = load_file(path)
     assert bad == []
@@ -150,3 +151,29 @@ def test_bench_skips_a_session_with_nothing_valid_and_finishes(tmp_path):
     assert runs["cross-session"]["tested"] == 1 and runs["recalibrated"]["tested"] == 1
     assert [s["session"] for s in runs["cross-session"]["sessions"]] == ["anna.k-2"]
     assert runs["cross-session"]["sessions"][0]["split"] == "evaluation"
+
+
+def test_bench_on_the_development_participants_only(tmp_path):
+    root = tmp_path / "readings" / "right_hand"
+    real_as_written_elsewhere(session_dir("10000-1"), root / "10000-1")  # a development one
+    real_as_written_elsewhere(session_dir("10000-2"), root / "anna.k-1")  # an evaluation one
+    result = CliRunner().invoke(
+        emg_app,
+        [
+            "bench",
+            "--data",
+            str(tmp_path / "readings"),
+            "--split",
+            "development",
+            "--protocol",
+            "within-session",
+            "--detector",
+            "steady",
+            "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    run = json.loads(result.stdout)
+    assert run["split"] == "development" and run["tested"] == 1
+    assert [s["session"] for s in run["sessions"]] == ["10000-1"]
+    assert run["by_split"]["evaluation"]["tested"] == 0

@@ -15,7 +15,15 @@ _WHERE = {
     "decision": ("DECISIONS", "make_decision", "run"),
     "features": ("FeatureConfig", "window_count", "window_ends", "window_features"),
     "laterality": ("for_arm", "model_arm"),
-    "labels": ("FIST", "REST", "SETTLE_S", "UNSCORED", "window_labels", "window_targets"),
+    "labels": (
+        "FIST",
+        "REST",
+        "SETTLE_S",
+        "UNSCORED",
+        "samples_until_change",
+        "window_labels",
+        "window_targets",
+    ),
     "model": ("GraspModel", "ModelError", "StreamSpec", "dumps", "load", "loads", "save", "train"),
     "stream": ("GraspStream", "sample_times_ns"),
 }

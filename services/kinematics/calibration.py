@@ -1,4 +1,5 @@
-"""Band calibration (preconditions P1 and P2): from poses the operator holds to each band's alignment.
+"""Band calibration (preconditions P1 and P2): from
+poses the operator holds to each band's alignment.
 
 Model and correction (``services.kinematics.alignment``): Q_meas = H_b ⊗ Q_b ⊗ M_b, corrected
 Q_b = F_b ⊗ Q_meas ⊗ M_b⁻¹, with F_b the inverse of the band's inertial-frame heading and M_b how
@@ -133,7 +134,8 @@ class CalibrationResult:
     def from_alignment(
         cls, alignment: ArmAlignment, samples: int, spread_deg: float
     ) -> CalibrationResult:
-        """The alignment in use (e.g. after a re-zero) as a result, so it can be saved and restored."""
+        """The alignment in use (e.g. after a re-zero) as a result,
+        so it can be saved and restored."""
         return cls(
             samples,
             to_rotation(alignment.upper.frame),
@@ -221,7 +223,7 @@ class ReferencePoseCalibration:
         return self.result.alignment.correct(q_upper, q_forearm)
 
 
-# -- two poses: hanging, then forward ---------------------------------------------------------------
+# -- two poses: hanging, then forward --------------------------------------------------------------
 @dataclass(frozen=True)
 class TwoPoseBand:
     """One band's two-pose estimate and how well the poses were held."""
@@ -239,12 +241,14 @@ class TwoPoseBand:
         ):
             if spread > MAX_STILL_SPREAD_DEG:
                 out.append(
-                    f"{band} band moved during the {pose} pose ({spread:.1f}° > {MAX_STILL_SPREAD_DEG:g}°)"
+                    f"{band} band moved during the {pose} pose "
+                    f"({spread:.1f}° > {MAX_STILL_SPREAD_DEG:g}°)"
                 )
         if abs(self.forward_elevation_deg) > MAX_ELEVATION_DEG:
             out.append(
-                f"{band} segment was {self.forward_elevation_deg:+.0f}° from horizontal in the forward pose "
-                f"(more than {MAX_ELEVATION_DEG:g}°): was the arm straight forward, and hanging before?"
+                f"{band} segment was {self.forward_elevation_deg:+.0f}° from "
+                f"horizontal in the forward pose (more than {MAX_ELEVATION_DEG:g}°): "
+                "was the arm straight forward, and hanging before?"
             )
         return out
 
@@ -283,7 +287,8 @@ def estimate_band(hang_q, forward_q) -> TwoPoseBand:
 
 
 def estimate_two_pose(hang_upper, hang_forearm, forward_upper, forward_forearm) -> TwoPoseResult:
-    """Both bands' alignments from the hanging and forward windows (each (n, 4) measured quaternions)."""
+    """Both bands' alignments from the hanging and forward windows
+    (each (n, 4) measured quaternions)."""
     return TwoPoseResult(
         estimate_band(hang_upper, forward_upper), estimate_band(hang_forearm, forward_forearm)
     )

@@ -53,7 +53,8 @@ COUNTERS = Counters(
 
 
 class RobotNode:
-    """Runs the control loop and the state publisher of one arm (a backend: services/robot/backends)."""
+    """Runs the control loop and the state publisher of one arm
+    (a backend: services/robot/backends)."""
 
     def __init__(
         self,
@@ -119,7 +120,8 @@ class RobotNode:
         ctx.spawn("state", self._state_loop)
 
     def _backend_counters(self) -> dict[str, int]:
-        """The arm's own faults (franka: libfranka's reflexes and errors; its gripper's failed commands)."""
+        """The arm's own faults (franka: libfranka's reflexes
+        and errors; its gripper's failed commands)."""
         return {
             name: getattr(self.backend, attr)
             for name, attr in (("robot_faults", "faults"), ("gripper_errors", "gripper_errors"))
@@ -243,7 +245,8 @@ def main(
     scene: Annotated[
         str | None,
         typer.Option(
-            help=f"Task scene ({', '.join(SCENES)}): table and objects, and TaskState on teleop/<s>/task."
+            help=f"Task scene ({', '.join(SCENES)}): table "
+            "and objects, and TaskState on teleop/<s>/task."
         ),
     ] = None,
     scene_seed: Annotated[
@@ -260,7 +263,8 @@ def main(
     backend: Annotated[
         str,
         typer.Option(
-            help=f"The arm ({', '.join(BACKENDS)}): the simulated Panda here, or a Franka over libfranka."
+            help=f"The arm ({', '.join(BACKENDS)}): the "
+            "simulated Panda here, or a Franka over libfranka."
         ),
     ] = "mujoco",
     robot_ip: Annotated[
@@ -273,8 +277,9 @@ def main(
     allow_non_realtime: Annotated[
         bool,
         typer.Option(
-            help="Let libfranka run without a real-time kernel (RealtimeConfig.Ignore) on a non-loopback "
-            "address: for trying a real arm from an ordinary kernel, at the risk of its communication reflexes."
+            help="Let libfranka run without a real-time kernel "
+            "(RealtimeConfig.Ignore) on a non-loopback address: for trying a real "
+            "arm from an ordinary kernel, at the risk of its communication reflexes."
         ),
     ] = False,
     limits: Annotated[
@@ -297,7 +302,8 @@ def main(
         typer.Option(help="Scale of the mapped rotation (RobotParams.orientation_scale)."),
     ] = None,
 ) -> None:
-    """Robot bridge: RobotTarget -> safety governor -> IK -> the arm (MuJoCo Panda or Franka, 1 kHz) -> RobotState."""
+    """Robot bridge: RobotTarget -> safety governor -> IK -> the arm
+    (MuJoCo Panda or Franka, 1 kHz) -> RobotState."""
     try:
         start_tcp_m = None if start_tcp is None else [float(v) for v in start_tcp.split(",")]
     except ValueError as exc:

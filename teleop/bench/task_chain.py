@@ -1,9 +1,10 @@
 """A task trial with the closed-loop operator, in virtual time, without processes or network.
 
-    person (sim.human) ─▶ bands + EMG (virtual operator, sensor + Bluetooth model)  ─▶ kinematics ─┐
-          ▲              or stylus (sim.haptic: tremor, encoders, clutch)          ──────────────▶ sync ─▶ robot (MuJoCo)
-          │                                       recorded EMG ─▶ emg detector (stream-calibrated) ─┘        │
-          └──────────────── the scene, seen late (visual delay) and noisily ◀──────────────────────────────┘
+    person (sim.human) ─▶ bands + EMG (virtual operator, sensor + Bluetooth model) ─▶ kinematics ─┐
+          ▲              or stylus (sim.haptic: tremor, encoders, clutch) ───────────────▶ sync ◀─┤
+          │                    recorded EMG ─▶ emg detector (stream-calibrated) ──────────────────┘
+          │                                                                                 │
+          └──────────────── the scene, seen late (visual delay) and noisily ◀── robot (MuJoCo) ◀┘
 
 The services' own logic, stepped together at 1 kHz of simulated time as in
 ``teleop.bench.offline_chain`` (every bus hop costs ``hop_ms``; the sync checks every 4th tick;
@@ -173,7 +174,8 @@ def run_closed_loop(
     time_limit_s: float = TIME_LIMIT_S,
     hop_ms: float = 1.0,
 ) -> ChainResult:
-    """Trial ``seed`` of ``task`` with the person on ``interface``; stops at the detector's verdict."""
+    """Trial ``seed`` of ``task`` with the person on ``interface``;
+    stops at the detector's verdict."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}")
     wall = time.monotonic()

@@ -44,7 +44,16 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from common.myo_readings import Segment, samples_since_change
-from services.emg import FIST, REST, SETTLE_S, UNSCORED, FeatureConfig, window_ends, window_labels
+from services.emg import (
+    FIST,
+    REST,
+    SETTLE_S,
+    UNSCORED,
+    FeatureConfig,
+    samples_until_change,
+    window_ends,
+    window_labels,
+)
 
 #: Bench protocols (see bench.py), and a diagnostic that is not a protocol: the within-session
 #: test part scored by a model fitted on that very test part (what the labels allow).
@@ -95,11 +104,6 @@ def activation(
     return (csum[idx] - csum[lo]) / (idx - lo)
 
 
-def _samples_until_change(grip: np.ndarray) -> np.ndarray:
-    """For each sample, how many samples until the label next changes (large after the last)."""
-    return samples_since_change(np.asarray(grip)[::-1])[::-1]
-
-
 @dataclass(frozen=True)
 class Labels:
     """What one segment's samples are scored against.
@@ -125,7 +129,7 @@ class Labels:
     def __post_init__(self) -> None:
         if self.since_change is None:
             object.__setattr__(self, "since_change", samples_since_change(self.grip))
-        object.__setattr__(self, "_until_change", _samples_until_change(self.grip))
+        object.__setattr__(self, "_until_change", samples_until_change(self.grip))
 
     def __len__(self) -> int:
         return len(self.grip)
@@ -266,7 +270,8 @@ def _levels(segments: list[Segment]) -> tuple[list[np.ndarray], float, float]:
 
 
 def session_levels(segments: list[Segment]) -> tuple[list[np.ndarray], float]:
-    """Each segment's muscle level and the session's midpoint between its rest and squeeze levels."""
+    """Each segment's muscle level and the session's
+    midpoint between its rest and squeeze levels."""
     levels, rest_level, fist_level = _levels(segments)
     return levels, 0.5 * (rest_level + fist_level)
 
@@ -304,7 +309,8 @@ def onsets(
     midpoint: float,
     sample_rate_hz: float,
 ) -> list[Onset]:
-    """Onset latency of every rest-to-fist change of ``labels`` (``closed``: per-window decisions)."""
+    """Onset latency of every rest-to-fist change of ``labels``
+    (``closed``: per-window decisions)."""
     closed_at = window_ends(len(labels), config)[np.asarray(closed, dtype=bool)]
     out = []
     for change, block_end in zip(labels.rises, labels.rise_ends):
