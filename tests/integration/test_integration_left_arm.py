@@ -12,8 +12,8 @@ from sim.calibration_poses import CalibrationPoseScript
 from sim.virtual import VirtualOperator
 from teleop.stack import ServiceSpec, Stack
 from teleop.up import StackOptions, run_stack
-from tests.test_calibration_cli import SEED, keep_signal_handlers  # noqa: F401 (a fixture)
-from tests.test_integration_stack import write_line_path
+from tests.integration.test_calibration_cli import SEED, keep_signal_handlers  # noqa: F401 (a fixture)
+from tests.integration.test_integration_stack import write_line_path
 
 pytestmark = pytest.mark.integration
 
