@@ -1,11 +1,12 @@
-# Two entry points: `make demo` (the main job) and `make test` (the suite; .ci/run calls it).
-# Both create .venv from requirements.lock on first use; nothing needs to be installed by hand.
+# Two entry points: `make demo` (the main job) and `make test` (lint, then the suite; .ci/run calls
+# it). `make test-fast` lints and runs tests/unit only (pure logic in one process, under a minute).
+# Each creates .venv from requirements.lock on first use; nothing needs to be installed by hand.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 UV_VERSION := 0.13.14
 
-.PHONY: venv demo test test-compose lock schemas clean browser
+.PHONY: venv demo test test-fast test-compose lock schemas clean browser
 
 # Dependencies are compiled to bytecode once, here: where PYTHONDONTWRITEBYTECODE is set (as on this
 # machine) every process would otherwise compile scipy, pydantic, ... from source again at each import
@@ -24,7 +25,16 @@ demo: venv
 	$(BIN)/teleop up --duration 20 --shape square --profile realistic --rerun save:demo.rrd
 
 test: venv browser
+	$(BIN)/ruff check .  # lint first (seconds; [tool.ruff] in pyproject.toml): a finding fails the suite
+	$(BIN)/ruff format --check .  # the code as ruff format writes it
 	$(BIN)/python -m pytest -q -rs  # -rs: each skipped test with its reason
+
+# While you work: tests/integration (processes, a real router, franky-sim, a browser, long
+# simulations) left out.
+test-fast: venv
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/python -m pytest tests/unit -q -rs
 
 # The containers, run: build the image, bring up docker-compose.yml and deploy/compose.secure.yml, judge
 # each settled stack from the host (teleop/compose_check.py), take them down (deploy/test_compose.sh;

@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from common.arm_model import ArmSide
 from common.device import Device, Reading
 from common.myo_protocol import FirmwareVersion
 from common.quaternion import from_rotation, to_rotation
@@ -46,7 +47,8 @@ FOREARM_ADDRESS = "E0:6A:11:00:00:02"
 #: A person's reaction to the prompt, how long and how often they shake [s], how much [deg, Hz].
 SHAKE_DELAY_S, SHAKE_S, SHAKE_EVERY_S = 1.0, 3.0, 8.0
 SHAKE_DEG, SHAKE_HZ = 30.0, 3.0
-#: White noise of the bands' gyroscopes, per axis [deg/s] (MEMS gyroscopes of the Myo's class: ~0.5-1).
+#: White noise of the bands' gyroscopes, per axis [deg/s]
+#: (MEMS gyroscopes of the Myo's class: ~0.5-1).
 GYRO_NOISE_DPS = 0.7
 
 
@@ -78,7 +80,8 @@ def no_link(operator_profile):
 
 
 class SimulatedBands(Device):
-    """Feeds the operator's samples to two simulated bands; :meth:`read` returns only truth and commands."""
+    """Feeds the operator's samples to two simulated bands;
+    :meth:`read` returns only truth and commands."""
 
     name = "sim-bands"
 
@@ -90,10 +93,13 @@ class SimulatedBands(Device):
         endpoint: str = "tcp/127.0.0.1:0",
         params: BandsParams = BandsParams(),
         radio: RadioParams = RadioParams(),
+        arm_side: ArmSide = "right",
     ):
         super().__init__()
         profile = get_profile(profile) if isinstance(profile, str) else profile
-        self.operator = VirtualOperator(script, no_link(profile), seed, clock=self._band_clock)
+        self.operator = VirtualOperator(
+            script, no_link(profile), seed, clock=self._band_clock, arm_side=arm_side
+        )
         self.params = params
         firmware = FirmwareVersion(*params.firmware)
         self.bands = {
@@ -188,7 +194,8 @@ class SimulatedBands(Device):
         )
 
     def _shaken(self, band: Band, t_s: float, q: np.ndarray) -> np.ndarray:
-        """The band on the upper arm, shaken from SHAKE_DELAY_S after the script starts (t_s = 0)."""
+        """The band on the upper arm, shaken from SHAKE_DELAY_S after the script starts
+        (t_s = 0)."""
         if not self.params.shake or band is not Band.UPPER:
             return q
         phase = (t_s - SHAKE_DELAY_S) % SHAKE_EVERY_S

@@ -1,4 +1,5 @@
-"""``python -m sim``: the virtual operator (or a task operator, armbands or haptic stylus) in real time on the bus.
+"""``python -m sim``: the virtual operator
+(or a task operator, armbands or haptic stylus) in real time on the bus.
 
 Streams the simulated device through ``common.device_node`` as the ingest would stream real bands
 (see the package docstring for why in the ingest's place, and what remains).
@@ -12,7 +13,7 @@ from typing import Annotated
 import typer
 import zenoh
 
-from common.arm_model import DEFAULT_FOREARM_M, DEFAULT_UPPER_ARM_M, ArmModel
+from common.arm_model import ARM_SIDES, DEFAULT_FOREARM_M, DEFAULT_UPPER_ARM_M, ArmModel, ArmSide
 from common.cli import DEFAULT, SessionOpt
 from common.csv_table import CsvFormatError
 from common.device import Device
@@ -39,16 +40,19 @@ def make_device(
     bands_listen: str | None = None,
     bands: BandsParams = BandsParams(),
     radio: RadioParams = RadioParams(),
+    arm_side: ArmSide = "right",
 ) -> Device:
-    """The simulated device the options ask for; ValueError (with a clear message) for bad options or files.
+    """The simulated device the options ask for; ValueError
+    (with a clear message) for bad options or files.
 
     With ``bands_listen`` the operator wears simulated Myo bands served on that endpoint
-    (``sim.bands``) instead of handing its samples to the bus."""
+    (``sim.bands``) instead of handing its samples to the bus. ``arm_side``: the arm the person
+    wears the bands on (``sim.laterality``)."""
     profile = resolve_profile(profile)
     if task is not None:
         if bands_listen:
             raise ValueError("--bands-listen plays a shape or the calibration poses, not a --task")
-        return task_device(task, interface, arm, profile, seed, scale)
+        return task_device(task, interface, arm, profile, seed, scale, arm_side)
     if shape == "calibration":
         script = CalibrationPoseScript(arm)
     elif shape not in SHAPES:
@@ -56,8 +60,8 @@ def make_device(
     else:
         script = make_script(arm, shape, path)
     if bands_listen:
-        return SimulatedBands(script, profile, seed, bands_listen, bands, radio)
-    return VirtualOperator(script, profile, seed)
+        return SimulatedBands(script, profile, seed, bands_listen, bands, radio, arm_side)
+    return VirtualOperator(script, profile, seed, arm_side=arm_side)
 
 
 @zenoh_command
@@ -67,7 +71,8 @@ def main(
     shape: Annotated[
         str,
         typer.Option(
-            help=f"Shape the virtual operator traces: {', '.join(SHAPES)}; or calibration (arm hanging, then forward: for teleop calibrate)."
+            help=f"Shape the virtual operator traces: {', '.join(SHAPES)}; or "
+            "calibration (arm hanging, then forward: for teleop calibrate)."
         ),
     ] = "square",
     path: Annotated[
@@ -82,7 +87,8 @@ def main(
     sensor_profile: Annotated[
         Path | None,
         typer.Option(
-            help="Sensor profile file (YAML or JSON of sim.profile.SensorProfile fields, optional base: NAME); wins over --profile."
+            help="Sensor profile file (YAML or JSON of sim.profile.SensorProfile "
+            "fields, optional base: NAME); wins over --profile."
         ),
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the virtual operator's random processes.")] = 0,
@@ -90,42 +96,56 @@ def main(
         float, typer.Option(help="Upper arm length l_U [m].")
     ] = DEFAULT_UPPER_ARM_M,
     forearm_m: Annotated[float, typer.Option(help="Forearm length l_F [m].")] = DEFAULT_FOREARM_M,
+    arm: Annotated[
+        str,
+        typer.Option(
+            help="The arm the person wears the bands on: right or left (the mirror image of a "
+            "right arm; the shape is drawn in the same place)."
+        ),
+    ] = "right",
     duration: DurationOpt = None,
     wait_for: WaitForOpt = None,
     task: Annotated[
         str | None,
         typer.Option(
-            help=f"Perform a task instead of a shape: {', '.join(TASKS)} (the robot runs --scene of the same name and seed)."
+            help=f"Perform a task instead of a shape: {', '.join(TASKS)} "
+            "(the robot runs --scene of the same name and seed)."
         ),
     ] = None,
     interface: Annotated[
         str,
         typer.Option(
-            help=f"With --task: {' or '.join(INTERFACES)} (a virtual Omega.7-like stylus: publishes increments and grip itself)."
+            help=f"With --task: {' or '.join(INTERFACES)} (a virtual "
+            "Omega.7-like stylus: publishes increments and grip itself)."
         ),
     ] = "armband",
     scale: Annotated[
         float | None,
         typer.Option(
-            help="With --task: the mapping scale the operator's plan assumes, as the sync's --scale (default 1 armband, 100 haptic)."
+            help="With --task: the mapping scale the operator's plan "
+            "assumes, as the sync's --scale (default 1 armband, 100 haptic)."
         ),
     ] = None,
     bands_listen: Annotated[
         str | None,
         typer.Option(
-            help="Play the hardware: serve two simulated Myo bands on this local radio endpoint (tcp/127.0.0.1:PORT) for the ingest's driver (--source myo --radio ...); the bus gets only ground truth and the script's commands, from the service 'sim'."
+            help="Play the hardware: serve two simulated Myo bands on this local radio "
+            "endpoint (tcp/127.0.0.1:PORT) for the ingest's driver (--source myo --radio ...); "
+            "the bus gets only ground truth and the script's commands, from the service 'sim'."
         ),
     ] = None,
     shake_upper: Annotated[
         bool,
         typer.Option(
-            help="With --bands-listen: the person shakes the upper-arm band once both bands stream (teleop bands assign's prompt)."
+            help="With --bands-listen: the person shakes the upper-arm "
+            "band once both bands stream (teleop bands assign's prompt)."
         ),
     ] = False,
     swapped: Annotated[
         bool,
         typer.Option(
-            help="With --bands-listen: the bands are worn swapped (the upper-arm address on the forearm)."
+            help="With --bands-listen: the bands are worn "
+            "swapped (the upper-arm address on the forearm)."
         ),
     ] = False,
     firmware: Annotated[
@@ -135,17 +155,21 @@ def main(
     stack_min_interval_ms: Annotated[
         float,
         typer.Option(
-            help="With --bands-listen: the shortest connection interval the simulated Bluetooth stack allows [ms] (30: an unconfigured BlueZ)."
+            help="With --bands-listen: the shortest connection interval the "
+            "simulated Bluetooth stack allows [ms] (30: an unconfigured BlueZ)."
         ),
     ] = RadioParams.stack_min_interval_ms,
     packets_per_event: Annotated[
         int,
         typer.Option(
-            help="With --bands-listen: notifications per connection event the simulated adapter carries."
+            help="With --bands-listen: notifications per "
+            "connection event the simulated adapter carries."
         ),
     ] = RadioParams.packets_per_event,
 ) -> None:
     """The virtual operator: simulated band IMU, EMG, ground truth and the script's commands."""
+    if arm not in ARM_SIDES:
+        raise typer.BadParameter("right or left", param_hint="--arm")
     if scale is not None and not scale > 0:
         raise typer.BadParameter("must be positive", param_hint="--scale")
     try:
@@ -177,6 +201,7 @@ def main(
             bands_listen,
             bands,
             radio,
+            arm,
         )
     except (ValueError, CsvFormatError) as exc:
         raise typer.BadParameter(str(exc)) from exc

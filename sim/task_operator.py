@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from common.arm_model import ArmModel
+from common.arm_model import ArmModel, ArmSide
 from common.panda import HOME_Q, TCP_FRAME, load_pinocchio_arm
 from common.task_layout import (
     ARC_CENTER_XY_M,
@@ -135,7 +135,8 @@ class _PlanBuilder:
     def reach(
         self, target_m, profile=REACH, yaw_rad: float | None = None, via: bool = False
     ) -> None:
-        """A stroke to ``target_m`` [m, Σ_MB]; ``via``: do not stop there (the next one overlaps)."""
+        """A stroke to ``target_m`` [m, Σ_MB]; ``via``: do not stop there
+        (the next one overlaps)."""
         target = np.asarray(target_m, dtype=float)
         delta = target - self.position
         base, speed = profile
@@ -249,7 +250,8 @@ def home_tcp_m() -> np.ndarray:
 
 
 def make_plan(task: str, seed: int) -> TaskPlan:
-    """The plan of trial ``seed`` of ``task`` (its layout and reaction delays follow from the seed)."""
+    """The plan of trial ``seed`` of ``task``
+    (its layout and reaction delays follow from the seed)."""
     return plan_task(
         layout(task, seed), home_tcp_m(), np.random.default_rng([TASKS.index(task), seed, 1])
     )
@@ -304,7 +306,13 @@ INTERFACES = ("armband", "haptic")
 
 
 def task_device(
-    task: str, interface: str, arm: ArmModel, profile: str, seed: int, scale: float | None = None
+    task: str,
+    interface: str,
+    arm: ArmModel,
+    profile: str,
+    seed: int,
+    scale: float | None = None,
+    arm_side: ArmSide = "right",
 ):
     """``sim --task``: the virtual operator (armbands) or the haptic device performing trial
     ``seed`` of ``task``; ``scale`` is the mapping's (default: 1 for the armbands, 100 haptic)."""
@@ -312,7 +320,9 @@ def task_device(
         raise ValueError(f"unknown task {task!r}; choose from {', '.join(TASKS)}")
     plan = make_plan(task, seed)
     if interface == "armband":
-        return VirtualOperator(armband_script(arm, plan, scale or 1.0), profile, seed)
+        return VirtualOperator(
+            armband_script(arm, plan, scale or 1.0), profile, seed, arm_side=arm_side
+        )
     if interface == "haptic":
         return HapticOperator(plan, scale or HAPTIC_SCALE, seed)
     raise ValueError(f"unknown interface {interface!r}; choose from {', '.join(INTERFACES)}")

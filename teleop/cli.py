@@ -25,6 +25,7 @@ from common.cli import (
 from common.zenoh_args import zenoh_command
 from schemas.keys import SessionKeys
 from teleop import router as router_module
+from teleop.arm_side import ArmOpt, resolve_arm
 from teleop.bench.options import ProfileOpt, SensorProfileFileOpt, check_profile
 from teleop.lazy_group import lazy_group
 
@@ -161,7 +162,8 @@ def replay(
     only: Annotated[
         list[str] | None,
         typer.Option(
-            help="Replay only keys matching this glob on the part after teleop/<s>/, e.g. 'imu/*' (repeatable)."
+            help="Replay only keys matching this glob on the "
+            "part after teleop/<s>/, e.g. 'imu/*' (repeatable)."
         ),
     ] = None,
     exclude: Annotated[
@@ -173,7 +175,10 @@ def replay(
     compare: Annotated[
         bool,
         typer.Option(
-            help="Replay the robot host's inputs (default --only: arm/increment, grip, cmd) into a fresh sync + robot, or with --only robot/target --only cmd the robot bridge's into a fresh robot alone, and compare the robot's path with the recorded one; exit code 1 beyond --tolerance-mm."
+            help="Replay the robot host's inputs (default --only: arm/increment, "
+            "grip, cmd) into a fresh sync + robot, or with --only robot/target "
+            "--only cmd the robot bridge's into a fresh robot alone, and compare the "
+            "robot's path with the recorded one; exit code 1 beyond --tolerance-mm."
         ),
     ] = False,
     tolerance_mm: Annotated[
@@ -221,7 +226,8 @@ def replay(
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="FILE") from exc
     console.print(
-        f"replayed {result.count} messages from {file} (at most {result.max_late_s * 1e3:.1f} ms late)"
+        f"replayed {result.count} messages from {file} "
+        f"(at most {result.max_late_s * 1e3:.1f} ms late)"
     )
     if check is not None:
         if missing := check.missing_summary():
@@ -246,7 +252,8 @@ def up(
     duration: Annotated[
         float | None,
         typer.Option(
-            help="Length of the operator's script [s] (default 20 s; with --device myo or lsl: until Ctrl-C)."
+            help="Length of the operator's script [s] (default "
+            "20 s; with --device myo or lsl: until Ctrl-C)."
         ),
     ] = None,
     shape: Annotated[str, typer.Option(help="square, triangle, circle or pentagram.")] = "square",
@@ -282,19 +289,22 @@ def up(
     device: Annotated[
         str,
         typer.Option(
-            help="The input: sim (the virtual operator), myo (two Myo bands, from the saved assignment: teleop bands assign) or lsl (LSL streams)."
+            help="The input: sim (the virtual operator), myo (two Myo bands, from "
+            "the saved assignment: teleop bands assign) or lsl (LSL streams)."
         ),
     ] = "sim",
     sim_bands: Annotated[
         bool,
         typer.Option(
-            help="With --device myo: the virtual operator wears simulated Myo bands, read by the real driver over the local radio."
+            help="With --device myo: the virtual operator wears simulated "
+            "Myo bands, read by the real driver over the local radio."
         ),
     ] = False,
     bands: Annotated[
         Path | None,
         typer.Option(
-            help="With --device myo: the band assignment file (default ~/.config/armband-teleop/bands.json)."
+            help="With --device myo: the band assignment file "
+            "(default ~/.config/armband-teleop/bands.json)."
         ),
     ] = None,
     calibration: Annotated[
@@ -304,9 +314,11 @@ def up(
     clutch: Annotated[
         str | None,
         typer.Option(
-            help="With --device myo: hands-free clutch from the forearm's EMG: double-squeeze (two short squeezes within 0.6 s engage / disengage)."
+            help="With --device myo: hands-free clutch from the forearm's EMG: "
+            "double-squeeze (two short squeezes within 0.6 s engage / disengage)."
         ),
     ] = None,
+    arm: ArmOpt = None,
 ) -> None:
     """Start a router and every service as processes, run the operator's script, print a summary."""
     from teleop.idle_poll import idle_polling
@@ -330,6 +342,12 @@ def up(
             "the EMG clutch reads the forearm band: --device myo", param_hint="--clutch"
         )
     real = device != "sim" and not sim_bands
+    # the saved assignment says which arm the real bands are on; the virtual operator's is --arm
+    arm = (
+        resolve_arm(arm, bands)
+        if device == "myo" and not sim_bands
+        else resolve_arm(arm or "right")
+    )
     opts = StackOptions(
         session=session,
         shape=shape,
@@ -353,6 +371,7 @@ def up(
         bands=bands,
         calibration=calibration,
         ingest_args=("--clutch", clutch) if clutch else (),
+        arm=arm,
     )
     console = Console()
     if real:
@@ -380,6 +399,7 @@ def up(
                     "shape": shape,
                     "filter": filter,
                     "profile": profile,
+                    "arm": arm,
                     "tracking": metrics,
                     "restarts": stack.restarts,
                     "faults": faults,
@@ -390,7 +410,8 @@ def up(
         return
     console.print(
         tracking_table(
-            f"Tracking: operator wrist vs robot TCP ({filter} filter, {profile} profile)",
+            f"Tracking: operator wrist vs robot TCP ({filter} filter, {profile} profile, "
+            f"{arm} arm)",
             {str(path or imu or shape): result},
         )
     )

@@ -108,10 +108,17 @@ class StackOptions:
     shoulder_rise_m_per_deg: float | None = (
         None  # the kinematics' shoulder model [m/deg]; None: the filter's
     )
+    #: The arm the bands are worn on: the virtual operator's (the world's) and, told separately,
+    #: the kinematics' and the emg service's.
+    arm: str = "right"
+
+    def _arm_args(self) -> list[str]:
+        return [] if self.arm == "right" else ["--arm", self.arm]
 
     @property
     def real_input(self) -> bool:
-        """Input from a device the ingest drives (bands, LSL), not the virtual operator's own process."""
+        """Input from a device the ingest drives (bands, LSL),
+        not the virtual operator's own process."""
         return self.device != "sim"
 
     def path_window_s(self) -> tuple[float, float] | None:
@@ -147,6 +154,7 @@ class StackOptions:
                 "--seed",
                 str(self.seed),
                 *duration,
+                *self._arm_args(),
             ]
             world += (
                 ["--path", str(self.path)] if self.path is not None else ["--shape", self.shape]
@@ -162,7 +170,8 @@ class StackOptions:
         return {s.name: s for s in self.specs(robot_ip)}
 
     def specs(self, robot_ip: str | None = None) -> list[ServiceSpec]:
-        """The processes of one session; ``robot_ip`` overrides ``self.robot_ip`` (a simulated arm's)."""
+        """The processes of one session; ``robot_ip`` overrides ``self.robot_ip``
+        (a simulated arm's)."""
         # the bands' publisher: a recording through the ingest, else the simulated operator (sim)
         ingest, operator_module = [], "sim"
         if self.duration_s is not None:
@@ -171,7 +180,7 @@ class StackOptions:
             ingest += ["--source", "csv", "--imu", str(self.imu)]
             operator_module = None
         else:
-            ingest += ["--profile", self.profile, "--seed", str(self.seed)]
+            ingest += ["--profile", self.profile, "--seed", str(self.seed), *self._arm_args()]
             if self.sensor_profile is not None:
                 ingest += ["--sensor-profile", str(self.sensor_profile)]
             if self.task is not None:
@@ -191,7 +200,7 @@ class StackOptions:
             ["--model", str(self.emg_model)]
             if self.emg_model
             else ["--calibrate-stream", DEMO_EMG_CALIBRATION, "--detector", "robust"]
-        )
+        ) + self._arm_args()
         robot = ["--scene", self.task, "--scene-seed", str(self.seed)] if self.task else []
         if (
             self.task is None
@@ -205,6 +214,7 @@ class StackOptions:
             if (robot_ip := robot_ip or self.robot_ip) is not None:
                 robot += ["--robot-ip", robot_ip]
         kinematics = ["--calibration", str(self.calibration)] if self.calibration else []
+        kinematics += self._arm_args()
         specs = [
             ServiceSpec("robot", robot + list(self.robot_args)),
             ServiceSpec("sync", ["--filter", self.filter, "--scale", f"{self.scale:g}"]),
@@ -229,7 +239,8 @@ class StackOptions:
             )
         if self.real_input:
             return specs + self._device_specs()
-        # The operator starts once the pipeline is alive (the emg service trains from its first seconds).
+        # The operator starts once the pipeline is alive
+        # (the emg service trains from its first seconds).
         specs.append(
             ServiceSpec(
                 "ingest",
@@ -243,7 +254,8 @@ class StackOptions:
 
 
 def served_ports(rerun: str) -> tuple[int, ...]:
-    """The TCP ports a viewer given ``--rerun serve:WEB_PORT:GRPC_PORT`` serves (none named: none)."""
+    """The TCP ports a viewer given ``--rerun serve:WEB_PORT:GRPC_PORT`` serves
+    (none named: none)."""
     kind, _, ports = rerun.partition(":")
     return tuple(int(p) for p in ports.split(":") if p) if kind == "serve" else ()
 

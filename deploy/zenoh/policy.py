@@ -13,16 +13,16 @@ Regenerate the committed configurations after changing the table (a test checks 
 Real passwords never enter the repository: ``python -m deploy.zenoh.make_credentials`` writes
 the router's dictionary and the filled-in client configurations under ``out/zenoh/``.
 
-How a zenoh 1.10 router applies a rule (observed, see tests/test_acl_router.py): messages from a
-client are *ingress*, messages to it *egress*; a message's key expression must be *included* in a
-rule's. A publisher needs ``put`` ingress and ``declare_subscriber`` egress: without the latter
-it never learns that a subscriber exists and its session does not even send the data. Because
-subscribers use wildcards (``stats/*``, ``teleop record``'s ``teleop/<s>/**``), every user may learn
-of every subscription (metadata only, it lets no data through). A subscriber needs
+How a zenoh 1.10 router applies a rule (observed, see tests/integration/test_acl_router.py):
+messages from a client are *ingress*, messages to it *egress*; a message's key expression must be
+*included* in a rule's. A publisher needs ``put`` ingress and ``declare_subscriber`` egress: without
+the latter it never learns that a subscriber exists and its session does not even send the data.
+Because subscribers use wildcards (``stats/*``, ``teleop record``'s ``teleop/<s>/**``), every user
+may learn of every subscription (metadata only, it lets no data through). A subscriber needs
 ``declare_subscriber`` ingress and ``put`` egress. A liveliness token needs ``liveliness_token``
 ingress; a watcher needs ``declare_liveliness_subscriber``/``liveliness_query`` ingress and
-``liveliness_token``/``reply`` egress. The rules below are therefore directional, never both flows at once, so that the right to
-publish a key never implies the right to read it.
+``liveliness_token``/``reply`` egress. The rules below are therefore directional, never both flows
+at once, so that the right to publish a key never implies the right to read it.
 """
 
 from __future__ import annotations
@@ -50,7 +50,9 @@ USERS: dict[str, str] = {
     "viewer": "any host: rerun viewer",
     "recorder": "any host: teleop record (mcap)",
     "operator": "operator console: teleop up, commands",
-    "calibrator": "operator host: teleop emg calibrate (records the operator's EMG, uploads a model)",
+    "calibrator": (
+        "operator host: teleop emg calibrate (records the operator's EMG, uploads a model)"
+    ),
 }
 
 #: Services the launcher and docker-compose run (each gets a client configuration).

@@ -65,8 +65,8 @@ class KinematicsNode:
             ctx.log.info("band alignment from the calibration file: no start-up calibration")
         elif self._saved is None:
             ctx.log.info(
-                "calibrating from the first %.2f s of samples: hold the reference pose (arm straight "
-                "forward)",
+                "calibrating from the first %.2f s of samples: "
+                "hold the reference pose (arm straight forward)",
                 pipeline.calibration.duration_ns / 1e9,
             )
         self._pub = ctx.bus.publisher(ctx.keys.arm_increment)
@@ -109,7 +109,7 @@ class KinematicsNode:
             if msg.source_ts_ns > time.time_ns() + MAX_FUTURE_NS:
                 self._dropped_future += 1
                 return
-            for inc in self.pipeline.add_sample(band, msg.source_ts_ns, msg.quaternion):
+            for inc in self.pipeline.add_sample(band, msg.source_ts_ns, msg.quaternion, msg.seq):
                 self._publish(inc)
             if self.pipeline.last_calibration is not self._saved:  # once per calibration
                 self._saved = self.pipeline.last_calibration
@@ -166,10 +166,12 @@ def main(
     pair_wait_s: Annotated[
         float | None, typer.Option(help=param_help(KinematicsParams, "pair_wait_s"))
     ] = None,
+    arm: Annotated[str | None, typer.Option(help=param_help(KinematicsParams, "arm"))] = None,
     calibration: Annotated[
         Path | None,
         typer.Option(
-            help="Band calibration of `teleop calibrate` (mount and heading of each band); then no start-up calibration window."
+            help="Band calibration of `teleop calibrate` (mount and "
+            "heading of each band); then no start-up calibration window."
         ),
     ] = None,
     rezero_s: Annotated[
@@ -179,10 +181,12 @@ def main(
         float | None, typer.Option(help=param_help(KinematicsParams, "shoulder_rise_m_per_deg"))
     ] = None,
 ) -> None:
-    """Kinematics: pairs the two bands' IMU samples, calibrates their offsets, publishes arm increments."""
+    """Kinematics: pairs the two bands' IMU samples, calibrates their offsets,
+    publishes arm increments."""
     p = load_params(
         KinematicsParams,
         params,
+        arm=arm,
         upper_arm_m=upper_arm_m,
         forearm_m=forearm_m,
         calibration_s=calibration_s,
@@ -191,10 +195,13 @@ def main(
         shoulder_rise_m_per_deg=shoulder_rise_m_per_deg,
     )
     try:
-        alignment = None if calibration is None else calibration_file.load(calibration).alignment()
+        alignment = (
+            None if calibration is None else calibration_file.load(calibration).alignment(p.arm)
+        )
         pipeline = p.pipeline(alignment)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc
     with ServiceContext("kinematics", zconf, session, realtime_io=True) as ctx:
+        ctx.log.info("bands on the %s arm", p.arm)
         KinematicsNode(ctx, pipeline)
         ctx.run_until_stopped()

@@ -19,7 +19,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from common.arm_model import ArmModel
+from common.arm_model import ARM_SIDES, ArmModel
 from common.bus import Bus
 from common.cli import BackendOpt, ImpairOpt, RobotIpOpt, parse_impair
 from schemas.keys import SessionKeys
@@ -41,7 +41,8 @@ from teleop.up import (
 )
 
 SHAPES = ("square", "triangle", "circle", "pentagram")
-#: The operator's script per run: calibration (4.5 s), move to start, engage at 6 s, the shape, a hold.
+#: The operator's script per run: calibration (4.5 s), move to start, engage at 6 s, the shape,
+#: a hold.
 RUN_DURATION_S = 24.0
 #: When the bench engages a replayed recording: seconds after its first sample (the virtual
 #: operator's script engages at 6 s, once calibrated and still at the start pose).
@@ -111,7 +112,8 @@ def robot_options(
     orientation: str | None,
     rotation_scale: float | None,
 ) -> tuple[list[str], dict]:
-    """The robot service's options and the RobotParams fields of the same choices (None: its default)."""
+    """The robot service's options and the RobotParams fields of the same choices
+    (None: its default)."""
     args, fields = [], {}
     for flag, field, value in (
         ("--ik", "ik_solver", ik),
@@ -150,8 +152,8 @@ def tracking(
     family: Annotated[
         str | None,
         typer.Option(
-            help="'human': the generated fast, large arm motions of sim/human_motions.py instead of shapes "
-            "(with the time per robot status code and the motion-to-motion delay)."
+            help="'human': the generated fast, large arm motions of sim/human_motions.py instead "
+            "of shapes (with the time per robot status code and the motion-to-motion delay)."
         ),
     ] = None,
     ik: Annotated[str | None, typer.Option(help="The robot's IK: qp or dls.")] = None,
@@ -213,6 +215,13 @@ def tracking(
     log_dir: Annotated[Path, typer.Option(help="Per-process logs.")] = Path("out/bench-tracking"),
     backend: BackendOpt = "mujoco",
     robot_ip: RobotIpOpt = None,
+    arm: Annotated[
+        str,
+        typer.Option(
+            help="The arm the bands are worn on (right or left): the virtual operator's (the "
+            "shapes are drawn in the same place), told to the kinematics and emg services too."
+        ),
+    ] = "right",
 ) -> None:
     """Per shape, S_RMSE and S_MAE per axis between the operator's wrist and the robot's TCP [m],
     over the drawn path (every sample after the engage counts), the TCP's orientation error, the
@@ -222,6 +231,8 @@ def tracking(
             f"unknown shape {shape!r}; choose from {', '.join(SHAPES)} or all", param_hint="--shape"
         )
     check_backend(backend, robot_ip)
+    if arm not in ARM_SIDES:
+        raise typer.BadParameter("right or left", param_hint="--arm")
     if offline and backend != "mujoco":
         raise typer.BadParameter(
             "--offline runs the MuJoCo Panda in simulated time", param_hint="--offline"
@@ -257,7 +268,7 @@ def tracking(
     else:
         runs = {s: dict(shape=s) for s in (SHAPES if shape == "all" else (shape,))}
     console = Console(stderr=True)
-    label = f"filter {filter}, profile {resolved.name}"
+    label = f"filter {filter}, profile {resolved.name}, {arm} arm"
     results: dict[int, dict] = {s: {} for s in seed_list}
     targets: dict[int, dict] = {s: {} for s in seed_list}
     if offline:
@@ -275,6 +286,7 @@ def tracking(
                     duration_s=duration
                     if duration is not None
                     else lengths.get(name) or _offline_duration(inputs),
+                    arm=arm,
                 ),
             )
             for s in seed_list
@@ -289,7 +301,8 @@ def tracking(
             for name, inputs in runs.items()
         }
         console.print(
-            f"[bold]{len(jobs_list)} offline runs[/bold]: {label}, seeds {seed_list}, {jobs} at a time"
+            f"[bold]{len(jobs_list)} offline runs[/bold]: "
+            f"{label}, seeds {seed_list}, {jobs} at a time"
         )
         with ProcessPoolExecutor(jobs) if jobs > 1 else _InProcess() as pool:
             for (s, name, _), (tcp, target) in zip(
@@ -314,6 +327,7 @@ def tracking(
                     backend=backend,
                     robot_ip=robot_ip,
                     robot_args=tuple(args),
+                    arm=arm,
                     **inputs,
                 )
                 probe = (
@@ -343,6 +357,7 @@ def tracking(
         out = {
             "filter": filter,
             "profile": resolved.name,
+            "arm": arm,
             "seed": first,
             "scale": scale,
             "offline": offline,
@@ -394,7 +409,8 @@ def tracking(
     Console().print(metrics_table(f"Tracking: {label}, worst seed of {seeds} (per figure)", worst))
 
 
-#: Offline runs stop this long after the drawn path ends [s] (the score's window ends with the path).
+#: Offline runs stop this long after the drawn path ends [s]
+#: (the score's window ends with the path).
 OFFLINE_TAIL_S = 1.5
 
 
@@ -435,11 +451,13 @@ HALTS = ("SINGULARITY_HALT", "JOINT_LIMIT")
 def motion_table(
     results: dict[str, TrackingResult], targets: dict[str, TrackingResult] | None = None
 ) -> Table:
-    """Per run: S_RMSE per axis (and the sync's target's, offline), the motion-to-motion delay, and the
-    share of the time since engaging in the halting statuses and in each other one that occurred."""
+    """Per run: S_RMSE per axis (and the sync's target's, offline), the motion-to-motion delay, and
+    the share of the time since engaging in the halting
+    statuses and in each other one that occurred."""
     statuses = sorted({s for r in results.values() for s in r.status_share} - {"OK", *HALTS})
     table = Table(
-        title="Per run: S_RMSE [mm], motion-to-motion delay, time per robot status [% since engaging]"
+        title="Per run: S_RMSE [mm], motion-to-motion "
+        "delay, time per robot status [% since engaging]"
     )
     columns = [
         "run",

@@ -25,7 +25,9 @@ from rich.table import Table
 from common.cli import DEFAULT, SessionOpt
 from common.zenoh_args import zenoh_command
 from services.emg import CONFIGS, DECISIONS, detector_config
+from teleop.arm_side import ArmOpt, resolve_arm
 from teleop.emg.scoring import CEILING, PROTOCOLS
+from teleop.emg.splits import SPLITS
 
 emg_app = typer.Typer(
     no_args_is_help=True,
@@ -39,6 +41,7 @@ err = Console(stderr=True)
 Protocol = Enum("Protocol", {p: p for p in PROTOCOLS + (CEILING,)}, type=str)
 Decision = Enum("Decision", {d: d for d in DECISIONS}, type=str)
 Detector = Enum("Detector", {d: d for d in CONFIGS}, type=str)
+Split = Enum("Split", {s: s for s in SPLITS}, type=str)
 
 DataOpt = Annotated[
     list[Path],
@@ -78,7 +81,8 @@ def _progress() -> Progress:
 
 def _load_sessions(folders: list[Path], skipped: list[dict] | None = None):
     """Load session folders; one that is not usable fails the command, or with ``skipped`` is
-    listed there with its reason. Malformed lines are logged (WARNING, once per file) and skipped."""
+    listed there with its reason. Malformed lines are logged
+    (WARNING, once per file) and skipped."""
     from common.myo_readings import NotASessionError, load_session
 
     sessions = []
@@ -116,10 +120,11 @@ def _summary_table(title: str, rows: list[tuple[str, str, str, dict]]) -> Table:
     """One row per run and split (dev: development participants, eval: evaluation participants)."""
     table = Table(
         title=title,
-        caption="BA balanced accuracy; FCR false-close rate; FA/min false activations (closing "
-        "decisions) per minute at rest, median/p90 over sessions; latency: onset latency (ms), median over "
-        "sessions/p90 over onsets; unscored: blocks not scored/blocks; by prompts: sessions whose muscle envelope does "
-        "not separate squeeze from rest, scored by the prompts; switches: decision toggles/label changes",
+        caption="BA balanced accuracy; FCR false-close rate; FA/min false activations "
+        "(closing decisions) per minute at rest, median/p90 over sessions; latency: onset "
+        "latency (ms), median over sessions/p90 over onsets; unscored: blocks not "
+        "scored/blocks; by prompts: sessions whose muscle envelope does not separate "
+        "squeeze from rest, scored by the prompts; switches: decision toggles/label changes",
     )
     for col in (
         "protocol",
@@ -151,7 +156,8 @@ def _summary_table(title: str, rows: list[tuple[str, str, str, dict]]) -> Table:
             _fmt(s["median_balanced_accuracy"], ".4f"),
             _fmt(s["p10_balanced_accuracy"], ".4f"),
             _fmt(s["median_false_close_rate"], ".4f"),
-            f"{_fmt(s['false_activations_per_min'], '.2f')}/{_fmt(s['false_activations_per_min_p90'], '.2f')}",
+            f"{_fmt(s['false_activations_per_min'], '.2f')}/"
+            f"{_fmt(s['false_activations_per_min_p90'], '.2f')}",
             f"{_fmt(s['median_onset_latency_ms'], '.0f')}/{_fmt(s['p90_onset_latency_ms'], '.0f')}",
             f"{s['unscorable_blocks']}/{s['blocks']}",
             str(s["labelled_by_prompts"]),
@@ -228,13 +234,14 @@ def train(
     m = model.metadata
     cv = m["cv_balanced_accuracy"]
     out.print(
-        f"model: {out_path} ({detector.value}: window {m['window']}, hop {m['hop']}, {m['sample_rate_hz']:g} Hz, "
-        f"{len(m['feature_names'])} features, decision {m['decision']})"
+        f"model: {out_path} ({detector.value}: window {m['window']}, hop {m['hop']}, "
+        f"{m['sample_rate_hz']:g} Hz, {len(m['feature_names'])} features, decision {m['decision']})"
     )
     out.print(
-        f"trained on {m['training']['duration_s']:.1f} s of {len(sessions)} session(s): "
-        f"{m['training']['windows']['rest']} rest + {m['training']['windows']['fist']} fist windows; "
-        f"cross-validated balanced accuracy {_fmt(cv, '.4f')} ({m['cv_folds']} block folds)"
+        f"trained on {m['training']['duration_s']:.1f} s of {len(sessions)} "
+        f"session(s): {m['training']['windows']['rest']} rest + "
+        f"{m['training']['windows']['fist']} fist windows; cross-validated "
+        f"balanced accuracy {_fmt(cv, '.4f')} ({m['cv_folds']} block folds)"
     )
 
 
@@ -249,7 +256,8 @@ def evaluate(
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
     plot: PlotOpt = None,
 ) -> None:
-    """Score a saved model on whole session folders (scoring as in the bench: aligned, and by the prompts)."""
+    """Score a saved model on whole session folders
+    (scoring as in the bench: aligned, and by the prompts)."""
     from services.emg import ModelError, StreamSpec, load
     from teleop.emg.bench import evaluate as score
     from teleop.emg.bench import summarise
@@ -331,8 +339,9 @@ def bench(
         list[Protocol] | None,
         typer.Option(
             "--protocol",
-            help="within-session, cross-session or recalibrated (repeatable; default all three); "
-            "within-session-ceiling: diagnostic, the within-session test parts scored by a model fitted on them.",
+            help="within-session, cross-session or recalibrated (repeatable; "
+            "default all three); within-session-ceiling: diagnostic, the "
+            "within-session test parts scored by a model fitted on them.",
         ),
     ] = None,
     detector: Annotated[
@@ -353,6 +362,14 @@ def bench(
     json_out: Annotated[
         bool, typer.Option("--json", help="Print JSON: one object per run (a list if several).")
     ] = False,
+    split: Annotated[
+        Split | None,
+        typer.Option(
+            "--split",
+            help="Only the participants of this split (development: the one to make choices on; "
+            "its figures then head the JSON). Default: both.",
+        ),
+    ] = None,
     plot: PlotOpt = None,
 ) -> None:
     """Benchmark configurations on every participant under ROOT, scored against the muscle.
@@ -363,12 +380,14 @@ def bench(
     """
     from common.myo_readings import NotASessionError, find_sessions
     from teleop.emg.bench import run_protocol
-    from teleop.emg.splits import SPLITS
+    from teleop.emg.splits import split_of_session
 
     try:
         folders = find_sessions(data)
     except NotASessionError as exc:
         raise typer.BadParameter(str(exc), param_hint="--data") from exc
+    splits = [split.value] if split else list(SPLITS)
+    folders = [f for f in folders if split_of_session(f.name) in splits]
     not_loaded: list[dict] = []
     sessions = _load_sessions(folders, skipped=not_loaded)
     protocols = [p.value for p in protocol] if protocol else list(PROTOCOLS)
@@ -387,6 +406,7 @@ def bench(
                     progress=lambda item, t=task: progress.update(t, advance=1, item=item),
                 )
                 result.skipped[:0] = not_loaded
+                result.headline = splits[-1]
                 results.append(result)
     if plot:
         _plot_bench(plot, results, sessions, calibration_fraction)
@@ -395,13 +415,18 @@ def bench(
         print(json.dumps(dicts[0] if len(dicts) == 1 else dicts, indent=2))
         return
     for scoring, label in (
-        ("aligned", "against the muscle (the goals: evaluation)"),
+        (
+            "aligned",
+            "against the muscle ("
+            + ("the goals: evaluation" if "evaluation" in splits else "development only")
+            + ")",
+        ),
         ("prompt", "against the prompts"),
     ):
         rows = [
             (r.protocol, r.config, split, r.summary(split, scoring))
             for r in results
-            for split in SPLITS
+            for split in splits
         ]
         out.print(
             _summary_table(
@@ -433,10 +458,12 @@ def _plot_bench(folder: Path, results: list, sessions: list, fraction: float) ->
             lb.part(a, b)
             for lb, (a, b) in zip(session_labels(list(session.segments), "aligned"), parts)
         ]
-        title = f"within-session, {run.config}: {score.session} test part (BA {score.balanced_accuracy:.3f} against the muscle)"
-        err.print(
-            f"plot: {plot_timeline(title, test, model, folder / f'emg_within_{score.session}.png', labels=labels)}"
+        title = (
+            f"within-session, {run.config}: {score.session} test part "
+            f"(BA {score.balanced_accuracy:.3f} against the muscle)"
         )
+        png = folder / f"emg_within_{score.session}.png"
+        err.print(f"plot: {plot_timeline(title, test, model, png, labels=labels)}")
 
 
 @emg_app.command()
@@ -474,8 +501,10 @@ def calibrate(
             "a new one (--detector is then the model's).",
         ),
     ] = None,
+    arm: ArmOpt = None,
 ) -> None:
-    """Record from the EMG stream while prompting relax/squeeze, train (or adapt a model), hand it to the emg service."""
+    """Record from the EMG stream while prompting relax/squeeze, train (or adapt a model),
+    hand it to the emg service."""
     import numpy as np
 
     from common.bus import Bus
@@ -486,6 +515,7 @@ def calibrate(
         StreamSpec,
         adapt,
         dumps,
+        for_arm,
         label_by_schedule,
         load,
         prompt_schedule,
@@ -494,10 +524,12 @@ def calibrate(
     )
     from services.emg import train as fit
 
+    arm = resolve_arm(arm)
     earlier = None
     if adapt_from is not None:
         try:
-            earlier = load(adapt_from, expect=StreamSpec(sample_rate_hz=sample_rate))
+            # a model of the other arm (the shared recordings' right) is mirrored before adapting
+            earlier = for_arm(load(adapt_from, expect=StreamSpec(sample_rate_hz=sample_rate)), arm)
         except ModelError as exc:
             raise typer.BadParameter(str(exc), param_hint="--adapt") from exc
 
@@ -553,7 +585,12 @@ def calibrate(
             model = (
                 adapt(earlier, [segment], sources=["live calibration"])
                 if earlier is not None
-                else fit([segment], detector_config(detector.value), sources=["live calibration"])
+                else fit(
+                    [segment],
+                    detector_config(detector.value),
+                    sources=["live calibration"],
+                    arm=arm,
+                )
             )
             model.check_stream(StreamSpec(sample_rate_hz=sample_rate))
         except ModelError as exc:
@@ -562,12 +599,13 @@ def calibrate(
         cv = model.metadata["cv_balanced_accuracy"]
         how = f"adapted {adapt_from.name}" if earlier is not None else "trained"
         out.print(
-            f"recorded {segment.duration_s:.1f} s, {how}; cross-validated balanced accuracy {_fmt(cv, '.3f')}"
+            f"recorded {segment.duration_s:.1f} s, {how}; "
+            f"cross-validated balanced accuracy {_fmt(cv, '.3f')}"
         )
         if cv is not None and cv < min_cv:
             err.print(
-                f"[red]calibration too poor (cv {cv:.3f} < --min-cv {min_cv}): the running model is kept; "
-                "try again, relaxing fully and squeezing firmly on the prompts[/]"
+                f"[red]calibration too poor (cv {cv:.3f} < --min-cv {min_cv}): the running model "
+                "is kept; try again, relaxing fully and squeezing firmly on the prompts[/]"
             )
             raise typer.Exit(1)
         if out_path:
@@ -585,7 +623,8 @@ def calibrate(
         )
         if before is None:
             err.print(
-                f"[yellow]published the model on {keys.emg_model}, but no emg service reports on {keys.stats('emg')}[/]"
+                f"[yellow]published the model on {keys.emg_model}, "
+                f"but no emg service reports on {keys.stats('emg')}[/]"
             )
             return
         deadline = time.monotonic() + 3.0
@@ -596,5 +635,6 @@ def calibrate(
                     return
             time.sleep(0.1)
         err.print(
-            "[yellow]published the model, but the emg service did not report accepting it within 3 s[/]"
+            "[yellow]published the model, but the emg service "
+            "did not report accepting it within 3 s[/]"
         )

@@ -1,4 +1,5 @@
-"""Two Myo armbands over Bluetooth LE (bleak): the upper-arm band's IMU, the forearm band's IMU and EMG.
+"""Two Myo armbands over Bluetooth LE (bleak): the upper-arm band's IMU,
+the forearm band's IMU and EMG.
 
 Each band is chosen by its Bluetooth address (``--upper-address``, ``--forearm-address``). On every
 connection the device sets never-sleep, subscribes to the notifications and sets the mode: IMU data
@@ -38,6 +39,7 @@ radio that drops connections.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import threading
 import time
@@ -198,7 +200,8 @@ class MyoDevice(Device):
             if not link.connected.is_set():
                 self.disconnect()
                 raise ConnectionError(
-                    f"{link.band.value} band {link.address}: not connected within {self.connect_timeout_s:g} s"
+                    f"{link.band.value} band {link.address}: not "
+                    f"connected within {self.connect_timeout_s:g} s"
                     + (f" (last error: {link.last_error})" if link.last_error else "")
                     + "; is it charged, awake (shake it) and in range?"
                 )
@@ -271,8 +274,10 @@ class MyoDevice(Device):
         failures = 0  # consecutive failed attempts
         while True:
             lost = asyncio.Event()
+            # partial binds this attempt's event: a late callback of an earlier attempt's
+            # transport must not mark the current connection lost.
             transport = self._transport_factory(
-                link.address, lambda: loop.call_soon_threadsafe(lost.set)
+                link.address, functools.partial(loop.call_soon_threadsafe, lost.set)
             )
             try:
                 async with self._connect_lock:
@@ -374,8 +379,8 @@ class MyoDevice(Device):
                     last_log = now
                     interval = f"{link.interval_ms:g} ms" if link.interval_ms else "unknown"
                     log.warning(
-                        "%s band %s: EMG at %.0f Hz, below %.0f Hz for a second (connection interval %s): "
-                        "shorten the Bluetooth connection interval (docs/devices.md)",
+                        "%s band %s: EMG at %.0f Hz, below %.0f Hz for a second (connection "
+                        "interval %s): shorten the Bluetooth connection interval (docs/devices.md)",
                         link.band.value,
                         link.address,
                         rate,
