@@ -28,6 +28,8 @@ DEFAULT_RATE_HZ = 50.0
 DEFAULT_WINDOW = 5
 #: An arrival gap longer than this restarts the estimate [s] (the stream paused or reconnected).
 RESTART_GAP_S = 0.5
+#: Two instants are at least this share of a period apart, however close their arrivals.
+MIN_SPACING = 0.5
 
 
 class SampleClock:
@@ -38,6 +40,7 @@ class SampleClock:
         if not rate_hz > 0 or window < 1:
             raise ValueError(f"rate must be positive and window >= 1, got {rate_hz}, {window}")
         self.period_ns = int(round(1e9 / rate_hz))
+        self._min_spacing_ns = int(MIN_SPACING * self.period_ns)
         self.window = window
         self._restart_ns = int(RESTART_GAP_S * 1e9)
         self._estimate_ns: int | None = None
@@ -46,7 +49,8 @@ class SampleClock:
 
     def retime(self, arrival_ns: int) -> int:
         """The sampling instant estimated for a sample that arrived at ``arrival_ns`` (arrivals in
-        order, not older than the previous one); each later than the one before."""
+        order, not older than the previous one); each at least MIN_SPACING of a period after the
+        one before."""
         if self._estimate_ns is None or arrival_ns - self._last_arrival_ns > self._restart_ns:
             self._estimate_ns = arrival_ns
             self._lateness.clear()
@@ -55,12 +59,15 @@ class SampleClock:
             lateness = arrival_ns - predicted
             if lateness < 0:  # arrived before the chain's next instant: the chain was late
                 self._lateness = deque((x - lateness for x in self._lateness), maxlen=self.window)
-                lateness, predicted = 0, arrival_ns
+                # ... but no closer to the previous instant than MIN_SPACING of a period: samples
+                # handed over together (one stamp, or microseconds apart) were taken a period
+                # apart, and a filter stepping over a near-zero interval would read their motion
+                # as a jump in speed.
+                lateness = 0
+                predicted = max(arrival_ns, self._estimate_ns + self._min_spacing_ns)
             self._lateness.append(lateness)
             correction = min(self._lateness) if len(self._lateness) == self.window else 0
             self._lateness = deque((x - correction for x in self._lateness), maxlen=self.window)
-            # Strictly after the previous instant: samples handed over together share an arrival
-            # stamp, and the first of them may already have taken it (the branch above).
-            self._estimate_ns = max(predicted + correction, self._estimate_ns + 1)
+            self._estimate_ns = predicted + correction
         self._last_arrival_ns = arrival_ns
         return self._estimate_ns

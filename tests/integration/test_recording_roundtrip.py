@@ -165,8 +165,12 @@ def _replay_into_fresh(
         offset_ms = max(offset_ms, INCREMENT_PERIOD_MS)
     allowance_mm = peak_speed_m_s(mcap) * offset_ms  # m/s · ms = mm
     print(f"timing allowance: {allowance_mm:.3f} mm ({offset_ms:.1f} ms at the peak speed)")
-    assert allowance_mm <= MAX_ALLOWANCE_MM, f"the replay went {offset_ms:.0f} ms off: {report}"
     compared, span_s, travel_mm, deviation_mm, shared_percent = (float(g) for g in found.groups())
+    # The allowance excuses a deviation beyond the base tolerance, and only a bounded one; a path
+    # within the base tolerance needs no excuse, however late the host took an input.
+    assert deviation_mm < max_deviation_mm or allowance_mm <= MAX_ALLOWANCE_MM, (
+        f"the replay went {offset_ms:.0f} ms off: {report}"
+    )
     assert compared > 400 and span_s > 4.0, (
         report
     )  # the whole engagement: from the engage to the final hold

@@ -199,8 +199,10 @@ def test_samples_handed_over_together_are_kept_by_their_numbers():
 
 def test_the_sample_clock_keeps_samples_that_share_an_arrival_stamp_apart():
     clock = SampleClock()
-    instants = [clock.retime(t) for t in (0, 0, 20 * MS, 60 * MS, 60 * MS, 60 * MS)]
-    assert all(b > a for a, b in zip(instants, instants[1:])), instants
+    arrivals = (0, 0, 20 * MS, 60 * MS, 60 * MS, 60 * MS + 1, 61 * MS)
+    instants = [clock.retime(t) for t in arrivals]
+    # a period apart in truth: never closer than half a period in the estimate
+    assert all(b - a >= 10 * MS for a, b in zip(instants, instants[1:])), instants
 
 
 def test_pipeline_on_the_virtual_operator_with_the_paper_profile():
