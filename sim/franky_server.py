@@ -83,6 +83,10 @@ def wait_serving(host: str, proc, timeout_s: float = 60.0) -> None:
         time.sleep(0.1)
 
 
+#: Height above the reflex floor at which it is armed again after the flange went below [m].
+REARM_M = 0.005
+
+
 def _reflex_server_class():
     """FrankaRobotServer with one simulated reflex: a Cartesian floor
     (see the module's docstring)."""
@@ -112,9 +116,11 @@ def _reflex_server_class():
             super()._post_process_commands()
 
         def _crossed_floor(self) -> bool:
-            """The flange went below the floor in this step
-            (an arm recovered below it may move out)."""
-            above, self._above = self._above, self._flange_z_m() >= self.z_min_m
+            """The flange went below the floor in this step (an arm recovered below it may move
+            out; the floor is armed again once the flange is REARM_M above it, so an arm resting
+            at the floor after a recovery does not trip it again by sagging a fraction of a mm)."""
+            above = self._above
+            self._above = self._flange_z_m() >= self.z_min_m + (0.0 if above else REARM_M)
             return above and not self._above
 
         def _flange_z_m(self) -> float:
