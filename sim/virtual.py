@@ -127,14 +127,7 @@ class VirtualOperator(Device):
         }  # next event index per stream
         self._next_command = 0
         self._heap.clear()
-        self._stamped = {Band.UPPER: 0, Band.FOREARM: 0, "emg": 0}  # last arrival stamp [ns]
         self.is_connected = True
-
-    def _arrival(self, stream, now: int) -> int:
-        """The host's arrival stamp, strictly increasing per stream as the Myo driver makes it
-        (services/ingest/devices/myo.py): items delivered together are not stamped equal."""
-        stamp = self._stamped[stream] = max(now, self._stamped[stream] + 1)
-        return stamp
 
     def read(self) -> Reading:
         now = self._clock()
@@ -152,9 +145,9 @@ class VirtualOperator(Device):
             # What the host receives is stamped on arrival, by the host's clock, as the Myo driver
             # does; the true sampling instant stays in the world.
             if kind == "imu":
-                item = BandSample(item[0], self._arrival(item[0], now), item[1])
+                item = BandSample(item[0], now, item[1])
             elif kind == "emg":
-                item = EmgChunk(self._arrival("emg", now), item, EMG_RATE_HZ)
+                item = EmgChunk(now, item, EMG_RATE_HZ)
             lists[kind].append(item)
         return reading
 

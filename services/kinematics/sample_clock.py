@@ -28,19 +28,15 @@ DEFAULT_RATE_HZ = 50.0
 DEFAULT_WINDOW = 5
 #: An arrival gap longer than this restarts the estimate [s] (the stream paused or reconnected).
 RESTART_GAP_S = 0.5
-#: Two instants are at least this share of a period apart, however close their arrivals.
-MIN_SPACING = 0.5
 
 
 class SampleClock:
-    """Estimated sampling instant [ns, host clock] of each arrival of one band
-    (see the module doc)."""
+    """Estimated sampling instant [ns, host clock] of each arrival of one band (module doc)."""
 
     def __init__(self, rate_hz: float = DEFAULT_RATE_HZ, window: int = DEFAULT_WINDOW):
         if not rate_hz > 0 or window < 1:
             raise ValueError(f"rate must be positive and window >= 1, got {rate_hz}, {window}")
         self.period_ns = int(round(1e9 / rate_hz))
-        self._min_spacing_ns = int(MIN_SPACING * self.period_ns)
         self.window = window
         self._restart_ns = int(RESTART_GAP_S * 1e9)
         self._estimate_ns: int | None = None
@@ -48,9 +44,7 @@ class SampleClock:
         self._lateness: deque[int] = deque(maxlen=window)  # τ_i − ŝ_i of the last arrivals [ns]
 
     def retime(self, arrival_ns: int) -> int:
-        """The sampling instant estimated for a sample that arrived at ``arrival_ns`` (arrivals in
-        order, not older than the previous one); each at least MIN_SPACING of a period after the
-        one before."""
+        """The sampling instant estimated for a sample that arrived at ``arrival_ns``."""
         if self._estimate_ns is None or arrival_ns - self._last_arrival_ns > self._restart_ns:
             self._estimate_ns = arrival_ns
             self._lateness.clear()
@@ -59,12 +53,7 @@ class SampleClock:
             lateness = arrival_ns - predicted
             if lateness < 0:  # arrived before the chain's next instant: the chain was late
                 self._lateness = deque((x - lateness for x in self._lateness), maxlen=self.window)
-                # ... but no closer to the previous instant than MIN_SPACING of a period: samples
-                # handed over together (one stamp, or microseconds apart) were taken a period
-                # apart, and a filter stepping over a near-zero interval would read their motion
-                # as a jump in speed.
-                lateness = 0
-                predicted = max(arrival_ns, self._estimate_ns + self._min_spacing_ns)
+                lateness, predicted = 0, arrival_ns
             self._lateness.append(lateness)
             correction = min(self._lateness) if len(self._lateness) == self.window else 0
             self._lateness = deque((x - correction for x in self._lateness), maxlen=self.window)

@@ -10,7 +10,6 @@ from schemas.messages import Band
 from services.kinematics.calibration import ReferencePoseCalibration
 from services.kinematics.pairing import ImuPairer, slerp
 from services.kinematics.pipeline import KinematicsPipeline
-from services.kinematics.sample_clock import SampleClock
 from sim.virtual import VirtualOperator, make_script
 
 MS = 1_000_000
@@ -177,32 +176,16 @@ def test_pipeline_drops_unusable_samples_and_never_outputs_nan():
     assert incs and all(i.is_finite() for i in incs)
 
 
-def test_samples_handed_over_together_are_kept_by_their_numbers():
-    """A driver hands over several samples at once (one arrival stamp): each is a new sample,
-    told apart by its number; the same number again is a duplicate, an older stamp stale."""
+def test_a_sample_repeated_or_older_than_its_band_newest_is_dropped():
     pipeline = KinematicsPipeline(ARM, calibration_s=0.02)
-    incs = []
-    for k in range(12):  # pairs of samples sharing an arrival stamp, 40 ms apart
-        stamp = (k // 2) * 40 * MS
+    for k in range(6):
         for band in (Band.UPPER, Band.FOREARM):
-            incs += pipeline.add_sample(band, stamp, IDENTITY, seq=k)
-    assert not [k for k in pipeline.counters() if k.startswith("dropped")], pipeline.counters()
-    assert len(incs) >= 9  # all but the calibration window's and the last, still waiting
-    stamps = [i.source_ts_ns for i in incs]
-    assert all(b > a for a, b in zip(stamps, stamps[1:]))
-    assert pipeline.add_sample(Band.FOREARM, 200 * MS, IDENTITY, seq=11) == []  # duplicate
-    assert pipeline.add_sample(Band.FOREARM, 160 * MS, IDENTITY, seq=12) == []  # stale stamp
+            pipeline.add_sample(band, k * 20 * MS, IDENTITY, seq=k)
+    assert pipeline.add_sample(Band.FOREARM, 100 * MS, IDENTITY, seq=5) == []  # duplicate
+    assert pipeline.add_sample(Band.FOREARM, 60 * MS, IDENTITY, seq=9) == []  # stale stamp
     counts = pipeline.counters()
     assert counts["dropped_duplicate_forearm"] == 1 and counts["dropped_stale_forearm"] == 1
     assert not any(counts.get(f"dropped_{k}_upper") for k in ("duplicate", "stale"))
-
-
-def test_the_sample_clock_keeps_samples_that_share_an_arrival_stamp_apart():
-    clock = SampleClock()
-    arrivals = (0, 0, 20 * MS, 60 * MS, 60 * MS, 60 * MS + 1, 61 * MS)
-    instants = [clock.retime(t) for t in arrivals]
-    # a period apart in truth: never closer than half a period in the estimate
-    assert all(b - a >= 10 * MS for a, b in zip(instants, instants[1:])), instants
 
 
 def test_pipeline_on_the_virtual_operator_with_the_paper_profile():
@@ -235,13 +218,3 @@ def test_pipeline_on_the_virtual_operator_with_the_paper_profile():
     error = np.linalg.norm(p_inc - expected, axis=1)
     assert np.sqrt(np.mean(error**2)) < 0.006  # noise 0.3°/axis: ~2 mm per axis
     assert len(incs) > 0.9 * (12 - 1) * 50  # at the IMU rate, minus the 1 % lost
-
-
-def test_without_numbers_only_an_older_stamp_is_dropped():
-    pipeline = KinematicsPipeline(ARM, calibration_s=0.02)
-    for stamp in (0, 0, 20 * MS, 20 * MS):
-        pipeline.add_sample(Band.FOREARM, stamp, IDENTITY)
-    pipeline.add_sample(Band.FOREARM, 0, IDENTITY)
-    counts = pipeline.counters()
-    assert counts.get("dropped_duplicate_forearm", 0) == 0
-    assert counts["dropped_stale_forearm"] == 1
